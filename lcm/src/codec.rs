@@ -20,6 +20,8 @@ pub enum DecodeError {
     StringLength { offset: usize, len: i64 },
     #[error("string at offset {offset} is not NUL-terminated")]
     StringNotTerminated { offset: usize },
+    #[error("string at offset {offset} contains a NUL byte before its end")]
+    StringNul { offset: usize },
     #[error("string at offset {offset} is not valid UTF-8")]
     StringUtf8 { offset: usize },
 }
@@ -137,6 +139,10 @@ impl Codec for String {
         let (last, body) = bytes.split_last().unwrap_or((&0, &[]));
         if *last != 0 {
             return Err(DecodeError::StringNotTerminated { offset });
+        }
+        // An interior NUL would end the string for C readers and cannot be re-encoded.
+        if body.contains(&0) {
+            return Err(DecodeError::StringNul { offset });
         }
         String::from_utf8(body.to_vec()).map_err(|_| DecodeError::StringUtf8 { offset })
     }

@@ -42,6 +42,8 @@ pub enum Error {
     Reentrant,
     #[error("cannot encode message")]
     Encode(#[from] EncodeError),
+    #[error("cannot decode message")]
+    Decode(#[source] DecodeError),
     #[error("event log {}: {what}", path.display())]
     EventLog { path: PathBuf, what: String },
 }

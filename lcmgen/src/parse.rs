@@ -299,7 +299,8 @@ impl<'a> Parser<'a> {
         let t = self.next();
         let ty = match &t.tok {
             Tok::Ident(n) => match Primitive::from_lcm(n) {
-                Some(p) if p != Primitive::String && p != Primitive::Boolean => p,
+                // lcm-gen accepts only the numeric types other than byte here.
+                Some(p) if !matches!(p, Primitive::String | Primitive::Boolean | Primitive::Byte) => p,
                 _ => return self.error(t.line, format!("constants must have a numeric primitive type, not `{n}`")),
             },
             other => return self.error(t.line, format!("expected a constant type, found {}", Self::describe(other))),

@@ -1,0 +1,183 @@
+//! Isolation for tests that use UDP multicast.
+//!
+//! [`isolated`] re-runs the calling test inside `unshare -n` (a private network namespace where
+//! `lo` is up, multicast-capable and routes 224.0.0.0/4), so no datagram can leave the test and
+//! parallel tests cannot hear each other. Where no namespace can be made (no privileges, no
+//! `unshare`), it says so on stderr and runs the body in-process with `ttl=0` on a port unique to
+//! the test. [`Children`] kills every process it started when dropped, pass or fail.
+
+use std::collections::hash_map::DefaultHasher;
+use std::hash::{Hash, Hasher};
+use std::path::PathBuf;
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::OnceLock;
+
+/// Marks the re-executed test process; holds the test's name.
+const INSIDE: &str = "TELESTUDY_TEST_NETNS";
+
+/// Where a test body runs.
+#[derive(Debug, Clone)]
+pub struct TestNet {
+    /// The LCM URL this test must use (unique group port per test).
+    pub url: String,
+    /// The multicast port of `url`.
+    pub port: u16,
+    /// True inside a private namespace, false in the `ttl=0` fallback.
+    pub private: bool,
+}
+
+fn unique_port(name: &str) -> u16 {
+    let mut h = DefaultHasher::new();
+    name.hash(&mut h);
+    std::process::id().hash(&mut h);
+    20_000 + (h.finish() % 40_000) as u16
+}
+
+fn net_for(name: &str, private: bool) -> TestNet {
+    let port = unique_port(name);
+    TestNet {
+        url: format!("udpm://239.255.76.67:{port}?ttl=0"),
+        port,
+        private,
+    }
+}
+
+/// The shell prologue that makes multicast work on `lo` inside a fresh namespace.
+pub const NETNS_SETUP: &str =
+    "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo";
+
+fn is_root() -> bool {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("Uid:"))
+                .and_then(|l| l.split_whitespace().nth(2).map(|e| e == "0"))
+        })
+        .unwrap_or(false)
+}
+
+/// The `unshare` arguments that work here, if any (probed once).
+fn unshare_args() -> Option<&'static [&'static str]> {
+    static PROBE: OnceLock<Option<&'static [&'static str]>> = OnceLock::new();
+    *PROBE.get_or_init(|| {
+        let candidates: &[&'static [&'static str]] = if is_root() {
+            &[&["--net"]]
+        } else {
+            &[&["--net", "--map-root-user"]]
+        };
+        candidates.iter().copied().find(|args| {
+            Command::new("unshare")
+                .args(*args)
+                .args(["sh", "-c", NETNS_SETUP])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .status()
+                .is_ok_and(|s| s.success())
+        })
+    })
+}
+
+/// Runs `body` for the test called `name` (its exact path as libtest prints it) in a private
+/// network namespace, or in the `ttl=0` fallback.
+pub fn isolated(name: &str, body: impl FnOnce(&TestNet)) {
+    if std::env::var(INSIDE).as_deref() == Ok(name) {
+        body(&net_for(name, true));
+        return;
+    }
+    let Some(args) = unshare_args() else {
+        let net = net_for(name, false);
+        eprintln!(
+            "harness: no private network namespace can be made here; {name} runs with {}",
+            net.url
+        );
+        body(&net);
+        return;
+    };
+    let exe = std::env::current_exe().expect("test binary path");
+    let out = Command::new("unshare")
+        .args(args)
+        .args(["--", "sh", "-c", &format!("{NETNS_SETUP} && exec \"$0\" \"$@\"")])
+        .arg(&exe)
+        .args([name, "--exact", "--nocapture", "--test-threads=1"])
+        .env(INSIDE, name)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run unshare");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // Shown by libtest when the test fails.
+    println!("--- {name} in a private network namespace ---\n{stdout}\n{stderr}");
+    assert!(out.status.success(), "{name} failed inside the namespace: {}", out.status);
+    // A filter that matched nothing would pass silently: insist the body really ran.
+    assert!(
+        stdout.contains(&format!("test {name} ... ok")),
+        "{name} did not run inside the namespace"
+    );
+}
+
+/// Child processes that die with the test.
+#[derive(Default)]
+pub struct Children {
+    children: Vec<(String, Child)>,
+}
+
+impl Children {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Starts `cmd` (stdio as configured by the caller) and keeps it until drop.
+    pub fn spawn(&mut self, name: &str, cmd: &mut Command) -> &mut Child {
+        let child = cmd
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        self.children.push((name.to_owned(), child));
+        &mut self.children.last_mut().expect("just pushed").1
+    }
+
+    /// Waits for the child `name` to exit on its own and returns its output.
+    pub fn wait(&mut self, name: &str) -> Output {
+        let i = self
+            .children
+            .iter()
+            .position(|(n, _)| n == name)
+            .unwrap_or_else(|| panic!("no child {name}"));
+        let (_, child) = self.children.remove(i);
+        child.wait_with_output().expect("wait for child")
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// The workspace root (parent of this crate).
+pub fn workspace_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ is inside the workspace")
+        .to_owned()
+}
+
+/// The `telestudy` binary of this build (built by `make test` before the tests run).
+pub fn telestudy_bin() -> PathBuf {
+    let exe = std::env::current_exe().expect("test binary path");
+    // target/<profile>/deps/<test> -> target/<profile>/telestudy
+    let bin = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .map(|d| d.join("telestudy"))
+        .expect("target layout");
+    assert!(
+        bin.exists(),
+        "{} is missing: build it first (make test does: cargo build --workspace --bins)",
+        bin.display()
+    );
+    bin
+}

@@ -1,0 +1,282 @@
+//! The reference implementation, driven from tests: lcm-gen's Python and C backends.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use lcmgen::{Dim, TypeRef, TypeSet};
+
+use crate::harness::workspace_root;
+
+fn lcm_files(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "lcm"))
+        .collect();
+    v.sort();
+    v
+}
+
+/// The message catalogue's `.lcm` files (lcmtypes/).
+pub fn catalogue_files() -> Vec<PathBuf> {
+    lcm_files(&workspace_root().join("lcmtypes"))
+}
+
+/// The torture set's `.lcm` files (tests/lcm/).
+pub fn torture_files() -> Vec<PathBuf> {
+    lcm_files(&workspace_root().join("tests/lcm"))
+}
+
+/// Catalogue and torture types, parsed by our generator.
+pub fn all_types() -> (Vec<PathBuf>, TypeSet) {
+    let mut files = catalogue_files();
+    files.extend(torture_files());
+    let set = TypeSet::from_paths(&files).expect("the project's .lcm files parse");
+    (files, set)
+}
+
+/// Runs a command to completion, feeding `stdin`, and returns stdout; panics with the whole
+/// story if it fails.
+pub fn run(cmd: &mut Command, stdin: &str) -> String {
+    let desc = format!("{cmd:?}");
+    let mut child = cmd
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot run {desc}: {e} (run `make test`, which installs it)"));
+    let mut input = child.stdin.take().expect("piped stdin");
+    let data = stdin.to_owned();
+    let writer = std::thread::spawn(move || {
+        let _ = input.write_all(data.as_bytes());
+    });
+    let out = child.wait_with_output().expect("wait");
+    let _ = writer.join();
+    assert!(
+        out.status.success(),
+        "{desc} failed: {}\nstdout:\n{}\nstderr:\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("utf-8 output")
+}
+
+/// lcm-gen's Python types for `files`, in a temporary directory.
+pub struct PyTypes {
+    dir: tempfile::TempDir,
+}
+
+impl PyTypes {
+    pub fn generate(files: &[PathBuf]) -> PyTypes {
+        let dir = tempfile::tempdir().expect("tempdir");
+        run(
+            Command::new("lcm-gen")
+                .arg("-p")
+                .arg("--ppath")
+                .arg(dir.path())
+                .args(files),
+            "",
+        );
+        PyTypes { dir }
+    }
+
+    pub fn path(&self) -> &Path {
+        self.dir.path()
+    }
+
+    /// Runs `tests/py/lcm_reference.py` with these types importable.
+    pub fn reference(&self, python: &Path, args: &[&str], stdin: &str) -> String {
+        let script = workspace_root().join("tests/py/lcm_reference.py");
+        run(
+            Command::new(python)
+                .arg(script)
+                .args(args)
+                .env("PYTHONPATH", self.dir.path())
+                .env("PYTHONDONTWRITEBYTECODE", "1"),
+            stdin,
+        )
+    }
+}
+
+/// The system Python, enough for lcm-gen's generated code (pure `struct`).
+pub fn system_python() -> PathBuf {
+    PathBuf::from("python3")
+}
+
+/// The Python of `.venv` (made by `make test`), which has PyPI's `lcm` module.
+pub fn venv_python() -> PathBuf {
+    let p = workspace_root().join(".venv/bin/python");
+    assert!(
+        p.exists(),
+        "{} is missing: `make test` (scripts/setup.sh test) creates it with PyPI's lcm",
+        p.display()
+    );
+    p
+}
+
+/// The type table that `lcm_reference.py random` fills values from (JSON).
+pub fn type_table_json(set: &TypeSet) -> String {
+    let mut out = String::from("{");
+    for (i, s) in set.structs.iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        out.push_str(&format!("\n{:?}: [", s.full_name()));
+        for (j, m) in s.members.iter().enumerate() {
+            if j > 0 {
+                out.push_str(", ");
+            }
+            let kind = match &m.ty {
+                TypeRef::Primitive(p) => p.lcm_name().to_owned(),
+                TypeRef::Struct(n) => format!("struct:{n}"),
+            };
+            let dims: Vec<String> = m
+                .dims
+                .iter()
+                .map(|d| match d {
+                    Dim::Const { size, .. } => size.to_string(),
+                    Dim::Var { member } => format!("{member:?}"),
+                })
+                .collect();
+            out.push_str(&format!("[{:?}, {:?}, [{}]]", m.name, kind, dims.join(", ")));
+        }
+        out.push(']');
+    }
+    out.push_str("\n}\n");
+    out
+}
+
+/// lcm-gen's C types for `files`, compiled with a driver that prints fingerprints
+/// (`fingerprints`) or decodes and re-encodes "NAME HEX" lines from stdin (`reencode`).
+pub struct CTypes {
+    _dir: tempfile::TempDir,
+    exe: PathBuf,
+}
+
+fn c_name(full: &str) -> String {
+    full.replace('.', "_")
+}
+
+/// Types that reach themselves through another type. lcm-gen's C backend emits circular
+/// `#include`s for them that no C compiler accepts, so the C checks leave them out (Python
+/// covers them).
+pub fn mutually_recursive(set: &TypeSet) -> Vec<String> {
+    fn reaches(set: &TypeSet, from: &str, target: &str, seen: &mut Vec<String>) -> bool {
+        let Some(s) = set.get(from) else { return false };
+        for m in &s.members {
+            if let TypeRef::Struct(c) = &m.ty {
+                if c == target {
+                    return true;
+                }
+                if !seen.contains(c) {
+                    seen.push(c.clone());
+                    if reaches(set, c, target, seen) {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
+    }
+    set.structs
+        .iter()
+        .map(|s| s.full_name())
+        .filter(|n| {
+            let s = set.get(n).expect("own type");
+            s.members.iter().any(|m| match &m.ty {
+                TypeRef::Struct(c) if c != n => reaches(set, c, n, &mut Vec::new()),
+                _ => false,
+            })
+        })
+        .collect()
+}
+
+impl CTypes {
+    /// Builds the driver for every type of `set` but the [`mutually_recursive`] ones.
+    pub fn build(files: &[PathBuf], set: &TypeSet) -> CTypes {
+        let excluded = mutually_recursive(set);
+        let structs: Vec<&lcmgen::Struct> = set
+            .structs
+            .iter()
+            .filter(|s| !excluded.contains(&s.full_name()))
+            .collect();
+        let dir = tempfile::tempdir().expect("tempdir");
+        let d = dir.path();
+        run(
+            Command::new("lcm-gen")
+                .args(["-c", "--c-no-pubsub", "--c-cpath"])
+                .arg(d)
+                .arg("--c-hpath")
+                .arg(d)
+                .args(files),
+            "",
+        );
+        let mut main = String::from(
+            "#include <stdio.h>\n#include <stdlib.h>\n#include <string.h>\n#include <stdint.h>\n",
+        );
+        for s in &structs {
+            main.push_str(&format!("#include \"{}.h\"\n", c_name(&s.full_name())));
+        }
+        main.push_str(
+            "static int hexval(char c){return c<='9'?c-'0':(c|32)-'a'+10;}\n\
+             static void hex(const uint8_t*b,int n){for(int i=0;i<n;i++)printf(\"%02x\",b[i]);}\n\
+             int main(int argc,char**argv){\n\
+             if(argc>1&&!strcmp(argv[1],\"fingerprints\")){\n",
+        );
+        for s in &structs {
+            let c = c_name(&s.full_name());
+            main.push_str(&format!(
+                "printf(\"%s %016llx\\n\",\"{}\",(unsigned long long)__{c}_get_hash());\n",
+                s.full_name()
+            ));
+        }
+        main.push_str(
+            "return 0;}\n\
+             static char line[1<<22]; static uint8_t in[1<<21];\n\
+             while(fgets(line,sizeof line,stdin)){\n\
+             char*sp=strchr(line,' '); if(!sp)continue; *sp=0; char*h=sp+1; int n=0;\n\
+             while(h[0]&&h[0]!='\\n'&&h[1]){in[n++]=(uint8_t)(hexval(h[0])*16+hexval(h[1]));h+=2;}\n\
+             int done=0;\n",
+        );
+        for s in &structs {
+            let c = c_name(&s.full_name());
+            main.push_str(&format!(
+                "if(!strcmp(line,\"{full}\")){{ {c} m; done=1; if({c}_decode(in,0,n,&m)<0){{printf(\"%s ERR\\n\",line);continue;}}\n\
+                 int sz={c}_encoded_size(&m); uint8_t*out=malloc(sz>0?sz:1); int w={c}_encode(out,0,sz,&m);\n\
+                 printf(\"%s \",line); if(w<0)printf(\"ERR\"); else hex(out,sz); printf(\"\\n\"); free(out); {c}_decode_cleanup(&m); }}\n",
+                full = s.full_name()
+            ));
+        }
+        main.push_str("if(!done)printf(\"%s UNKNOWN\\n\",line);}\nreturn 0;}\n");
+        std::fs::write(d.join("driver.c"), main).expect("write driver");
+        let cflags = run(Command::new("pkg-config").args(["--cflags", "--libs", "lcm"]), "");
+        let exe = d.join("driver");
+        let mut cc = Command::new("cc");
+        cc.arg("-O1").arg("-o").arg(&exe).arg(d.join("driver.c"));
+        for s in &structs {
+            cc.arg(d.join(format!("{}.c", c_name(&s.full_name()))));
+        }
+        cc.arg(format!("-I{}", d.display()));
+        cc.args(cflags.split_whitespace());
+        run(&mut cc, "");
+        CTypes { _dir: dir, exe }
+    }
+
+    pub fn run(&self, args: &[&str], stdin: &str) -> String {
+        run(Command::new(&self.exe).args(args), stdin)
+    }
+}
+
+/// Lower-case hex of bytes.
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Bytes of lower- or upper-case hex.
+pub fn unhex(s: &str) -> Vec<u8> {
+    (0..s.len() / 2)
+        .map(|i| u8::from_str_radix(&s[2 * i..2 * i + 2], 16).expect("hex"))
+        .collect()
+}
