@@ -280,3 +280,81 @@ pub fn unhex(s: &str) -> Vec<u8> {
         .map(|i| u8::from_str_radix(&s[2 * i..2 * i + 2], 16).expect("hex"))
         .collect()
 }
+
+/// Types with an array sized by an `int64_t` member: lcm-gen's Java backend emits
+/// `new T[long]` for them, which javac rejects, so the Java check leaves them out.
+pub fn int64_sized(set: &TypeSet) -> Vec<String> {
+    set.structs
+        .iter()
+        .filter(|s| {
+            s.members.iter().any(|m| {
+                m.dims.iter().any(|d| match d {
+                    Dim::Var { member } => s.members.iter().any(|x| {
+                        &x.name == member
+                            && x.ty == TypeRef::Primitive(lcmgen::Primitive::Int64)
+                    }),
+                    Dim::Const { .. } => false,
+                })
+            })
+        })
+        .map(|s| s.full_name())
+        .collect()
+}
+
+/// lcm-gen's Java types for `files` (what lcm-spy matches traffic against), compiled with a
+/// driver that prints each class's `LCM_FINGERPRINT`; all types but the [`int64_sized`] ones.
+pub fn java_fingerprints(files: &[PathBuf], set: &TypeSet) -> Vec<(String, u64)> {
+    let excluded = int64_sized(set);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let jar = "/usr/share/java/lcm.jar";
+    assert!(
+        Path::new(jar).exists(),
+        "{jar} is missing (Debian package liblcm-java; `make test` installs it)"
+    );
+    run(Command::new("lcm-gen").arg("-j").arg("--jpath").arg(d).args(files), "");
+    let mut main = String::from(
+        "public class Fingerprints { public static void main(String[] a) throws Exception {\n",
+    );
+    for s in set.structs.iter().filter(|s| !excluded.contains(&s.full_name())) {
+        main.push_str(&format!(
+            "System.out.println(\"{0} \" + Long.toUnsignedString(Class.forName(\"{0}\").getField(\"LCM_FINGERPRINT\").getLong(null), 16));\n",
+            s.full_name()
+        ));
+    }
+    main.push_str("}}\n");
+    std::fs::write(d.join("Fingerprints.java"), main).expect("write driver");
+    let mut sources = Vec::new();
+    let mut stack = vec![d.to_owned()];
+    while let Some(p) = stack.pop() {
+        for e in std::fs::read_dir(&p).expect("read_dir").flatten() {
+            let path = e.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_some_and(|x| x == "java")
+                && !excluded.iter().any(|n| path.ends_with(format!("{}.java", n.replace('.', "/"))))
+            {
+                sources.push(path);
+            }
+        }
+    }
+    let classes = d.join("classes");
+    run(
+        Command::new("javac")
+            .args(["-nowarn", "-cp", jar, "-d"])
+            .arg(&classes)
+            .args(&sources),
+        "",
+    );
+    let out = run(
+        Command::new("java")
+            .arg("-cp")
+            .arg(format!("{jar}:{}", classes.display()))
+            .arg("Fingerprints"),
+        "",
+    );
+    out.lines()
+        .filter_map(|l| l.split_once(' '))
+        .map(|(n, h)| (n.to_owned(), u64::from_str_radix(h, 16).expect("hex")))
+        .collect()
+}
