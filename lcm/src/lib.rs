@@ -47,3 +47,66 @@ pub enum Error {
     #[error("event log {}: {what}", path.display())]
     EventLog { path: PathBuf, what: String },
 }
+
+/// A validated LCM URL (`provider://network?options`), e.g. `udpm://239.255.76.67:7667?ttl=0`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Url(String);
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum UrlError {
+    #[error("LCM URL {0:?} has no provider (expected e.g. udpm://239.255.76.67:7667?ttl=0)")]
+    NoProvider(String),
+    #[error("LCM URL {url:?}: unknown provider {provider:?} (known: udpm, mpudpm, memq, file, tcpq)")]
+    UnknownProvider { url: String, provider: String },
+    #[error("LCM URL {0:?} contains a NUL byte")]
+    Nul(String),
+}
+
+impl Url {
+    pub fn parse(s: &str) -> Result<Url, UrlError> {
+        if s.contains('\0') {
+            return Err(UrlError::Nul(s.to_owned()));
+        }
+        let Some((provider, _)) = s.split_once("://") else {
+            return Err(UrlError::NoProvider(s.to_owned()));
+        };
+        if !["udpm", "mpudpm", "memq", "file", "tcpq"].contains(&provider) {
+            return Err(UrlError::UnknownProvider {
+                url: s.to_owned(),
+                provider: provider.to_owned(),
+            });
+        }
+        Ok(Url(s.to_owned()))
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::str::FromStr for Url {
+    type Err = UrlError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Url::parse(s)
+    }
+}
+
+impl std::fmt::Display for Url {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+#[cfg(test)]
+mod url_tests {
+    use super::*;
+
+    #[test]
+    fn urls_are_validated() {
+        assert!(Url::parse("udpm://239.255.76.67:7667?ttl=0").is_ok());
+        assert!(Url::parse("memq://").is_ok());
+        assert!(matches!(Url::parse("239.255.76.67"), Err(UrlError::NoProvider(_))));
+        assert!(matches!(Url::parse("http://x"), Err(UrlError::UnknownProvider { .. })));
+        assert!(matches!(Url::parse("udpm://\0"), Err(UrlError::Nul(_))));
+    }
+}

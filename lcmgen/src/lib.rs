@@ -216,15 +216,136 @@ fn try_build_script<P: AsRef<Path>>(inputs: &[P], out_name: &str) -> Result<(), 
     for p in inputs {
         println!("cargo:rerun-if-changed={}", p.as_ref().display());
     }
-    let files = lcm_files(inputs)?;
-    for f in &files {
+    for f in lcm_files(inputs)? {
         println!("cargo:rerun-if-changed={}", f.display());
     }
-    let set = TypeSet::from_paths(&files)?;
     let out_dir = std::env::var_os("OUT_DIR").map(PathBuf::from).ok_or_else(|| Error::Io {
         path: PathBuf::from("OUT_DIR"),
         source: std::io::Error::other("OUT_DIR is not set: call build_script from build.rs"),
     })?;
-    let out = out_dir.join(out_name);
-    std::fs::write(&out, set.to_rust()).map_err(|e| Error::Io { path: out, source: e })
+    generate(inputs, &out_dir.join(out_name)).map(|_| ())
+}
+
+/// Parses `inputs` (files, or directories searched for `*.lcm`) and writes the Rust source to
+/// `out`. Returns the checked types.
+pub fn generate<P: AsRef<Path>>(inputs: &[P], out: &Path) -> Result<TypeSet, Error> {
+    let set = TypeSet::from_paths(inputs)?;
+    std::fs::write(out, set.to_rust()).map_err(|e| Error::Io {
+        path: out.to_owned(),
+        source: e,
+    })?;
+    Ok(set)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(src: &str) -> Result<TypeSet, Error> {
+        TypeSet::from_source(Path::new("t.lcm"), src)
+    }
+
+    fn err(src: &str) -> String {
+        parse(src).expect_err("must be refused").to_string()
+    }
+
+    #[test]
+    fn errors_name_file_and_line() {
+        assert_eq!(
+            err("package p;\nstruct a_t {\n  int32_t x\n}\n"),
+            "t.lcm:4: expected `,` or `;` after member `x`, found `}`"
+        );
+        assert!(err("struct a_t {\n double v[n];\n int32_t n;\n}").starts_with("t.lcm:2: array size `n`"));
+        assert!(err("struct a_t {\n  foo_t f;\n}").starts_with("t.lcm:2: unknown type `foo_t`"));
+        assert!(err("struct a_t { int8_t x; int8_t x; }").contains("declared twice"));
+        assert!(err("struct a_t { const int8_t X = 300; }").contains("out of range"));
+        assert!(err("struct a_t { const byte X = 3; }").contains("numeric primitive"));
+        assert!(err("struct a_t { const string X = 3; }").contains("numeric primitive"));
+        assert!(err("struct a_t { int8_t x[0]; }").contains("positive decimal"));
+        assert!(err("struct a_t { int8_t x; }\nstruct a_t { int8_t y; }").starts_with("t.lcm:2: struct a_t is already defined"));
+        assert!(err("struct a_t { b_t b; }\nstruct b_t { a_t a[2]; }").contains("contain itself by value"));
+        assert!(err("struct a_t { a_t a; }").contains("contain itself by value"));
+        assert!(err("/* open").contains("unterminated"));
+        assert!(err("enum e { A, B };").contains("enum"));
+        assert!(err("struct a_t { int8_t self; }").contains("cannot be a Rust identifier"));
+        assert!(err("struct a_t { int8_t x; } struct a_t2 {} package p;").contains("package"));
+        assert!(err("struct a_t { int8_t x; }\n\n   $").starts_with("t.lcm:3: unexpected character"));
+    }
+
+    #[test]
+    fn grammar_and_docs() {
+        let set = parse(
+            "// pkg doc\npackage p.q;\n/** A doc\n * block */\nstruct a_t {\n  int32_t n, m; // both\n  // the values\n  double v[n][2], w[m];\n  const int16_t K = -0x10, L = 7;\n  const double D = 1e-3;\n};\n",
+        )
+        .unwrap();
+        let s = &set.structs[0];
+        assert_eq!(s.full_name(), "p.q.a_t");
+        assert_eq!(s.doc, ["A doc", "block"]);
+        assert_eq!(s.members[0].doc, ["both"]);
+        assert_eq!(s.members[1].doc, ["both"]);
+        assert_eq!(s.members[2].doc, ["the values"]);
+        assert_eq!(s.members[2].dims.len(), 2);
+        assert_eq!(s.members[3].dims, [Dim::Var { member: "m".into() }]);
+        assert_eq!(s.consts[0].value, ConstValue::Int(-16));
+        assert_eq!(s.consts[1].value, ConstValue::Int(7));
+        assert_eq!(s.consts[2].value, ConstValue::Float(1e-3));
+        let rust = set.to_rust();
+        assert!(rust.contains("pub mod p {"));
+        assert!(rust.contains("pub mod q {"));
+        assert!(rust.contains("pub struct AT {"));
+        assert!(rust.contains("pub const K: i16 = -16;"));
+        assert!(rust.contains("pub v: ::std::vec::Vec<::std::vec::Vec<f64>>,"));
+    }
+
+    #[test]
+    fn generate_reports_the_failing_file() {
+        let dir = std::env::temp_dir().join(format!("lcmgen-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("good.lcm"), "package g;\nstruct a_t { int8_t x; }\n").unwrap();
+        std::fs::write(dir.join("zbad.lcm"), "package g;\nstruct b_t {\n  a_t a;\n  int9_t y;\n}\n").unwrap();
+        let out = dir.join("out.rs");
+        let e = generate(&[&dir], &out).unwrap_err().to_string();
+        assert_eq!(e, format!("{}:4: unknown type `int9_t` of member `y` (looked for g.int9_t)", dir.join("zbad.lcm").display()));
+        assert!(!out.exists(), "nothing is written on error");
+        std::fs::remove_file(dir.join("zbad.lcm")).unwrap();
+        let set = generate(&[&dir], &out).unwrap();
+        assert_eq!(set.structs.len(), 1);
+        assert!(std::fs::read_to_string(&out).unwrap().contains("pub struct AT"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn names() {
+        assert_eq!(rust_type_name("hand_pose_t"), "HandPoseT");
+        assert_eq!(rust_type_name("x"), "X");
+        assert_eq!(rust_type_name("_9lives"), "T9lives");
+        let set = parse("struct k_t { int32_t type; string match; }").unwrap();
+        let rust = set.to_rust();
+        assert!(rust.contains("pub r#type: i32,"));
+        assert!(rust.contains("pub r#match: String,"));
+        assert!(err("struct a_b { int8_t x; }\nstruct aB { int8_t x; }").contains("both become Rust type AB"));
+    }
+
+    /// Values printed by lcm-gen 1.3.1's Python backend (`_get_hash_recursive` constants and
+    /// packed fingerprints) for two small types; the full proof against the installed lcm-gen
+    /// runs in tests/tests/conformance.rs.
+    #[test]
+    fn hash_matches_known_lcm_gen_values() {
+        let set = parse(
+            "package tp;\nstruct inner_t { int8_t a; double d[3]; }\n\
+             struct outer_t { int32_t n, k; inner_t in; inner_t many[n]; string s[2]; boolean b;\n\
+             byte raw[n]; float grid[n][4]; outer_t kids[k]; }",
+        )
+        .unwrap();
+        assert_eq!(hash::base_hash(set.get("tp.inner_t").unwrap()) as u64, 0xd74f1048705756ea);
+        assert_eq!(hash::base_hash(set.get("tp.outer_t").unwrap()) as u64, 0x8dd6ff1637fd4ce7);
+        assert_eq!(set.fingerprint("tp.inner_t"), 0xd74f1048705756eau64.rotate_left(1));
+        let inner = set.fingerprint("tp.inner_t");
+        // outer: base + inner (scalar) + inner (array) + 0 (itself), rotated.
+        let outer = 0x8dd6ff1637fd4ce7u64
+            .wrapping_add(inner)
+            .wrapping_add(inner)
+            .rotate_left(1);
+        assert_eq!(set.fingerprint("tp.outer_t"), outer);
+    }
 }
