@@ -63,7 +63,7 @@ impl SmokeReport {
             .map(|s| tui::StatusLine {
                 label: s.channel.clone(),
                 value: format!(
-                    "{} {:#018x} {:>4} B  {}",
+                    "{:<26} {:#018x} {:>4} B  {}",
                     s.type_name,
                     s.fingerprint,
                     s.bytes,
@@ -276,7 +276,7 @@ pub fn run(cfg: &SmokeConfig, utime: i64) -> Result<SmokeReport, SmokeError> {
             .as_ref()
             .map(|u| u.to_string())
             .or_else(|| std::env::var("LCM_DEFAULT_URL").ok())
-            .unwrap_or_else(|| "(liblcm default)".into()),
+            .unwrap_or_else(|| "udpm://239.255.76.67:7667?ttl=0 (liblcm default)".into()),
         published: msgs.len(),
         seen,
     })

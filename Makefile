@@ -1,0 +1,32 @@
+# telestudy: the two commands of the README, and a few for developers.
+# Both main targets install what they need (scripts/setup.sh) before building.
+
+CARGO ?= cargo
+
+.PHONY: demo test setup bench lint clean-venv
+
+## Run the main job: for now, the smoke run of the LCM message catalogue.
+demo:
+	@scripts/setup.sh demo
+	$(CARGO) build --release -p orchestrator --bin telestudy
+	scripts/multicast.sh target/release/telestudy smoke
+
+## Run the whole test suite (unit, property, end-to-end, reference-implementation checks).
+test:
+	@scripts/setup.sh test
+	$(CARGO) build --workspace --bins
+	$(CARGO) test --workspace
+
+## Benchmarks (numbers for the notes; none of them is asserted).
+bench:
+	@scripts/setup.sh test
+	$(CARGO) bench -p telestudy-tests --bench codec
+	scripts/multicast.sh $(CARGO) bench -p telestudy-tests --bench transport
+
+## Formatting and lints, as reviewers run them.
+lint:
+	$(CARGO) fmt --all -- --check
+	$(CARGO) clippy --workspace --all-targets -- -D warnings
+
+clean-venv:
+	rm -rf .venv
