@@ -6,7 +6,10 @@ fn main() {
     println!("cargo:rerun-if-changed=wrapper.h");
     println!("cargo:rerun-if-changed=build.rs");
     // pkg-config itself reports rerun-if-env-changed for PKG_CONFIG_PATH and friends.
-    let lib = match pkg_config::Config::new().atleast_version("1.3.1").probe("lcm") {
+    let lib = match pkg_config::Config::new()
+        .atleast_version("1.3.1")
+        .probe("lcm")
+    {
         Ok(lib) => lib,
         Err(e) => {
             // A build script can only fail loudly; say what to install.

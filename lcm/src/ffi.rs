@@ -217,7 +217,9 @@ impl RawLcm {
         let reg = lock(&self.registry);
         match reg.subs.get(&id) {
             // SAFETY: the subscription is registered, hence still subscribed.
-            Some(r) => unsafe { sys::lcm_subscription_set_queue_capacity(r.sub.as_ptr(), capacity) == 0 },
+            Some(r) => unsafe {
+                sys::lcm_subscription_set_queue_capacity(r.sub.as_ptr(), capacity) == 0
+            },
             None => false,
         }
     }

@@ -56,7 +56,9 @@ pub struct Url(String);
 pub enum UrlError {
     #[error("LCM URL {0:?} has no provider (expected e.g. udpm://239.255.76.67:7667?ttl=0)")]
     NoProvider(String),
-    #[error("LCM URL {url:?}: unknown provider {provider:?} (known: udpm, mpudpm, memq, file, tcpq)")]
+    #[error(
+        "LCM URL {url:?}: unknown provider {provider:?} (known: udpm, mpudpm, memq, file, tcpq)"
+    )]
     UnknownProvider { url: String, provider: String },
     #[error("LCM URL {0:?} contains a NUL byte")]
     Nul(String),
@@ -105,8 +107,25 @@ mod url_tests {
     fn urls_are_validated() {
         assert!(Url::parse("udpm://239.255.76.67:7667?ttl=0").is_ok());
         assert!(Url::parse("memq://").is_ok());
-        assert!(matches!(Url::parse("239.255.76.67"), Err(UrlError::NoProvider(_))));
-        assert!(matches!(Url::parse("http://x"), Err(UrlError::UnknownProvider { .. })));
+        assert!(matches!(
+            Url::parse("239.255.76.67"),
+            Err(UrlError::NoProvider(_))
+        ));
+        assert!(matches!(
+            Url::parse("http://x"),
+            Err(UrlError::UnknownProvider { .. })
+        ));
         assert!(matches!(Url::parse("udpm://\0"), Err(UrlError::Nul(_))));
     }
+}
+
+#[cfg(test)]
+mod static_tests {
+    // The owner of an LCM instance is shared across threads: publish from anywhere, dispatch
+    // from one thread.
+    const _: () = {
+        const fn send_sync<T: Send + Sync>() {}
+        send_sync::<crate::Lcm>();
+        send_sync::<crate::Subscription>();
+    };
 }

@@ -20,11 +20,11 @@ pub trait Message: Codec {
     /// Decodes a whole message: fingerprint, body, and nothing after it.
     fn decode(bytes: &[u8]) -> Result<Self, DecodeError> {
         let mut r = Reader::new(bytes);
-        let found = u64::from_be_bytes(
-            r.take(8)?
-                .try_into()
-                .map_err(|_| DecodeError::Truncated { offset: 0, needed: 8 })?,
-        );
+        let found =
+            u64::from_be_bytes(r.take(8)?.try_into().map_err(|_| DecodeError::Truncated {
+                offset: 0,
+                needed: 8,
+            })?);
         if found != Self::FINGERPRINT {
             return Err(DecodeError::Fingerprint {
                 expected: Self::FINGERPRINT,

@@ -65,7 +65,11 @@ pub(crate) fn check_names(set: &TypeSet) -> Result<(), Error> {
                 ),
             });
         }
-        for part in s.package.split('.').chain(s.members.iter().map(|m| m.name.as_str())) {
+        for part in s
+            .package
+            .split('.')
+            .chain(s.members.iter().map(|m| m.name.as_str()))
+        {
             if NOT_RAW.contains(&part) {
                 return Err(Error::Syntax {
                     file: s.file.clone(),
@@ -88,7 +92,9 @@ fn package_path(package: &str) -> Vec<String> {
 
 /// Path from a module at `depth` to the Rust type of `full_name`.
 fn type_path(set: &TypeSet, full_name: &str, depth: usize) -> String {
-    let s = set.get(full_name).expect("TypeSet resolved every reference");
+    let s = set
+        .get(full_name)
+        .expect("TypeSet resolved every reference");
     let mut p = if depth == 0 {
         "self::".to_owned()
     } else {
@@ -147,7 +153,10 @@ fn encode_stmt(m: &Member, expr: &str, dims: &[Dim], level: usize, out: &mut Str
     match dims.first() {
         None => match m.ty {
             TypeRef::Primitive(Primitive::String) => {
-                let _ = writeln!(out, "{indent}::lcm::codec::encode_str(&{expr}, {field:?}, buf)?;");
+                let _ = writeln!(
+                    out,
+                    "{indent}::lcm::codec::encode_str(&{expr}, {field:?}, buf)?;"
+                );
             }
             _ => {
                 let _ = writeln!(out, "{indent}::lcm::Codec::encode_one(&{expr}, buf)?;");
@@ -161,9 +170,19 @@ fn encode_stmt(m: &Member, expr: &str, dims: &[Dim], level: usize, out: &mut Str
                     ident(member)
                 ),
             };
-            let _ = writeln!(out, "{indent}::lcm::codec::check_len({field:?}, {expr}.len(), {size})?;");
+            let _ = writeln!(
+                out,
+                "{indent}::lcm::codec::check_len({field:?}, {expr}.len(), {size})?;"
+            );
             let _ = writeln!(out, "{indent}for v{level} in {expr}.iter() {{");
-            encode_stmt(m, &format!("(*v{level})"), &dims[1..], level + 1, out, &format!("{indent}    "));
+            encode_stmt(
+                m,
+                &format!("(*v{level})"),
+                &dims[1..],
+                level + 1,
+                out,
+                &format!("{indent}    "),
+            );
             let _ = writeln!(out, "{indent}}}");
         }
     }
@@ -171,14 +190,16 @@ fn encode_stmt(m: &Member, expr: &str, dims: &[Dim], level: usize, out: &mut Str
 
 fn decode_expr(ctx: &Ctx<'_>, m: &Member, dims: &[Dim], level: usize) -> String {
     match dims.first() {
-        None => format!("<{} as ::lcm::Codec>::decode_one(r)?", ctx.scalar_type(&m.ty)),
+        None => format!(
+            "<{} as ::lcm::Codec>::decode_one(r)?",
+            ctx.scalar_type(&m.ty)
+        ),
         Some(d) => {
             let size = match d {
                 Dim::Const { size, .. } => format!("{size}usize"),
-                Dim::Var { member } => format!(
-                    "::lcm::codec::decode_dim(f_{member} as i64, {:?})?",
-                    m.name
-                ),
+                Dim::Var { member } => {
+                    format!("::lcm::codec::decode_dim(f_{member} as i64, {:?})?", m.name)
+                }
             };
             format!(
                 "{{ let n{level} = {size}; let mut a{level} = ::std::vec::Vec::with_capacity(r.capacity_hint(n{level})); for _ in 0..n{level} {{ a{level}.push({}); }} a{level} }}",
@@ -191,7 +212,9 @@ fn decode_expr(ctx: &Ctx<'_>, m: &Member, dims: &[Dim], level: usize) -> String 
 fn random_expr(ctx: &Ctx<'_>, m: &Member, dims: &[Dim]) -> String {
     match dims.first() {
         None => match &m.ty {
-            TypeRef::Primitive(p) => format!("<{} as ::lcm::Random>::random(rng, depth)", p.rust_name()),
+            TypeRef::Primitive(p) => {
+                format!("<{} as ::lcm::Random>::random(rng, depth)", p.rust_name())
+            }
             TypeRef::Struct(_) => format!(
                 "<{} as ::lcm::Random>::random(rng, depth.saturating_sub(1))",
                 ctx.scalar_type(&m.ty)
@@ -202,7 +225,10 @@ fn random_expr(ctx: &Ctx<'_>, m: &Member, dims: &[Dim]) -> String {
                 Dim::Const { size, .. } => format!("{size}usize"),
                 Dim::Var { member } => format!("(f_{member} as usize)"),
             };
-            format!("(0..{size}).map(|_| {}).collect()", random_expr(ctx, m, &dims[1..]))
+            format!(
+                "(0..{size}).map(|_| {}).collect()",
+                random_expr(ctx, m, &dims[1..])
+            )
         }
     }
 }
@@ -236,7 +262,12 @@ fn emit_struct(ctx: &Ctx<'_>, s: &Struct, out: &mut String, ind: &str) {
             ConstValue::Float(v) if c.ty == Primitive::Float => format!("{:?}", v as f32),
             ConstValue::Float(v) => format!("{v:?}"),
         };
-        let _ = writeln!(out, "{i2}pub const {}: {} = {v};", ident(&c.name), c.ty.rust_name());
+        let _ = writeln!(
+            out,
+            "{i2}pub const {}: {} = {v};",
+            ident(&c.name),
+            c.ty.rust_name()
+        );
     }
     if !s.consts.is_empty() {
         let _ = writeln!(out, "{ind}}}\n");
@@ -246,7 +277,12 @@ fn emit_struct(ctx: &Ctx<'_>, s: &Struct, out: &mut String, ind: &str) {
     let _ = writeln!(out, "{i2}fn default() -> Self {{");
     let _ = writeln!(out, "{i3}Self {{");
     for m in &s.members {
-        let _ = writeln!(out, "{i3}    {}: {},", ident(&m.name), default_expr(&m.dims));
+        let _ = writeln!(
+            out,
+            "{i3}    {}: {},",
+            ident(&m.name),
+            default_expr(&m.dims)
+        );
     }
     let _ = writeln!(out, "{i3}}}\n{i2}}}\n{ind}}}\n");
 
@@ -255,10 +291,18 @@ fn emit_struct(ctx: &Ctx<'_>, s: &Struct, out: &mut String, ind: &str) {
     for m in &s.members {
         encode_stmt(m, &format!("self.{}", ident(&m.name)), &m.dims, 0, out, &i3);
     }
-    let _ = writeln!(out, "{i3}let _ = buf;\n{i3}::core::result::Result::Ok(())\n{i2}}}\n");
+    let _ = writeln!(
+        out,
+        "{i3}let _ = buf;\n{i3}::core::result::Result::Ok(())\n{i2}}}\n"
+    );
     let _ = writeln!(out, "{i2}fn decode_one(r: &mut ::lcm::codec::Reader<'_>) -> ::core::result::Result<Self, ::lcm::DecodeError> {{");
     for m in &s.members {
-        let _ = writeln!(out, "{i3}let f_{} = {};", m.name, decode_expr(ctx, m, &m.dims, 0));
+        let _ = writeln!(
+            out,
+            "{i3}let f_{} = {};",
+            m.name,
+            decode_expr(ctx, m, &m.dims, 0)
+        );
     }
     let _ = writeln!(out, "{i3}let _ = r;");
     let _ = writeln!(out, "{i3}::core::result::Result::Ok(Self {{");
@@ -268,7 +312,11 @@ fn emit_struct(ctx: &Ctx<'_>, s: &Struct, out: &mut String, ind: &str) {
     let _ = writeln!(out, "{i3}}})\n{i2}}}\n{ind}}}\n");
 
     let _ = writeln!(out, "{ind}impl ::lcm::Message for {name} {{");
-    let _ = writeln!(out, "{i2}const FINGERPRINT: u64 = {:#018x};", ctx.set.fingerprint(&full));
+    let _ = writeln!(
+        out,
+        "{i2}const FINGERPRINT: u64 = {:#018x};",
+        ctx.set.fingerprint(&full)
+    );
     let _ = writeln!(out, "{i2}const TYPE_NAME: &'static str = {full:?};");
     let _ = writeln!(out, "{ind}}}\n");
 
@@ -283,10 +331,16 @@ fn emit_struct(ctx: &Ctx<'_>, s: &Struct, out: &mut String, ind: &str) {
         })
         .collect();
     let _ = writeln!(out, "{ind}impl ::lcm::Random for {name} {{");
-    let _ = writeln!(out, "{i2}fn random(rng: &mut ::lcm::SplitMix64, depth: u32) -> Self {{");
+    let _ = writeln!(
+        out,
+        "{i2}fn random(rng: &mut ::lcm::SplitMix64, depth: u32) -> Self {{"
+    );
     for m in &s.members {
         let e = if lengths.contains(&m.name.as_str()) {
-            format!("::lcm::random::random_len(rng, depth) as {}", ctx.scalar_type(&m.ty))
+            format!(
+                "::lcm::random::random_len(rng, depth) as {}",
+                ctx.scalar_type(&m.ty)
+            )
         } else {
             random_expr(ctx, m, &m.dims)
         };
@@ -336,9 +390,7 @@ pub(crate) fn emit(set: &TypeSet) -> String {
         }
         node.structs.push(s);
     }
-    let mut out = String::from(
-        "// @generated by lcmgen from .lcm files: edit those, not this.\n",
-    );
+    let mut out = String::from("// @generated by lcmgen from .lcm files: edit those, not this.\n");
     emit_tree(set, &root, 0, &mut out);
     emit_registry(set, &mut out);
     out
@@ -350,7 +402,12 @@ fn emit_registry(set: &TypeSet, out: &mut String) {
     out.push_str("/// Every type of this set: (LCM name, fingerprint).\n");
     out.push_str("pub const TYPES: &[(&str, u64)] = &[\n");
     for s in &set.structs {
-        let _ = writeln!(out, "    ({:?}, {:#018x}),", s.full_name(), set.fingerprint(&s.full_name()));
+        let _ = writeln!(
+            out,
+            "    ({:?}, {:#018x}),",
+            s.full_name(),
+            set.fingerprint(&s.full_name())
+        );
     }
     out.push_str("];\n\n");
     out.push_str("/// Decodes `bytes` (with fingerprint) as the type named `name` and encodes the value again.\n");
@@ -360,16 +417,28 @@ fn emit_registry(set: &TypeSet, out: &mut String) {
     out.push_str("        let v = T::decode(bytes).map_err(::lcm::Error::Decode)?;\n        ::core::result::Result::Ok(v.encode()?)\n    }\n");
     out.push_str("    ::core::option::Option::Some(match name {\n");
     for s in &set.structs {
-        let _ = writeln!(out, "        {:?} => re::<{}>(bytes),", s.full_name(), type_path(set, &s.full_name(), 0));
+        let _ = writeln!(
+            out,
+            "        {:?} => re::<{}>(bytes),",
+            s.full_name(),
+            type_path(set, &s.full_name(), 0)
+        );
     }
     out.push_str("        _ => return ::core::option::Option::None,\n    })\n}\n\n");
-    out.push_str("/// A random valid message of the type named `name`, encoded with fingerprint.\n");
+    out.push_str(
+        "/// A random valid message of the type named `name`, encoded with fingerprint.\n",
+    );
     out.push_str("pub fn random_encoded(name: &str, seed: u64, depth: u32) -> ::core::option::Option<::core::result::Result<::std::vec::Vec<u8>, ::lcm::EncodeError>> {\n");
     out.push_str("    fn rnd<T: ::lcm::Message + ::lcm::Random>(seed: u64, depth: u32) -> ::core::result::Result<::std::vec::Vec<u8>, ::lcm::EncodeError> {\n");
     out.push_str("        ::lcm::Message::encode(&<T as ::lcm::Random>::random(&mut ::lcm::SplitMix64::new(seed), depth))\n    }\n");
     out.push_str("    ::core::option::Option::Some(match name {\n");
     for s in &set.structs {
-        let _ = writeln!(out, "        {:?} => rnd::<{}>(seed, depth),", s.full_name(), type_path(set, &s.full_name(), 0));
+        let _ = writeln!(
+            out,
+            "        {:?} => rnd::<{}>(seed, depth),",
+            s.full_name(),
+            type_path(set, &s.full_name(), 0)
+        );
     }
     out.push_str("        _ => return ::core::option::Option::None,\n    })\n}\n");
 }

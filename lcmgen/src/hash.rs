@@ -49,7 +49,11 @@ pub fn fingerprint(name: &str, types: &HashMap<String, Struct>) -> u64 {
     recursive(name, types, &mut Vec::new())
 }
 
-fn recursive<'a>(name: &'a str, types: &'a HashMap<String, Struct>, parents: &mut Vec<&'a str>) -> u64 {
+fn recursive<'a>(
+    name: &'a str,
+    types: &'a HashMap<String, Struct>,
+    parents: &mut Vec<&'a str>,
+) -> u64 {
     if parents.contains(&name) {
         return 0;
     }

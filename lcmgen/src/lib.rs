@@ -2,12 +2,11 @@
 //!
 //! Use it from a build script:
 //!
-//! ```no_run
+//! ```text
 //! // build.rs
-//! fn main() {
-//!     lcmgen::build_script(&["lcm"], "lcmtypes.rs");
-//! }
-//! // lib.rs: include!(concat!(env!("OUT_DIR"), "/lcmtypes.rs"));
+//! fn main() { lcmgen::build_script(&["lcm"], "lcmtypes.rs"); }
+//! // lib.rs
+//! include!(concat!(env!("OUT_DIR"), "/lcmtypes.rs"));
 //! ```
 //!
 //! Naming: one Rust module per LCM package (dotted packages nest), struct names in
@@ -219,10 +218,12 @@ fn try_build_script<P: AsRef<Path>>(inputs: &[P], out_name: &str) -> Result<(), 
     for f in lcm_files(inputs)? {
         println!("cargo:rerun-if-changed={}", f.display());
     }
-    let out_dir = std::env::var_os("OUT_DIR").map(PathBuf::from).ok_or_else(|| Error::Io {
-        path: PathBuf::from("OUT_DIR"),
-        source: std::io::Error::other("OUT_DIR is not set: call build_script from build.rs"),
-    })?;
+    let out_dir = std::env::var_os("OUT_DIR")
+        .map(PathBuf::from)
+        .ok_or_else(|| Error::Io {
+            path: PathBuf::from("OUT_DIR"),
+            source: std::io::Error::other("OUT_DIR is not set: call build_script from build.rs"),
+        })?;
     generate(inputs, &out_dir.join(out_name)).map(|_| ())
 }
 
@@ -255,21 +256,26 @@ mod tests {
             err("package p;\nstruct a_t {\n  int32_t x\n}\n"),
             "t.lcm:4: expected `,` or `;` after member `x`, found `}`"
         );
-        assert!(err("struct a_t {\n double v[n];\n int32_t n;\n}").starts_with("t.lcm:2: array size `n`"));
+        assert!(err("struct a_t {\n double v[n];\n int32_t n;\n}")
+            .starts_with("t.lcm:2: array size `n`"));
         assert!(err("struct a_t {\n  foo_t f;\n}").starts_with("t.lcm:2: unknown type `foo_t`"));
         assert!(err("struct a_t { int8_t x; int8_t x; }").contains("declared twice"));
         assert!(err("struct a_t { const int8_t X = 300; }").contains("out of range"));
         assert!(err("struct a_t { const byte X = 3; }").contains("numeric primitive"));
         assert!(err("struct a_t { const string X = 3; }").contains("numeric primitive"));
         assert!(err("struct a_t { int8_t x[0]; }").contains("positive decimal"));
-        assert!(err("struct a_t { int8_t x; }\nstruct a_t { int8_t y; }").starts_with("t.lcm:2: struct a_t is already defined"));
-        assert!(err("struct a_t { b_t b; }\nstruct b_t { a_t a[2]; }").contains("contain itself by value"));
+        assert!(err("struct a_t { int8_t x; }\nstruct a_t { int8_t y; }")
+            .starts_with("t.lcm:2: struct a_t is already defined"));
+        assert!(err("struct a_t { b_t b; }\nstruct b_t { a_t a[2]; }")
+            .contains("contain itself by value"));
         assert!(err("struct a_t { a_t a; }").contains("contain itself by value"));
         assert!(err("/* open").contains("unterminated"));
         assert!(err("enum e { A, B };").contains("enum"));
         assert!(err("struct a_t { int8_t self; }").contains("cannot be a Rust identifier"));
         assert!(err("struct a_t { int8_t x; } struct a_t2 {} package p;").contains("package"));
-        assert!(err("struct a_t { int8_t x; }\n\n   $").starts_with("t.lcm:3: unexpected character"));
+        assert!(
+            err("struct a_t { int8_t x; }\n\n   $").starts_with("t.lcm:3: unexpected character")
+        );
     }
 
     #[test]
@@ -301,16 +307,32 @@ mod tests {
     fn generate_reports_the_failing_file() {
         let dir = std::env::temp_dir().join(format!("lcmgen-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        std::fs::write(dir.join("good.lcm"), "package g;\nstruct a_t { int8_t x; }\n").unwrap();
-        std::fs::write(dir.join("zbad.lcm"), "package g;\nstruct b_t {\n  a_t a;\n  int9_t y;\n}\n").unwrap();
+        std::fs::write(
+            dir.join("good.lcm"),
+            "package g;\nstruct a_t { int8_t x; }\n",
+        )
+        .unwrap();
+        std::fs::write(
+            dir.join("zbad.lcm"),
+            "package g;\nstruct b_t {\n  a_t a;\n  int9_t y;\n}\n",
+        )
+        .unwrap();
         let out = dir.join("out.rs");
         let e = generate(&[&dir], &out).unwrap_err().to_string();
-        assert_eq!(e, format!("{}:4: unknown type `int9_t` of member `y` (looked for g.int9_t)", dir.join("zbad.lcm").display()));
+        assert_eq!(
+            e,
+            format!(
+                "{}:4: unknown type `int9_t` of member `y` (looked for g.int9_t)",
+                dir.join("zbad.lcm").display()
+            )
+        );
         assert!(!out.exists(), "nothing is written on error");
         std::fs::remove_file(dir.join("zbad.lcm")).unwrap();
         let set = generate(&[&dir], &out).unwrap();
         assert_eq!(set.structs.len(), 1);
-        assert!(std::fs::read_to_string(&out).unwrap().contains("pub struct AT"));
+        assert!(std::fs::read_to_string(&out)
+            .unwrap()
+            .contains("pub struct AT"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -323,7 +345,8 @@ mod tests {
         let rust = set.to_rust();
         assert!(rust.contains("pub r#type: i32,"));
         assert!(rust.contains("pub r#match: String,"));
-        assert!(err("struct a_b { int8_t x; }\nstruct aB { int8_t x; }").contains("both become Rust type AB"));
+        assert!(err("struct a_b { int8_t x; }\nstruct aB { int8_t x; }")
+            .contains("both become Rust type AB"));
     }
 
     /// Values printed by lcm-gen 1.3.1's Python backend (`_get_hash_recursive` constants and
@@ -337,9 +360,18 @@ mod tests {
              byte raw[n]; float grid[n][4]; outer_t kids[k]; }",
         )
         .unwrap();
-        assert_eq!(hash::base_hash(set.get("tp.inner_t").unwrap()) as u64, 0xd74f1048705756ea);
-        assert_eq!(hash::base_hash(set.get("tp.outer_t").unwrap()) as u64, 0x8dd6ff1637fd4ce7);
-        assert_eq!(set.fingerprint("tp.inner_t"), 0xd74f1048705756eau64.rotate_left(1));
+        assert_eq!(
+            hash::base_hash(set.get("tp.inner_t").unwrap()) as u64,
+            0xd74f1048705756ea
+        );
+        assert_eq!(
+            hash::base_hash(set.get("tp.outer_t").unwrap()) as u64,
+            0x8dd6ff1637fd4ce7
+        );
+        assert_eq!(
+            set.fingerprint("tp.inner_t"),
+            0xd74f1048705756eau64.rotate_left(1)
+        );
         let inner = set.fingerprint("tp.inner_t");
         // outer: base + inner (scalar) + inner (array) + 0 (itself), rotated.
         let outer = 0x8dd6ff1637fd4ce7u64

@@ -74,7 +74,9 @@ fn lex(file: &Path, src: &str) -> Result<Vec<Token>, Error> {
             }
         } else if c.is_ascii_alphabetic() || c == '_' {
             let start = i;
-            while i < chars.len() && (chars[i].is_ascii_alphanumeric() || chars[i] == '_' || chars[i] == '.') {
+            while i < chars.len()
+                && (chars[i].is_ascii_alphanumeric() || chars[i] == '_' || chars[i] == '.')
+            {
                 i += 1;
             }
             out.push(Token {
@@ -82,13 +84,20 @@ fn lex(file: &Path, src: &str) -> Result<Vec<Token>, Error> {
                 line,
                 comments: std::mem::take(&mut comments),
             });
-        } else if c.is_ascii_digit() || ((c == '-' || c == '+' || c == '.') && chars.get(i + 1).is_some_and(|d| d.is_ascii_digit() || *d == '.')) {
+        } else if c.is_ascii_digit()
+            || ((c == '-' || c == '+' || c == '.')
+                && chars
+                    .get(i + 1)
+                    .is_some_and(|d| d.is_ascii_digit() || *d == '.'))
+        {
             let start = i;
             i += 1;
             while i < chars.len()
                 && (chars[i].is_ascii_alphanumeric()
                     || chars[i] == '.'
-                    || ((chars[i] == '-' || chars[i] == '+') && matches!(chars[i - 1], 'e' | 'E') && !chars[start..i].iter().any(|c| *c == 'x' || *c == 'X')))
+                    || ((chars[i] == '-' || chars[i] == '+')
+                        && matches!(chars[i - 1], 'e' | 'E')
+                        && !chars[start..i].iter().any(|c| *c == 'x' || *c == 'X')))
             {
                 i += 1;
             }
@@ -235,7 +244,10 @@ impl<'a> Parser<'a> {
                 other => {
                     return self.error(
                         t.line,
-                        format!("expected `package` or `struct`, found {}", Self::describe(other)),
+                        format!(
+                            "expected `package` or `struct`, found {}",
+                            Self::describe(other)
+                        ),
                     )
                 }
             }
@@ -290,7 +302,10 @@ impl<'a> Parser<'a> {
 
     fn check_unique(&self, s: &Struct, name: &str, line: usize) -> Result<(), Error> {
         if s.members.iter().any(|m| m.name == name) || s.consts.iter().any(|c| c.name == name) {
-            return self.error(line, format!("`{name}` is declared twice in struct {}", s.name));
+            return self.error(
+                line,
+                format!("`{name}` is declared twice in struct {}", s.name),
+            );
         }
         Ok(())
     }
@@ -300,10 +315,24 @@ impl<'a> Parser<'a> {
         let ty = match &t.tok {
             Tok::Ident(n) => match Primitive::from_lcm(n) {
                 // lcm-gen accepts only the numeric types other than byte here.
-                Some(p) if !matches!(p, Primitive::String | Primitive::Boolean | Primitive::Byte) => p,
-                _ => return self.error(t.line, format!("constants must have a numeric primitive type, not `{n}`")),
+                Some(p)
+                    if !matches!(p, Primitive::String | Primitive::Boolean | Primitive::Byte) =>
+                {
+                    p
+                }
+                _ => {
+                    return self.error(
+                        t.line,
+                        format!("constants must have a numeric primitive type, not `{n}`"),
+                    )
+                }
             },
-            other => return self.error(t.line, format!("expected a constant type, found {}", Self::describe(other))),
+            other => {
+                return self.error(
+                    t.line,
+                    format!("expected a constant type, found {}", Self::describe(other)),
+                )
+            }
         };
         let first = s.consts.len();
         loop {
@@ -313,7 +342,12 @@ impl<'a> Parser<'a> {
             let v = self.next();
             let text = match &v.tok {
                 Tok::Number(n) => n.clone(),
-                other => return self.error(v.line, format!("expected a number, found {}", Self::describe(other))),
+                other => {
+                    return self.error(
+                        v.line,
+                        format!("expected a number, found {}", Self::describe(other)),
+                    )
+                }
             };
             let value = parse_const_value(ty, &text)
                 .or_else(|m| self.error(v.line, format!("constant {name}: {m}")))?;
@@ -322,7 +356,11 @@ impl<'a> Parser<'a> {
                 ty,
                 value,
                 text,
-                doc: if s.consts.len() == first { Self::doc(kw) } else { Self::doc(&nt) },
+                doc: if s.consts.len() == first {
+                    Self::doc(kw)
+                } else {
+                    Self::doc(&nt)
+                },
                 line: nt.line,
             });
             let sep = self.next();
@@ -335,7 +373,15 @@ impl<'a> Parser<'a> {
                     }
                     return Ok(());
                 }
-                ref other => return self.error(sep.line, format!("expected `,` or `;` after a constant, found {}", Self::describe(other))),
+                ref other => {
+                    return self.error(
+                        sep.line,
+                        format!(
+                            "expected `,` or `;` after a constant, found {}",
+                            Self::describe(other)
+                        ),
+                    )
+                }
             }
         }
     }
@@ -363,8 +409,18 @@ impl<'a> Parser<'a> {
                 let d = self.next();
                 let dim = match &d.tok {
                     Tok::Number(n) => match n.parse::<usize>() {
-                        Ok(size) if size > 0 && n.bytes().all(|b| b.is_ascii_digit()) => Dim::Const { size, text: n.clone() },
-                        _ => return self.error(d.line, format!("array size `{n}` must be a positive decimal integer")),
+                        Ok(size) if size > 0 && n.bytes().all(|b| b.is_ascii_digit()) => {
+                            Dim::Const {
+                                size,
+                                text: n.clone(),
+                            }
+                        }
+                        _ => {
+                            return self.error(
+                                d.line,
+                                format!("array size `{n}` must be a positive decimal integer"),
+                            )
+                        }
                     },
                     Tok::Ident(m) => {
                         let ok = s.members.iter().any(|x| {
@@ -380,7 +436,12 @@ impl<'a> Parser<'a> {
                         }
                         Dim::Var { member: m.clone() }
                     }
-                    other => return self.error(d.line, format!("expected an array size, found {}", Self::describe(other))),
+                    other => {
+                        return self.error(
+                            d.line,
+                            format!("expected an array size, found {}", Self::describe(other)),
+                        )
+                    }
                 };
                 dims.push(dim);
                 self.expect_punct(']', "after the array size")?;
@@ -389,7 +450,11 @@ impl<'a> Parser<'a> {
                 name,
                 ty: ty.clone(),
                 dims,
-                doc: if s.members.len() == first { Self::doc(type_tok) } else { Self::doc(&nt) },
+                doc: if s.members.len() == first {
+                    Self::doc(type_tok)
+                } else {
+                    Self::doc(&nt)
+                },
                 line: nt.line,
             });
             let sep = self.next();
@@ -402,7 +467,16 @@ impl<'a> Parser<'a> {
                     }
                     return Ok(());
                 }
-                ref other => return self.error(sep.line, format!("expected `,` or `;` after member `{}`, found {}", s.members[s.members.len() - 1].name, Self::describe(other))),
+                ref other => {
+                    return self.error(
+                        sep.line,
+                        format!(
+                            "expected `,` or `;` after member `{}`, found {}",
+                            s.members[s.members.len() - 1].name,
+                            Self::describe(other)
+                        ),
+                    )
+                }
             }
         }
     }
@@ -411,7 +485,9 @@ impl<'a> Parser<'a> {
 fn parse_const_value(ty: Primitive, text: &str) -> Result<ConstValue, String> {
     match ty {
         Primitive::Float | Primitive::Double => {
-            let v: f64 = text.parse().map_err(|_| format!("`{text}` is not a number"))?;
+            let v: f64 = text
+                .parse()
+                .map_err(|_| format!("`{text}` is not a number"))?;
             if !v.is_finite() || (ty == Primitive::Float && !(v as f32).is_finite()) {
                 return Err(format!("`{text}` is out of range for {}", ty.lcm_name()));
             }
@@ -422,12 +498,13 @@ fn parse_const_value(ty: Primitive, text: &str) -> Result<ConstValue, String> {
                 Some(b) => (true, b),
                 None => (false, text.strip_prefix('+').unwrap_or(text)),
             };
-            let mag = if let Some(h) = body.strip_prefix("0x").or_else(|| body.strip_prefix("0X")) {
-                i128::from_str_radix(h, 16)
-            } else {
-                body.parse::<i128>()
-            }
-            .map_err(|_| format!("`{text}` is not an integer"))?;
+            let mag =
+                if let Some(h) = body.strip_prefix("0x").or_else(|| body.strip_prefix("0X")) {
+                    i128::from_str_radix(h, 16)
+                } else {
+                    body.parse::<i128>()
+                }
+                .map_err(|_| format!("`{text}` is not an integer"))?;
             let v = if neg { -mag } else { mag };
             let (lo, hi): (i128, i128) = match ty {
                 Primitive::Int8 => (i8::MIN.into(), i8::MAX.into()),
@@ -447,11 +524,7 @@ fn parse_const_value(ty: Primitive, text: &str) -> Result<ConstValue, String> {
 /// Parses one `.lcm` source; struct member types are left as written.
 pub fn parse_source(file: &Path, src: &str) -> Result<Vec<Struct>, Error> {
     let toks = lex(file, src)?;
-    let mut p = Parser {
-        file,
-        toks,
-        pos: 0,
-    };
+    let mut p = Parser { file, toks, pos: 0 };
     p.parse_file()
 }
 

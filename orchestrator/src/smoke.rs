@@ -110,7 +110,10 @@ fn decode_summary(channel: &str, data: &[u8]) -> Result<String, DecodeError> {
         }
         channels::MICO_COMMAND => {
             let m = ArmCommandT::decode(data)?;
-            format!("position={:?} finger_turns={:?}", m.position, m.finger_turns)
+            format!(
+                "position={:?} finger_turns={:?}",
+                m.position, m.finger_turns
+            )
         }
         channels::MICO_STATUS => {
             let m = ArmStatusT::decode(data)?;
@@ -297,6 +300,10 @@ mod tests {
         assert_eq!(r.seen.len(), 8);
         assert_eq!(r.decode_errors(), 0);
         assert!(r.render().contains("HAND_POSE"));
-        assert!(r.seen[1].summary.as_ref().unwrap().contains("p_task=[0.8, 0.3, 0.78]"));
+        assert!(r.seen[1]
+            .summary
+            .as_ref()
+            .unwrap()
+            .contains("p_task=[0.8, 0.3, 0.78]"));
     }
 }

@@ -97,7 +97,12 @@ pub fn isolated(name: &str, body: impl FnOnce(&TestNet)) {
     let exe = std::env::current_exe().expect("test binary path");
     let out = Command::new("unshare")
         .args(args)
-        .args(["--", "sh", "-c", &format!("{NETNS_SETUP} && exec \"$0\" \"$@\"")])
+        .args([
+            "--",
+            "sh",
+            "-c",
+            &format!("{NETNS_SETUP} && exec \"$0\" \"$@\""),
+        ])
         .arg(&exe)
         .args([name, "--exact", "--nocapture", "--test-threads=1"])
         .env(INSIDE, name)
@@ -108,7 +113,11 @@ pub fn isolated(name: &str, body: impl FnOnce(&TestNet)) {
     let stderr = String::from_utf8_lossy(&out.stderr);
     // Shown by libtest when the test fails.
     println!("--- {name} in a private network namespace ---\n{stdout}\n{stderr}");
-    assert!(out.status.success(), "{name} failed inside the namespace: {}", out.status);
+    assert!(
+        out.status.success(),
+        "{name} failed inside the namespace: {}",
+        out.status
+    );
     // A filter that matched nothing would pass silently: insist the body really ran.
     assert!(
         stdout.contains(&format!("test {name} ... ok")),

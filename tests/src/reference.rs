@@ -140,7 +140,12 @@ pub fn type_table_json(set: &TypeSet) -> String {
                     Dim::Var { member } => format!("{member:?}"),
                 })
                 .collect();
-            out.push_str(&format!("[{:?}, {:?}, [{}]]", m.name, kind, dims.join(", ")));
+            out.push_str(&format!(
+                "[{:?}, {:?}, [{}]]",
+                m.name,
+                kind,
+                dims.join(", ")
+            ));
         }
         out.push(']');
     }
@@ -251,7 +256,10 @@ impl CTypes {
         }
         main.push_str("if(!done)printf(\"%s UNKNOWN\\n\",line);}\nreturn 0;}\n");
         std::fs::write(d.join("driver.c"), main).expect("write driver");
-        let cflags = run(Command::new("pkg-config").args(["--cflags", "--libs", "lcm"]), "");
+        let cflags = run(
+            Command::new("pkg-config").args(["--cflags", "--libs", "lcm"]),
+            "",
+        );
         let exe = d.join("driver");
         let mut cc = Command::new("cc");
         cc.arg("-O1").arg("-o").arg(&exe).arg(d.join("driver.c"));
@@ -290,8 +298,7 @@ pub fn int64_sized(set: &TypeSet) -> Vec<String> {
             s.members.iter().any(|m| {
                 m.dims.iter().any(|d| match d {
                     Dim::Var { member } => s.members.iter().any(|x| {
-                        &x.name == member
-                            && x.ty == TypeRef::Primitive(lcmgen::Primitive::Int64)
+                        &x.name == member && x.ty == TypeRef::Primitive(lcmgen::Primitive::Int64)
                     }),
                     Dim::Const { .. } => false,
                 })
@@ -312,11 +319,22 @@ pub fn java_fingerprints(files: &[PathBuf], set: &TypeSet) -> Vec<(String, u64)>
         Path::new(jar).exists(),
         "{jar} is missing (Debian package liblcm-java; `make test` installs it)"
     );
-    run(Command::new("lcm-gen").arg("-j").arg("--jpath").arg(d).args(files), "");
+    run(
+        Command::new("lcm-gen")
+            .arg("-j")
+            .arg("--jpath")
+            .arg(d)
+            .args(files),
+        "",
+    );
     let mut main = String::from(
         "public class Fingerprints { public static void main(String[] a) throws Exception {\n",
     );
-    for s in set.structs.iter().filter(|s| !excluded.contains(&s.full_name())) {
+    for s in set
+        .structs
+        .iter()
+        .filter(|s| !excluded.contains(&s.full_name()))
+    {
         main.push_str(&format!(
             "System.out.println(\"{0} \" + Long.toUnsignedString(Class.forName(\"{0}\").getField(\"LCM_FINGERPRINT\").getLong(null), 16));\n",
             s.full_name()
@@ -332,7 +350,9 @@ pub fn java_fingerprints(files: &[PathBuf], set: &TypeSet) -> Vec<(String, u64)>
             if path.is_dir() {
                 stack.push(path);
             } else if path.extension().is_some_and(|x| x == "java")
-                && !excluded.iter().any(|n| path.ends_with(format!("{}.java", n.replace('.', "/"))))
+                && !excluded
+                    .iter()
+                    .any(|n| path.ends_with(format!("{}.java", n.replace('.', "/"))))
             {
                 sources.push(path);
             }

@@ -62,7 +62,11 @@ fn fingerprints_match_lcm_gen_python_and_c() {
     let py_out = parse_pairs(&py.reference(&reference::system_python(), &args, ""));
     assert_eq!(py_out.len(), names.len());
     for (name, fp) in &py_out {
-        assert_eq!(*fp, format!("{:016x}", rust[name.as_str()]), "python fingerprint of {name}");
+        assert_eq!(
+            *fp,
+            format!("{:016x}", rust[name.as_str()]),
+            "python fingerprint of {name}"
+        );
     }
 
     // lcm-gen's C backend cannot compile mutually nested types (circular #includes).
@@ -72,7 +76,11 @@ fn fingerprints_match_lcm_gen_python_and_c() {
     let c_out = parse_pairs(&c.run(&["fingerprints"], ""));
     assert_eq!(c_out.len(), names.len() - excluded.len());
     for (name, fp) in &c_out {
-        assert_eq!(*fp, format!("{:016x}", rust[name.as_str()]), "C fingerprint of {name}");
+        assert_eq!(
+            *fp,
+            format!("{:016x}", rust[name.as_str()]),
+            "C fingerprint of {name}"
+        );
     }
 }
 
@@ -94,7 +102,10 @@ fn rust_encodings_survive_python_and_c_unchanged() {
     let excluded = reference::mutually_recursive(&set);
     let mut checked_by_c = 0;
     for (who, out) in [
-        ("python", py.reference(&reference::system_python(), &["reencode"], &input)),
+        (
+            "python",
+            py.reference(&reference::system_python(), &["reencode"], &input),
+        ),
         ("C", c.run(&["reencode"], &input)),
     ] {
         let got = parse_pairs(&out);

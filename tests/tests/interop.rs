@@ -86,7 +86,11 @@ fn udp_interop_with_python_lcm() {
             }
             lcm.handle_timeout(Duration::from_millis(100)).unwrap();
         }
-        let hb = hb.lock().unwrap().clone().expect("python's heartbeat arrived");
+        let hb = hb
+            .lock()
+            .unwrap()
+            .clone()
+            .expect("python's heartbeat arrived");
         assert_eq!(hb.node, "python");
         assert_eq!(hb.messages_in, 3);
         assert!(kids.wait("python").status.success());
@@ -96,10 +100,18 @@ fn udp_interop_with_python_lcm() {
 fn write_log(path: &std::path::Path, n: i64) {
     let mut w = EventLogWriter::create(path).unwrap();
     for seq in 0..n {
-        w.write_message(pose(seq).utime, HAND_POSE, &pose(seq)).unwrap();
+        w.write_message(pose(seq).utime, HAND_POSE, &pose(seq))
+            .unwrap();
     }
-    w.write_message(1_700_000_000_000_000 + n * 1000, HEARTBEAT, &HeartbeatT { node: "log".into(), ..Default::default() })
-        .unwrap();
+    w.write_message(
+        1_700_000_000_000_000 + n * 1000,
+        HEARTBEAT,
+        &HeartbeatT {
+            node: "log".into(),
+            ..Default::default()
+        },
+    )
+    .unwrap();
 }
 
 #[test]
@@ -107,7 +119,10 @@ fn our_eventlog_reads_back_seeks_and_never_truncates() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("a.lcmlog");
     write_log(&path, 10);
-    assert!(matches!(EventLogWriter::create(&path), Err(lcm::Error::EventLog { .. })));
+    assert!(matches!(
+        EventLogWriter::create(&path),
+        Err(lcm::Error::EventLog { .. })
+    ));
     let events: Vec<_> = EventLogReader::open(&path).unwrap().collect();
     assert_eq!(events.len(), 11);
     for (i, e) in events.iter().take(10).enumerate() {
@@ -118,7 +133,11 @@ fn our_eventlog_reads_back_seeks_and_never_truncates() {
     let mut r = EventLogReader::open(&path).unwrap();
     r.seek_to_timestamp(pose(6).utime).unwrap();
     let e = r.read_next().unwrap();
-    assert!(e.timestamp <= pose(6).utime && e.timestamp >= pose(4).utime, "{}", e.timestamp);
+    assert!(
+        e.timestamp <= pose(6).utime && e.timestamp >= pose(4).utime,
+        "{}",
+        e.timestamp
+    );
     let mut a = EventLogWriter::append(&path, 11).unwrap();
     a.write_event(5, "X", b"abc").unwrap();
     drop(a);
@@ -166,7 +185,13 @@ fn eventlogs_are_shared_with_python() {
     );
     let t0 = 1_700_000_000_000_000i64;
     let want: Vec<String> = (0..4)
-        .map(|i| format!("{i} {} HAND_POSE {i} {}", t0 + i * 1000, if i % 2 == 0 { "True" } else { "False" }))
+        .map(|i| {
+            format!(
+                "{i} {} HAND_POSE {i} {}",
+                t0 + i * 1000,
+                if i % 2 == 0 { "True" } else { "False" }
+            )
+        })
         .chain([format!("4 {} HEARTBEAT", t0 + 4000)])
         .collect();
     assert_eq!(out.lines().collect::<Vec<_>>(), want);
@@ -200,7 +225,9 @@ fn our_eventlog_plays_with_lcm_logplayer() {
         let got: Arc<Mutex<Vec<HandPoseT>>> = Arc::default();
         let g = Arc::clone(&got);
         let _s = lcm
-            .subscribe(HAND_POSE, move |r: Received<HandPoseT>| g.lock().unwrap().push(r.message.unwrap()))
+            .subscribe(HAND_POSE, move |r: Received<HandPoseT>| {
+                g.lock().unwrap().push(r.message.unwrap())
+            })
             .unwrap();
         let mut kids = Children::new();
         kids.spawn(
@@ -220,7 +247,11 @@ fn our_eventlog_plays_with_lcm_logplayer() {
         }
         assert_eq!(*got.lock().unwrap(), (0..20).map(pose).collect::<Vec<_>>());
         let out = kids.wait("lcm-logplayer");
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     });
 }
 

@@ -157,7 +157,9 @@ fn encode_refuses_inconsistent_data() {
 #[test]
 fn hostile_lengths_do_not_allocate_before_failing() {
     // n = 2^31-1 elements announced, none sent: must fail as truncated, quickly.
-    let mut bytes = torture_types::torture::BytesT::FINGERPRINT.to_be_bytes().to_vec();
+    let mut bytes = torture_types::torture::BytesT::FINGERPRINT
+        .to_be_bytes()
+        .to_vec();
     bytes.extend(i32::MAX.to_be_bytes());
     assert!(matches!(
         torture_types::torture::BytesT::decode(&bytes),

@@ -6,25 +6,32 @@ use telestudy_tests::harness::{isolated, telestudy_bin, TestNet};
 
 #[test]
 fn smoke_sees_the_whole_catalogue_over_udpm() {
-    isolated("smoke_sees_the_whole_catalogue_over_udpm", |net: &TestNet| {
-        let out = Command::new(telestudy_bin())
-            .args(["smoke", "--lcm-url", &net.url])
-            .output()
-            .unwrap();
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-        assert!(
-            stdout.contains("published 8 messages, received 8 back, 0 decode errors"),
-            "{stdout}"
-        );
-        for (channel, ty) in lcmtypes::channels::CATALOGUE {
-            let line = stdout
-                .lines()
-                .find(|l| l.starts_with(channel))
-                .unwrap_or_else(|| panic!("no line for {channel}:\n{stdout}"));
-            assert!(line.contains(ty), "{line}");
-        }
-    });
+    isolated(
+        "smoke_sees_the_whole_catalogue_over_udpm",
+        |net: &TestNet| {
+            let out = Command::new(telestudy_bin())
+                .args(["smoke", "--lcm-url", &net.url])
+                .output()
+                .unwrap();
+            let stdout = String::from_utf8_lossy(&out.stdout);
+            assert!(
+                out.status.success(),
+                "{stdout}\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            assert!(
+                stdout.contains("published 8 messages, received 8 back, 0 decode errors"),
+                "{stdout}"
+            );
+            for (channel, ty) in lcmtypes::channels::CATALOGUE {
+                let line = stdout
+                    .lines()
+                    .find(|l| l.starts_with(channel))
+                    .unwrap_or_else(|| panic!("no line for {channel}:\n{stdout}"));
+                assert!(line.contains(ty), "{line}");
+            }
+        },
+    );
 }
 
 #[test]
@@ -61,5 +68,8 @@ fn bad_input_is_a_clear_error_and_a_failure() {
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("telestudy: error: LCM transport: cannot create an LCM instance for file:"), "{err}");
+    assert!(
+        err.contains("telestudy: error: LCM transport: cannot create an LCM instance for file:"),
+        "{err}"
+    );
 }

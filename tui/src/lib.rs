@@ -14,7 +14,11 @@ pub struct StatusLine {
 
 /// Renders status lines as aligned plain text (the TUI's fallback for non-terminals).
 pub fn render_plain(lines: &[StatusLine]) -> String {
-    let width = lines.iter().map(|l| l.label.chars().count()).max().unwrap_or(0);
+    let width = lines
+        .iter()
+        .map(|l| l.label.chars().count())
+        .max()
+        .unwrap_or(0);
     lines
         .iter()
         .map(|l| format!("{:<width$}  {}\n", l.label, l.value))
@@ -28,8 +32,14 @@ mod tests {
     #[test]
     fn aligns_labels() {
         let s = render_plain(&[
-            StatusLine { label: "a".into(), value: "1".into() },
-            StatusLine { label: "long".into(), value: "2".into() },
+            StatusLine {
+                label: "a".into(),
+                value: "1".into(),
+            },
+            StatusLine {
+                label: "long".into(),
+                value: "2".into(),
+            },
         ]);
         assert_eq!(s, "a     1\nlong  2\n");
     }
