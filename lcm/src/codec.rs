@@ -16,6 +16,10 @@ pub enum DecodeError {
     TrailingBytes { count: usize },
     #[error("field `{field}`: array length {value} is negative")]
     NegativeLength { field: &'static str, value: i64 },
+    #[error("field `{field}`: {count} array elements exceed what the message can hold")]
+    TooManyElements { field: &'static str, count: usize },
+    #[error("structs nested deeper than {max} levels")]
+    TooDeep { max: u32 },
     #[error("string at offset {offset}: invalid length {len}")]
     StringLength { offset: usize, len: i64 },
     #[error("string at offset {offset} is not NUL-terminated")]
@@ -43,16 +47,51 @@ pub enum EncodeError {
     StringTooLong { field: &'static str, len: usize },
 }
 
-/// A cursor over received bytes.
+/// Deepest nesting of structs a decoder follows (recursive types): deeper input is refused
+/// instead of overflowing the stack.
+pub const MAX_DEPTH: u32 = 256;
+
+/// A cursor over received bytes, with budgets that bound the work hostile input can cause.
 #[derive(Debug)]
 pub struct Reader<'a> {
     buf: &'a [u8],
     pos: usize,
+    /// Array elements still allowed: 2 per byte plus 1024, so that elements of zero wire size
+    /// (empty inner arrays, empty structs) cannot make a tiny message decode forever.
+    elements_left: usize,
+    depth: u32,
 }
 
 impl<'a> Reader<'a> {
     pub fn new(buf: &'a [u8]) -> Self {
-        Reader { buf, pos: 0 }
+        Reader {
+            buf,
+            pos: 0,
+            elements_left: buf.len().saturating_mul(2).saturating_add(1024),
+            depth: 0,
+        }
+    }
+
+    /// Accounts for an array of `n` elements about to be decoded.
+    pub fn elements(&mut self, n: usize, field: &'static str) -> Result<(), DecodeError> {
+        if n > self.elements_left {
+            return Err(DecodeError::TooManyElements { field, count: n });
+        }
+        self.elements_left -= n;
+        Ok(())
+    }
+
+    /// Enters a nested struct; refuses nesting deeper than [`MAX_DEPTH`].
+    pub fn enter(&mut self) -> Result<(), DecodeError> {
+        if self.depth >= MAX_DEPTH {
+            return Err(DecodeError::TooDeep { max: MAX_DEPTH });
+        }
+        self.depth += 1;
+        Ok(())
+    }
+
+    pub fn leave(&mut self) {
+        self.depth = self.depth.saturating_sub(1);
     }
 
     pub fn position(&self) -> usize {
@@ -81,10 +120,10 @@ impl<'a> Reader<'a> {
         Ok(a)
     }
 
-    /// Capacity to reserve for `n` elements: never more than the bytes left, so a hostile
-    /// length cannot make us allocate gigabytes before the truncation is noticed.
+    /// Capacity to reserve for `n` elements: at most 4096 (the vector grows past that as
+    /// elements really arrive), so a hostile length cannot make us allocate up front.
     pub fn capacity_hint(&self, n: usize) -> usize {
-        n.min(self.remaining())
+        n.min(4096)
     }
 }
 

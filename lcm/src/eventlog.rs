@@ -107,8 +107,10 @@ impl EventLogWriter {
     /// Appends to an existing log (or creates it). Event numbers continue from `first_eventnum`.
     pub fn append(path: impl AsRef<Path>, first_eventnum: i64) -> Result<Self, Error> {
         let path = path.as_ref().to_owned();
+        let mut raw = open(&path, "a")?;
+        raw.set_next_eventnum(first_eventnum);
         Ok(EventLogWriter {
-            raw: open(&path, "a")?,
+            raw,
             path,
             next_eventnum: first_eventnum,
         })

@@ -10,14 +10,13 @@
 //! - a panic in a handler never unwinds into C.
 #![allow(unsafe_code)]
 
-use std::any::Any;
 use std::cell::RefCell;
 use std::collections::HashMap;
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::ptr::NonNull;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Mutex, MutexGuard};
+use std::sync::{Mutex, MutexGuard, TryLockError};
 
 #[allow(
     non_camel_case_types,
@@ -56,7 +55,7 @@ extern "C" fn trampoline<D: Dispatch>(
 ) {
     // A panic must never unwind into C; the Dispatch impl counts panics itself, this is the
     // last line of defence.
-    let _ = catch_unwind(AssertUnwindSafe(|| {
+    let outcome = catch_unwind(AssertUnwindSafe(|| {
         if rbuf.is_null() || user.is_null() {
             return;
         }
@@ -87,25 +86,48 @@ extern "C" fn trampoline<D: Dispatch>(
             recv_utime: rb.recv_utime,
         });
     }));
+    // Dropping a panic payload can itself panic, and that would unwind into C: leak it.
+    if let Err(payload) = outcome {
+        std::mem::forget(payload);
+    }
 }
 
 struct Registered {
     sub: NonNull<sys::lcm_subscription_t>,
+    /// The `Slot<D>` from `Box::into_raw`; freed by `drop_slot` only after the C side forgot it.
+    slot: *mut (),
     dead: *const AtomicBool,
-    /// Keeps the `Slot<D>` alive; dropped only after the C side forgot it.
-    _slot: Box<dyn Any + Send + Sync>,
+    drop_slot: unsafe fn(*mut ()),
 }
 
-// SAFETY: the subscription pointer is only used under the registry mutex with liblcm's own
-// internal locking; `dead` points into `_slot`, which is Send + Sync.
+/// Frees a slot made by `RawLcm::subscribe::<D>`.
+///
+/// # Safety
+/// `p` came from `Box::into_raw(Box<Slot<D>>)` and is freed once, when no callback can use it.
+unsafe fn drop_slot<D>(p: *mut ()) {
+    drop(unsafe { Box::from_raw(p as *mut Slot<D>) });
+}
+
+impl Drop for Registered {
+    fn drop(&mut self) {
+        // SAFETY: the registry drops an entry only after lcm_unsubscribe or lcm_destroy.
+        unsafe { (self.drop_slot)(self.slot) }
+    }
+}
+
+// SAFETY: the pointers are only used under the registry mutex with liblcm's own internal
+// locking; the slot they point to is Send + Sync (D: Dispatch).
 unsafe impl Send for Registered {}
 
 #[derive(Default)]
 struct Registry {
     next_id: u64,
     subs: HashMap<u64, Registered>,
-    /// Unsubscriptions asked for while a dispatch was running; done when it returns.
+    /// Unsubscriptions asked for while a dispatch was running; done before it ends.
     pending: Vec<u64>,
+    /// True while a thread holds the dispatch lock for a dispatch: it drains `pending` and
+    /// clears this flag under the registry lock, so nothing pushed while it is set is stranded.
+    dispatching: bool,
 }
 
 thread_local! {
@@ -117,7 +139,7 @@ thread_local! {
 pub(crate) enum Handled {
     Message,
     Timeout,
-    Error,
+    Error(std::io::Error),
     Reentrant,
 }
 
@@ -182,12 +204,14 @@ impl RawLcm {
     }
 
     pub fn subscribe<D: Dispatch>(&self, channel: &CStr, target: D) -> Option<u64> {
-        let slot = Box::new(Slot {
+        // One raw pointer for the slot's whole life: moving a Box would invalidate pointers
+        // derived from it, so the Box exists only at creation and at destruction.
+        let slot: *mut Slot<D> = Box::into_raw(Box::new(Slot {
             dead: AtomicBool::new(false),
             target,
-        });
-        let user = &*slot as *const Slot<D> as *mut c_void;
-        let dead = &slot.dead as *const AtomicBool;
+        }));
+        // SAFETY: slot is valid; addr_of! makes no intermediate reference.
+        let dead = unsafe { std::ptr::addr_of!((*slot).dead) };
         let mut reg = lock(&self.registry);
         // SAFETY: the slot outlives the subscription (see Registered); trampoline::<D> matches
         // the user-data type.
@@ -196,18 +220,23 @@ impl RawLcm {
                 self.ptr.as_ptr(),
                 channel.as_ptr(),
                 Some(trampoline::<D>),
-                user,
+                slot as *mut c_void,
             )
         };
-        let sub = NonNull::new(sub)?;
+        let Some(sub) = NonNull::new(sub) else {
+            // SAFETY: never handed to C successfully; freed once.
+            unsafe { drop_slot::<D>(slot as *mut ()) };
+            return None;
+        };
         let id = reg.next_id;
         reg.next_id += 1;
         reg.subs.insert(
             id,
             Registered {
                 sub,
+                slot: slot as *mut (),
                 dead,
-                _slot: slot,
+                drop_slot: drop_slot::<D>,
             },
         );
         Some(id)
@@ -224,7 +253,7 @@ impl RawLcm {
         }
     }
 
-    /// Stops deliveries to `id` at once; frees it now, or after the running dispatch.
+    /// Stops deliveries to `id` at once; frees it now, or when the running dispatch ends.
     pub fn unsubscribe(&self, id: u64) {
         {
             let reg = lock(&self.registry);
@@ -237,13 +266,29 @@ impl RawLcm {
             lock(&self.registry).pending.push(id);
             return;
         }
-        match self.dispatch.try_lock() {
-            Ok(_guard) => self.remove(id),
-            Err(_) => lock(&self.registry).pending.push(id),
+        loop {
+            match self.dispatch.try_lock() {
+                Ok(_guard) => return self.remove(id),
+                Err(TryLockError::Poisoned(e)) => {
+                    let _guard = e.into_inner();
+                    return self.remove(id);
+                }
+                Err(TryLockError::WouldBlock) => {
+                    let mut reg = lock(&self.registry);
+                    if reg.dispatching {
+                        // The dispatcher drains this before it clears `dispatching`.
+                        reg.pending.push(id);
+                        return;
+                    }
+                    // The lock holder is between dispatches: try again.
+                    drop(reg);
+                    std::thread::yield_now();
+                }
+            }
         }
     }
 
-    /// Caller holds the dispatch lock (or is the destructor).
+    /// Caller holds the dispatch lock, and is not inside a dispatch.
     fn remove(&self, id: u64) {
         let removed = lock(&self.registry).subs.remove(&id);
         if let Some(r) = removed {
@@ -253,10 +298,22 @@ impl RawLcm {
         }
     }
 
-    fn drain_pending(&self) {
-        let pending = std::mem::take(&mut lock(&self.registry).pending);
-        for id in pending {
-            self.remove(id);
+    /// Caller holds the dispatch lock. With `finish`, clears `dispatching` once nothing is left.
+    fn drain_pending(&self, finish: bool) {
+        loop {
+            let batch = {
+                let mut reg = lock(&self.registry);
+                if reg.pending.is_empty() {
+                    if finish {
+                        reg.dispatching = false;
+                    }
+                    return;
+                }
+                std::mem::take(&mut reg.pending)
+            };
+            for id in batch {
+                self.remove(id);
+            }
         }
     }
 
@@ -265,22 +322,27 @@ impl RawLcm {
             return Handled::Reentrant;
         }
         let _guard = lock(&self.dispatch);
-        self.drain_pending();
+        lock(&self.registry).dispatching = true;
+        self.drain_pending(false);
         let key = self.key();
         DISPATCHING.with(|d| d.borrow_mut().push(key));
         // SAFETY: ptr is live; only this thread dispatches (dispatch lock).
         let rc = unsafe { sys::lcm_handle_timeout(self.ptr.as_ptr(), timeout_ms) };
+        // Read errno before anything else can change it.
+        let err = (rc < 0).then(std::io::Error::last_os_error);
         DISPATCHING.with(|d| {
             let mut d = d.borrow_mut();
             if let Some(pos) = d.iter().rposition(|k| *k == key) {
                 d.remove(pos);
             }
         });
-        self.drain_pending();
-        match rc {
-            r if r > 0 => Handled::Message,
-            0 => Handled::Timeout,
-            _ => Handled::Error,
+        self.drain_pending(true);
+        match (rc, err) {
+            (r, _) if r > 0 => Handled::Message,
+            (0, _) => Handled::Timeout,
+            (_, e) => Handled::Error(
+                e.unwrap_or_else(|| std::io::Error::other("lcm_handle_timeout failed")),
+            ),
         }
     }
 }
@@ -347,6 +409,13 @@ impl RawEventLog {
         // SAFETY: ev came from lcm_eventlog_read_next_event and is freed once.
         unsafe { sys::lcm_eventlog_free_event(ev) };
         Some(out)
+    }
+
+    /// liblcm numbers written events with its own counter (starting at 0 on every open); set it
+    /// so that appended events continue the numbering of the existing log.
+    pub fn set_next_eventnum(&mut self, n: i64) {
+        // SAFETY: ptr is live; eventcount is a plain public field of lcm_eventlog_t.
+        unsafe { (*self.ptr.as_ptr()).eventcount = n };
     }
 
     pub fn seek_to_timestamp(&mut self, ts: i64) -> bool {

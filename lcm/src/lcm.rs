@@ -125,8 +125,10 @@ impl<F, T> Target<F, T> {
     fn call(&self, f: impl FnOnce(&mut F)) {
         // Poisoning only records an earlier panic, which is already counted.
         let mut h = self.handler.lock().unwrap_or_else(|e| e.into_inner());
-        if catch_unwind(AssertUnwindSafe(|| f(&mut h))).is_err() {
+        if let Err(payload) = catch_unwind(AssertUnwindSafe(|| f(&mut h))) {
             self.stats.handler_panics.fetch_add(1, Ordering::Relaxed);
+            // Dropping the payload could panic again, outside any catch: leak it.
+            std::mem::forget(payload);
         }
     }
 
@@ -223,7 +225,8 @@ impl Lcm {
         target: D,
         stats: Arc<SubscriptionStats>,
     ) -> Result<Subscription, Error> {
-        let c = cstring(channel_regex, "channel regex")?;
+        // liblcm anchors as ^…$ without grouping, so `A|B` would match `Axyz`: group it.
+        let c = cstring(&format!("({channel_regex})"), "channel regex")?;
         let id = self
             .raw
             .subscribe(&c, target)
@@ -267,14 +270,18 @@ impl Lcm {
         self.subscribe_target(channel_regex, target, stats)
     }
 
-    /// Waits up to `timeout` for one message and dispatches it. `Ok(true)` if one was handled.
-    /// Only one thread dispatches at a time; calling this from a handler is an error.
+    /// Waits up to `timeout` for one message and dispatches it. `Ok(true)` if one was handled;
+    /// `Ok(false)` on timeout or when a signal interrupted the wait. Only one thread dispatches
+    /// at a time; calling this from a handler is an error.
     pub fn handle_timeout(&self, timeout: Duration) -> Result<bool, Error> {
-        let ms = i32::try_from(timeout.as_millis()).unwrap_or(i32::MAX);
+        // Round up: a sub-millisecond timeout must not become a busy loop of zero waits.
+        let ms = timeout.as_micros().div_ceil(1000);
+        let ms = i32::try_from(ms).unwrap_or(i32::MAX);
         match self.raw.handle_timeout(ms) {
             Handled::Message => Ok(true),
             Handled::Timeout => Ok(false),
-            Handled::Error => Err(Error::Handle),
+            Handled::Error(e) if e.kind() == std::io::ErrorKind::Interrupted => Ok(false),
+            Handled::Error(e) => Err(Error::Handle(e)),
             Handled::Reentrant => Err(Error::Reentrant),
         }
     }

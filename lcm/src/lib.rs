@@ -37,7 +37,7 @@ pub enum Error {
     #[error("cannot set queue capacity {capacity}")]
     QueueCapacity { capacity: usize },
     #[error("lcm_handle_timeout failed")]
-    Handle,
+    Handle(#[source] std::io::Error),
     #[error("handle_timeout called from inside a handler of the same LCM instance")]
     Reentrant,
     #[error("cannot encode message")]

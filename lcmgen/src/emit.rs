@@ -65,10 +65,13 @@ pub(crate) fn check_names(set: &TypeSet) -> Result<(), Error> {
                 ),
             });
         }
+        let type_name = rust_type_name(&s.name);
         for part in s
             .package
             .split('.')
+            .chain(std::iter::once(type_name.as_str()))
             .chain(s.members.iter().map(|m| m.name.as_str()))
+            .chain(s.consts.iter().map(|c| c.name.as_str()))
         {
             if NOT_RAW.contains(&part) {
                 return Err(Error::Syntax {
@@ -116,6 +119,8 @@ struct Ctx<'a> {
 impl Ctx<'_> {
     fn scalar_type(&self, ty: &TypeRef) -> String {
         match ty {
+            // Fully qualified: a user type may well be called `string` (Rust `String`).
+            TypeRef::Primitive(Primitive::String) => "::std::string::String".to_owned(),
             TypeRef::Primitive(p) => p.rust_name().to_owned(),
             TypeRef::Struct(n) => type_path(self.set, n, self.depth),
         }
@@ -202,7 +207,8 @@ fn decode_expr(ctx: &Ctx<'_>, m: &Member, dims: &[Dim], level: usize) -> String 
                 }
             };
             format!(
-                "{{ let n{level} = {size}; let mut a{level} = ::std::vec::Vec::with_capacity(r.capacity_hint(n{level})); for _ in 0..n{level} {{ a{level}.push({}); }} a{level} }}",
+                "{{ let n{level} = {size}; r.elements(n{level}, {:?})?; let mut a{level} = ::std::vec::Vec::with_capacity(r.capacity_hint(n{level})); for _ in 0..n{level} {{ a{level}.push({}); }} a{level} }}",
+                m.name,
                 decode_expr(ctx, m, &dims[1..], level + 1)
             )
         }
@@ -212,9 +218,10 @@ fn decode_expr(ctx: &Ctx<'_>, m: &Member, dims: &[Dim], level: usize) -> String 
 fn random_expr(ctx: &Ctx<'_>, m: &Member, dims: &[Dim]) -> String {
     match dims.first() {
         None => match &m.ty {
-            TypeRef::Primitive(p) => {
-                format!("<{} as ::lcm::Random>::random(rng, depth)", p.rust_name())
-            }
+            TypeRef::Primitive(_) => format!(
+                "<{} as ::lcm::Random>::random(rng, depth)",
+                ctx.scalar_type(&m.ty)
+            ),
             TypeRef::Struct(_) => format!(
                 "<{} as ::lcm::Random>::random(rng, depth.saturating_sub(1))",
                 ctx.scalar_type(&m.ty)
@@ -296,6 +303,7 @@ fn emit_struct(ctx: &Ctx<'_>, s: &Struct, out: &mut String, ind: &str) {
         "{i3}let _ = buf;\n{i3}::core::result::Result::Ok(())\n{i2}}}\n"
     );
     let _ = writeln!(out, "{i2}fn decode_one(r: &mut ::lcm::codec::Reader<'_>) -> ::core::result::Result<Self, ::lcm::DecodeError> {{");
+    let _ = writeln!(out, "{i3}r.enter()?;");
     for m in &s.members {
         let _ = writeln!(
             out,
@@ -304,7 +312,7 @@ fn emit_struct(ctx: &Ctx<'_>, s: &Struct, out: &mut String, ind: &str) {
             decode_expr(ctx, m, &m.dims, 0)
         );
     }
-    let _ = writeln!(out, "{i3}let _ = r;");
+    let _ = writeln!(out, "{i3}r.leave();");
     let _ = writeln!(out, "{i3}::core::result::Result::Ok(Self {{");
     for m in &s.members {
         let _ = writeln!(out, "{i3}    {}: f_{},", ident(&m.name), m.name);

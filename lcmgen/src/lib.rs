@@ -272,7 +272,15 @@ mod tests {
         assert!(err("/* open").contains("unterminated"));
         assert!(err("enum e { A, B };").contains("enum"));
         assert!(err("struct a_t { int8_t self; }").contains("cannot be a Rust identifier"));
-        assert!(err("struct a_t { int8_t x; } struct a_t2 {} package p;").contains("package"));
+        assert!(err("struct self { int8_t x; }").contains("cannot be a Rust identifier"));
+        assert!(
+            err("struct a_t { const int8_t super = 1; }").contains("cannot be a Rust identifier")
+        );
+        assert!(err("struct a_t { int8_t x; };").contains("lcm-gen rejects it"));
+        assert!(err("struct a_t { const int8_t X = +5; }").contains("not an integer"));
+        assert!(err("struct a_t { const int8_t X = 010; }").contains("leading zero"));
+        assert!(err("struct a_t { int8_t x[010]; }").contains("positive decimal"));
+        assert!(err("struct a_t { int8_t x; } package;").contains("package name"));
         assert!(
             err("struct a_t { int8_t x; }\n\n   $").starts_with("t.lcm:3: unexpected character")
         );
@@ -281,7 +289,7 @@ mod tests {
     #[test]
     fn grammar_and_docs() {
         let set = parse(
-            "// pkg doc\npackage p.q;\n/** A doc\n * block */\nstruct a_t {\n  int32_t n, m; // both\n  // the values\n  double v[n][2], w[m];\n  const int16_t K = -0x10, L = 7;\n  const double D = 1e-3;\n};\n",
+            "// pkg doc\npackage p.q;\n/** A doc\n * block */\nstruct a_t {\n  int32_t n, m; // both\n  // the values\n  double v[n][2], w[m];\n  const int16_t K = -0x10, L = 7;\n  const double D = 1e-3;\n}\n",
         )
         .unwrap();
         let s = &set.structs[0];
@@ -337,6 +345,30 @@ mod tests {
     }
 
     #[test]
+    fn what_lcm_gen_accepts_we_accept() {
+        // Checked against lcm-gen 1.3.1: each of these generates code there.
+        let set = parse(
+            "package p; struct q.a_t { int8_t package; int8_t struct; int8_t const; }\n\
+             struct b_t { int8_t x[0x3]; }\n\
+             struct e_t { }\n\
+             package r; struct c_t { p.b_t b; string string; }",
+        )
+        .unwrap();
+        let names: Vec<String> = set.structs.iter().map(|s| s.full_name()).collect();
+        assert_eq!(names, ["q.a_t", "p.b_t", "p.e_t", "r.c_t"]);
+        assert_eq!(
+            set.structs[1].members[0].dims,
+            [Dim::Const {
+                size: 3,
+                text: "0x3".into()
+            }]
+        );
+        let rust = set.to_rust();
+        assert!(rust.contains("pub r#struct: i8,"));
+        assert!(rust.contains("pub string: ::std::string::String,"));
+    }
+
+    #[test]
     fn names() {
         assert_eq!(rust_type_name("hand_pose_t"), "HandPoseT");
         assert_eq!(rust_type_name("x"), "X");
@@ -344,7 +376,7 @@ mod tests {
         let set = parse("struct k_t { int32_t type; string match; }").unwrap();
         let rust = set.to_rust();
         assert!(rust.contains("pub r#type: i32,"));
-        assert!(rust.contains("pub r#match: String,"));
+        assert!(rust.contains("pub r#match: ::std::string::String,"));
         assert!(err("struct a_b { int8_t x; }\nstruct aB { int8_t x; }")
             .contains("both become Rust type AB"));
     }

@@ -187,9 +187,7 @@ impl<'a> Parser<'a> {
     fn expect_name(&mut self, what: &str) -> Result<(String, Token), Error> {
         let t = self.next();
         match &t.tok {
-            Tok::Ident(s) if is_identifier(s) && !KEYWORDS.contains(&s.as_str()) => {
-                Ok((s.clone(), t.clone()))
-            }
+            Tok::Ident(s) if is_identifier(s) => Ok((s.clone(), t.clone())),
             other => self.error(
                 t.line,
                 format!("expected {what}, found {}", Self::describe(other)),
@@ -212,15 +210,12 @@ impl<'a> Parser<'a> {
     fn parse_file(&mut self) -> Result<Vec<Struct>, Error> {
         let mut package = String::new();
         let mut structs = Vec::new();
-        let mut seen_struct = false;
         loop {
             let t = self.next();
             match &t.tok {
                 Tok::Eof => break,
                 Tok::Ident(k) if k == "package" => {
-                    if seen_struct || !package.is_empty() {
-                        return self.error(t.line, "`package` must come once, before any struct");
-                    }
+                    // As lcm-gen: a package statement applies to the structs after it.
                     let p = self.next();
                     match &p.tok {
                         Tok::Ident(s) if s.split('.').all(is_identifier) => package = s.clone(),
@@ -234,7 +229,6 @@ impl<'a> Parser<'a> {
                     self.expect_punct(';', "after the package name")?;
                 }
                 Tok::Ident(k) if k == "struct" => {
-                    seen_struct = true;
                     let s = self.parse_struct(&package, &t)?;
                     structs.push(s);
                 }
@@ -256,10 +250,23 @@ impl<'a> Parser<'a> {
     }
 
     fn parse_struct(&mut self, package: &str, kw: &Token) -> Result<Struct, Error> {
-        let (name, _) = self.expect_name("a struct name")?;
+        let t = self.next();
+        // `struct pkg.name_t` names its own package, as lcm-gen allows.
+        let (package, name) = match &t.tok {
+            Tok::Ident(n) if n.split('.').all(is_identifier) => match n.rsplit_once('.') {
+                Some((p, n)) => (p.to_owned(), n.to_owned()),
+                None => (package.to_owned(), n.clone()),
+            },
+            other => {
+                return self.error(
+                    t.line,
+                    format!("expected a struct name, found {}", Self::describe(other)),
+                )
+            }
+        };
         self.expect_punct('{', "after the struct name")?;
         let mut s = Struct {
-            package: package.to_owned(),
+            package,
             name,
             members: Vec::new(),
             consts: Vec::new(),
@@ -273,7 +280,8 @@ impl<'a> Parser<'a> {
                 Tok::Punct('}') => {
                     self.next();
                     if self.peek().tok == Tok::Punct(';') {
-                        self.next();
+                        let l = self.peek().line;
+                        return self.error(l, "`;` after a struct's `}`: lcm-gen rejects it");
                     }
                     break;
                 }
@@ -408,19 +416,9 @@ impl<'a> Parser<'a> {
                 self.next();
                 let d = self.next();
                 let dim = match &d.tok {
-                    Tok::Number(n) => match n.parse::<usize>() {
-                        Ok(size) if size > 0 && n.bytes().all(|b| b.is_ascii_digit()) => {
-                            Dim::Const {
-                                size,
-                                text: n.clone(),
-                            }
-                        }
-                        _ => {
-                            return self.error(
-                                d.line,
-                                format!("array size `{n}` must be a positive decimal integer"),
-                            )
-                        }
+                    Tok::Number(n) => match parse_size(n) {
+                        Some(size) => Dim::Const { size, text: n.clone() },
+                        None => return self.error(d.line, format!("array size `{n}` must be a positive decimal (no leading zero) or hex integer")),
                     },
                     Tok::Ident(m) => {
                         let ok = s.members.iter().any(|x| {
@@ -483,6 +481,11 @@ impl<'a> Parser<'a> {
 }
 
 fn parse_const_value(ty: Primitive, text: &str) -> Result<ConstValue, String> {
+    if text.starts_with('+') {
+        return Err(format!(
+            "`{text}` is not an integer or number (lcm-gen rejects a leading +)"
+        ));
+    }
     match ty {
         Primitive::Float | Primitive::Double => {
             let v: f64 = text
@@ -496,8 +499,19 @@ fn parse_const_value(ty: Primitive, text: &str) -> Result<ConstValue, String> {
         _ => {
             let (neg, body) = match text.strip_prefix('-') {
                 Some(b) => (true, b),
-                None => (false, text.strip_prefix('+').unwrap_or(text)),
+                None => (false, text),
             };
+            // lcm-gen copies the text into C and Java, where a leading 0 means octal (and
+            // Python 3 rejects it): refuse the ambiguity.
+            if body.len() > 1
+                && body.starts_with('0')
+                && !body.starts_with("0x")
+                && !body.starts_with("0X")
+            {
+                return Err(format!(
+                    "`{text}` has a leading zero, which C and Java read as octal"
+                ));
+            }
             let mag =
                 if let Some(h) = body.strip_prefix("0x").or_else(|| body.strip_prefix("0X")) {
                     i128::from_str_radix(h, 16)
@@ -519,6 +533,18 @@ fn parse_const_value(ty: Primitive, text: &str) -> Result<ConstValue, String> {
             Ok(ConstValue::Int(v as i64))
         }
     }
+}
+
+/// An array size as lcm-gen accepts it and C, Java and Python all read the same way.
+fn parse_size(text: &str) -> Option<usize> {
+    let v = if let Some(h) = text.strip_prefix("0x").or_else(|| text.strip_prefix("0X")) {
+        usize::from_str_radix(h, 16).ok()?
+    } else if text.starts_with('0') || !text.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    } else {
+        text.parse().ok()?
+    };
+    (v > 0).then_some(v)
 }
 
 /// Parses one `.lcm` source; struct member types are left as written.

@@ -4,7 +4,9 @@
 //! `lo` is up, multicast-capable and routes 224.0.0.0/4), so no datagram can leave the test and
 //! parallel tests cannot hear each other. Where no namespace can be made (no privileges, no
 //! `unshare`), it says so on stderr and runs the body in-process with `ttl=0` on a port unique to
-//! the test. [`Children`] kills every process it started when dropped, pass or fail.
+//! the test. [`Children`] kills every process it started when dropped, pass or fail; inside a
+//! namespace the re-run test is also the init of its own PID namespace, so nothing it started
+//! outlives it, and a hung test is killed after [`NETNS_TIMEOUT_SECS`].
 
 use std::collections::hash_map::DefaultHasher;
 use std::hash::{Hash, Hasher};
@@ -78,8 +80,13 @@ fn unshare_args() -> Option<&'static [&'static str]> {
     })
 }
 
+/// Seconds a test may run inside its namespace before it is killed (a hang fails the test
+/// instead of stalling the suite).
+pub const NETNS_TIMEOUT_SECS: u32 = 600;
+
 /// Runs `body` for the test called `name` (its exact path as libtest prints it) in a private
-/// network namespace, or in the `ttl=0` fallback.
+/// network namespace, or in the `ttl=0` fallback. Use [`multicast_test!`](crate::multicast_test),
+/// which passes the right name.
 pub fn isolated(name: &str, body: impl FnOnce(&TestNet)) {
     if std::env::var(INSIDE).as_deref() == Ok(name) {
         body(&net_for(name, true));
@@ -95,14 +102,15 @@ pub fn isolated(name: &str, body: impl FnOnce(&TestNet)) {
         return;
     };
     let exe = std::env::current_exe().expect("test binary path");
-    let out = Command::new("unshare")
+    // setpriv: unshare dies with this test thread. --pid --fork --kill-child: the re-run test
+    // is the namespace's init, so everything it started dies with it, grandchildren included.
+    let out = Command::new("setpriv")
+        .args(["--pdeathsig", "KILL", "--", "unshare"])
         .args(args)
-        .args([
-            "--",
-            "sh",
-            "-c",
-            &format!("{NETNS_SETUP} && exec \"$0\" \"$@\""),
-        ])
+        .args(["--pid", "--fork", "--kill-child", "--", "sh", "-c"])
+        .arg(format!(
+            "{NETNS_SETUP} && exec timeout -k 5 {NETNS_TIMEOUT_SECS} \"$0\" \"$@\""
+        ))
         .arg(&exe)
         .args([name, "--exact", "--nocapture", "--test-threads=1"])
         .env(INSIDE, name)
@@ -120,9 +128,25 @@ pub fn isolated(name: &str, body: impl FnOnce(&TestNet)) {
     );
     // A filter that matched nothing would pass silently: insist the body really ran.
     assert!(
-        stdout.contains(&format!("test {name} ... ok")),
+        stdout.contains("test result: ok. 1 passed"),
         "{name} did not run inside the namespace"
     );
+}
+
+/// Defines a `#[test]` whose body runs in a private network namespace (see [`isolated`]):
+///
+/// ```text
+/// multicast_test!(fn pubsub(net) { let lcm = Lcm::new(Some(&net.url)).unwrap(); });
+/// ```
+#[macro_export]
+macro_rules! multicast_test {
+    ($(#[$meta:meta])* fn $name:ident($net:ident) $body:block) => {
+        $(#[$meta])*
+        #[test]
+        fn $name() {
+            $crate::harness::isolated(stringify!($name), |$net: &$crate::harness::TestNet| $body);
+        }
+    };
 }
 
 /// Child processes that die with the test.

@@ -36,11 +36,32 @@ pub fn all_types() -> (Vec<PathBuf>, TypeSet) {
     (files, set)
 }
 
-/// Runs a command to completion, feeding `stdin`, and returns stdout; panics with the whole
-/// story if it fails.
+/// How long one reference tool may run before `timeout` kills it.
+const TOOL_TIMEOUT_SECS: u32 = 300;
+
+/// `cmd` under coreutils' `timeout`, same arguments, environment and directory.
+fn with_timeout(cmd: &Command) -> Command {
+    let mut t = Command::new("timeout");
+    t.args(["-k", "5", &TOOL_TIMEOUT_SECS.to_string()])
+        .arg(cmd.get_program())
+        .args(cmd.get_args());
+    for (k, v) in cmd.get_envs() {
+        match v {
+            Some(v) => t.env(k, v),
+            None => t.env_remove(k),
+        };
+    }
+    if let Some(d) = cmd.get_current_dir() {
+        t.current_dir(d);
+    }
+    t
+}
+
+/// Runs a command to completion (killed after 300 s), feeding `stdin`, and returns stdout;
+/// panics with the whole story if it fails.
 pub fn run(cmd: &mut Command, stdin: &str) -> String {
     let desc = format!("{cmd:?}");
-    let mut child = cmd
+    let mut child = with_timeout(cmd)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())

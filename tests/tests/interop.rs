@@ -9,7 +9,8 @@ use std::time::Duration;
 use lcm::{EventLogReader, EventLogWriter, Lcm, Message, Received};
 use lcmtypes::channels::{HAND_POSE, HEARTBEAT};
 use lcmtypes::telestudy::{HandPoseT, HeartbeatT};
-use telestudy_tests::harness::{isolated, Children, TestNet};
+use telestudy_tests::harness::Children;
+use telestudy_tests::multicast_test;
 use telestudy_tests::reference::{self, PyTypes};
 
 fn pose(seq: i64) -> HandPoseT {
@@ -43,10 +44,9 @@ hb.messages_in = len(got)
 lc.publish("HEARTBEAT", hb.encode())
 "#;
 
-/// Our messages decode in Python (lcm module + lcm-gen -p types) and Python's decode in Rust.
-#[test]
-fn udp_interop_with_python_lcm() {
-    isolated("udp_interop_with_python_lcm", |net: &TestNet| {
+multicast_test!(
+    /// Our messages decode in Python (lcm module + lcm-gen -p types) and Python's decode in Rust.
+    fn udp_interop_with_python_lcm(net) {
         let (files, _) = reference::all_types();
         let py = PyTypes::generate(&files);
         let lcm = Lcm::new(Some(&net.url)).unwrap();
@@ -94,8 +94,8 @@ fn udp_interop_with_python_lcm() {
         assert_eq!(hb.node, "python");
         assert_eq!(hb.messages_in, 3);
         assert!(kids.wait("python").status.success());
-    });
-}
+    }
+);
 
 fn write_log(path: &std::path::Path, n: i64) {
     let mut w = EventLogWriter::create(path).unwrap();
@@ -144,6 +144,10 @@ fn our_eventlog_reads_back_seeks_and_never_truncates() {
     let events: Vec<_> = EventLogReader::open(&path).unwrap().collect();
     assert_eq!(events.len(), 12);
     assert_eq!(events[11].data, b"abc");
+    assert_eq!(
+        events[11].eventnum, 11,
+        "appended events continue the numbering"
+    );
     assert!(EventLogReader::open(dir.path().join("missing")).is_err());
 }
 
@@ -214,10 +218,9 @@ fn eventlogs_are_shared_with_python() {
     }
 }
 
-/// lcm-logplayer publishes a log we wrote; we receive every message intact.
-#[test]
-fn our_eventlog_plays_with_lcm_logplayer() {
-    isolated("our_eventlog_plays_with_lcm_logplayer", |net: &TestNet| {
+multicast_test!(
+    /// lcm-logplayer publishes a log we wrote; we receive every message intact.
+    fn our_eventlog_plays_with_lcm_logplayer(net) {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("play.lcmlog");
         write_log(&path, 20);
@@ -252,8 +255,8 @@ fn our_eventlog_plays_with_lcm_logplayer() {
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
-    });
-}
+    }
+);
 
 /// The Java classes lcm-spy loads carry our fingerprints, so lcm-spy decodes our traffic.
 #[test]

@@ -156,11 +156,21 @@ fn encode_refuses_inconsistent_data() {
 
 #[test]
 fn hostile_lengths_do_not_allocate_before_failing() {
-    // n = 2^31-1 elements announced, none sent: must fail as truncated, quickly.
+    // n = 2^31-1 elements announced, none sent: refused at once, nothing allocated for them.
     let mut bytes = torture_types::torture::BytesT::FINGERPRINT
         .to_be_bytes()
         .to_vec();
     bytes.extend(i32::MAX.to_be_bytes());
+    assert!(matches!(
+        torture_types::torture::BytesT::decode(&bytes),
+        Err(DecodeError::TooManyElements { field: "data", .. })
+    ));
+    // A length that fits the element budget but not the bytes: truncated.
+    let mut bytes = torture_types::torture::BytesT::FINGERPRINT
+        .to_be_bytes()
+        .to_vec();
+    bytes.extend(20i32.to_be_bytes());
+    bytes.extend([1u8; 10]);
     assert!(matches!(
         torture_types::torture::BytesT::decode(&bytes),
         Err(DecodeError::Truncated { .. })
@@ -172,6 +182,40 @@ fn hostile_lengths_do_not_allocate_before_failing() {
         Err(DecodeError::NegativeLength {
             field: "a",
             value: -5
+        })
+    );
+    // rows = 2^31-1 of cols = 0: every row is zero bytes on the wire, so only the element
+    // budget stops 2^31 empty vectors (48 GiB) from being built out of 16 bytes.
+    let mut bytes = MultidimT::FINGERPRINT.to_be_bytes().to_vec();
+    bytes.extend(i32::MAX.to_be_bytes());
+    bytes.extend(0i32.to_be_bytes());
+    assert!(matches!(
+        MultidimT::decode(&bytes),
+        Err(DecodeError::TooManyElements { field: "m", .. })
+    ));
+}
+
+/// A tree nested deeper than the decoder follows is refused, not a stack overflow.
+#[test]
+fn deep_recursion_is_refused() {
+    fn chain(depth: usize) -> Vec<u8> {
+        let mut bytes = TreeT::FINGERPRINT.to_be_bytes().to_vec();
+        for _ in 0..depth {
+            bytes.extend(1i32.to_be_bytes()); // label: "" (length 1, NUL)
+            bytes.push(0);
+            bytes.extend(1i32.to_be_bytes()); // one child
+        }
+        bytes.extend(1i32.to_be_bytes());
+        bytes.push(0);
+        bytes.extend(0i32.to_be_bytes());
+        bytes
+    }
+    let ok = TreeT::decode(&chain(lcm::codec::MAX_DEPTH as usize - 1)).unwrap();
+    assert_eq!(ok.num_children, 1);
+    assert_eq!(
+        TreeT::decode(&chain(100_000)),
+        Err(DecodeError::TooDeep {
+            max: lcm::codec::MAX_DEPTH
         })
     );
 }

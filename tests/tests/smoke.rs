@@ -2,41 +2,37 @@
 
 use std::process::Command;
 
-use telestudy_tests::harness::{isolated, telestudy_bin, TestNet};
+use telestudy_tests::harness::telestudy_bin;
+use telestudy_tests::multicast_test;
 
-#[test]
-fn smoke_sees_the_whole_catalogue_over_udpm() {
-    isolated(
-        "smoke_sees_the_whole_catalogue_over_udpm",
-        |net: &TestNet| {
-            let out = Command::new(telestudy_bin())
-                .args(["smoke", "--lcm-url", &net.url])
-                .output()
-                .unwrap();
-            let stdout = String::from_utf8_lossy(&out.stdout);
-            assert!(
-                out.status.success(),
-                "{stdout}\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-            assert!(
-                stdout.contains("published 8 messages, received 8 back, 0 decode errors"),
-                "{stdout}"
-            );
-            for (channel, ty) in lcmtypes::channels::CATALOGUE {
-                let line = stdout
-                    .lines()
-                    .find(|l| l.starts_with(channel))
-                    .unwrap_or_else(|| panic!("no line for {channel}:\n{stdout}"));
-                assert!(line.contains(ty), "{line}");
-            }
-        },
-    );
-}
+multicast_test!(
+    fn smoke_sees_the_whole_catalogue_over_udpm(net) {
+        let out = Command::new(telestudy_bin())
+            .args(["smoke", "--lcm-url", &net.url])
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{stdout}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(
+            stdout.contains("published 8 messages, received 8 back, 0 decode errors"),
+            "{stdout}"
+        );
+        for (channel, ty) in lcmtypes::channels::CATALOGUE {
+            let line = stdout
+                .lines()
+                .find(|l| l.starts_with(channel))
+                .unwrap_or_else(|| panic!("no line for {channel}:\n{stdout}"));
+            assert!(line.contains(ty), "{line}");
+        }
+    }
+);
 
-#[test]
-fn smoke_uses_lcm_default_url() {
-    isolated("smoke_uses_lcm_default_url", |net: &TestNet| {
+multicast_test!(
+    fn smoke_uses_lcm_default_url(net) {
         let out = Command::new(telestudy_bin())
             .arg("smoke")
             .env("LCM_DEFAULT_URL", &net.url)
@@ -44,8 +40,8 @@ fn smoke_uses_lcm_default_url() {
             .unwrap();
         assert!(out.status.success());
         assert!(String::from_utf8_lossy(&out.stdout).contains(&net.url));
-    });
-}
+    }
+);
 
 #[test]
 fn bad_input_is_a_clear_error_and_a_failure() {

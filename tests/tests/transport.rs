@@ -8,7 +8,7 @@ use std::time::Duration;
 use lcm::{DecodeError, Lcm, Message, RawMessage, Received, Subscription};
 use lcmtypes::channels::HAND_POSE;
 use lcmtypes::telestudy::{HandPoseT, HeartbeatT};
-use telestudy_tests::harness::{isolated, TestNet};
+use telestudy_tests::multicast_test;
 
 const TICK: Duration = Duration::from_millis(100);
 /// Upper bound on dispatch rounds while waiting for messages that were already sent.
@@ -37,9 +37,8 @@ fn pose(seq: i64) -> HandPoseT {
     }
 }
 
-#[test]
-fn publish_and_receive_typed_and_raw() {
-    isolated("publish_and_receive_typed_and_raw", |net: &TestNet| {
+multicast_test!(
+    fn publish_and_receive_typed_and_raw(net) {
         let lcm = Lcm::new(Some(&net.url)).expect("lcm");
         assert!(lcm.fileno() >= 0);
         let got: Arc<Mutex<Vec<HandPoseT>>> = Arc::default();
@@ -77,92 +76,104 @@ fn publish_and_receive_typed_and_raw() {
         assert_eq!(typed.stats().decode_errors, 0);
         assert_eq!(all.stats().received, 6);
         assert!(all.stats().bytes > 0);
-    });
-}
+    }
+);
 
-/// Garbage published on a subscribed channel, and datagrams that are not LCM at all: the
-/// subscriber keeps running, counts every undecodable message, and still gets the valid ones.
-#[test]
-fn malformed_flood_is_counted_and_survived() {
-    isolated(
-        "malformed_flood_is_counted_and_survived",
-        |net: &TestNet| {
-            let lcm = Lcm::new(Some(&net.url)).unwrap();
-            let errors: Arc<Mutex<Vec<DecodeError>>> = Arc::default();
-            let valid = Arc::new(AtomicUsize::new(0));
-            let (e, v) = (Arc::clone(&errors), Arc::clone(&valid));
-            let sub = lcm
-                .subscribe(HAND_POSE, move |r: Received<HandPoseT>| match r.message {
-                    Ok(_) => {
-                        v.fetch_add(1, Ordering::SeqCst);
-                    }
-                    Err(err) => e.lock().unwrap().push(err),
-                })
-                .unwrap();
-            sub.set_queue_capacity(0).unwrap();
-            let sender = Lcm::new(Some(&net.url)).unwrap();
-            let good = pose(1).encode().unwrap();
-            let mut wrong_fp = good.clone();
-            wrong_fp[0] ^= 1;
-            let mut trailing = good.clone();
-            trailing.push(7);
-            let mut bad_len = HeartbeatT::default().encode().unwrap();
-            bad_len[..8].copy_from_slice(&HandPoseT::FINGERPRINT.to_be_bytes());
-            let garbage: Vec<Vec<u8>> = vec![
-                Vec::new(),
-                vec![0xff; 3],
-                good[..good.len() - 1].to_vec(),
-                wrong_fp,
-                trailing,
-                bad_len,
-                vec![0u8; 70_000], // fragmented (LC03) and still wrong
-            ];
-            // Not LCM at all, and LCM headers with broken contents, straight onto the group.
-            let udp = UdpSocket::bind("0.0.0.0:0").unwrap();
-            udp.set_multicast_ttl_v4(0).unwrap();
-            let group = format!("239.255.76.67:{}", net.port);
-            let mut lc02_no_nul = b"LC02\0\0\0\x01HAND_POSE".to_vec();
-            lc02_no_nul.extend([0xab; 10]);
-            let lc03_bogus =
-                b"LC03\0\0\0\x02\xff\xff\xff\xff\0\0\0\0\0\x09\0\x01HAND_POSE\0".to_vec();
-            let mut sent = 0;
-            for round in 0..20 {
-                for g in &garbage {
-                    sender.publish_raw(HAND_POSE, g).unwrap();
-                    sent += 1;
+multicast_test!(
+    /// Channel patterns are whole-name regexes: `A|B` matches `A` and `B`, never `Axyz`.
+    fn channel_patterns_are_anchored(net) {
+        let lcm = Lcm::new(Some(&net.url)).unwrap();
+        let got: Arc<Mutex<Vec<String>>> = Arc::default();
+        let g = Arc::clone(&got);
+        let _s = lcm
+            .subscribe_raw("HAND_POSE|HEARTBEAT", move |m| g.lock().unwrap().push(m.channel))
+            .unwrap();
+        for c in ["HAND_POSEX", "XHEARTBEAT", "HAND_POSE", "HAND_POSE|HEARTBEAT", "HEARTBEAT"] {
+            lcm.publish_raw(c, b"x").unwrap();
+        }
+        handle_until(&lcm, "HEARTBEAT", || got.lock().unwrap().last().map(String::as_str) == Some("HEARTBEAT"));
+        assert_eq!(*got.lock().unwrap(), ["HAND_POSE", "HEARTBEAT"]);
+    }
+);
+
+multicast_test!(
+    /// Garbage published on a subscribed channel, and datagrams that are not LCM at all: the
+    /// subscriber keeps running, counts every undecodable message, and still gets the valid ones.
+    fn malformed_flood_is_counted_and_survived(net) {
+        let lcm = Lcm::new(Some(&net.url)).unwrap();
+        let errors: Arc<Mutex<Vec<DecodeError>>> = Arc::default();
+        let valid = Arc::new(AtomicUsize::new(0));
+        let (e, v) = (Arc::clone(&errors), Arc::clone(&valid));
+        let sub = lcm
+            .subscribe(HAND_POSE, move |r: Received<HandPoseT>| match r.message {
+                Ok(_) => {
+                    v.fetch_add(1, Ordering::SeqCst);
                 }
-                for d in [&b"hello"[..], &lc02_no_nul, &lc03_bogus, &[0u8; 1][..]] {
-                    udp.send_to(d, &group).unwrap();
-                }
-                sender.publish(HAND_POSE, &pose(round)).unwrap();
-                let want = round as usize + 1;
-                handle_until(&lcm, "the valid message after the garbage", || {
-                    valid.load(Ordering::SeqCst) == want
-                });
+                Err(err) => e.lock().unwrap().push(err),
+            })
+            .unwrap();
+        sub.set_queue_capacity(0).unwrap();
+        let sender = Lcm::new(Some(&net.url)).unwrap();
+        let good = pose(1).encode().unwrap();
+        let mut wrong_fp = good.clone();
+        wrong_fp[0] ^= 1;
+        let mut trailing = good.clone();
+        trailing.push(7);
+        let mut bad_len = HeartbeatT::default().encode().unwrap();
+        bad_len[..8].copy_from_slice(&HandPoseT::FINGERPRINT.to_be_bytes());
+        let garbage: Vec<Vec<u8>> = vec![
+            Vec::new(),
+            vec![0xff; 3],
+            good[..good.len() - 1].to_vec(),
+            wrong_fp,
+            trailing,
+            bad_len,
+            vec![0u8; 70_000], // fragmented (LC03) and still wrong
+        ];
+        // Not LCM at all, and LCM headers with broken contents, straight onto the group.
+        let udp = UdpSocket::bind("0.0.0.0:0").unwrap();
+        udp.set_multicast_ttl_v4(0).unwrap();
+        let group = format!("239.255.76.67:{}", net.port);
+        let mut lc02_no_nul = b"LC02\0\0\0\x01HAND_POSE".to_vec();
+        lc02_no_nul.extend([0xab; 10]);
+        let lc03_bogus =
+            b"LC03\0\0\0\x02\xff\xff\xff\xff\0\0\0\0\0\x09\0\x01HAND_POSE\0".to_vec();
+        let mut sent = 0;
+        for round in 0..20 {
+            for g in &garbage {
+                sender.publish_raw(HAND_POSE, g).unwrap();
+                sent += 1;
             }
-            handle_until(&lcm, "every garbage message", || {
-                errors.lock().unwrap().len() == sent
+            for d in [&b"hello"[..], &lc02_no_nul, &lc03_bogus, &[0u8; 1][..]] {
+                udp.send_to(d, &group).unwrap();
+            }
+            sender.publish(HAND_POSE, &pose(round)).unwrap();
+            let want = round as usize + 1;
+            handle_until(&lcm, "the valid message after the garbage", || {
+                valid.load(Ordering::SeqCst) == want
             });
-            assert_eq!(sub.stats().decode_errors, sent as u64);
-            assert_eq!(sub.stats().received, sent as u64 + 20);
-            let errors = errors.lock().unwrap();
-            assert!(errors
-                .iter()
-                .any(|e| matches!(e, DecodeError::Fingerprint { .. })));
-            assert!(errors
-                .iter()
-                .any(|e| matches!(e, DecodeError::Truncated { .. })));
-            assert!(errors
-                .iter()
-                .any(|e| matches!(e, DecodeError::TrailingBytes { count: 1 })));
-        },
-    );
-}
+        }
+        handle_until(&lcm, "every garbage message", || {
+            errors.lock().unwrap().len() == sent
+        });
+        assert_eq!(sub.stats().decode_errors, sent as u64);
+        assert_eq!(sub.stats().received, sent as u64 + 20);
+        let errors = errors.lock().unwrap();
+        assert!(errors
+            .iter()
+            .any(|e| matches!(e, DecodeError::Fingerprint { .. })));
+        assert!(errors
+            .iter()
+            .any(|e| matches!(e, DecodeError::Truncated { .. })));
+        assert!(errors
+            .iter()
+            .any(|e| matches!(e, DecodeError::TrailingBytes { count: 1 })));
+    }
+);
 
-/// Dropping a subscription inside its own handler is deferred, not a buffer overrun upstream.
-#[test]
-fn unsubscribe_from_inside_a_handler() {
-    isolated("unsubscribe_from_inside_a_handler", |net: &TestNet| {
+multicast_test!(
+    /// Dropping a subscription inside its own handler is deferred, not a buffer overrun upstream.
+    fn unsubscribe_from_inside_a_handler(net) {
         let lcm = Lcm::new(Some(&net.url)).unwrap();
         let slot: Arc<Mutex<Option<Subscription>>> = Arc::default();
         let calls = Arc::new(AtomicUsize::new(0));
@@ -188,48 +199,44 @@ fn unsubscribe_from_inside_a_handler() {
             witness.load(Ordering::SeqCst) == 3
         });
         assert_eq!(calls.load(Ordering::SeqCst), 1);
-    });
-}
+    }
+);
 
-/// A panicking handler is caught and counted; the next message is handled normally; handling
-/// from inside a handler is refused.
-#[test]
-fn handler_panics_and_reentrancy_are_contained() {
-    isolated(
-        "handler_panics_and_reentrancy_are_contained",
-        |net: &TestNet| {
-            let lcm = Lcm::new(Some(&net.url)).unwrap();
-            let inner = lcm.clone();
-            let seen = Arc::new(AtomicUsize::new(0));
-            let reentrant = Arc::new(Mutex::new(None));
-            let (s, r) = (Arc::clone(&seen), Arc::clone(&reentrant));
-            let sub = lcm
-                .subscribe_raw(HAND_POSE, move |m| {
-                    let n = s.fetch_add(1, Ordering::SeqCst);
-                    if n == 0 {
-                        panic!("handler bug on purpose");
-                    }
-                    *r.lock().unwrap() = Some(
-                        inner
-                            .handle_timeout(Duration::ZERO)
-                            .map_err(|e| e.to_string()),
-                    );
-                    assert_eq!(m.data, b"b");
-                })
-                .unwrap();
-            lcm.publish_raw(HAND_POSE, b"a").unwrap();
-            lcm.publish_raw(HAND_POSE, b"b").unwrap();
-            handle_until(&lcm, "two messages", || seen.load(Ordering::SeqCst) == 2);
-            assert_eq!(sub.stats().handler_panics, 1);
-            let r = reentrant
-                .lock()
-                .unwrap()
-                .clone()
-                .expect("second handler ran");
-            assert!(r.unwrap_err().contains("inside a handler"));
-        },
-    );
-}
+multicast_test!(
+    /// A panicking handler is caught and counted; the next message is handled normally; handling
+    /// from inside a handler is refused.
+    fn handler_panics_and_reentrancy_are_contained(net) {
+        let lcm = Lcm::new(Some(&net.url)).unwrap();
+        let inner = lcm.clone();
+        let seen = Arc::new(AtomicUsize::new(0));
+        let reentrant = Arc::new(Mutex::new(None));
+        let (s, r) = (Arc::clone(&seen), Arc::clone(&reentrant));
+        let sub = lcm
+            .subscribe_raw(HAND_POSE, move |m| {
+                let n = s.fetch_add(1, Ordering::SeqCst);
+                if n == 0 {
+                    panic!("handler bug on purpose");
+                }
+                *r.lock().unwrap() = Some(
+                    inner
+                        .handle_timeout(Duration::ZERO)
+                        .map_err(|e| e.to_string()),
+                );
+                assert_eq!(m.data, b"b");
+            })
+            .unwrap();
+        lcm.publish_raw(HAND_POSE, b"a").unwrap();
+        lcm.publish_raw(HAND_POSE, b"b").unwrap();
+        handle_until(&lcm, "two messages", || seen.load(Ordering::SeqCst) == 2);
+        assert_eq!(sub.stats().handler_panics, 1);
+        let r = reentrant
+            .lock()
+            .unwrap()
+            .clone()
+            .expect("second handler ran");
+        assert!(r.unwrap_err().contains("inside a handler"));
+    }
+);
 
 #[test]
 fn bad_urls_and_names_are_errors() {
