@@ -423,30 +423,23 @@ fn emit_registry(set: &TypeSet, out: &mut String) {
     out.push_str("pub fn reencode(name: &str, bytes: &[u8]) -> ::core::option::Option<::core::result::Result<::std::vec::Vec<u8>, ::lcm::Error>> {\n");
     out.push_str("    fn re<T: ::lcm::Message>(bytes: &[u8]) -> ::core::result::Result<::std::vec::Vec<u8>, ::lcm::Error> {\n");
     out.push_str("        let v = T::decode(bytes).map_err(::lcm::Error::Decode)?;\n        ::core::result::Result::Ok(v.encode()?)\n    }\n");
-    out.push_str("    ::core::option::Option::Some(match name {\n");
-    for s in &set.structs {
-        let _ = writeln!(
-            out,
-            "        {:?} => re::<{}>(bytes),",
-            s.full_name(),
-            type_path(set, &s.full_name(), 0)
-        );
-    }
-    out.push_str("        _ => return ::core::option::Option::None,\n    })\n}\n\n");
+    name_match(set, out, |t| format!("re::<{t}>(bytes)"));
+    out.push('\n');
     out.push_str(
         "/// A random valid message of the type named `name`, encoded with fingerprint.\n",
     );
     out.push_str("pub fn random_encoded(name: &str, seed: u64, depth: u32) -> ::core::option::Option<::core::result::Result<::std::vec::Vec<u8>, ::lcm::EncodeError>> {\n");
     out.push_str("    fn rnd<T: ::lcm::Message + ::lcm::Random>(seed: u64, depth: u32) -> ::core::result::Result<::std::vec::Vec<u8>, ::lcm::EncodeError> {\n");
     out.push_str("        ::lcm::Message::encode(&<T as ::lcm::Random>::random(&mut ::lcm::SplitMix64::new(seed), depth))\n    }\n");
+    name_match(set, out, |t| format!("rnd::<{t}>(seed, depth)"));
+}
+
+/// The body of a registry function: `call(rust_type)` for the type named `name`, else `None`.
+fn name_match(set: &TypeSet, out: &mut String, call: impl Fn(&str) -> String) {
     out.push_str("    ::core::option::Option::Some(match name {\n");
     for s in &set.structs {
-        let _ = writeln!(
-            out,
-            "        {:?} => rnd::<{}>(seed, depth),",
-            s.full_name(),
-            type_path(set, &s.full_name(), 0)
-        );
+        let t = type_path(set, &s.full_name(), 0);
+        let _ = writeln!(out, "        {:?} => {},", s.full_name(), call(&t));
     }
     out.push_str("        _ => return ::core::option::Option::None,\n    })\n}\n");
 }
