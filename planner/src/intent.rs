@@ -9,6 +9,8 @@ pub struct Probability(f64);
 pub struct ProbabilityError(pub f64);
 
 impl Probability {
+    pub const ZERO: Probability = Probability(0.0);
+
     pub fn new(p: f64) -> Result<Self, ProbabilityError> {
         if p.is_finite() && (0.0..=1.0).contains(&p) {
             Ok(Probability(p))

@@ -1,13 +1,23 @@
 //! `planner`: the mathematics of the paper (Bowman, Zhang, Zhang), as pure computation.
 //!
-//! Owns (filled by the planner issue): the feature schemas of the human hand and the robot
-//! hands, retargeting, Gaussian-mixture grasp models fitted by EM, the KL-divergence arbitration
-//! weights (eq. 8–9), and the Mimic (eq. 6), Intent Only (eq. 4) and KNITRO (eq. 7) controllers
-//! under bounds (eq. 5). Today it holds the typed probability and the intent descriptor (eq. 1).
+//! - [`schema`]: feature schemas of the human hand and the robot hands, bounds (eq. 5),
+//!   retargeting of a tracked hand into a robot's features.
+//! - [`gmm`]: Gaussian-mixture grasp models fitted by EM (eq. 2–3), KL divergences (eq. 8–9).
+//! - [`intent`]: probabilities and the intent descriptor over task combinations (eq. 1).
+//! - [`sqp`]: the bounded trust-region Gauss–Newton solver on Clarabel QPs.
+//! - [`model`]: demonstrations, grasp models, arbitration (eq. 8–9), and the [`model::Planner`]
+//!   with the Mimic, Intent Only and KNITRO controllers.
 //!
-//! Invariant: no IO of any kind here (no LCM, no files, no clock); the nodes and the CLI wrap it.
+//! Invariant: no IO of any kind here (no LCM, no files, no clock, no randomness it was not
+//! handed); the nodes and the CLI wrap it.
 #![forbid(unsafe_code)]
 
+pub mod gmm;
 pub mod intent;
+pub mod model;
+pub mod schema;
+pub mod sqp;
 
 pub use intent::{descriptor, Probability, ProbabilityError};
+pub use model::{Controller, GraspModel, Plan, PlanRequest, PlanStatus, Planner};
+pub use schema::{Hand, HandSample, Scene, Schema};

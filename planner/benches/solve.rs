@@ -1,0 +1,81 @@
+//! Solve time of each controller, cold and warm, and of one Clarabel subproblem. The models
+//! are fitted from synthetic demonstrations made here (the planner crate has no IO and never
+//! sees the rig's ground truth); `bench/compare.py` measures the shipped models end to end.
+use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use planner::gmm::{Covariance, FitOptions};
+use planner::model::{Demos, COMBINATIONS};
+use planner::sqp::BoxQp;
+use planner::{
+    Controller, GraspModel, Hand, HandSample, PlanRequest, Planner, Probability, Scene, Schema,
+};
+
+fn demos(hand: Hand, seed: u64) -> Demos {
+    let schema = Schema::new(hand, &Scene::default());
+    let mut s = seed;
+    let mut next = move || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut d = Demos {
+        hand,
+        features: Vec::new(),
+        combinations: Vec::new(),
+    };
+    for k in 0..COMBINATIONS {
+        for _ in 0..60 {
+            let x: Vec<f64> = (0..schema.dim())
+                .map(|i| {
+                    let centre = 0.5 * (schema.lower[i] + schema.upper[i])
+                        + 0.1 * (k as f64 - 3.5) * schema.scale[i];
+                    centre + schema.scale[i] * (next() - 0.5)
+                })
+                .collect();
+            d.features.push(schema.clip(&x));
+            d.combinations.push(k);
+        }
+    }
+    d
+}
+
+fn bench(c: &mut Criterion) {
+    let scene = Scene::default();
+    let opts = FitOptions {
+        covariance: Covariance::Diagonal,
+        ..Default::default()
+    };
+    let robot = GraspModel::fit(&demos(Hand::Mico3, 1), &scene, &opts).unwrap();
+    let human = GraspModel::fit(&demos(Hand::Human, 2), &scene, &opts).unwrap();
+    let p = Planner::new(robot, &human).unwrap();
+    let sample =
+        HandSample::new([-0.05, 0.45, 0.08], [0.8253, 0.0, 0.5646, 0.0], [0.7; 5]).unwrap();
+    let intent = Some([0.8, 0.3, 0.78].map(|v| Probability::new(v).unwrap()));
+    for ctl in [Controller::Mimic, Controller::Intent, Controller::Knitro] {
+        let req = PlanRequest {
+            controller: ctl,
+            sample,
+            intent,
+            gain: 1.0,
+        };
+        c.bench_function(&format!("{}/cold", ctl.name()), |b| {
+            b.iter(|| p.plan(black_box(&req), None))
+        });
+        let warm = p.plan(&req, None).robot;
+        c.bench_function(&format!("{}/warm", ctl.name()), |b| {
+            b.iter(|| p.plan(black_box(&req), Some(&warm)))
+        });
+    }
+    let mut qp = BoxQp::new(9).unwrap();
+    let h: Vec<f64> = (0..81)
+        .map(|i| if i % 10 == 0 { 2.0 } else { 0.1 })
+        .collect();
+    let g = vec![0.3; 9];
+    let (lo, hi) = (vec![-0.5; 9], vec![0.5; 9]);
+    c.bench_function("clarabel_box_qp_9", |b| {
+        b.iter(|| qp.solve(black_box(&h), &g, &lo, &hi))
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

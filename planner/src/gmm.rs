@@ -1,0 +1,644 @@
+//! Gaussian-mixture grasp models (eq. 2–3): one component per task combination, fitted by
+//! Expectation Maximization with soft assignment.
+//!
+//! Demonstrations carry the set of tasks they satisfy. EM starts from those labels and then
+//! assigns every demonstration softly: its responsibility for component k is proportional to
+//! P(k) N(x | μ_k, Σ_k) times a label-noise likelihood (`label_confidence` for its own
+//! combination, the rest spread evenly), so components keep their meaning while overlapping
+//! task regions share demonstrations. Covariances get `regularisation × scale²` on the diagonal
+//! so none goes singular; priors P(k) are the mean responsibilities.
+
+// Index loops read like the formulas in these small dense kernels.
+#![allow(clippy::needless_range_loop)]
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// Covariance structure of the components.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Covariance {
+    /// Independent features ("naive Bayes"), as the paper's robot model.
+    Diagonal,
+    Full,
+}
+
+/// One mixture component as stored in model files.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Component {
+    pub mean: Vec<f64>,
+    /// Row-major d × d.
+    pub cov: Vec<Vec<f64>>,
+    pub prior: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GmmError {
+    #[error("no demonstrations")]
+    Empty,
+    #[error("demonstration {row} has {got} features, expected {expected}")]
+    Dimension {
+        row: usize,
+        got: usize,
+        expected: usize,
+    },
+    #[error("demonstration {row} is labelled with combination {label}, but there are only {k}")]
+    Label { row: usize, label: usize, k: usize },
+    #[error("demonstration {row} has a non-finite feature")]
+    NotFinite { row: usize },
+    #[error("component {index}: {what}")]
+    Component { index: usize, what: String },
+}
+
+/// Most features a model may have (the evaluation uses fixed-size scratch space).
+pub const MAX_DIM: usize = 32;
+/// Most components a model may have (2^6 task combinations).
+pub const MAX_COMPONENTS: usize = 64;
+
+#[derive(Debug, Clone)]
+struct Cached {
+    precision: DMatrix<f64>,
+    /// ln P(k) − ½ (d ln 2π + ln |Σ_k|).
+    log_weight: f64,
+}
+
+/// A fitted mixture, ready to evaluate.
+#[derive(Debug, Clone)]
+pub struct Gmm {
+    dim: usize,
+    components: Vec<Component>,
+    cache: Vec<Cached>,
+}
+
+/// EM settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FitOptions {
+    pub covariance: Covariance,
+    pub max_iterations: usize,
+    /// Stop when the mean log-likelihood improves by less than this.
+    pub tolerance: f64,
+    /// Added to the diagonal, times the feature's scale squared.
+    pub regularisation: f64,
+    /// Likelihood that a demonstration's label is right (soft assignment), in (1/K, 1].
+    pub label_confidence: f64,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            covariance: Covariance::Diagonal,
+            max_iterations: 200,
+            tolerance: 1e-7,
+            regularisation: 1e-3,
+            label_confidence: 0.9,
+        }
+    }
+}
+
+fn log_sum_exp(v: &[f64]) -> f64 {
+    let m = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !m.is_finite() {
+        return m;
+    }
+    m + v.iter().map(|x| (x - m).exp()).sum::<f64>().ln()
+}
+
+impl Gmm {
+    /// Checks and prepares components (from a fit or a model file).
+    pub fn new(components: Vec<Component>) -> Result<Gmm, GmmError> {
+        let dim = components
+            .first()
+            .map(|c| c.mean.len())
+            .ok_or(GmmError::Empty)?;
+        if components.len() > MAX_COMPONENTS {
+            return Err(GmmError::Component {
+                index: MAX_COMPONENTS,
+                what: format!(
+                    "{} components; at most {MAX_COMPONENTS} are supported",
+                    components.len()
+                ),
+            });
+        }
+        if dim == 0 || dim > MAX_DIM {
+            return Err(GmmError::Component {
+                index: 0,
+                what: format!("{dim} features; 1 to {MAX_DIM} are supported"),
+            });
+        }
+        let mut cache = Vec::with_capacity(components.len());
+        let total: f64 = components.iter().map(|c| c.prior).sum();
+        for (index, c) in components.iter().enumerate() {
+            let bad = |what: &str| GmmError::Component {
+                index,
+                what: what.to_owned(),
+            };
+            if c.mean.len() != dim || c.cov.len() != dim || c.cov.iter().any(|r| r.len() != dim) {
+                return Err(bad("dimensions disagree"));
+            }
+            if c.mean
+                .iter()
+                .chain(c.cov.iter().flatten())
+                .any(|v| !v.is_finite())
+            {
+                return Err(bad("non-finite mean or covariance"));
+            }
+            if !(c.prior.is_finite() && c.prior > 0.0) || (total - 1.0).abs() > 1e-6 {
+                return Err(bad("priors must be positive and sum to 1"));
+            }
+            let m = DMatrix::from_fn(dim, dim, |i, j| c.cov[i][j]);
+            if (0..dim).any(|i| {
+                (0..dim).any(|j| (m[(i, j)] - m[(j, i)]).abs() > 1e-9 * (1.0 + m[(i, j)].abs()))
+            }) {
+                return Err(bad("covariance is not symmetric"));
+            }
+            let chol = m
+                .cholesky()
+                .ok_or_else(|| bad("covariance is not positive definite"))?;
+            let log_det = 2.0 * chol.l().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+            let precision = chol.inverse();
+            cache.push(Cached {
+                precision,
+                log_weight: c.prior.ln()
+                    - 0.5 * (dim as f64 * (2.0 * std::f64::consts::PI).ln() + log_det),
+            });
+        }
+        Ok(Gmm {
+            dim,
+            components,
+            cache,
+        })
+    }
+
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    pub fn len(&self) -> usize {
+        self.components.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.components.is_empty()
+    }
+
+    pub fn components(&self) -> &[Component] {
+        &self.components
+    }
+
+    /// ln P(k) + ln N(x | μ_k, Σ_k) per component, and the gradients −Σ_k⁻¹ (x − μ_k) if asked.
+    fn log_joint(&self, x: &[f64], out: &mut [f64], grads: Option<&mut [f64]>) {
+        let d = self.dim;
+        let mut diff = [0.0f64; MAX_DIM];
+        let mut grads = grads;
+        for (k, (c, cache)) in self.components.iter().zip(&self.cache).enumerate() {
+            for i in 0..d {
+                diff[i] = x[i] - c.mean[i];
+            }
+            let mut quad = 0.0;
+            for i in 0..d {
+                let mut pi = 0.0;
+                for j in 0..d {
+                    pi += cache.precision[(i, j)] * diff[j];
+                }
+                quad += diff[i] * pi;
+                if let Some(g) = grads.as_deref_mut() {
+                    g[k * d + i] = -pi;
+                }
+            }
+            out[k] = cache.log_weight - 0.5 * quad;
+        }
+    }
+
+    /// P(k | x) (eq. 3), computed in log space: never NaN, sums to 1.
+    pub fn posterior(&self, x: &[f64]) -> Vec<f64> {
+        let mut lj = vec![0.0; self.len()];
+        self.log_joint(x, &mut lj, None);
+        let lse = log_sum_exp(&lj);
+        lj.iter().map(|v| (v - lse).exp()).collect()
+    }
+
+    /// P(k | x) and its Jacobian dP_k/dx_i (row-major K × d), analytically:
+    /// dP_k/dx = P_k (g_k − Σ_j P_j g_j) with g_k = −Σ_k⁻¹ (x − μ_k).
+    pub fn posterior_jacobian(&self, x: &[f64], p: &mut [f64], jac: &mut [f64]) {
+        let (k_n, d) = (self.len(), self.dim);
+        self.log_joint(x, p, Some(jac));
+        let lse = log_sum_exp(&p[..k_n]);
+        for v in p.iter_mut().take(k_n) {
+            *v = (*v - lse).exp();
+        }
+        let mut mean_g = [0.0f64; MAX_DIM];
+        for k in 0..k_n {
+            for i in 0..d {
+                mean_g[i] += p[k] * jac[k * d + i];
+            }
+        }
+        for k in 0..k_n {
+            for i in 0..d {
+                jac[k * d + i] = p[k] * (jac[k * d + i] - mean_g[i]);
+            }
+        }
+    }
+
+    /// Σ_k w_k ∇²P_k(x), row-major d × d, analytically. With u_k = g_k − ḡ (ḡ = Σ_j P_j g_j),
+    /// C = Σ_j P_j u_j u_jᵀ and Λ_k = Σ_k⁻¹: ∇²P_k = P_k (u_k u_kᵀ − Λ_k + Σ_j P_j Λ_j − C).
+    pub fn weighted_posterior_hessian(&self, x: &[f64], w: &[f64], out: &mut [f64]) {
+        let (k_n, d) = (self.len(), self.dim);
+        let mut p = [0.0; MAX_COMPONENTS];
+        let mut g = [0.0; MAX_COMPONENTS * MAX_DIM];
+        self.log_joint(x, &mut p[..k_n], Some(&mut g[..k_n * d]));
+        let lse = log_sum_exp(&p[..k_n]);
+        for v in p.iter_mut().take(k_n) {
+            *v = (*v - lse).exp();
+        }
+        let mut gbar = [0.0; MAX_DIM];
+        for k in 0..k_n {
+            for i in 0..d {
+                gbar[i] += p[k] * g[k * d + i];
+            }
+        }
+        for k in 0..k_n {
+            for i in 0..d {
+                g[k * d + i] -= gbar[i];
+            }
+        }
+        let s: f64 = (0..k_n).map(|k| w[k] * p[k]).sum();
+        out[..d * d].fill(0.0);
+        for k in 0..k_n {
+            let a = w[k] * p[k] - s * p[k];
+            let b = s * p[k] - w[k] * p[k];
+            let u = &g[k * d..(k + 1) * d];
+            let prec = &self.cache[k].precision;
+            for i in 0..d {
+                for j in 0..d {
+                    // w_k P_k u u' − s P_k u u'  (the second is −s C)
+                    out[i * d + j] += a * u[i] * u[j] + b * prec[(i, j)];
+                }
+            }
+        }
+    }
+
+    /// Mean and covariance of the mixture restricted to the components where `select(k)`
+    /// (priors renormalised): the single Gaussian with the same first two moments.
+    pub fn moments(&self, select: impl Fn(usize) -> bool) -> Option<(DVector<f64>, DMatrix<f64>)> {
+        let d = self.dim;
+        let total: f64 = (0..self.len())
+            .filter(|k| select(*k))
+            .map(|k| self.components[k].prior)
+            .sum();
+        if total <= 0.0 {
+            return None;
+        }
+        let mut mean = DVector::zeros(d);
+        for k in (0..self.len()).filter(|k| select(*k)) {
+            mean += DVector::from_column_slice(&self.components[k].mean)
+                * (self.components[k].prior / total);
+        }
+        let mut cov = DMatrix::zeros(d, d);
+        for k in (0..self.len()).filter(|k| select(*k)) {
+            let c = &self.components[k];
+            let dm = DVector::from_column_slice(&c.mean) - &mean;
+            let ck = DMatrix::from_fn(d, d, |i, j| c.cov[i][j]);
+            cov += (ck + &dm * dm.transpose()) * (c.prior / total);
+        }
+        Some((mean, cov))
+    }
+
+    /// The mixture of `A x` for `x` from this one (a linear retargeting): means A μ, covariances
+    /// A Σ Aᵀ.
+    pub fn linear_map(&self, a: &DMatrix<f64>) -> Result<Gmm, GmmError> {
+        let comps = self
+            .components
+            .iter()
+            .map(|c| {
+                let m = a * DVector::from_column_slice(&c.mean);
+                let s = DMatrix::from_fn(self.dim, self.dim, |i, j| c.cov[i][j]);
+                let s2 = a * s * a.transpose();
+                Component {
+                    mean: m.iter().copied().collect(),
+                    cov: (0..s2.nrows())
+                        .map(|i| {
+                            (0..s2.ncols())
+                                .map(|j| 0.5 * (s2[(i, j)] + s2[(j, i)]))
+                                .collect()
+                        })
+                        .collect(),
+                    prior: c.prior,
+                }
+            })
+            .collect();
+        Gmm::new(comps)
+    }
+
+    /// Fits `k` components to labelled demonstrations by EM (see the module doc).
+    pub fn fit(
+        data: &[Vec<f64>],
+        labels: &[usize],
+        k: usize,
+        scale: &[f64],
+        opts: &FitOptions,
+    ) -> Result<Gmm, GmmError> {
+        let n = data.len();
+        let d = scale.len();
+        if n == 0 {
+            return Err(GmmError::Empty);
+        }
+        for (row, (x, l)) in data.iter().zip(labels).enumerate() {
+            if x.len() != d {
+                return Err(GmmError::Dimension {
+                    row,
+                    got: x.len(),
+                    expected: d,
+                });
+            }
+            if x.iter().any(|v| !v.is_finite()) {
+                return Err(GmmError::NotFinite { row });
+            }
+            if *l >= k {
+                return Err(GmmError::Label { row, label: *l, k });
+            }
+        }
+        let conf = opts.label_confidence.clamp(1.0 / k as f64, 1.0);
+        let other = if k > 1 {
+            (1.0 - conf) / (k - 1) as f64
+        } else {
+            0.0
+        };
+        let log_label = |l: usize, j: usize| {
+            if l == j {
+                conf.ln()
+            } else if other > 0.0 {
+                other.ln()
+            } else {
+                f64::NEG_INFINITY
+            }
+        };
+        // Responsibilities start as the labels (hard), then EM softens them.
+        let mut resp = vec![0.0; n * k];
+        for (i, l) in labels.iter().enumerate() {
+            resp[i * k + l] = 1.0;
+        }
+        let mut prev_ll = f64::NEG_INFINITY;
+        let mut gmm = None;
+        for _ in 0..opts.max_iterations.max(1) {
+            let comps = m_step(data, &resp, k, scale, opts);
+            let g = Gmm::new(comps)?;
+            // E-step.
+            let mut lj = vec![0.0; k];
+            let mut ll = 0.0;
+            for (i, x) in data.iter().enumerate() {
+                g.log_joint(x, &mut lj, None);
+                for (j, v) in lj.iter_mut().enumerate() {
+                    *v += log_label(labels[i], j);
+                }
+                let lse = log_sum_exp(&lj);
+                ll += lse;
+                for j in 0..k {
+                    resp[i * k + j] = (lj[j] - lse).exp();
+                }
+            }
+            ll /= n as f64;
+            gmm = Some(g);
+            if (ll - prev_ll).abs() < opts.tolerance {
+                break;
+            }
+            prev_ll = ll;
+        }
+        gmm.ok_or(GmmError::Empty)
+    }
+}
+
+/// The M-step: priors, means and (regularised) covariances from responsibilities. A component
+/// with (almost) no responsibility gets the overall moments and a tiny prior, so it stays valid.
+fn m_step(
+    data: &[Vec<f64>],
+    resp: &[f64],
+    k: usize,
+    scale: &[f64],
+    opts: &FitOptions,
+) -> Vec<Component> {
+    let (n, d) = (data.len(), scale.len());
+    const MIN_PRIOR: f64 = 1e-6;
+    let all_mean: Vec<f64> = (0..d)
+        .map(|i| data.iter().map(|x| x[i]).sum::<f64>() / n as f64)
+        .collect();
+    let mut comps = Vec::with_capacity(k);
+    for j in 0..k {
+        let w: f64 = (0..n).map(|i| resp[i * k + j]).sum();
+        let (mean, weight_of): (Vec<f64>, Box<dyn Fn(usize) -> f64>) = if w > 1e-9 {
+            let mean = (0..d)
+                .map(|a| (0..n).map(|i| resp[i * k + j] * data[i][a]).sum::<f64>() / w)
+                .collect();
+            (mean, Box::new(move |i| resp[i * k + j] / w))
+        } else {
+            (all_mean.clone(), Box::new(move |_| 1.0 / n as f64))
+        };
+        let mut cov = vec![vec![0.0; d]; d];
+        for (i, x) in data.iter().enumerate() {
+            let r = weight_of(i);
+            if r == 0.0 {
+                continue;
+            }
+            for a in 0..d {
+                let da = x[a] - mean[a];
+                for b in a..d {
+                    if opts.covariance == Covariance::Diagonal && a != b {
+                        continue;
+                    }
+                    cov[a][b] += r * da * (x[b] - mean[b]);
+                }
+            }
+        }
+        for a in 0..d {
+            for b in 0..a {
+                cov[a][b] = cov[b][a];
+            }
+            cov[a][a] += opts.regularisation * scale[a] * scale[a];
+        }
+        comps.push(Component {
+            mean,
+            cov,
+            prior: (w / n as f64).max(MIN_PRIOR),
+        });
+    }
+    let total: f64 = comps.iter().map(|c| c.prior).sum();
+    for c in &mut comps {
+        c.prior /= total;
+    }
+    comps
+}
+
+/// KL(P ‖ Q) between multivariate normals, in nats:
+/// ½ (tr(Σ_Q⁻¹ Σ_P) + (μ_Q − μ_P)ᵀ Σ_Q⁻¹ (μ_Q − μ_P) − d + ln(|Σ_Q| / |Σ_P|)).
+pub fn kl_normal(
+    mp: &DVector<f64>,
+    sp: &DMatrix<f64>,
+    mq: &DVector<f64>,
+    sq: &DMatrix<f64>,
+) -> Option<f64> {
+    let d = mp.len() as f64;
+    let cq = sq.clone().cholesky()?;
+    let cp = sp.clone().cholesky()?;
+    let ld = |c: &nalgebra::Cholesky<f64, nalgebra::Dyn>| {
+        2.0 * c.l().diagonal().iter().map(|v| v.ln()).sum::<f64>()
+    };
+    let dm = mq - mp;
+    let tr = cq.solve(sp).trace();
+    let quad = dm.dot(&cq.solve(&dm));
+    let kl = 0.5 * (tr + quad - d + ld(&cq) - ld(&cp));
+    kl.is_finite().then_some(kl.max(0.0))
+}
+
+/// KL(P ‖ Q) between univariate normals given means and variances.
+pub fn kl_normal_1d(mp: f64, vp: f64, mq: f64, vq: f64) -> f64 {
+    (0.5 * (vq / vp).ln() + (vp + (mp - mq).powi(2)) / (2.0 * vq) - 0.5).max(0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64) / ((1u64 << 53) as f64)
+    }
+
+    fn normal(seed: &mut u64) -> f64 {
+        let (u, v) = (lcg(seed).max(1e-300), lcg(seed));
+        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
+    }
+
+    fn two_clusters() -> (Vec<Vec<f64>>, Vec<usize>) {
+        let mut s = 7;
+        let mut data = Vec::new();
+        let mut labels = Vec::new();
+        for i in 0..400 {
+            let l = i % 2;
+            let c = if l == 0 { -1.0 } else { 1.0 };
+            data.push(vec![
+                c + 0.3 * normal(&mut s),
+                2.0 * c + 0.5 * normal(&mut s),
+            ]);
+            labels.push(l);
+        }
+        (data, labels)
+    }
+
+    #[test]
+    fn em_recovers_clusters_and_posteriors_are_sane() {
+        let (data, labels) = two_clusters();
+        for cov in [Covariance::Diagonal, Covariance::Full] {
+            let opts = FitOptions {
+                covariance: cov,
+                ..Default::default()
+            };
+            let g = Gmm::fit(&data, &labels, 2, &[1.0, 1.0], &opts).unwrap();
+            assert!((g.components()[0].mean[0] + 1.0).abs() < 0.1);
+            assert!((g.components()[1].mean[1] - 2.0).abs() < 0.15);
+            assert!((g.components()[0].prior - 0.5).abs() < 0.05);
+            let p = g.posterior(&[1.0, 2.0]);
+            assert!(p[1] > 0.99 && (p.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            // Far away: no NaN, still a distribution.
+            let far = g.posterior(&[1e6, -1e6]);
+            assert!(
+                far.iter().all(|v| v.is_finite()) && (far.iter().sum::<f64>() - 1.0).abs() < 1e-9
+            );
+        }
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let (data, labels) = two_clusters();
+        let opts = FitOptions {
+            covariance: Covariance::Full,
+            ..Default::default()
+        };
+        let g = Gmm::fit(&data, &labels, 2, &[1.0, 1.0], &opts).unwrap();
+        for x in [[0.1, 0.2], [-0.5, 1.0], [0.9, -0.3]] {
+            let mut p = [0.0; 2];
+            let mut j = [0.0; 4];
+            g.posterior_jacobian(&x, &mut p, &mut j);
+            for i in 0..2 {
+                let h = 1e-6;
+                let mut a = x;
+                let mut b = x;
+                a[i] += h;
+                b[i] -= h;
+                let (pa, pb) = (g.posterior(&a), g.posterior(&b));
+                for k in 0..2 {
+                    let fd = (pa[k] - pb[k]) / (2.0 * h);
+                    assert!((fd - j[k * 2 + i]).abs() < 1e-6, "{fd} vs {}", j[k * 2 + i]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn hessian_matches_finite_differences() {
+        let (data, labels) = two_clusters();
+        let opts = FitOptions {
+            covariance: Covariance::Full,
+            ..Default::default()
+        };
+        let g = Gmm::fit(&data, &labels, 2, &[1.0, 1.0], &opts).unwrap();
+        let w = [0.7, -0.4];
+        for x in [[0.1, 0.2], [-0.5, 1.0]] {
+            let mut h = [0.0; 4];
+            g.weighted_posterior_hessian(&x, &w, &mut h);
+            let grad = |x: [f64; 2]| {
+                let mut p = [0.0; 2];
+                let mut j = [0.0; 4];
+                g.posterior_jacobian(&x, &mut p, &mut j);
+                [w[0] * j[0] + w[1] * j[2], w[0] * j[1] + w[1] * j[3]]
+            };
+            for i in 0..2 {
+                let e = 1e-6;
+                let mut a = x;
+                let mut b = x;
+                a[i] += e;
+                b[i] -= e;
+                let (ga, gb) = (grad(a), grad(b));
+                for j in 0..2 {
+                    let fd = (ga[j] - gb[j]) / (2.0 * e);
+                    assert!((fd - h[j * 2 + i]).abs() < 1e-5, "{fd} vs {}", h[j * 2 + i]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn bad_components_are_refused() {
+        let c = |cov: Vec<Vec<f64>>, prior| Component {
+            mean: vec![0.0, 0.0],
+            cov,
+            prior,
+        };
+        assert!(Gmm::new(vec![c(vec![vec![1.0, 0.0], vec![0.0, -1.0]], 1.0)]).is_err());
+        assert!(Gmm::new(vec![c(vec![vec![1.0, 0.0], vec![0.0, 1.0]], 0.5)]).is_err());
+        assert!(Gmm::new(vec![c(vec![vec![1.0, 0.5], vec![0.0, 1.0]], 1.0)]).is_err());
+        assert!(Gmm::new(vec![c(vec![vec![f64::NAN, 0.0], vec![0.0, 1.0]], 1.0)]).is_err());
+        assert!(Gmm::new(vec![c(vec![vec![1.0, 0.0], vec![0.0, 1.0]], 1.0)]).is_ok());
+    }
+
+    #[test]
+    fn kl_is_zero_for_identical_and_asymmetric_otherwise() {
+        let m = DVector::from_vec(vec![0.0, 0.0]);
+        let s = DMatrix::identity(2, 2);
+        assert!(kl_normal(&m, &s, &m, &s).unwrap().abs() < 1e-12);
+        let m2 = DVector::from_vec(vec![1.0, 0.0]);
+        let s2 = DMatrix::identity(2, 2) * 4.0;
+        let a = kl_normal(&m, &s, &m2, &s2).unwrap();
+        let b = kl_normal(&m2, &s2, &m, &s).unwrap();
+        assert!((a - b).abs() > 0.1);
+        // Univariate agrees with the multivariate formula in 1-d.
+        let one = kl_normal(
+            &DVector::from_vec(vec![0.3]),
+            &DMatrix::from_element(1, 1, 0.5),
+            &DVector::from_vec(vec![-0.2]),
+            &DMatrix::from_element(1, 1, 2.0),
+        )
+        .unwrap();
+        assert!((one - kl_normal_1d(0.3, 0.5, -0.2, 2.0)).abs() < 1e-12);
+    }
+}

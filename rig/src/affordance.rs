@@ -1,0 +1,139 @@
+//! Ground truth of the simulated world: which grasps of the cup satisfy which task, per hand.
+//!
+//! A task's region is an axis-aligned Gaussian bump over a hand's features: its score at x is
+//! exp(−½ q̄) with q̄ = mean_i ((x_i − c_i) / w_i)², the mean squared distance in widths, and a
+//! grasp satisfies the task when the score is above [`SATISFIED`] (q̄ < 1: within one width in
+//! the root-mean-square sense, whatever the number of features). The regions overlap (a side grasp at mid height can serve use and handover),
+//! so every combination of tasks has grasps. Hands differ physically, so their regions differ:
+//! the operator's hand wraps the cup (closures ~0.8) and holds it more upright, the MICO's three
+//! fingers close less and approach from a steeper angle, the gripper pinches near the rim.
+
+use planner::{Hand, Schema};
+
+/// Score above which a grasp satisfies a task.
+pub const SATISFIED: f64 = 0.606_530_659_712_633_4; // exp(-1/2)
+
+/// One task region: centre and half-widths per feature.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Region {
+    pub centre: Vec<f64>,
+    pub width: Vec<f64>,
+}
+
+impl Region {
+    pub fn score(&self, x: &[f64]) -> f64 {
+        let q: f64 = x
+            .iter()
+            .zip(self.centre.iter().zip(&self.width))
+            .map(|(v, (c, w))| ((v - c) / w).powi(2))
+            .sum::<f64>()
+            / x.len().max(1) as f64;
+        (-0.5 * q).exp()
+    }
+}
+
+/// The three task regions (use, transfer, handover) of one hand.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Affordance {
+    pub hand: Hand,
+    pub tasks: [Region; 3],
+}
+
+fn region(
+    pos: [f64; 3],
+    ori: [f64; 3],
+    closure: f64,
+    hand: Hand,
+    pos_w: f64,
+    ori_w: f64,
+    clo_w: f64,
+) -> Region {
+    let mut centre: Vec<f64> = pos.into_iter().chain(ori).collect();
+    centre.extend(std::iter::repeat_n(closure, hand.fingers()));
+    let mut width = vec![pos_w; 3];
+    width.extend([ori_w; 3]);
+    width.extend(std::iter::repeat_n(clo_w, hand.fingers()));
+    Region { centre, width }
+}
+
+impl Affordance {
+    pub fn for_hand(hand: Hand) -> Affordance {
+        // Position relative to the cup (m), orientation as a rotation vector (rad), closure.
+        // Widths are in the same units; the per-hand style is in centres and widths.
+        let (closure, tilt, height, pos_w, ori_w, clo_w) = match hand {
+            Hand::Human => (0.80, 1.20, 0.00, 0.045, 0.45, 0.20),
+            Hand::Hand5 => (0.72, 1.30, 0.01, 0.040, 0.40, 0.18),
+            Hand::Mico3 => (0.55, 1.55, 0.02, 0.035, 0.35, 0.15),
+            Hand::Gripper2 => (0.45, 1.75, 0.04, 0.030, 0.30, 0.12),
+        };
+        let tasks = [
+            // Use / drink: side grasp below the rim, palm facing the cup.
+            region(
+                [-0.070, 0.000, 0.050 + height],
+                [0.0, tilt, 0.0],
+                closure,
+                hand,
+                pos_w,
+                ori_w,
+                clo_w,
+            ),
+            // Transfer: higher, from above and behind, closed firmly.
+            region(
+                [-0.040, -0.020, 0.110 + height],
+                [0.0, tilt + 0.35, 0.15],
+                (closure + 0.12).min(1.0),
+                hand,
+                pos_w,
+                ori_w,
+                clo_w,
+            ),
+            // Handover: side grasp near the top, leaving the body free for the receiver.
+            region(
+                [-0.060, 0.025, 0.090 + height],
+                [0.25, tilt + 0.15, 0.0],
+                (closure - 0.08).max(0.0),
+                hand,
+                pos_w,
+                ori_w,
+                clo_w,
+            ),
+        ];
+        Affordance { hand, tasks }
+    }
+
+    /// The combination (bitmask, bit 0 use) of tasks the grasp `x` satisfies.
+    pub fn combination(&self, x: &[f64]) -> usize {
+        self.tasks
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.score(x) > SATISFIED)
+            .fold(0, |k, (j, _)| k | (1 << j))
+    }
+
+    /// Whether `x` satisfies task `task` (0 use, 1 transfer, 2 handover).
+    pub fn satisfies(&self, task: usize, x: &[f64]) -> bool {
+        self.tasks.get(task).is_some_and(|r| r.score(x) > SATISFIED)
+    }
+
+    /// Every region lies inside the schema's bounds (so demonstrations can be valid grasps).
+    pub fn inside(&self, schema: &Schema) -> bool {
+        self.tasks.iter().all(|r| schema.contains(&r.centre))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use planner::Scene;
+
+    #[test]
+    fn regions_overlap_and_stay_in_bounds() {
+        for hand in Hand::ALL {
+            let a = Affordance::for_hand(hand);
+            assert!(a.inside(&Schema::new(hand, &Scene::default())), "{hand:?}");
+            for (j, r) in a.tasks.iter().enumerate() {
+                assert_eq!(a.combination(&r.centre) & (1 << j), 1 << j);
+            }
+        }
+    }
+}

@@ -1,0 +1,84 @@
+//! The demonstration generator: seeded samples of successful (and failed) grasps of the cup,
+//! labelled by the ground truth, as a lab would record them with its own robot.
+//!
+//! Proposal: with probability 0.8 a grasp near one task's centre (Gaussian, 0.9 × the region's
+//! widths), else uniform in the schema's bounds. Each sample is labelled with the combination
+//! of tasks it satisfies, and kept until every combination has `per_combination` samples or the
+//! attempt budget is spent; "none" (combination 0) keeps the failed grasps.
+
+use lcm::SplitMix64;
+use planner::model::{Demos, COMBINATIONS};
+use planner::{Hand, Scene, Schema};
+
+use crate::affordance::Affordance;
+
+fn uniform(rng: &mut SplitMix64) -> f64 {
+    (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+}
+
+fn normal(rng: &mut SplitMix64) -> f64 {
+    let u = uniform(rng).max(1e-300);
+    let v = uniform(rng);
+    (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
+}
+
+/// Generates demonstrations for `hand`, reproducibly from `seed`.
+pub fn generate(hand: Hand, scene: &Scene, seed: u64, per_combination: usize) -> Demos {
+    let schema = Schema::new(hand, scene);
+    let truth = Affordance::for_hand(hand);
+    let mut rng = SplitMix64::new(seed ^ (hand as u64).wrapping_mul(0x9e37_79b9));
+    let mut counts = [0usize; COMBINATIONS];
+    let mut demos = Demos {
+        hand,
+        features: Vec::new(),
+        combinations: Vec::new(),
+    };
+    let budget = per_combination * COMBINATIONS * 400;
+    for _ in 0..budget {
+        if counts.iter().all(|c| *c >= per_combination) {
+            break;
+        }
+        let x: Vec<f64> = if uniform(&mut rng) < 0.8 {
+            let r = &truth.tasks[(rng.next_u64() % 3) as usize];
+            r.centre
+                .iter()
+                .zip(&r.width)
+                .map(|(c, w)| c + 0.9 * w * normal(&mut rng))
+                .collect()
+        } else {
+            schema
+                .lower
+                .iter()
+                .zip(&schema.upper)
+                .map(|(l, u)| l + (u - l) * uniform(&mut rng))
+                .collect()
+        };
+        let x = schema.clip(&x);
+        let k = truth.combination(&x);
+        if counts[k] < per_combination {
+            counts[k] += 1;
+            demos.features.push(x);
+            demos.combinations.push(k);
+        }
+    }
+    demos
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_combination_is_demonstrated_reproducibly() {
+        for hand in Hand::ALL {
+            let d = generate(hand, &Scene::default(), 1, 60);
+            let mut counts = [0; COMBINATIONS];
+            for k in &d.combinations {
+                counts[*k] += 1;
+            }
+            assert!(counts.iter().all(|c| *c == 60), "{hand:?}: {counts:?}");
+            assert_eq!(d, generate(hand, &Scene::default(), 1, 60));
+            assert_ne!(d, generate(hand, &Scene::default(), 2, 60));
+        }
+    }
+}

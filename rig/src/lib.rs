@@ -1,0 +1,11 @@
+//! `rig`: the processes of the study rig and the simulated world.
+//!
+//! Owns (the rig issue fills most of it): the hand tracker (simulated operator, camera bridge),
+//! the planner node, the MICO driver (simulated), the supervisor, and the simulated world.
+//! Today: the world's ground-truth grasp affordances ([`affordance`]) and the demonstration
+//! generator built on them ([`demos`]). The planner crate never sees the ground truth: it only
+//! gets demonstrations, as with a real robot.
+#![forbid(unsafe_code)]
+
+pub mod affordance;
+pub mod demos;
