@@ -33,6 +33,11 @@ enum Command {
         #[command(subcommand)]
         command: ModelCommand,
     },
+    /// Run one node of the rig.
+    Node {
+        #[command(subcommand)]
+        node: NodeCommand,
+    },
     /// Plan JSON problems from stdin (one per line), one JSON answer per line on stdout.
     Plan {
         /// Robot hand: human, mico3, gripper2, hand5.
@@ -44,6 +49,29 @@ enum Command {
         /// Human model file, for intent inference and arbitration (default: shipped).
         #[arg(long)]
         human_model: Option<PathBuf>,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum NodeCommand {
+    /// HAND_POSE + TRIAL_CONTROL in; GRASP_PLAN, MICO_COMMAND and HEARTBEAT out.
+    Planner {
+        #[arg(long, value_parser = lcm::Url::parse)]
+        lcm_url: Option<lcm::Url>,
+        /// MICO model file (default: fitted from the shipped demonstrations).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long)]
+        human_model: Option<PathBuf>,
+        /// Milliseconds after which a hand sample is stale (the node then holds).
+        #[arg(long, default_value_t = 200)]
+        stale_ms: u64,
+        /// Heartbeat period in milliseconds (200 to 1000: 1 to 5 Hz).
+        #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(200..=1000))]
+        heartbeat_ms: u64,
+        /// Stop after this many heartbeats (bounded runs); default: run until killed.
+        #[arg(long)]
+        heartbeats: Option<u64>,
     },
 }
 
@@ -210,6 +238,31 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             }
         },
+        Command::Node {
+            node:
+                NodeCommand::Planner {
+                    lcm_url,
+                    model,
+                    human_model,
+                    stale_ms,
+                    heartbeat_ms,
+                    heartbeats,
+                },
+        } => {
+            let p = models::load_planner(Hand::Mico3, model.as_deref(), human_model.as_deref())?;
+            let cfg = rig::planner_node::NodeConfig {
+                stale_after: Duration::from_millis(stale_ms),
+                ..Default::default()
+            };
+            let node = rig::planner_node::PlannerNode::new(p, cfg).map_err(anyhow::Error::msg)?;
+            rig::planner_node::run(
+                node,
+                lcm_url.as_ref(),
+                std::sync::Arc::new(rig::clock::WallClock),
+                Duration::from_millis(heartbeat_ms),
+                heartbeats,
+            )?;
+        }
         Command::Plan {
             hand,
             model,

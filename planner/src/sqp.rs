@@ -354,7 +354,8 @@ pub fn solve_from(
             return fail(x, it);
         }
         if t < 1.0 {
-            radius = t * step_norm;
+            // The model was too optimistic that far: shrink, but not below what worked.
+            radius = (t * step_norm).max(0.5 * radius.min(step_norm));
         } else if rho > 0.75 && step_norm > 0.99 * radius {
             radius = (2.0 * radius).min(8.0);
         }

@@ -1,0 +1,496 @@
+//! The planner node: every `HAND_POSE` sample becomes a `GRASP_PLAN` and, unless the node must
+//! hold, a `MICO_COMMAND`. Controller and arbitration gain come from `TRIAL_CONTROL`.
+//!
+//! The node logic ([`PlannerNode`]) is transport-free and clock-injected; [`run`] wires it to
+//! LCM. It holds (plans, publishes a plan with `STATUS_HOLD`, commands no motion) while the
+//! tracker has lost the hand or the sample is older than `stale_after`. Invalid samples (wrong
+//! array sizes, NaN, a quaternion that is not unit, closures outside [0, 1]) and undecodable
+//! messages are refused and counted, never planned on.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use lcm::{Lcm, Received, Url};
+use lcmtypes::channels;
+use lcmtypes::telestudy::{ArmCommandT, GraspPlanT, HandPoseT, HeartbeatT, TrialControlT};
+use planner::schema::rotvec_to_quaternion;
+use planner::{Controller, Hand, HandSample, PlanRequest, PlanStatus, Planner};
+
+use crate::clock::Clock;
+
+/// Kinova finger position of a fully closed MICO finger, in turns (kinova-ros: 0 open … ~6800).
+pub const FINGER_TURNS_CLOSED: f64 = 6800.0;
+
+#[derive(Debug, Clone)]
+pub struct NodeConfig {
+    /// A sample older than this (by its utime, against the node's clock) is stale.
+    pub stale_after: Duration,
+    /// Speed caps sent with every command.
+    pub max_linear_speed: f64,
+    pub max_angular_speed: f64,
+}
+
+impl Default for NodeConfig {
+    fn default() -> Self {
+        NodeConfig {
+            stale_after: Duration::from_millis(200),
+            max_linear_speed: 0.20,
+            max_angular_speed: 0.60,
+        }
+    }
+}
+
+/// Counters reported in the heartbeat.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct Counters {
+    pub messages_in: i64,
+    pub messages_out: i64,
+    pub decode_errors: i64,
+    pub rejected: i64,
+    pub seq_gaps: i64,
+    pub holds: i64,
+}
+
+/// What the node publishes in answer to a sample.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outputs {
+    pub plan: GraspPlanT,
+    pub command: Option<ArmCommandT>,
+}
+
+pub struct PlannerNode {
+    planner: Planner,
+    config: NodeConfig,
+    controller: Controller,
+    gain: f64,
+    warm: Option<Vec<f64>>,
+    last_hand_seq: Option<i64>,
+    plan_seq: i64,
+    command_seq: i64,
+    heartbeat_seq: i64,
+    pub counters: Counters,
+}
+
+fn controller_of(code: i8) -> Option<Controller> {
+    match code {
+        TrialControlT::CONTROLLER_MIMIC => Some(Controller::Mimic),
+        TrialControlT::CONTROLLER_INTENT => Some(Controller::Intent),
+        TrialControlT::CONTROLLER_KNITRO => Some(Controller::Knitro),
+        _ => None,
+    }
+}
+
+fn controller_code(c: Controller) -> i8 {
+    match c {
+        Controller::Mimic => GraspPlanT::CONTROLLER_MIMIC,
+        Controller::Intent => GraspPlanT::CONTROLLER_INTENT,
+        Controller::Knitro => GraspPlanT::CONTROLLER_KNITRO,
+    }
+}
+
+fn sample_of(m: &HandPoseT) -> Result<HandSample, String> {
+    let (Ok(p), Ok(q), Ok(f)) = (
+        <[f64; 3]>::try_from(m.position.as_slice()),
+        <[f64; 4]>::try_from(m.orientation.as_slice()),
+        <[f32; 5]>::try_from(m.fingers.as_slice()),
+    ) else {
+        return Err("array sizes".into());
+    };
+    HandSample::new(p, q, f.map(f64::from)).map_err(|e| e.to_string())
+}
+
+impl PlannerNode {
+    /// The node drives a MICO: the planner's robot hand must be `mico3`.
+    pub fn new(planner: Planner, config: NodeConfig) -> Result<PlannerNode, String> {
+        if planner.model().hand != Hand::Mico3 {
+            return Err(format!(
+                "the planner node commands a MICO; its model is for {}",
+                planner.model().hand.name()
+            ));
+        }
+        Ok(PlannerNode {
+            planner,
+            config,
+            controller: Controller::Knitro,
+            gain: 1.0,
+            warm: None,
+            last_hand_seq: None,
+            plan_seq: 0,
+            command_seq: 0,
+            heartbeat_seq: 0,
+            counters: Counters::default(),
+        })
+    }
+
+    pub fn controller(&self) -> Controller {
+        self.controller
+    }
+
+    pub fn on_trial_control(&mut self, m: &TrialControlT) {
+        self.counters.messages_in += 1;
+        match controller_of(m.controller) {
+            Some(c) if m.arbitration_gain.is_finite() && m.arbitration_gain >= 0.0 => {
+                self.controller = c;
+                self.gain = m.arbitration_gain;
+            }
+            _ => {
+                self.counters.rejected += 1;
+                return;
+            }
+        }
+        if matches!(
+            m.phase,
+            TrialControlT::PHASE_START
+                | TrialControlT::PHASE_END
+                | TrialControlT::PHASE_ABORT
+                | TrialControlT::PHASE_ATTEMPT_RESET
+        ) {
+            // A new attempt does not continue from the last one's grasp.
+            self.warm = None;
+        }
+    }
+
+    pub fn on_decode_error(&mut self) {
+        self.counters.messages_in += 1;
+        self.counters.decode_errors += 1;
+    }
+
+    /// Plans one sample; `None` if it is refused (counted).
+    pub fn on_hand_pose(&mut self, m: &HandPoseT, now: i64) -> Option<Outputs> {
+        self.counters.messages_in += 1;
+        if let Some(last) = self.last_hand_seq {
+            if m.seq > last + 1 {
+                self.counters.seq_gaps += m.seq - last - 1;
+            }
+        }
+        self.last_hand_seq = Some(m.seq);
+        let sample = match sample_of(m) {
+            Ok(s) => s,
+            Err(_) => {
+                self.counters.rejected += 1;
+                return None;
+            }
+        };
+        let stale = now - m.utime > self.config.stale_after.as_micros() as i64;
+        let hold = !m.tracking || stale;
+        let req = PlanRequest {
+            controller: self.controller,
+            sample,
+            intent: None,
+            gain: self.gain,
+        };
+        let t0 = std::time::Instant::now();
+        let plan = self.planner.plan(&req, self.warm.as_deref());
+        let solve_us = t0.elapsed().as_micros().min(i32::MAX as u128) as i32;
+        self.plan_seq += 1;
+        let (status, text) = if hold {
+            self.counters.holds += 1;
+            (
+                GraspPlanT::STATUS_HOLD,
+                if stale {
+                    "hold: stale input"
+                } else {
+                    "hold: tracking lost"
+                },
+            )
+        } else {
+            match plan.status {
+                PlanStatus::Ok => (GraspPlanT::STATUS_OK, "ok"),
+                PlanStatus::MaxIterations => (
+                    GraspPlanT::STATUS_MAX_ITERATIONS,
+                    "iteration budget reached",
+                ),
+                PlanStatus::FallbackMimic => {
+                    (GraspPlanT::STATUS_FALLBACK_MIMIC, "solver failed: mimic")
+                }
+            }
+        };
+        let n = |v: usize| v as i16;
+        let out_plan = GraspPlanT {
+            utime: now,
+            seq: self.plan_seq,
+            hand_seq: m.seq,
+            hand_utime: m.utime,
+            controller: controller_code(self.controller),
+            num_tasks: 3,
+            p_task: plan.intent.to_vec(),
+            num_combinations: n(plan.p_human.len()),
+            p_human: plan.p_human.clone(),
+            p_robot: plan.p_robot.clone(),
+            num_human_features: n(plan.human_features.len()),
+            human_features: plan.human_features.clone(),
+            num_robot_features: n(plan.robot.len()),
+            robot_features: plan.robot.clone(),
+            num_weights: n(plan.weights.len()),
+            weights: plan.weights.clone(),
+            gamma: plan.gamma,
+            objective: plan.objective,
+            iterations: plan.iterations as i32,
+            solve_us,
+            status,
+            status_text: text.into(),
+        };
+        self.counters.messages_out += 1;
+        if hold {
+            return Some(Outputs {
+                plan: out_plan,
+                command: None,
+            });
+        }
+        let r = &plan.robot;
+        let object = self.planner.model().scene.object;
+        self.command_seq += 1;
+        let command = ArmCommandT {
+            utime: now,
+            seq: self.command_seq,
+            plan_seq: self.plan_seq,
+            position: (0..3).map(|i| r[i] + object[i]).collect(),
+            orientation: rotvec_to_quaternion([r[3], r[4], r[5]]).to_vec(),
+            finger_turns: r[6..9].iter().map(|c| c * FINGER_TURNS_CLOSED).collect(),
+            max_linear_speed: self.config.max_linear_speed,
+            max_angular_speed: self.config.max_angular_speed,
+        };
+        self.counters.messages_out += 1;
+        self.warm = Some(plan.robot);
+        Some(Outputs {
+            plan: out_plan,
+            command: Some(command),
+        })
+    }
+
+    pub fn heartbeat(&mut self, now: i64) -> HeartbeatT {
+        self.heartbeat_seq += 1;
+        let c = self.counters;
+        HeartbeatT {
+            utime: now,
+            seq: self.heartbeat_seq,
+            node: "planner".into(),
+            state: if c.rejected + c.decode_errors > 0 {
+                HeartbeatT::STATE_DEGRADED
+            } else {
+                HeartbeatT::STATE_RUNNING
+            },
+            messages_in: c.messages_in,
+            messages_out: c.messages_out,
+            decode_errors: c.decode_errors,
+            seq_gaps: c.seq_gaps,
+            detail: format!(
+                "controller={} rejected={} holds={}",
+                self.controller.name(),
+                c.rejected,
+                c.holds
+            ),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    #[error("LCM")]
+    Lcm(#[from] lcm::Error),
+    #[error("{0}")]
+    Config(String),
+}
+
+/// Runs the node on LCM until the process is stopped (or `max_heartbeats` heartbeats, for
+/// bounded runs). Heartbeats every `heartbeat`.
+pub fn run(
+    node: PlannerNode,
+    url: Option<&Url>,
+    clock: Arc<dyn Clock>,
+    heartbeat: Duration,
+    max_heartbeats: Option<u64>,
+) -> Result<(), NodeError> {
+    let lcm = Lcm::new(url.map(Url::as_str))?;
+    let node = Arc::new(Mutex::new(node));
+    let (n1, l1, c1) = (Arc::clone(&node), lcm.clone(), Arc::clone(&clock));
+    let _hand = lcm.subscribe(channels::HAND_POSE, move |r: Received<HandPoseT>| {
+        let mut n = n1.lock().unwrap_or_else(|e| e.into_inner());
+        match r.message {
+            Ok(m) => {
+                if let Some(out) = n.on_hand_pose(&m, c1.now_utime()) {
+                    // A publish failure is transient (buffer full); the next sample retries.
+                    let _ = l1.publish(channels::GRASP_PLAN, &out.plan);
+                    if let Some(cmd) = out.command {
+                        let _ = l1.publish(channels::MICO_COMMAND, &cmd);
+                    }
+                }
+            }
+            Err(_) => n.on_decode_error(),
+        }
+    })?;
+    let n2 = Arc::clone(&node);
+    let _trial = lcm.subscribe(
+        channels::TRIAL_CONTROL,
+        move |r: Received<TrialControlT>| {
+            let mut n = n2.lock().unwrap_or_else(|e| e.into_inner());
+            match r.message {
+                Ok(m) => n.on_trial_control(&m),
+                Err(_) => n.on_decode_error(),
+            }
+        },
+    )?;
+    let period = heartbeat.as_micros() as i64;
+    let mut next = clock.now_utime();
+    let mut sent = 0u64;
+    loop {
+        let now = clock.now_utime();
+        if now >= next {
+            let hb = node
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .heartbeat(now);
+            lcm.publish(channels::HEARTBEAT, &hb)?;
+            sent += 1;
+            if max_heartbeats.is_some_and(|m| sent >= m) {
+                return Ok(());
+            }
+            next = now + period;
+        }
+        let wait = Duration::from_micros((next - now).clamp(1_000, 100_000) as u64);
+        lcm.handle_timeout(wait)?;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use planner::gmm::FitOptions;
+    use planner::{GraspModel, Scene};
+
+    fn node() -> PlannerNode {
+        let scene = Scene::default();
+        let fit = |h| {
+            GraspModel::fit(
+                &crate::demos::generate(h, &scene, 1, 40),
+                &scene,
+                &FitOptions::default(),
+            )
+            .unwrap()
+        };
+        let p = Planner::new(fit(Hand::Mico3), &fit(Hand::Human)).unwrap();
+        PlannerNode::new(p, NodeConfig::default()).unwrap()
+    }
+
+    fn pose(seq: i64, utime: i64) -> HandPoseT {
+        HandPoseT {
+            utime,
+            seq,
+            tracking: true,
+            confidence: 0.9,
+            position: vec![-0.06, 0.45, 0.06],
+            orientation: vec![0.8253, 0.0, 0.5646, 0.0],
+            fingers: vec![0.8; 5],
+        }
+    }
+
+    #[test]
+    fn plans_and_commands_every_valid_sample() {
+        let mut n = node();
+        let out = n.on_hand_pose(&pose(1, 1_000_000), 1_010_000).unwrap();
+        let cmd = out.command.unwrap();
+        assert_eq!(out.plan.hand_seq, 1);
+        assert_eq!(cmd.plan_seq, out.plan.seq);
+        assert_eq!(out.plan.status, GraspPlanT::STATUS_OK);
+        assert!(cmd
+            .finger_turns
+            .iter()
+            .all(|t| (0.0..=FINGER_TURNS_CLOSED).contains(t)));
+        for i in 0..3 {
+            assert!(
+                (cmd.position[i] - (out.plan.robot_features[i] + [0.0, 0.45, 0.0][i])).abs()
+                    < 1e-12
+            );
+        }
+        let q: f64 = cmd.orientation.iter().map(|v| v * v).sum();
+        assert!((q - 1.0).abs() < 1e-9);
+        // Encodable as the catalogue says (array sizes agree with their length members).
+        lcm::Message::encode(&out.plan).unwrap();
+        lcm::Message::encode(&cmd).unwrap();
+    }
+
+    #[test]
+    fn holds_when_tracking_is_lost_or_input_is_stale() {
+        let mut n = node();
+        let mut lost = pose(1, 1_000_000);
+        lost.tracking = false;
+        let out = n.on_hand_pose(&lost, 1_000_000).unwrap();
+        assert!(out.command.is_none());
+        assert_eq!(out.plan.status, GraspPlanT::STATUS_HOLD);
+        let out = n
+            .on_hand_pose(&pose(2, 1_000_000), 1_000_000 + 300_000)
+            .unwrap();
+        assert!(out.command.is_none());
+        assert_eq!(out.plan.status_text, "hold: stale input");
+        assert_eq!(n.counters.holds, 2);
+    }
+
+    #[test]
+    fn invalid_samples_are_refused_and_counted() {
+        let mut n = node();
+        let mut bad = vec![];
+        let mut p = pose(1, 0);
+        p.position[0] = f64::NAN;
+        bad.push(p);
+        let mut p = pose(2, 0);
+        p.orientation = vec![1.0, 1.0, 0.0, 0.0];
+        bad.push(p);
+        let mut p = pose(3, 0);
+        p.fingers[2] = 1.5;
+        bad.push(p);
+        let mut p = pose(4, 0);
+        p.fingers.pop();
+        bad.push(p);
+        for b in &bad {
+            assert!(n.on_hand_pose(b, 0).is_none());
+        }
+        n.on_decode_error();
+        assert_eq!(n.counters.rejected, 4);
+        assert_eq!(n.counters.decode_errors, 1);
+        let hb = n.heartbeat(5);
+        assert_eq!(hb.state, HeartbeatT::STATE_DEGRADED);
+        assert!(hb.detail.contains("rejected=4"));
+        // Gaps in the tracker's sequence are counted.
+        n.on_hand_pose(&pose(10, 0), 0);
+        assert_eq!(n.counters.seq_gaps, 5);
+    }
+
+    #[test]
+    fn trial_control_sets_the_controller() {
+        let mut n = node();
+        n.on_trial_control(&TrialControlT {
+            controller: TrialControlT::CONTROLLER_MIMIC,
+            arbitration_gain: 1.0,
+            phase: TrialControlT::PHASE_START,
+            ..Default::default()
+        });
+        assert_eq!(n.controller(), Controller::Mimic);
+        let out = n.on_hand_pose(&pose(1, 0), 0).unwrap();
+        assert_eq!(out.plan.controller, GraspPlanT::CONTROLLER_MIMIC);
+        n.on_trial_control(&TrialControlT {
+            controller: 9,
+            ..Default::default()
+        });
+        assert_eq!(n.controller(), Controller::Mimic);
+        assert_eq!(n.counters.rejected, 1);
+        assert!(PlannerNode::new(
+            Planner::new(
+                GraspModel::fit(
+                    &crate::demos::generate(Hand::Gripper2, &Scene::default(), 1, 30),
+                    &Scene::default(),
+                    &FitOptions::default()
+                )
+                .unwrap(),
+                &GraspModel::fit(
+                    &crate::demos::generate(Hand::Human, &Scene::default(), 1, 30),
+                    &Scene::default(),
+                    &FitOptions::default()
+                )
+                .unwrap()
+            )
+            .unwrap(),
+            NodeConfig::default()
+        )
+        .is_err());
+    }
+}
