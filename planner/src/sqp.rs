@@ -147,16 +147,22 @@ pub struct SqpOptions {
     pub reduction_tolerance: f64,
     /// Runs from the best-ranked optional candidates, beyond the required starts.
     pub extra_runs: usize,
+    /// Iterations every start gets before the race is judged.
+    pub scout_iterations: u32,
+    /// Distinct points continued to convergence after the race.
+    pub finalists: usize,
 }
 
 impl Default for SqpOptions {
     fn default() -> Self {
         SqpOptions {
-            max_iterations: 40,
+            max_iterations: 100,
             initial_radius: 1.0,
             gradient_tolerance: 1e-9,
             reduction_tolerance: 1e-12,
             extra_runs: 1,
+            scout_iterations: 4,
+            finalists: 2,
         }
     }
 }
@@ -171,9 +177,10 @@ fn qp_settings() -> DefaultSettings<f64> {
         // The subproblem only proposes a step that the ratio test then checks: 1e-8 gaps are
         // more than enough, and equilibration buys nothing for scale-normalised variables.
         .equilibrate_enable(false)
-        .tol_gap_abs(1e-9)
-        .tol_gap_rel(1e-8)
-        .tol_feas(1e-8)
+        .tol_gap_abs(1e-7)
+        .tol_gap_rel(1e-6)
+        .tol_feas(1e-7)
+        .tol_ktratio(1e-5)
         .build()
         .unwrap_or_default()
 }
@@ -418,14 +425,47 @@ pub fn solve(
         .collect();
     ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let order = (0..required).chain(ranked.into_iter().take(opts.extra_runs).map(|(_, i)| i));
-    let mut best: Option<SolveResult> = None;
+    // Race: a few iterations from every start, then only the most promising distinct points
+    // are continued to convergence. Starts that fall into the same basin are not paid twice.
     let mut iterations = 0;
+    let scout = SqpOptions {
+        max_iterations: opts.scout_iterations,
+        ..*opts
+    };
+    let mut scouts: Vec<SolveResult> = Vec::new();
     for i in order {
-        let r = solve_from(obj, &mut qp, &candidates[i], opts);
+        let r = solve_from(obj, &mut qp, &candidates[i], &scout);
         iterations += r.iterations;
-        if r.status != SolveStatus::Failed
-            && best.as_ref().is_none_or(|b| r.objective < b.objective)
-        {
+        if r.status != SolveStatus::Failed {
+            scouts.push(r);
+        }
+    }
+    scouts.sort_by(|a, b| a.objective.total_cmp(&b.objective));
+    let mut best: Option<SolveResult> = None;
+    let mut continued: Vec<Vec<f64>> = Vec::new();
+    for r in scouts {
+        let same_basin = continued.iter().any(|c| {
+            c.iter()
+                .zip(&r.x)
+                .zip(obj.scale)
+                .all(|((a, b), s)| (a - b).abs() < 1e-3 * s)
+        });
+        if same_basin || continued.len() >= opts.finalists {
+            continue;
+        }
+        continued.push(r.x.clone());
+        let r = if r.status == SolveStatus::MaxIterations {
+            let f = solve_from(obj, &mut qp, &r.x, opts);
+            iterations += f.iterations;
+            if f.status == SolveStatus::Failed {
+                r
+            } else {
+                f
+            }
+        } else {
+            r
+        };
+        if best.as_ref().is_none_or(|b| r.objective < b.objective) {
             best = Some(r);
         }
     }
