@@ -3,40 +3,12 @@
 //! sees the rig's ground truth); `bench/compare.py` measures the shipped models end to end.
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use planner::gmm::{Covariance, FitOptions};
-use planner::model::{Demos, COMBINATIONS};
+use planner::model::{synthetic_demos, Demos};
 use planner::sqp::BoxQp;
-use planner::{
-    Controller, GraspModel, Hand, HandSample, PlanRequest, Planner, Probability, Scene, Schema,
-};
+use planner::{Controller, GraspModel, Hand, HandSample, PlanRequest, Planner, Probability, Scene};
 
 fn demos(hand: Hand, seed: u64) -> Demos {
-    let schema = Schema::new(hand, &Scene::default());
-    let mut s = seed;
-    let mut next = move || {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let mut d = Demos {
-        hand,
-        features: Vec::new(),
-        combinations: Vec::new(),
-    };
-    for k in 0..COMBINATIONS {
-        for _ in 0..60 {
-            let x: Vec<f64> = (0..schema.dim())
-                .map(|i| {
-                    let centre = 0.5 * (schema.lower[i] + schema.upper[i])
-                        + 0.1 * (k as f64 - 3.5) * schema.scale[i];
-                    centre + schema.scale[i] * (next() - 0.5)
-                })
-                .collect();
-            d.features.push(schema.clip(&x));
-            d.combinations.push(k);
-        }
-    }
-    d
+    synthetic_demos(hand, seed, 60)
 }
 
 fn bench(c: &mut Criterion) {

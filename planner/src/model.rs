@@ -529,41 +529,45 @@ impl Planner {
     }
 }
 
+/// Synthetic demonstrations for tests and benchmarks: one cluster per combination, spread
+/// over the box, from a seeded LCG. Not the simulated world's ground truth (the rig owns that).
+pub fn synthetic_demos(hand: Hand, seed: u64, per_combination: usize) -> Demos {
+    let schema = Schema::new(hand, &Scene::default());
+    let mut s = seed;
+    let mut next = move || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut d = Demos {
+        hand,
+        features: Vec::new(),
+        combinations: Vec::new(),
+    };
+    for k in 0..COMBINATIONS {
+        for _ in 0..per_combination {
+            let x: Vec<f64> = (0..schema.dim())
+                .map(|i| {
+                    let mid = 0.5 * (schema.lower[i] + schema.upper[i]);
+                    mid + 0.3 * (k as f64 - 3.5) * schema.scale[i]
+                        + schema.scale[i] * (next() - 0.5)
+                })
+                .collect();
+            d.features.push(schema.clip(&x));
+            d.combinations.push(k);
+        }
+    }
+    d
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    /// Synthetic demonstrations (the planner never sees the rig's ground truth): one cluster per
-    /// combination, spread over the box.
     fn demos(hand: Hand, seed: u64) -> Demos {
-        let schema = Schema::new(hand, &Scene::default());
-        let mut s = seed;
-        let mut next = move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
-        let mut d = Demos {
-            hand,
-            features: Vec::new(),
-            combinations: Vec::new(),
-        };
-        for k in 0..COMBINATIONS {
-            for _ in 0..40 {
-                let x: Vec<f64> = (0..schema.dim())
-                    .map(|i| {
-                        let mid = 0.5 * (schema.lower[i] + schema.upper[i]);
-                        mid + 0.3 * (k as f64 - 3.5) * schema.scale[i]
-                            + schema.scale[i] * (next() - 0.5)
-                    })
-                    .collect();
-                d.features.push(schema.clip(&x));
-                d.combinations.push(k);
-            }
-        }
-        d
+        synthetic_demos(hand, seed, 40)
     }
 
     fn planner() -> Planner {

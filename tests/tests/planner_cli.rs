@@ -155,33 +155,20 @@ fn fit_writes_a_model_that_plans_like_the_default_and_nothing_is_overwritten() {
     let dir = tempfile::tempdir().unwrap();
     let model = dir.path().join("model.json");
     let demos = workspace_root().join("data/demos/mico3.csv");
-    let (ok, _, err) = run(
-        &[
-            "model",
-            "fit",
-            "--hand",
-            "mico3",
-            "--demos",
-            demos.to_str().unwrap(),
-            "--out",
-            model.to_str().unwrap(),
-        ],
-        "",
-    );
+    let fit = [
+        "model",
+        "fit",
+        "--hand",
+        "mico3",
+        "--demos",
+        demos.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+    ];
+    let (ok, _, err) = run(&fit, "");
     assert!(ok, "{err}");
-    let (ok, _, err) = run(
-        &[
-            "model",
-            "fit",
-            "--hand",
-            "mico3",
-            "--demos",
-            demos.to_str().unwrap(),
-            "--out",
-            model.to_str().unwrap(),
-        ],
-        "",
-    );
+    // Again: the model file exists and is not replaced.
+    let (ok, _, err) = run(&fit, "");
     assert!(!ok && err.contains("already exists"), "{err}");
     let (_, a, _) = run(&["plan", "--hand", "mico3"], PROBLEMS);
     let (_, b, _) = run(
