@@ -64,7 +64,7 @@ enum NodeCommand {
         #[arg(long)]
         human_model: Option<PathBuf>,
         /// Milliseconds after which a hand sample is stale (the node then holds).
-        #[arg(long, default_value_t = 200)]
+        #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=60_000))]
         stale_ms: u64,
         /// Heartbeat period in milliseconds (200 to 1000: 1 to 5 Hz).
         #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(200..=1000))]

@@ -371,8 +371,11 @@ fn parse_request(line: &str) -> Result<PlanRequest, String> {
         })
         .transpose()?;
     let gain = l.gain.unwrap_or(1.0);
-    if !(gain.is_finite() && gain >= 0.0) {
-        return Err(format!("gain {gain} must be finite and >= 0"));
+    if !(0.0..=planner::model::MAX_GAIN).contains(&gain) {
+        return Err(format!(
+            "gain {gain} must be within [0, {}]",
+            planner::model::MAX_GAIN
+        ));
     }
     Ok(PlanRequest {
         controller: l.controller,

@@ -98,7 +98,13 @@ impl Default for FitOptions {
 fn log_sum_exp(v: &[f64]) -> f64 {
     let m = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     if !m.is_finite() {
-        return m;
+        // Every term underflowed (or one is +∞): treat them as equal, so a posterior built on
+        // this is uniform rather than NaN.
+        return if v.iter().all(|x| *x == m) {
+            m
+        } else {
+            f64::NAN
+        };
     }
     m + v.iter().map(|x| (x - m).exp()).sum::<f64>().ln()
 }
@@ -156,6 +162,9 @@ impl Gmm {
                 .ok_or_else(|| bad("covariance is not positive definite"))?;
             let log_det = 2.0 * chol.l().diagonal().iter().map(|v| v.ln()).sum::<f64>();
             let precision = chol.inverse();
+            if !log_det.is_finite() || precision.iter().any(|v| !v.is_finite()) {
+                return Err(bad("covariance is too close to singular"));
+            }
             cache.push(Cached {
                 precision,
                 log_weight: c.prior.ln()
@@ -214,6 +223,10 @@ impl Gmm {
         let mut lj = vec![0.0; self.len()];
         self.log_joint(x, &mut lj, None);
         let lse = log_sum_exp(&lj);
+        if !lse.is_finite() {
+            // Far beyond every component (the quadratic forms overflowed): no information.
+            return vec![1.0 / self.len() as f64; self.len()];
+        }
         lj.iter().map(|v| (v - lse).exp()).collect()
     }
 
@@ -339,8 +352,15 @@ impl Gmm {
     ) -> Result<Gmm, GmmError> {
         let n = data.len();
         let d = scale.len();
-        if n == 0 {
+        if n == 0 || k == 0 {
             return Err(GmmError::Empty);
+        }
+        if labels.len() != n {
+            return Err(GmmError::Label {
+                row: labels.len().min(n),
+                label: 0,
+                k,
+            });
         }
         for (row, (x, l)) in data.iter().zip(labels).enumerate() {
             if x.len() != d {
@@ -488,9 +508,10 @@ pub fn kl_normal(
     kl.is_finite().then_some(kl.max(0.0))
 }
 
-/// KL(P ‖ Q) between univariate normals given means and variances.
-pub fn kl_normal_1d(mp: f64, vp: f64, mq: f64, vq: f64) -> f64 {
-    (0.5 * (vq / vp).ln() + (vp + (mp - mq).powi(2)) / (2.0 * vq) - 0.5).max(0.0)
+/// KL(P ‖ Q) between univariate normals given means and variances; `None` if not finite.
+pub fn kl_normal_1d(mp: f64, vp: f64, mq: f64, vq: f64) -> Option<f64> {
+    let kl = 0.5 * (vq / vp).ln() + (vp + (mp - mq).powi(2)) / (2.0 * vq) - 0.5;
+    kl.is_finite().then_some(kl.max(0.0))
 }
 
 #[cfg(test)]
@@ -639,6 +660,6 @@ mod tests {
             &DMatrix::from_element(1, 1, 2.0),
         )
         .unwrap();
-        assert!((one - kl_normal_1d(0.3, 0.5, -0.2, 2.0)).abs() < 1e-12);
+        assert!((one - kl_normal_1d(0.3, 0.5, -0.2, 2.0).unwrap()).abs() < 1e-12);
     }
 }

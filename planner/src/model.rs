@@ -11,6 +11,8 @@ use crate::sqp::{self, Objective, SolveStatus, SqpOptions};
 
 /// The study's tasks, in bit order of the combination index.
 pub const TASKS: [&str; 3] = ["use", "transfer", "handover"];
+/// Largest accepted arbitration gain (beyond it the mimic term is Mimic in all but name).
+pub const MAX_GAIN: f64 = 1e6;
 /// Number of task combinations, 2^m.
 pub const COMBINATIONS: usize = 1 << TASKS.len();
 
@@ -64,6 +66,12 @@ pub enum ModelError {
     Projection(&'static str),
     #[error("divergence between the models is not finite")]
     Divergence,
+    #[error("model schema (names, bounds or scales) differs from the one of hand {0} in its scene: the features, the table floor and the reach are not to be edited")]
+    SchemaChanged(&'static str),
+    #[error("the scene is not usable (non-finite, no reach, or the cup out of reach)")]
+    Scene,
+    #[error("the human and robot models describe different scenes")]
+    Scenes,
 }
 
 /// Demonstrated grasps of one hand: features in its schema, and the combination each satisfies.
@@ -198,31 +206,49 @@ impl GraspModel {
                 found: self.components.len(),
             });
         }
-        let s = &self.schema;
-        if s.dim() != self.hand.dim()
-            || s.lower.len() != s.dim()
-            || s.upper.len() != s.dim()
-            || s.scale.len() != s.dim()
+        // The schema is derived from the hand and the scene; a file may not widen the bounds
+        // (the table floor is a safety bound) or change the scales (up to rounding by other
+        // tools' JSON writers).
+        if !self.scene.is_valid() {
+            return Err(ModelError::Scene);
+        }
+        let derived = Schema::new(self.hand, &self.scene);
+        let close = |a: &[f64], b: &[f64]| {
+            a.len() == b.len()
+                && a.iter()
+                    .zip(b)
+                    .all(|(x, y)| (x - y).abs() <= 1e-9 * (1.0 + y.abs()))
+        };
+        if self.schema.hand != self.hand
+            || self.schema.names != derived.names
+            || !close(&self.schema.lower, &derived.lower)
+            || !close(&self.schema.upper, &derived.upper)
+            || !close(&self.schema.scale, &derived.scale)
         {
+            return Err(ModelError::SchemaChanged(self.hand.name()));
+        }
+        let g = Gmm::new(self.components.clone())?;
+        if g.dim() != self.hand.dim() {
             return Err(ModelError::Schema {
                 hand: self.hand.name(),
                 expected: self.hand.dim(),
-                found: s.dim(),
+                found: g.dim(),
             });
         }
-        if s.lower
-            .iter()
-            .zip(&s.upper)
-            .any(|(l, u)| !(l.is_finite() && u.is_finite() && l <= u))
-            || s.scale.iter().any(|v| !(v.is_finite() && *v > 0.0))
+        if self.covariance == Covariance::Diagonal
+            && self.components.iter().any(|c| {
+                c.cov
+                    .iter()
+                    .enumerate()
+                    .any(|(i, row)| row.iter().enumerate().any(|(j, v)| i != j && *v != 0.0))
+            })
         {
-            return Err(ModelError::Schema {
-                hand: self.hand.name(),
-                expected: self.hand.dim(),
-                found: s.dim(),
-            });
+            return Err(ModelError::Fit(GmmError::Component {
+                index: 0,
+                what: "a diagonal model has off-diagonal covariance".into(),
+            }));
         }
-        Ok(Gmm::new(self.components.clone())?)
+        Ok(g)
     }
 }
 
@@ -257,6 +283,9 @@ pub struct Divergence {
 
 /// KL(P ‖ Q) in standard notation, E_P[ln P/Q], between two models on the same features.
 pub fn divergence(p: &Gmm, q: &Gmm) -> Result<Divergence, ModelError> {
+    if p.dim() != q.dim() {
+        return Err(ModelError::Divergence);
+    }
     let whole = |pm: &Gmm, qm: &Gmm, sel: &dyn Fn(usize) -> bool| -> Result<f64, ModelError> {
         let (mp, sp) = pm.moments(sel).ok_or(ModelError::Divergence)?;
         let (mq, sq) = qm.moments(sel).ok_or(ModelError::Divergence)?;
@@ -268,9 +297,12 @@ pub fn divergence(p: &Gmm, q: &Gmm) -> Result<Divergence, ModelError> {
         .collect::<Result<_, _>>()?;
     let (mp, sp) = p.moments(|_| true).ok_or(ModelError::Divergence)?;
     let (mq, sq) = q.moments(|_| true).ok_or(ModelError::Divergence)?;
+    if p.dim() != q.dim() {
+        return Err(ModelError::Divergence);
+    }
     let per_feature = (0..p.dim())
-        .map(|i| kl_normal_1d(mp[i], sp[(i, i)], mq[i], sq[(i, i)]))
-        .collect();
+        .map(|i| kl_normal_1d(mp[i], sp[(i, i)], mq[i], sq[(i, i)]).ok_or(ModelError::Divergence))
+        .collect::<Result<_, _>>()?;
     Ok(Divergence {
         overall,
         per_task,
@@ -400,6 +432,9 @@ impl Planner {
         }
         let robot_gmm = robot.gmm()?;
         let human_gmm = human.gmm()?;
+        if robot.scene != human.scene {
+            return Err(ModelError::Scenes);
+        }
         let a = projection_matrix(Hand::Human, robot.hand)
             .ok_or(ModelError::Projection(robot.hand.name()))?;
         let human_in_robot = human_gmm.linear_map(&a)?;

@@ -117,6 +117,22 @@ impl Default for Scene {
     }
 }
 
+impl Scene {
+    /// A usable scene: finite, positive reach, and a non-empty box of palm positions.
+    pub fn is_valid(&self) -> bool {
+        let finite = self
+            .object
+            .iter()
+            .chain(&self.robot_base)
+            .all(|v| v.is_finite())
+            && self.reach.is_finite();
+        finite && self.reach > 0.0 && {
+            let s = Schema::new(Hand::Mico3, self);
+            s.lower.iter().zip(&s.upper).all(|(l, u)| l <= u)
+        }
+    }
+}
+
 /// Lowest palm height above the table (the table is z = 0).
 pub const PALM_CLEARANCE: f64 = 0.02;
 
@@ -205,7 +221,12 @@ pub enum SampleError {
     NotUnit { norm: f64 },
     #[error("finger closure {index} is {value}, outside [0, 1]")]
     Closure { index: usize, value: f64 },
+    #[error("palm position {value:.3e} m is more than {MAX_POSITION} m from the table origin")]
+    TooFar { value: f64 },
 }
+
+/// Largest plausible palm coordinate, metres: anything beyond is a tracking error.
+pub const MAX_POSITION: f64 = 10.0;
 
 /// A validated sample of the operator's hand, as `hand_pose_t` carries it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -226,6 +247,9 @@ impl HandSample {
     ) -> Result<Self, SampleError> {
         if position.iter().any(|v| !v.is_finite()) {
             return Err(SampleError::NotFinite { what: "position" });
+        }
+        if let Some(v) = position.iter().find(|v| v.abs() > MAX_POSITION) {
+            return Err(SampleError::TooFar { value: *v });
         }
         if orientation.iter().any(|v| !v.is_finite()) {
             return Err(SampleError::NotFinite {

@@ -1,13 +1,14 @@
-//! The bounded trust-region Gauss–Newton (SQP) solver for eq. 4 and eq. 7.
+//! The bounded trust-region SQP solver for eq. 4 and eq. 7.
 //!
 //! Both objectives are half a sum of squares, f(R) = ½‖r(R)‖², with residuals
 //! r_k = P_k^R(R) − P_k^H for every combination k and, for eq. 7, r_{K+i} = √(2 c_i)(R_i − H_i)
 //! where c_i is the effective mimic coefficient of feature i. Each iteration solves the convex
-//! QP  min ½ δᵀ JᵀJ δ + (Jᵀr)ᵀ δ  subject to the bounds (eq. 5) intersected with the trust
-//! region ‖δ_i / s_i‖ ≤ Δ, with Clarabel: P upper-triangular CSC, the box as rows [I; −I] in a
-//! nonnegative cone. The step is accepted by the ratio of actual to predicted reduction, and Δ
-//! grows or shrinks with it. Several starts are run and the best point kept (the mixture makes
-//! f nonconvex).
+//! QP  min ½ δᵀ B δ + ∇fᵀ δ  subject to the bounds (eq. 5) intersected with the trust region
+//! |δ_i / s_i| ≤ Δ, with Clarabel: P upper-triangular CSC, the box as rows [I; −I] in a
+//! nonnegative cone. B is the exact Hessian where it is positive definite, else the same matrix
+//! with its eigenvalues replaced by their absolute values. A step is accepted by the ratio of
+//! actual to predicted reduction; a rejected step is backtracked along before Δ shrinks.
+//! Several starts are raced and the best point kept (the mixture makes f nonconvex).
 
 // Index loops read like the formulas in these small dense kernels.
 #![allow(clippy::needless_range_loop)]
@@ -41,8 +42,10 @@ impl Objective<'_> {
             .zip(self.p_human)
             .map(|(a, b)| (a - b) * (a - b))
             .sum();
+        // Terms with c_i = 0 (Intent Only) are absent, not 0 · ∞.
         let mimic: f64 = (0..r.len())
-            .map(|i| self.c[i] * (r[i] - self.human[i]).powi(2))
+            .filter(|i| self.c[*i] != 0.0)
+            .map(|i| self.c[i] * (r[i] - self.human[i]) * (r[i] - self.human[i]))
             .sum();
         0.5 * intent + mimic
     }
@@ -106,7 +109,7 @@ impl Objective<'_> {
                 }
             }
         }
-        for i in 0..d {
+        for i in (0..d).filter(|i| self.c[*i] != 0.0) {
             let dr = r[i] - self.human[i];
             f += self.c[i] * dr * dr;
             grad[i] += 2.0 * self.c[i] * dr;
@@ -284,6 +287,9 @@ pub fn solve_from(
     let mut lo = vec![0.0; d];
     let mut hi = vec![0.0; d];
     for it in 1..=opts.max_iterations {
+        if grad.iter().chain(&h).any(|v| !v.is_finite()) {
+            return fail(x, it - 1);
+        }
         // Converged when the projected gradient step (in scales) vanishes.
         let pg = (0..d)
             .map(|i| {

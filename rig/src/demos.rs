@@ -33,7 +33,7 @@ pub fn generate(hand: Hand, scene: &Scene, seed: u64, per_combination: usize) ->
         features: Vec::new(),
         combinations: Vec::new(),
     };
-    let budget = per_combination * COMBINATIONS * 400;
+    let budget = per_combination.saturating_mul(COMBINATIONS * 400);
     for _ in 0..budget {
         if counts.iter().all(|c| *c >= per_combination) {
             break;

@@ -18,6 +18,9 @@ use planner::{Controller, Hand, HandSample, PlanRequest, PlanStatus, Planner};
 
 use crate::clock::Clock;
 
+/// A sequence jump larger than this is taken as a restarted publisher, not as loss.
+pub const MAX_SEQ_GAP: i64 = 1_000_000;
+
 /// Kinova finger position of a fully closed MICO finger, in turns (kinova-ros: 0 open … ~6800).
 pub const FINGER_TURNS_CLOSED: f64 = 6800.0;
 
@@ -49,6 +52,7 @@ pub struct Counters {
     pub rejected: i64,
     pub seq_gaps: i64,
     pub holds: i64,
+    pub publish_errors: i64,
 }
 
 /// What the node publishes in answer to a sample.
@@ -69,6 +73,8 @@ pub struct PlannerNode {
     command_seq: i64,
     heartbeat_seq: i64,
     pub counters: Counters,
+    /// Counters at the previous heartbeat: DEGRADED reports trouble since then, not forever.
+    reported: Counters,
 }
 
 fn controller_of(code: i8) -> Option<Controller> {
@@ -119,6 +125,7 @@ impl PlannerNode {
             command_seq: 0,
             heartbeat_seq: 0,
             counters: Counters::default(),
+            reported: Counters::default(),
         })
     }
 
@@ -129,7 +136,7 @@ impl PlannerNode {
     pub fn on_trial_control(&mut self, m: &TrialControlT) {
         self.counters.messages_in += 1;
         match controller_of(m.controller) {
-            Some(c) if m.arbitration_gain.is_finite() && m.arbitration_gain >= 0.0 => {
+            Some(c) if (0.0..=planner::model::MAX_GAIN).contains(&m.arbitration_gain) => {
                 self.controller = c;
                 self.gain = m.arbitration_gain;
             }
@@ -159,8 +166,11 @@ impl PlannerNode {
     pub fn on_hand_pose(&mut self, m: &HandPoseT, now: i64) -> Option<Outputs> {
         self.counters.messages_in += 1;
         if let Some(last) = self.last_hand_seq {
-            if m.seq > last + 1 {
-                self.counters.seq_gaps += m.seq - last - 1;
+            // Saturating: sequence numbers are external input. A backward or huge jump is a
+            // restarted tracker, not lost samples.
+            let gap = m.seq.saturating_sub(last).saturating_sub(1);
+            if (1..=MAX_SEQ_GAP).contains(&gap) {
+                self.counters.seq_gaps += gap;
             }
         }
         self.last_hand_seq = Some(m.seq);
@@ -171,7 +181,11 @@ impl PlannerNode {
                 return None;
             }
         };
-        let stale = now - m.utime > self.config.stale_after.as_micros() as i64;
+        // Stale when too old, and also when dated too far in the future (a broken clock is no
+        // reason to move).
+        let tolerance = i64::try_from(self.config.stale_after.as_micros()).unwrap_or(i64::MAX);
+        let age = now.saturating_sub(m.utime);
+        let stale = age > tolerance || age < -tolerance;
         let hold = !m.tracking || stale;
         let req = PlanRequest {
             controller: self.controller,
@@ -230,7 +244,6 @@ impl PlannerNode {
             status,
             status_text: text.into(),
         };
-        self.counters.messages_out += 1;
         if hold {
             return Some(Outputs {
                 plan: out_plan,
@@ -250,7 +263,6 @@ impl PlannerNode {
             max_linear_speed: self.config.max_linear_speed,
             max_angular_speed: self.config.max_angular_speed,
         };
-        self.counters.messages_out += 1;
         self.warm = Some(plan.robot);
         Some(Outputs {
             plan: out_plan,
@@ -258,14 +270,29 @@ impl PlannerNode {
         })
     }
 
+    /// Counts a published message (or a failed publish).
+    pub fn published(&mut self, ok: bool) {
+        if ok {
+            self.counters.messages_out += 1;
+        } else {
+            self.counters.publish_errors += 1;
+        }
+    }
+
+    /// The next heartbeat: counters since start; DEGRADED if anything was refused or failed
+    /// since the previous heartbeat.
     pub fn heartbeat(&mut self, now: i64) -> HeartbeatT {
         self.heartbeat_seq += 1;
         let c = self.counters;
+        let r = std::mem::replace(&mut self.reported, c);
+        let trouble = c.rejected > r.rejected
+            || c.decode_errors > r.decode_errors
+            || c.publish_errors > r.publish_errors;
         HeartbeatT {
             utime: now,
             seq: self.heartbeat_seq,
             node: "planner".into(),
-            state: if c.rejected + c.decode_errors > 0 {
+            state: if trouble {
                 HeartbeatT::STATE_DEGRADED
             } else {
                 HeartbeatT::STATE_RUNNING
@@ -275,10 +302,11 @@ impl PlannerNode {
             decode_errors: c.decode_errors,
             seq_gaps: c.seq_gaps,
             detail: format!(
-                "controller={} rejected={} holds={}",
+                "controller={} rejected={} holds={} publish_errors={}",
                 self.controller.name(),
                 c.rejected,
-                c.holds
+                c.holds,
+                c.publish_errors
             ),
         }
     }
@@ -309,10 +337,12 @@ pub fn run(
         match r.message {
             Ok(m) => {
                 if let Some(out) = n.on_hand_pose(&m, c1.now_utime()) {
-                    // A publish failure is transient (buffer full); the next sample retries.
-                    let _ = l1.publish(channels::GRASP_PLAN, &out.plan);
+                    // A failed publish is counted and reported; the next sample tries again.
+                    let ok = l1.publish(channels::GRASP_PLAN, &out.plan).is_ok();
+                    n.published(ok);
                     if let Some(cmd) = out.command {
-                        let _ = l1.publish(channels::MICO_COMMAND, &cmd);
+                        let ok = l1.publish(channels::MICO_COMMAND, &cmd).is_ok();
+                        n.published(ok);
                     }
                 }
             }
@@ -330,24 +360,28 @@ pub fn run(
             }
         },
     )?;
-    let period = heartbeat.as_micros() as i64;
+    let period = i64::try_from(heartbeat.as_micros()).unwrap_or(i64::MAX);
     let mut next = clock.now_utime();
     let mut sent = 0u64;
     loop {
         let now = clock.now_utime();
+        // A clock stepped backwards must not silence the heartbeat until it catches up.
+        if next.saturating_sub(now) > period {
+            next = now;
+        }
         if now >= next {
-            let hb = node
-                .lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .heartbeat(now);
-            lcm.publish(channels::HEARTBEAT, &hb)?;
+            let mut n = node.lock().unwrap_or_else(|e| e.into_inner());
+            let hb = n.heartbeat(now);
+            let ok = lcm.publish(channels::HEARTBEAT, &hb).is_ok();
+            n.published(ok);
+            drop(n);
             sent += 1;
             if max_heartbeats.is_some_and(|m| sent >= m) {
                 return Ok(());
             }
-            next = now + period;
+            next = now.saturating_add(period);
         }
-        let wait = Duration::from_micros((next - now).clamp(1_000, 100_000) as u64);
+        let wait = Duration::from_micros(next.saturating_sub(now).clamp(1_000, 100_000) as u64);
         lcm.handle_timeout(wait)?;
     }
 }
@@ -450,9 +484,22 @@ mod tests {
         let hb = n.heartbeat(5);
         assert_eq!(hb.state, HeartbeatT::STATE_DEGRADED);
         assert!(hb.detail.contains("rejected=4"));
+        assert_eq!(
+            n.heartbeat(6).state,
+            HeartbeatT::STATE_RUNNING,
+            "degraded reports recent trouble only"
+        );
+        // Hostile sequence numbers and timestamps: no overflow, and a far-future sample holds.
+        let mut p = pose(i64::MAX, i64::MIN);
+        assert!(n.on_hand_pose(&p, 0).unwrap().command.is_none());
+        p.seq = i64::MIN;
+        p.utime = i64::MAX;
+        assert!(n.on_hand_pose(&p, 0).unwrap().command.is_none());
         // Gaps in the tracker's sequence are counted.
+        let before = n.counters.seq_gaps;
+        n.on_hand_pose(&pose(3, 0), 0);
         n.on_hand_pose(&pose(10, 0), 0);
-        assert_eq!(n.counters.seq_gaps, 5);
+        assert_eq!(n.counters.seq_gaps - before, 6);
     }
 
     #[test]

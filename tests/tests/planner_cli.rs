@@ -269,6 +269,40 @@ fn bad_model_files_are_clear_errors() {
     );
     assert!(!ok && err.contains("not positive definite"), "{err}");
     let _ = show;
+    // Files that would widen the safety bounds, move the scene, or disagree in dimension are
+    // refused with a message, never a panic (exit code 1, not 101).
+    let original: Value = serde_json::from_str(&std::fs::read_to_string(&dir2).unwrap()).unwrap();
+    let mut variants = Vec::new();
+    let mut v = original.clone();
+    v["schema"]["lower"][2] = Value::from(-5.0);
+    variants.push((v, "table floor"));
+    let mut v = original.clone();
+    v["scene"]["object"][0] = Value::from(1e308);
+    variants.push((v, "scene"));
+    let mut v = original.clone();
+    for c in v["components"].as_array_mut().unwrap() {
+        c["mean"].as_array_mut().unwrap().pop();
+        let cov = c["cov"].as_array_mut().unwrap();
+        cov.pop();
+        for row in cov {
+            row.as_array_mut().unwrap().pop();
+        }
+    }
+    variants.push((v, "features"));
+    for (i, (v, needle)) in variants.into_iter().enumerate() {
+        let f = dir.path().join(format!("v{i}.json"));
+        std::fs::write(&f, v.to_string()).unwrap();
+        let out = Command::new(telestudy_bin())
+            .args(["plan", "--hand", "gripper2", "--model", f.to_str().unwrap()])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "variant {i}: {err}");
+        assert!(err.contains(needle), "variant {i}: {err}");
+    }
+    // Hands absurdly far away are refused per line.
+    let (ok, out, _) = run(&["plan", "--hand", "mico3"], "{\"controller\": \"intent\", \"hand\": {\"position\": [1e200, 0, 0], \"orientation\": [1, 0, 0, 0], \"fingers\": [0, 0, 0, 0, 0]}}\n");
+    assert!(ok && out.contains("more than 10 m"), "{out}");
 }
 
 #[test]
