@@ -38,6 +38,37 @@ fn bench(c: &mut Criterion) {
             b.iter(|| p.plan(black_box(&req), Some(&warm)))
         });
     }
+    // A camera stream: the hand approaches the cup over 90 frames (3 s at 30 Hz), each frame
+    // warm-started from the previous one; the time is per frame.
+    let frames: Vec<HandSample> = (0..90)
+        .map(|i| {
+            let t = i as f64 / 89.0;
+            HandSample::new(
+                [-0.25 + 0.19 * t, 0.30 + 0.15 * t, 0.25 - 0.19 * t],
+                [0.8253, 0.0, 0.5646, 0.0],
+                [0.2 + 0.6 * t; 5],
+            )
+            .unwrap()
+        })
+        .collect();
+    c.bench_function("knitro/stream_per_frame", |b| {
+        b.iter_custom(|iters| {
+            let start = std::time::Instant::now();
+            for _ in 0..iters {
+                let mut warm: Option<Vec<f64>> = None;
+                for f in &frames {
+                    let req = PlanRequest {
+                        controller: Controller::Knitro,
+                        sample: *f,
+                        intent: None,
+                        gain: 1.0,
+                    };
+                    warm = Some(p.plan(&req, warm.as_deref()).robot);
+                }
+            }
+            start.elapsed() / frames.len() as u32
+        })
+    });
     let mut qp = BoxQp::new(9).unwrap();
     let h: Vec<f64> = (0..81)
         .map(|i| if i % 10 == 0 { 2.0 } else { 0.1 })
