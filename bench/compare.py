@@ -151,11 +151,12 @@ def main():
     print(f"  objective gap telestudy - SLSQP best: <= 1e-6 on {np.mean(g <= 1e-6)*100:.1f}%  (max {g.max():.2e}, min {g.min():.2e})")
     print(f"  objective gap telestudy - lsq best:   <= 1e-6 on {np.mean(g2 <= 1e-6)*100:.1f}%  (max {g2.max():.2e})")
     print(f"  against the better of both:           <= 1e-6 on {np.mean(np.maximum(g, g2) <= 1e-6)*100:.1f}%")
-    dump = __import__("os").environ.get("BENCH_DUMP")
+    dump = __import__("os").environ.get("BENCH_DUMP", __file__.rsplit("/", 1)[0] + "/last-run.jsonl")
     if dump:
         with open(dump, "w") as fh:
             for i, (p, o) in enumerate(zip(probs, ours)):
                 fh.write(json.dumps({"i": i, "problem": p, "ours": o, "gap_slsqp": float(g[i]), "gap_lsq": float(g2[i]), "t_slsqp_us": t_slsqp[i]}) + "\n")
+    print(f"  per-problem objectives, gaps and times: {dump}")
     worst = np.argsort(-g)[:5]
     print("  worst gaps vs SLSQP:", [(int(i), float(g[i]), probs[i]["controller"]) for i in worst])
     del best_any
