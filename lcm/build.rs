@@ -6,7 +6,11 @@ fn main() {
     println!("cargo:rerun-if-changed=wrapper.h");
     println!("cargo:rerun-if-changed=build.rs");
     // What bindgen and clang-sys read besides the headers (those come from CargoCallbacks).
-    for var in ["LIBCLANG_PATH", "BINDGEN_EXTRA_CLANG_ARGS", "LLVM_CONFIG_PATH"] {
+    for var in [
+        "LIBCLANG_PATH",
+        "BINDGEN_EXTRA_CLANG_ARGS",
+        "LLVM_CONFIG_PATH",
+    ] {
         println!("cargo:rerun-if-env-changed={var}");
     }
     // pkg-config itself reports rerun-if-env-changed for PKG_CONFIG_PATH and friends.
