@@ -44,3 +44,19 @@ impl Clock for ManualClock {
         self.0.load(Ordering::SeqCst)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn manual_clock_moves_only_when_told() {
+        let c = ManualClock::new(5);
+        assert_eq!(c.now_utime(), 5);
+        c.advance(10);
+        assert_eq!(c.now_utime(), 15);
+        c.set(-3);
+        assert_eq!(c.now_utime(), -3);
+        assert!(WallClock.now_utime() > 1_600_000_000_000_000);
+    }
+}
