@@ -165,7 +165,7 @@ impl Default for SqpOptions {
             reduction_tolerance: 1e-12,
             extra_runs: 1,
             scout_iterations: 4,
-            finalists: 3,
+            finalists: 4,
         }
     }
 }
