@@ -218,73 +218,75 @@ impl Gmm {
         }
     }
 
+    /// Turns ln P(k) + ln N_k into P(k | x) in place (log-sum-exp): never NaN, sums to 1. Far
+    /// beyond every component (all terms underflow) the posterior carries no information and
+    /// is uniform.
+    fn normalise(p: &mut [f64]) {
+        let lse = log_sum_exp(p);
+        if lse.is_finite() {
+            for v in p.iter_mut() {
+                *v = (*v - lse).exp();
+            }
+        } else {
+            let n = p.len() as f64;
+            p.fill(1.0 / n);
+        }
+    }
+
     /// P(k | x) (eq. 3), computed in log space: never NaN, sums to 1.
     pub fn posterior(&self, x: &[f64]) -> Vec<f64> {
-        let mut lj = vec![0.0; self.len()];
-        self.log_joint(x, &mut lj, None);
-        let lse = log_sum_exp(&lj);
-        if !lse.is_finite() {
-            // Far beyond every component (the quadratic forms overflowed): no information.
-            return vec![1.0 / self.len() as f64; self.len()];
-        }
-        lj.iter().map(|v| (v - lse).exp()).collect()
+        let mut p = vec![0.0; self.len()];
+        self.log_joint(x, &mut p, None);
+        Self::normalise(&mut p);
+        p
     }
 
-    /// P(k | x) and its Jacobian dP_k/dx_i (row-major K × d), analytically:
-    /// dP_k/dx = P_k (g_k − Σ_j P_j g_j) with g_k = −Σ_k⁻¹ (x − μ_k).
+    /// P(k | x) and the centred gradients u_k = g_k − Σ_j P_j g_j (row-major K × d) with
+    /// g_k = ∇ ln N_k = −Σ_k⁻¹ (x − μ_k): everything the Jacobian and the Hessian are built from.
+    pub fn posterior_and_centred_gradients(&self, x: &[f64], p: &mut [f64], u: &mut [f64]) {
+        let (k_n, d) = (self.len(), self.dim);
+        self.log_joint(x, &mut p[..k_n], Some(&mut u[..k_n * d]));
+        Self::normalise(&mut p[..k_n]);
+        let mut gbar = [0.0f64; MAX_DIM];
+        for k in 0..k_n {
+            for i in 0..d {
+                gbar[i] += p[k] * u[k * d + i];
+            }
+        }
+        for k in 0..k_n {
+            for i in 0..d {
+                u[k * d + i] -= gbar[i];
+            }
+        }
+    }
+
+    /// P(k | x) and its Jacobian dP_k/dx_i (row-major K × d), analytically: dP_k/dx = P_k u_k.
     pub fn posterior_jacobian(&self, x: &[f64], p: &mut [f64], jac: &mut [f64]) {
         let (k_n, d) = (self.len(), self.dim);
-        self.log_joint(x, p, Some(jac));
-        let lse = log_sum_exp(&p[..k_n]);
-        for v in p.iter_mut().take(k_n) {
-            *v = (*v - lse).exp();
-        }
-        let mut mean_g = [0.0f64; MAX_DIM];
+        self.posterior_and_centred_gradients(x, p, jac);
         for k in 0..k_n {
             for i in 0..d {
-                mean_g[i] += p[k] * jac[k * d + i];
-            }
-        }
-        for k in 0..k_n {
-            for i in 0..d {
-                jac[k * d + i] = p[k] * (jac[k * d + i] - mean_g[i]);
+                jac[k * d + i] *= p[k];
             }
         }
     }
 
-    /// Σ_k w_k ∇²P_k(x), row-major d × d, analytically. With u_k = g_k − ḡ (ḡ = Σ_j P_j g_j),
-    /// C = Σ_j P_j u_j u_jᵀ and Λ_k = Σ_k⁻¹: ∇²P_k = P_k (u_k u_kᵀ − Λ_k + Σ_j P_j Λ_j − C).
-    pub fn weighted_posterior_hessian(&self, x: &[f64], w: &[f64], out: &mut [f64]) {
+    /// Σ_k w_k ∇²P_k(x), row-major d × d, from P and the centred gradients u at x (see
+    /// [`Gmm::posterior_and_centred_gradients`]). With C = Σ_j P_j u_j u_jᵀ and Λ_k = Σ_k⁻¹:
+    /// ∇²P_k = P_k (u_k u_kᵀ − Λ_k + Σ_j P_j Λ_j − C).
+    pub fn weighted_posterior_hessian(&self, p: &[f64], u: &[f64], w: &[f64], out: &mut [f64]) {
         let (k_n, d) = (self.len(), self.dim);
-        let mut p = [0.0; MAX_COMPONENTS];
-        let mut g = [0.0; MAX_COMPONENTS * MAX_DIM];
-        self.log_joint(x, &mut p[..k_n], Some(&mut g[..k_n * d]));
-        let lse = log_sum_exp(&p[..k_n]);
-        for v in p.iter_mut().take(k_n) {
-            *v = (*v - lse).exp();
-        }
-        let mut gbar = [0.0; MAX_DIM];
-        for k in 0..k_n {
-            for i in 0..d {
-                gbar[i] += p[k] * g[k * d + i];
-            }
-        }
-        for k in 0..k_n {
-            for i in 0..d {
-                g[k * d + i] -= gbar[i];
-            }
-        }
         let s: f64 = (0..k_n).map(|k| w[k] * p[k]).sum();
         out[..d * d].fill(0.0);
         for k in 0..k_n {
             let a = w[k] * p[k] - s * p[k];
             let b = s * p[k] - w[k] * p[k];
-            let u = &g[k * d..(k + 1) * d];
+            let uk = &u[k * d..(k + 1) * d];
             let prec = &self.cache[k].precision;
             for i in 0..d {
                 for j in 0..d {
                     // w_k P_k u u' − s P_k u u'  (the second is −s C)
-                    out[i * d + j] += a * u[i] * u[j] + b * prec[(i, j)];
+                    out[i * d + j] += a * uk[i] * uk[j] + b * prec[(i, j)];
                 }
             }
         }
@@ -606,7 +608,9 @@ mod tests {
         let w = [0.7, -0.4];
         for x in [[0.1, 0.2], [-0.5, 1.0]] {
             let mut h = [0.0; 4];
-            g.weighted_posterior_hessian(&x, &w, &mut h);
+            let (mut p, mut u) = ([0.0; 2], [0.0; 4]);
+            g.posterior_and_centred_gradients(&x, &mut p, &mut u);
+            g.weighted_posterior_hessian(&p, &u, &w, &mut h);
             let grad = |x: [f64; 2]| {
                 let mut p = [0.0; 2];
                 let mut j = [0.0; 4];

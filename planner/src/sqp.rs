@@ -55,13 +55,17 @@ impl Objective<'_> {
     /// (Newton steps converge quadratically near a minimum), else the same matrix with its
     /// eigenvalues replaced by their absolute values.
     fn model(&self, r: &[f64], grad: &mut [f64], h: &mut [f64]) -> f64 {
-        let f = self.gauss_newton(r, grad, h);
+        // One evaluation of the mixture serves f, the gradient, JᵀJ and the second-order term.
         let (k, d) = (self.gmm.len(), r.len());
-        let p = self.gmm.posterior(r);
+        let mut p = [0.0; MAX_COMPONENTS];
+        let mut u = [0.0; MAX_COMPONENTS * MAX_DIM];
+        self.gmm
+            .posterior_and_centred_gradients(r, &mut p[..k], &mut u[..k * d]);
+        let f = self.gauss_newton(r, &p[..k], &u[..k * d], grad, h);
         let res: Vec<f64> = (0..k).map(|kk| p[kk] - self.p_human[kk]).collect();
         let mut second = [0.0; MAX_DIM * MAX_DIM];
         self.gmm
-            .weighted_posterior_hessian(r, &res, &mut second[..d * d]);
+            .weighted_posterior_hessian(&p[..k], &u[..k * d], &res, &mut second[..d * d]);
         let full = nalgebra::DMatrix::from_fn(d, d, |i, j| {
             let (a, b) = if i <= j { (i, j) } else { (j, i) };
             h[a * d + b] + 0.5 * (second[i * d + j] + second[j * d + i])
@@ -88,20 +92,27 @@ impl Objective<'_> {
         f
     }
 
-    /// f, gradient Jᵀr and Gauss–Newton matrix JᵀJ + 2 diag(c) (upper triangle) at R.
-    fn gauss_newton(&self, r: &[f64], grad: &mut [f64], h: &mut [f64]) -> f64 {
-        let (k, d) = (self.gmm.len(), r.len());
-        let mut p = [0.0; MAX_COMPONENTS];
-        let mut jac = [0.0; MAX_COMPONENTS * MAX_DIM];
-        self.gmm
-            .posterior_jacobian(r, &mut p[..k], &mut jac[..k * d]);
+    /// f, gradient Jᵀr and Gauss–Newton matrix JᵀJ + 2 diag(c) (upper triangle) at R, from
+    /// the posterior p and centred gradients u there (Jacobian row k = p_k u_k).
+    fn gauss_newton(
+        &self,
+        r: &[f64],
+        p: &[f64],
+        u: &[f64],
+        grad: &mut [f64],
+        h: &mut [f64],
+    ) -> f64 {
+        let (k, d) = (p.len(), r.len());
+        let mut row = [0.0; MAX_DIM];
         let mut f = 0.0;
         grad[..d].fill(0.0);
         h[..d * d].fill(0.0);
         for kk in 0..k {
             let res = p[kk] - self.p_human[kk];
             f += 0.5 * res * res;
-            let row = &jac[kk * d..(kk + 1) * d];
+            for i in 0..d {
+                row[i] = p[kk] * u[kk * d + i];
+            }
             for i in 0..d {
                 grad[i] += row[i] * res;
                 for j in i..d {
