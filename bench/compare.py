@@ -21,6 +21,9 @@ import problems  # noqa: E402
 BIN = sys.argv[1]
 N = int(sys.argv[2]) if len(sys.argv) > 2 else 500
 SEED = int(sys.argv[3]) if len(sys.argv) > 3 else 1
+# Every timing is the median of this many repetitions (this machine's speed drifts by tens of
+# percent between runs); every repetition of telestudy must give identical plans.
+REPEATS = int(sys.argv[4]) if len(sys.argv) > 4 else 3
 HAND = "mico3"
 
 model = json.loads(subprocess.run([BIN, "model", "show", "--hand", HAND, "--format", "json"], check=True, capture_output=True, text=True).stdout)
@@ -103,9 +106,16 @@ def main():
     kinds = ["realistic"] * 6 + ["far"] * 2 + ["degenerate"] * 2
     probs = [problems.problem(rng, kinds[i % len(kinds)]) for i in range(N)]
     inp = "".join(json.dumps(p) + "\n" for p in probs)
-    out = subprocess.run([BIN, "plan", "--hand", HAND], input=inp, check=True, capture_output=True, text=True).stdout
-    ours = [json.loads(l) for l in out.splitlines()]
+    runs = []
+    for _ in range(REPEATS):
+        out = subprocess.run([BIN, "plan", "--hand", HAND], input=inp, check=True, capture_output=True, text=True).stdout
+        runs.append([json.loads(l) for l in out.splitlines()])
+    ours = runs[0]
     assert len(ours) == N and all("robot" in o for o in ours), "every problem planned"
+    strip = lambda o: {k: v for k, v in o.items() if k != "solve_us"}
+    assert all(list(map(strip, r)) == list(map(strip, ours)) for r in runs), "plans are deterministic"
+    for i, o in enumerate(ours):
+        o["solve_us"] = float(np.median([r[i]["solve_us"] for r in runs]))
     checks = {"p_human": 0.0, "p_robot": 0.0, "objective": 0.0, "intent": 0.0, "bounds": 0}
     bounds = list(zip(lower, upper))
     gaps, ratio, t_ours, t_slsqp, t_lsq, gaps_lsq = [], [], [], [], [], []
@@ -128,38 +138,41 @@ def main():
         checks["bounds"] += int(np.any(r < lower - 1e-12) or np.any(r > upper + 1e-12))
         order = sorted(range(8), key=lambda k: (-ph[k], k))
         starts = [np.clip(h, lower, upper)] + [np.clip(ROBOT[k][0], lower, upper) for k in order[:2]]
-        t0 = time.perf_counter()
-        best = min(f(minimize(f, s, jac=grad, method="SLSQP", bounds=bounds, options={"maxiter": 200, "ftol": 1e-12}).x) for s in starts)
-        t1 = time.perf_counter()
-        best_lsq = min(f(least_squares(res, s, jac=res_jac, bounds=(lower, upper), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12).x) for s in starts)
-        t2 = time.perf_counter()
+        ts, tl = [], []
+        for _ in range(REPEATS):
+            t0 = time.perf_counter()
+            best = min(f(minimize(f, s, jac=grad, method="SLSQP", bounds=bounds, options={"maxiter": 200, "ftol": 1e-12}).x) for s in starts)
+            t1 = time.perf_counter()
+            best_lsq = min(f(least_squares(res, s, jac=res_jac, bounds=(lower, upper), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12).x) for s in starts)
+            t2 = time.perf_counter()
+            ts.append((t1 - t0) * 1e6)
+            tl.append((t2 - t1) * 1e6)
         t_ours.append(o["solve_us"])
-        t_slsqp.append((t1 - t0) * 1e6)
-        t_lsq.append((t2 - t1) * 1e6)
+        t_slsqp.append(float(np.median(ts)))
+        t_lsq.append(float(np.median(tl)))
         gaps.append(o["objective"] - best)
         gaps_lsq.append(o["objective"] - best_lsq)
     q = lambda v, x: float(np.percentile(v, x))
-    print(f"{N} problems (seed {SEED}, hand {HAND}); independent checks, max abs differences:")
+    print(f"{N} problems (seed {SEED}, hand {HAND}, timings the median of {REPEATS} runs); independent checks, max abs differences:")
     print(f"  p_human {checks['p_human']:.2e}  p_robot {checks['p_robot']:.2e}  objective {checks['objective']:.2e}  inferred intent {checks['intent']:.2e}  out of bounds: {checks['bounds']}")
-    print(f"  telestudy      p50 {q(t_ours,50):8.0f} us  p99 {q(t_ours,99):8.0f} us")
-    print(f"  SciPy SLSQP    p50 {q(t_slsqp,50):8.0f} us  p99 {q(t_slsqp,99):8.0f} us  (3 starts)")
-    print(f"  SciPy lsq trf  p50 {q(t_lsq,50):8.0f} us  p99 {q(t_lsq,99):8.0f} us  (3 starts)")
-    print(f"  speed ratio SLSQP/telestudy: median per problem {np.median(np.array(t_slsqp)/np.maximum(t_ours,1)):.1f}x, total {sum(t_slsqp)/max(sum(t_ours),1):.1f}x")
-    g = np.array(gaps)
-    g2 = np.array(gaps_lsq)
-    best_any = np.minimum(g, g2)
-    print(f"  objective gap telestudy - SLSQP best: <= 1e-6 on {np.mean(g <= 1e-6)*100:.1f}%  (max {g.max():.2e}, min {g.min():.2e})")
-    print(f"  objective gap telestudy - lsq best:   <= 1e-6 on {np.mean(g2 <= 1e-6)*100:.1f}%  (max {g2.max():.2e})")
-    print(f"  against the better of both:           <= 1e-6 on {np.mean(np.maximum(g, g2) <= 1e-6)*100:.1f}%")
+    g, g2 = np.array(gaps), np.array(gaps_lsq)
+    t_ours, t_slsqp, t_lsq = np.array(t_ours), np.array(t_slsqp), np.array(t_lsq)
+    for ctl in ["knitro", "intent"]:
+        m = np.array([p["controller"] == ctl for p in probs])
+        print(f"  {ctl} ({m.sum()} problems):")
+        print(f"    telestudy      p50 {q(t_ours[m],50):8.0f} us  p99 {q(t_ours[m],99):8.0f} us")
+        print(f"    SciPy SLSQP    p50 {q(t_slsqp[m],50):8.0f} us  p99 {q(t_slsqp[m],99):8.0f} us  (3 starts)")
+        print(f"    SciPy lsq trf  p50 {q(t_lsq[m],50):8.0f} us  p99 {q(t_lsq[m],99):8.0f} us  (3 starts)")
+        print(f"    speed ratio SLSQP/telestudy: median per problem {np.median(t_slsqp[m]/np.maximum(t_ours[m],1)):.1f}x, total {t_slsqp[m].sum()/max(t_ours[m].sum(),1):.1f}x")
+        print(f"    objective within 1e-6 of SLSQP's best: {np.mean(g[m] <= 1e-6)*100:.1f}%, of lsq's best: {np.mean(g2[m] <= 1e-6)*100:.1f}%, of both: {np.mean(np.maximum(g[m], g2[m]) <= 1e-6)*100:.1f}%  (worst gap {max(g[m].max(), g2[m].max()):.2e})")
     dump = __import__("os").environ.get("BENCH_DUMP", __file__.rsplit("/", 1)[0] + "/last-run.jsonl")
     if dump:
         with open(dump, "w") as fh:
             for i, (p, o) in enumerate(zip(probs, ours)):
-                fh.write(json.dumps({"i": i, "problem": p, "ours": o, "gap_slsqp": float(g[i]), "gap_lsq": float(g2[i]), "t_slsqp_us": t_slsqp[i]}) + "\n")
+                fh.write(json.dumps({"i": i, "problem": p, "ours": o, "gap_slsqp": float(g[i]), "gap_lsq": float(g2[i]), "t_slsqp_us": float(t_slsqp[i])}) + "\n")
     print(f"  per-problem objectives, gaps and times: {dump}")
-    worst = np.argsort(-g)[:5]
-    print("  worst gaps vs SLSQP:", [(int(i), float(g[i]), probs[i]["controller"]) for i in worst])
-    del best_any
+    worst = np.argsort(-np.maximum(g, g2))[:5]
+    print("  worst gaps against either:", [(int(i), float(max(g[i], g2[i])), probs[i]["controller"]) for i in worst])
 
 
 if __name__ == "__main__":

@@ -57,7 +57,11 @@ pub const MAX_COMPONENTS: usize = 64;
 
 #[derive(Debug, Clone)]
 struct Cached {
-    precision: DMatrix<f64>,
+    /// Σ_k⁻¹, row-major d × d (flat: the evaluation loops run over contiguous rows).
+    precision: Vec<f64>,
+    /// Σ_k is diagonal, so only the diagonal of `precision` is non-zero (the usual case: the
+    /// quadratic form then costs d, not d², multiplications).
+    diagonal: bool,
     /// ln P(k) − ½ (d ln 2π + ln |Σ_k|).
     log_weight: f64,
 }
@@ -161,12 +165,23 @@ impl Gmm {
                 .cholesky()
                 .ok_or_else(|| bad("covariance is not positive definite"))?;
             let log_det = 2.0 * chol.l().diagonal().iter().map(|v| v.ln()).sum::<f64>();
-            let precision = chol.inverse();
-            if !log_det.is_finite() || precision.iter().any(|v| !v.is_finite()) {
+            let inverse = chol.inverse();
+            if !log_det.is_finite() || inverse.iter().any(|v| !v.is_finite()) {
                 return Err(bad("covariance is too close to singular"));
             }
+            let diagonal = (0..dim).all(|i| (0..dim).all(|j| i == j || c.cov[i][j] == 0.0));
             cache.push(Cached {
-                precision,
+                precision: (0..dim * dim)
+                    .map(|n| {
+                        let (i, j) = (n / dim, n % dim);
+                        if diagonal && i != j {
+                            0.0
+                        } else {
+                            inverse[(i, j)]
+                        }
+                    })
+                    .collect(),
+                diagonal,
                 log_weight: c.prior.ln()
                     - 0.5 * (dim as f64 * (2.0 * std::f64::consts::PI).ln() + log_det),
             });
@@ -205,10 +220,12 @@ impl Gmm {
             }
             let mut quad = 0.0;
             for i in 0..d {
-                let mut pi = 0.0;
-                for j in 0..d {
-                    pi += cache.precision[(i, j)] * diff[j];
-                }
+                let row = &cache.precision[i * d..(i + 1) * d];
+                let pi = if cache.diagonal {
+                    row[i] * diff[i]
+                } else {
+                    row.iter().zip(&diff[..d]).map(|(a, b)| a * b).sum()
+                };
                 quad += diff[i] * pi;
                 if let Some(g) = grads.as_deref_mut() {
                     g[k * d + i] = -pi;
@@ -221,24 +238,37 @@ impl Gmm {
     /// Turns ln P(k) + ln N_k into P(k | x) in place (log-sum-exp): never NaN, sums to 1. Far
     /// beyond every component (all terms underflow) the posterior carries no information and
     /// is uniform.
+    /// Log joints to posteriors: shifted by their maximum before exponentiating, so the
+    /// largest term is exp(0) = 1 and the sum never under- or overflows. A non-finite maximum
+    /// (every term −∞, or one +∞) gives the uniform posterior rather than NaN.
     fn normalise(p: &mut [f64]) {
-        let lse = log_sum_exp(p);
-        if lse.is_finite() {
-            for v in p.iter_mut() {
-                *v = (*v - lse).exp();
-            }
-        } else {
+        let m = p.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if !m.is_finite() {
             let n = p.len() as f64;
             p.fill(1.0 / n);
+            return;
+        }
+        let mut sum = 0.0;
+        for v in p.iter_mut() {
+            *v = (*v - m).exp();
+            sum += *v;
+        }
+        for v in p.iter_mut() {
+            *v /= sum;
         }
     }
 
     /// P(k | x) (eq. 3), computed in log space: never NaN, sums to 1.
     pub fn posterior(&self, x: &[f64]) -> Vec<f64> {
         let mut p = vec![0.0; self.len()];
-        self.log_joint(x, &mut p, None);
-        Self::normalise(&mut p);
+        self.posterior_into(x, &mut p);
         p
+    }
+
+    /// [`Gmm::posterior`] into `out` (length K), without allocating.
+    pub fn posterior_into(&self, x: &[f64], out: &mut [f64]) {
+        self.log_joint(x, out, None);
+        Self::normalise(out);
     }
 
     /// P(k | x) and the centred gradients u_k = g_k − Σ_j P_j g_j (row-major K × d) with
@@ -286,7 +316,7 @@ impl Gmm {
             for i in 0..d {
                 for j in 0..d {
                     // w_k P_k u u' − s P_k u u'  (the second is −s C)
-                    out[i * d + j] += a * uk[i] * uk[j] + b * prec[(i, j)];
+                    out[i * d + j] += a * uk[i] * uk[j] + b * prec[i * d + j];
                 }
             }
         }

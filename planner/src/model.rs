@@ -484,12 +484,9 @@ impl Planner {
     /// Starts of the multi-start search, and how many of them must run: the clipped human
     /// input, the previous frame's solution, the (clipped) means of the two most likely
     /// combinations by P^H always; the other means as candidates ranked by objective.
-    fn starts(
-        &self,
-        human: &[f64],
-        p_human: &[f64],
-        warm: Option<&[f64]>,
-    ) -> (Vec<Vec<f64>>, usize) {
+    /// The starts the issue names: the clipped human input, the previous frame's solution and
+    /// the means of the two most likely combinations (ties: the lower index).
+    fn starts(&self, human: &[f64], p_human: &[f64], warm: Option<&[f64]>) -> Vec<Vec<f64>> {
         let s = &self.robot.schema;
         let mut starts = vec![s.clip(human)];
         if let Some(w) = warm.filter(|w| w.len() == s.dim()) {
@@ -497,11 +494,10 @@ impl Planner {
         }
         let mut order: Vec<usize> = (0..p_human.len()).collect();
         order.sort_by(|a, b| p_human[*b].total_cmp(&p_human[*a]).then(a.cmp(b)));
-        let required = starts.len() + 2;
-        for k in order {
+        for k in order.into_iter().take(2) {
             starts.push(s.clip(&self.robot_gmm.components()[k].mean));
         }
-        (starts, required)
+        starts
     }
 
     /// Plans one hand sample. `warm` is the previous frame's solution, if any.
@@ -532,10 +528,12 @@ impl Planner {
         let (robot, iterations, status) = match req.controller {
             Controller::Mimic => (mimic, 0, PlanStatus::Ok),
             Controller::Intent | Controller::Knitro => {
-                let (starts, required) = self.starts(&human, &p_human, warm);
-                let r = sqp::solve(&obj, &starts, required, &self.options);
+                let starts = self.starts(&human, &p_human, warm);
+                let r = sqp::solve(&obj, &starts, &self.options);
                 match r.status {
-                    SolveStatus::Failed => (mimic, r.iterations, PlanStatus::FallbackMimic),
+                    SolveStatus::Failed | SolveStatus::Abandoned => {
+                        (mimic, r.iterations, PlanStatus::FallbackMimic)
+                    }
                     _ if !schema.contains(&r.x) || r.x.iter().any(|v| !v.is_finite()) => {
                         (mimic, r.iterations, PlanStatus::FallbackMimic)
                     }

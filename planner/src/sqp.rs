@@ -36,7 +36,9 @@ pub struct Objective<'a> {
 impl Objective<'_> {
     /// f(R), exactly as the report's `objective`.
     pub fn value(&self, r: &[f64]) -> f64 {
-        let p = self.gmm.posterior(r);
+        let mut p = [0.0; MAX_COMPONENTS];
+        let p = &mut p[..self.gmm.len()];
+        self.gmm.posterior_into(r, p);
         let intent: f64 = p
             .iter()
             .zip(self.p_human)
@@ -62,28 +64,38 @@ impl Objective<'_> {
         self.gmm
             .posterior_and_centred_gradients(r, &mut p[..k], &mut u[..k * d]);
         let f = self.gauss_newton(r, &p[..k], &u[..k * d], grad, h);
-        let res: Vec<f64> = (0..k).map(|kk| p[kk] - self.p_human[kk]).collect();
+        let mut res = [0.0; MAX_COMPONENTS];
+        for kk in 0..k {
+            res[kk] = p[kk] - self.p_human[kk];
+        }
         let mut second = [0.0; MAX_DIM * MAX_DIM];
         self.gmm
-            .weighted_posterior_hessian(&p[..k], &u[..k * d], &res, &mut second[..d * d]);
-        let full = nalgebra::DMatrix::from_fn(d, d, |i, j| {
-            let (a, b) = if i <= j { (i, j) } else { (j, i) };
-            h[a * d + b] + 0.5 * (second[i * d + j] + second[j * d + i])
-        });
-        let model = if full.clone().cholesky().is_some() {
-            full
-        } else {
-            // Indefinite (a saddle or a ridge of the mixture): keep the curvature but make it
-            // convex by taking |λ| for every eigenvalue ("saddle-free Newton"), floored at a
-            // small fraction of the largest so the QP stays strictly convex.
-            let eig = full.symmetric_eigen();
-            let top = eig.eigenvalues.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            let floor = 1e-8 * top.max(1e-12);
-            let lam = eig.eigenvalues.map(|v| v.abs().max(floor));
-            &eig.eigenvectors
-                * nalgebra::DMatrix::from_diagonal(&lam)
-                * eig.eigenvectors.transpose()
-        };
+            .weighted_posterior_hessian(&p[..k], &u[..k * d], &res[..k], &mut second[..d * d]);
+        let mut full = [0.0; MAX_DIM * MAX_DIM];
+        for i in 0..d {
+            for j in 0..d {
+                let (a, b) = if i <= j { (i, j) } else { (j, i) };
+                full[i * d + j] = h[a * d + b] + 0.5 * (second[i * d + j] + second[j * d + i]);
+            }
+        }
+        if positive_definite(&full[..d * d], d) {
+            for i in 0..d {
+                for j in i..d {
+                    h[i * d + j] = full[i * d + j];
+                }
+            }
+            return f;
+        }
+        // Indefinite (a saddle or a ridge of the mixture): keep the curvature but make it
+        // convex by taking |λ| for every eigenvalue ("saddle-free Newton"), floored at a small
+        // fraction of the largest so the QP stays strictly convex.
+        let eig = nalgebra::DMatrix::from_row_slice(d, d, &full[..d * d]).symmetric_eigen();
+        let top = eig.eigenvalues.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let floor = 1e-8 * top.max(1e-12);
+        let lam = eig.eigenvalues.map(|v| v.abs().max(floor));
+        let model = &eig.eigenvectors
+            * nalgebra::DMatrix::from_diagonal(&lam)
+            * eig.eigenvectors.transpose();
         for i in 0..d {
             for j in i..d {
                 h[i * d + j] = model[(i, j)];
@@ -139,6 +151,8 @@ pub enum SolveStatus {
     MaxIterations,
     /// Every start failed (QP failure or non-finite values): the caller falls back to Mimic.
     Failed,
+    /// Left early: the run was heading into the basin of a better minimum already found.
+    Abandoned,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -159,12 +173,15 @@ pub struct SqpOptions {
     pub gradient_tolerance: f64,
     /// Stop when the model predicts less reduction than this (relative to 1 + f).
     pub reduction_tolerance: f64,
-    /// Runs from the best-ranked optional candidates, beyond the required starts.
-    pub extra_runs: usize,
-    /// Iterations every start gets before the race is judged.
-    pub scout_iterations: u32,
-    /// Distinct points continued to convergence after the race.
-    pub finalists: usize,
+    /// Points sampled, after the given starts, in the region where any better minimum must lie.
+    pub samples: usize,
+    /// Runs from the lowest of those samples.
+    pub sample_runs: usize,
+    /// A run is abandoned once it is above a minimum already found and this close to it (in
+    /// feature scales, every coordinate): it is descending into that minimum's basin.
+    pub basin_radius: f64,
+    /// Samples closer than this (in feature scales) to a minimum or a chosen sample are not run.
+    pub sample_separation: f64,
 }
 
 impl Default for SqpOptions {
@@ -174,9 +191,10 @@ impl Default for SqpOptions {
             initial_radius: 1.0,
             gradient_tolerance: 1e-9,
             reduction_tolerance: 1e-12,
-            extra_runs: 1,
-            scout_iterations: 4,
-            finalists: 4,
+            samples: 256,
+            sample_runs: 2,
+            basin_radius: 0.4,
+            sample_separation: 0.5,
         }
     }
 }
@@ -275,12 +293,14 @@ impl BoxQp {
     }
 }
 
-/// Runs the trust-region method from one start (which must be inside the bounds).
+/// Runs the trust-region method from one start (which must be inside the bounds). After every
+/// accepted step `abandon(x, f)` may end the run (status `Abandoned`).
 pub fn solve_from(
     obj: &Objective<'_>,
     qp: &mut BoxQp,
     start: &[f64],
     opts: &SqpOptions,
+    abandon: &mut dyn FnMut(&[f64], f64) -> bool,
 ) -> SolveResult {
     let d = start.len();
     let mut x = start.to_vec();
@@ -299,6 +319,8 @@ pub fn solve_from(
     let mut radius = opts.initial_radius;
     let mut lo = vec![0.0; d];
     let mut hi = vec![0.0; d];
+    let mut gs = vec![0.0; d];
+    let mut hs = vec![0.0; d * d];
     for it in 1..=opts.max_iterations {
         if grad.iter().chain(&h).any(|v| !v.is_finite()) {
             return fail(x, it - 1);
@@ -317,13 +339,21 @@ pub fn solve_from(
                 status: SolveStatus::Converged,
             };
         }
+        // The QP is posed in scaled steps z = δ / s, so every variable and its trust region
+        // are of order one whatever the feature's unit (positions in m, angles in rad).
+        let sc = obj.scale;
         for i in 0..d {
-            lo[i] = (obj.lower[i] - x[i]).max(-radius * obj.scale[i]);
-            hi[i] = (obj.upper[i] - x[i]).min(radius * obj.scale[i]);
+            lo[i] = ((obj.lower[i] - x[i]) / sc[i]).max(-radius);
+            hi[i] = ((obj.upper[i] - x[i]) / sc[i]).min(radius);
+            gs[i] = grad[i] * sc[i];
+            for j in i..d {
+                hs[i * d + j] = h[i * d + j] * sc[i] * sc[j];
+            }
         }
-        let Some(step) = qp.solve(&h, &grad, &lo, &hi) else {
+        let Some(z) = qp.solve(&hs, &gs, &lo, &hi) else {
             return fail(x, it);
         };
+        let step: Vec<f64> = (0..d).map(|i| z[i] * sc[i]).collect();
         // Model reduction along t·δ: t·(−gᵀδ) − ½ t² δᵀHδ.
         let descent = -(0..d).map(|i| grad[i] * step[i]).sum::<f64>();
         let curvature = quad_term(&h, &step, d);
@@ -393,6 +423,14 @@ pub fn solve_from(
                 status: SolveStatus::Converged,
             };
         }
+        if abandon(&x, f) {
+            return SolveResult {
+                x,
+                objective: f,
+                iterations: it,
+                status: SolveStatus::Abandoned,
+            };
+        }
     }
     SolveResult {
         x,
@@ -400,6 +438,31 @@ pub fn solve_from(
         iterations: opts.max_iterations,
         status: SolveStatus::MaxIterations,
     }
+}
+
+/// Whether the symmetric row-major d × d matrix `a` has a Cholesky factorisation (in place on a
+/// copy: the test runs every iteration and must not allocate).
+fn positive_definite(a: &[f64], d: usize) -> bool {
+    let mut l = [0.0; MAX_DIM * MAX_DIM];
+    for j in 0..d {
+        let mut diag = a[j * d + j];
+        for m in 0..j {
+            diag -= l[j * d + m] * l[j * d + m];
+        }
+        if diag.is_nan() || diag <= 0.0 {
+            return false;
+        }
+        let ljj = diag.sqrt();
+        l[j * d + j] = ljj;
+        for i in j + 1..d {
+            let mut v = a[i * d + j];
+            for m in 0..j {
+                v -= l[i * d + m] * l[j * d + m];
+            }
+            l[i * d + j] = v / ljj;
+        }
+    }
+    true
 }
 
 /// δᵀ H δ with H given by its upper triangle.
@@ -414,86 +477,161 @@ fn quad_term(h: &[f64], v: &[f64], d: usize) -> f64 {
     q
 }
 
-/// Multi-start: runs the method from each of the first `required` candidates (the caller puts
-/// the starts that must always run first), then from the `extra` best of the others ranked by
-/// objective (ties: the earlier candidate), and keeps the lowest objective found.
-/// Deterministic for the same input.
-pub fn solve(
-    obj: &Objective<'_>,
-    candidates: &[Vec<f64>],
-    required: usize,
-    opts: &SqpOptions,
-) -> SolveResult {
+/// Every coordinate of `a` within `radius` feature scales of `b`.
+fn near(a: &[f64], b: &[f64], scale: &[f64], radius: f64) -> bool {
+    a.iter()
+        .zip(b)
+        .zip(scale)
+        .all(|((x, y), s)| (x - y).abs() < radius * s)
+}
+
+/// The `i`-th element (from 1) of the van der Corput sequence in base `b`: the radical inverse.
+fn radical_inverse(mut i: u64, b: u64) -> f64 {
+    let (mut inv, mut f) = (0.0, 1.0 / b as f64);
+    while i > 0 {
+        inv += f * (i % b) as f64;
+        i /= b;
+        f /= b as f64;
+    }
+    inv
+}
+
+const PRIMES: [u64; MAX_DIM] = [
+    2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53, 59, 61, 67, 71, 73, 79, 83, 89, 97,
+    101, 103, 107, 109, 113, 127, 131,
+];
+
+/// Halton points kept in a table: the integer divisions of the radical inverse would otherwise
+/// cost about as much as evaluating the objective at the point.
+const HALTON_TABLE: usize = 1024;
+
+/// Coordinate `i` of the `j`-th Halton point (from 1).
+fn halton(j: usize, i: usize) -> f64 {
+    static TABLE: std::sync::OnceLock<Vec<f64>> = std::sync::OnceLock::new();
+    if j > HALTON_TABLE {
+        return radical_inverse(j as u64, PRIMES[i]);
+    }
+    let t = TABLE.get_or_init(|| {
+        (1..=HALTON_TABLE as u64)
+            .flat_map(|j| PRIMES.iter().map(move |b| radical_inverse(j, *b)))
+            .collect()
+    });
+    t[(j - 1) * MAX_DIM + i]
+}
+
+/// `n` deterministic points (a Halton sequence) in the region where every point better than
+/// `f_best` lies: f ≥ mimic term, so such a point has Σ c_i (R_i − H_i)² ≤ f_best, an ellipsoid
+/// around the human features, intersected with the bounds. Coordinates with c_i = 0 (Intent
+/// Only) are unconstrained by it and span their bounds. The cube of the Halton point is mapped
+/// radially onto the unit ball, so the samples cover the ellipsoid's interior, not its corners.
+fn region_samples(obj: &Objective<'_>, f_best: f64, n: usize) -> Vec<Vec<f64>> {
     let d = obj.lower.len();
+    let mut out = Vec::with_capacity(n);
+    let mut y = vec![0.0; d];
+    for j in 1..=n {
+        for i in 0..d {
+            y[i] = halton(j, i);
+        }
+        let (mut inf, mut two) = (0.0f64, 0.0f64);
+        for i in (0..d).filter(|i| obj.c[*i] > 0.0) {
+            let v = 2.0 * y[i] - 1.0;
+            inf = inf.max(v.abs());
+            two += v * v;
+        }
+        let stretch = if two > 0.0 { inf / two.sqrt() } else { 0.0 };
+        let x: Vec<f64> = (0..d)
+            .map(|i| {
+                let v = if obj.c[i] > 0.0 {
+                    obj.human[i] + (2.0 * y[i] - 1.0) * stretch * (f_best / obj.c[i]).sqrt()
+                } else {
+                    obj.lower[i] + y[i] * (obj.upper[i] - obj.lower[i])
+                };
+                v.clamp(obj.lower[i], obj.upper[i])
+            })
+            .collect();
+        out.push(x);
+    }
+    out
+}
+
+/// Multi-start: runs the method from every start in turn, then from the lowest of `samples`
+/// points in the region where any better minimum must lie, and keeps the lowest objective.
+///
+/// A later run is abandoned as soon as it is above a minimum already found and within
+/// `basin_radius` of it (it is converging there), so starts that share a basin are paid for
+/// once. Deterministic for the same input.
+pub fn solve(obj: &Objective<'_>, starts: &[Vec<f64>], opts: &SqpOptions) -> SolveResult {
     let fail = |x: Vec<f64>, it| SolveResult {
         x,
         objective: f64::INFINITY,
         iterations: it,
         status: SolveStatus::Failed,
     };
+    let d = obj.lower.len();
     let Some(mut qp) = BoxQp::new(d) else {
-        return fail(candidates.first().cloned().unwrap_or_default(), 0);
+        return fail(starts.first().cloned().unwrap_or_default(), 0);
     };
-    let required = required.min(candidates.len());
-    let mut ranked: Vec<(f64, usize)> = candidates
-        .iter()
-        .enumerate()
-        .skip(required)
-        .map(|(i, c)| (obj.value(c), i))
-        .filter(|(f, _)| f.is_finite())
-        .collect();
-    ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-    let order = (0..required).chain(ranked.into_iter().take(opts.extra_runs).map(|(_, i)| i));
-    // Race: a few iterations from every start, then only the most promising distinct points
-    // are continued to convergence. Starts that fall into the same basin are not paid twice.
     let mut iterations = 0;
-    let scout = SqpOptions {
-        max_iterations: opts.scout_iterations,
-        ..*opts
-    };
-    let mut scouts: Vec<SolveResult> = Vec::new();
-    for i in order {
-        let r = solve_from(obj, &mut qp, &candidates[i], &scout);
-        iterations += r.iterations;
-        if r.status != SolveStatus::Failed {
-            scouts.push(r);
-        }
-    }
-    scouts.sort_by(|a, b| a.objective.total_cmp(&b.objective));
-    let mut best: Option<SolveResult> = None;
-    let mut continued: Vec<Vec<f64>> = Vec::new();
-    for r in scouts {
-        let same_basin = continued.iter().any(|c| {
-            c.iter()
-                .zip(&r.x)
-                .zip(obj.scale)
-                .all(|((a, b), s)| (a - b).abs() < 1e-3 * s)
-        });
-        if same_basin || continued.len() >= opts.finalists {
-            continue;
-        }
-        continued.push(r.x.clone());
-        let r = if r.status == SolveStatus::MaxIterations {
-            let f = solve_from(obj, &mut qp, &r.x, opts);
-            iterations += f.iterations;
-            if f.status == SolveStatus::Failed {
-                r
-            } else {
-                f
-            }
-        } else {
-            r
+    let mut minima: Vec<SolveResult> = Vec::new();
+    let mut run = |start: &[f64], minima: &mut Vec<SolveResult>| {
+        let known: Vec<(Vec<f64>, f64)> =
+            minima.iter().map(|m| (m.x.clone(), m.objective)).collect();
+        let mut abandon = |x: &[f64], f: f64| {
+            known
+                .iter()
+                .any(|(m, fm)| f > *fm && near(x, m, obj.scale, opts.basin_radius))
         };
-        if best.as_ref().is_none_or(|b| r.objective < b.objective) {
-            best = Some(r);
+        let r = solve_from(obj, &mut qp, start, opts, &mut abandon);
+        iterations += r.iterations;
+        if matches!(
+            r.status,
+            SolveStatus::Converged | SolveStatus::MaxIterations
+        ) {
+            minima.push(r);
+        }
+    };
+    for s in starts {
+        if !minima
+            .iter()
+            .any(|m| near(s, &m.x, obj.scale, opts.basin_radius))
+        {
+            run(s, &mut minima);
         }
     }
+    if let Some(f_best) = minima.iter().map(|m| m.objective).min_by(f64::total_cmp) {
+        let mut ranked: Vec<(f64, Vec<f64>)> = region_samples(obj, f_best, opts.samples)
+            .into_iter()
+            .map(|x| (obj.value(&x), x))
+            .filter(|(f, _)| f.is_finite())
+            .collect();
+        ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut chosen: Vec<Vec<f64>> = Vec::new();
+        for (_, x) in ranked {
+            if chosen.len() >= opts.sample_runs {
+                break;
+            }
+            let taken = minima
+                .iter()
+                .map(|m| &m.x)
+                .chain(&chosen)
+                .any(|m| near(&x, m, obj.scale, opts.sample_separation));
+            if !taken {
+                chosen.push(x);
+            }
+        }
+        for x in &chosen {
+            run(x, &mut minima);
+        }
+    }
+    let best = minima
+        .into_iter()
+        .reduce(|a, b| if b.objective < a.objective { b } else { a });
     match best {
         Some(mut b) => {
             b.iterations = iterations;
             b
         }
-        None => fail(candidates.first().cloned().unwrap_or_default(), iterations),
+        None => fail(starts.first().cloned().unwrap_or_default(), iterations),
     }
 }
 
