@@ -22,6 +22,8 @@ bench:
 	@scripts/setup.sh test
 	$(CARGO) bench -p telestudy-tests --bench codec
 	scripts/multicast.sh $(CARGO) bench -p telestudy-tests --bench transport
+	$(CARGO) bench -p planner --bench solve
+	$(CARGO) bench -p orchestrator --bench frames
 
 ## Formatting and lints, as reviewers run them.
 lint:

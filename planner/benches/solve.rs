@@ -5,7 +5,9 @@ use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use planner::gmm::{Covariance, FitOptions};
 use planner::model::{synthetic_demos, Demos};
 use planner::sqp::BoxQp;
-use planner::{Controller, GraspModel, Hand, HandSample, PlanRequest, Planner, Probability, Scene};
+use planner::{
+    Controller, GraspModel, Hand, HandSample, Memory, PlanRequest, Planner, Probability, Scene,
+};
 
 fn demos(hand: Hand, seed: u64) -> Demos {
     synthetic_demos(hand, seed, 60)
@@ -38,8 +40,8 @@ fn bench(c: &mut Criterion) {
             b.iter(|| p.plan(black_box(&req), Some(&warm)))
         });
     }
-    // A camera stream: the hand approaches the cup over 90 frames (3 s at 30 Hz), each frame
-    // warm-started from the previous one; the time is per frame.
+    // A camera stream: the hand approaches the cup over 90 frames (3 s at 30 Hz), planned as
+    // the node plans (the multistart spread over frames); the time is per frame.
     let frames: Vec<HandSample> = (0..90)
         .map(|i| {
             let t = i as f64 / 89.0;
@@ -55,7 +57,7 @@ fn bench(c: &mut Criterion) {
         b.iter_custom(|iters| {
             let start = std::time::Instant::now();
             for _ in 0..iters {
-                let mut warm: Option<Vec<f64>> = None;
+                let mut memory = Memory::default();
                 for f in &frames {
                     let req = PlanRequest {
                         controller: Controller::Knitro,
@@ -63,7 +65,7 @@ fn bench(c: &mut Criterion) {
                         intent: None,
                         gain: 1.0,
                     };
-                    warm = Some(p.plan(&req, warm.as_deref()).robot);
+                    black_box(p.plan_tracked(&req, &mut memory));
                 }
             }
             start.elapsed() / frames.len() as u32

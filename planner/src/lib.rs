@@ -21,3 +21,4 @@ pub mod sqp;
 pub use intent::{descriptor, Probability, ProbabilityError};
 pub use model::{Controller, GraspModel, Plan, PlanRequest, PlanStatus, Planner};
 pub use schema::{Hand, HandSample, Scene, Schema};
+pub use sqp::Memory;

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::gmm::{kl_normal, kl_normal_1d, Component, Covariance, FitOptions, Gmm, GmmError};
 use crate::intent::{descriptor, Probability};
 use crate::schema::{Hand, HandSample, Scene, Schema};
-use crate::sqp::{self, Objective, SolveStatus, SqpOptions};
+use crate::sqp::{self, Memory, Objective, SolveResult, SolveStatus, SqpOptions};
 
 /// The study's tasks, in bit order of the combination index.
 pub const TASKS: [&str; 3] = ["use", "transfer", "handover"];
@@ -500,8 +500,33 @@ impl Planner {
         starts
     }
 
-    /// Plans one hand sample. `warm` is the previous frame's solution, if any.
+    /// Plans one hand sample on its own, with the whole multistart ([`sqp::solve`]). `warm` is
+    /// the previous frame's solution, if any.
     pub fn plan(&self, req: &PlanRequest, warm: Option<&[f64]>) -> Plan {
+        self.plan_with(req, |obj, human, p_human| {
+            sqp::solve(obj, &self.starts(human, p_human, warm), &self.options)
+        })
+    }
+
+    /// Plans one frame of a stream ([`sqp::solve_tracked`]): the multistart is spread over
+    /// frames and `memory` carries the local minima from one frame to the next. For the node,
+    /// where a frame's cost is what counts; a new `Memory` starts a new stream.
+    pub fn plan_tracked(&self, req: &PlanRequest, memory: &mut Memory) -> Plan {
+        self.plan_with(req, |obj, human, p_human| {
+            sqp::solve_tracked(
+                obj,
+                &self.starts(human, p_human, None),
+                memory,
+                &self.options,
+            )
+        })
+    }
+
+    fn plan_with(
+        &self,
+        req: &PlanRequest,
+        solve: impl FnOnce(&Objective<'_>, &[f64], &[f64]) -> SolveResult,
+    ) -> Plan {
         let schema = &self.robot.schema;
         let human = req.sample.features(self.robot.hand, &self.robot.scene);
         let intent = req.intent.unwrap_or_else(|| self.infer_intent(&req.sample));
@@ -528,8 +553,7 @@ impl Planner {
         let (robot, iterations, status) = match req.controller {
             Controller::Mimic => (mimic, 0, PlanStatus::Ok),
             Controller::Intent | Controller::Knitro => {
-                let starts = self.starts(&human, &p_human, warm);
-                let r = sqp::solve(&obj, &starts, &self.options);
+                let r = solve(&obj, &human, &p_human);
                 match r.status {
                     SolveStatus::Failed | SolveStatus::Abandoned => {
                         (mimic, r.iterations, PlanStatus::FallbackMimic)
@@ -643,6 +667,53 @@ mod tests {
         ));
         assert_eq!(parse_combination("use+handover"), Some(5));
         assert_eq!(combination_name(7), "use+transfer+handover");
+    }
+
+    #[test]
+    fn tracked_planning_finds_what_the_full_multistart_finds() {
+        let p = planner();
+        for (i, intent) in [[0.8, 0.3, 0.78], [0.1, 0.9, 0.2], [0.5, 0.5, 0.5]]
+            .into_iter()
+            .enumerate()
+        {
+            let req = PlanRequest {
+                controller: if i == 1 {
+                    Controller::Intent
+                } else {
+                    Controller::Knitro
+                },
+                sample: sample(),
+                intent: Some(intent.map(|v| Probability::new(v).unwrap())),
+                gain: 1.0,
+            };
+            let full = p.plan(&req, None);
+            let mut memory = Memory::default();
+            let mut tracked = Vec::new();
+            // Two starts beyond the human input and the samples, one explored per frame.
+            for _ in 0..2 + p.options.sample_runs + 1 {
+                tracked.push(p.plan_tracked(&req, &mut memory));
+            }
+            let last = tracked.last().unwrap();
+            assert!(p.schema().contains(&last.robot));
+            assert!(
+                last.objective <= full.objective + 1e-9,
+                "{intent:?}: tracked {} full {}",
+                last.objective,
+                full.objective
+            );
+            // Frame by frame the objective never rises for the same input, and the memory
+            // holds the solution of the last frame.
+            for w in tracked.windows(2) {
+                assert!(w[1].objective <= w[0].objective + 1e-12);
+            }
+            assert_eq!(memory.minima()[0], last.robot);
+            // The same input and memory give the same plan.
+            let mut again = Memory::default();
+            let replay: Vec<Plan> = (0..tracked.len())
+                .map(|_| p.plan_tracked(&req, &mut again))
+                .collect();
+            assert_eq!(replay, tracked);
+        }
     }
 
     #[test]

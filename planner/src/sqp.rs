@@ -554,51 +554,87 @@ fn region_samples(obj: &Objective<'_>, f_best: f64, n: usize) -> Vec<Vec<f64>> {
     out
 }
 
-/// Multi-start: runs the method from every start in turn, then from the lowest of `samples`
-/// points in the region where any better minimum must lie, and keeps the lowest objective.
-///
-/// A later run is abandoned as soon as it is above a minimum already found and within
-/// `basin_radius` of it (it is converging there), so starts that share a basin are paid for
-/// once. Deterministic for the same input.
-pub fn solve(obj: &Objective<'_>, starts: &[Vec<f64>], opts: &SqpOptions) -> SolveResult {
-    let fail = |x: Vec<f64>, it| SolveResult {
-        x,
-        objective: f64::INFINITY,
-        iterations: it,
-        status: SolveStatus::Failed,
-    };
-    let d = obj.lower.len();
-    let Some(mut qp) = BoxQp::new(d) else {
-        return fail(starts.first().cloned().unwrap_or_default(), 0);
-    };
-    let mut iterations = 0;
-    let mut minima: Vec<SolveResult> = Vec::new();
-    let mut run = |start: &[f64], minima: &mut Vec<SolveResult>| {
-        let known: Vec<(Vec<f64>, f64)> =
-            minima.iter().map(|m| (m.x.clone(), m.objective)).collect();
+/// What the multistart carries from one camera frame to the next (see [`solve_tracked`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Memory {
+    /// The distinct local minima of the last frame, lowest objective first.
+    minima: Vec<Vec<f64>>,
+    /// Which exploration start the next frame runs.
+    probe: usize,
+}
+
+impl Memory {
+    /// The last frame's local minima, lowest objective first.
+    pub fn minima(&self) -> &[Vec<f64>] {
+        &self.minima
+    }
+}
+
+/// Local minima kept in [`Memory`] from frame to frame.
+const REMEMBERED: usize = 4;
+
+/// A multistart in progress: the minima found so far, against which later runs are judged.
+struct Search<'a, 'b> {
+    obj: &'a Objective<'b>,
+    opts: &'a SqpOptions,
+    qp: BoxQp,
+    minima: Vec<SolveResult>,
+    iterations: u32,
+}
+
+impl<'a, 'b> Search<'a, 'b> {
+    fn new(obj: &'a Objective<'b>, opts: &'a SqpOptions) -> Option<Self> {
+        Some(Search {
+            obj,
+            opts,
+            qp: BoxQp::new(obj.lower.len())?,
+            minima: Vec::new(),
+            iterations: 0,
+        })
+    }
+
+    /// Runs the method from `start` unless it is already above a known minimum and within
+    /// `basin_radius` of it. The run is abandoned as soon as that holds for an iterate: it is
+    /// descending into that minimum's basin, which has been paid for already.
+    fn run(&mut self, start: &[f64]) {
+        let (obj, opts) = (self.obj, self.opts);
+        let f0 = obj.value(start);
+        if self
+            .minima
+            .iter()
+            .any(|m| f0 >= m.objective && near(start, &m.x, obj.scale, opts.basin_radius))
+        {
+            return;
+        }
+        let known = &self.minima;
         let mut abandon = |x: &[f64], f: f64| {
             known
                 .iter()
-                .any(|(m, fm)| f > *fm && near(x, m, obj.scale, opts.basin_radius))
+                .any(|m| f > m.objective && near(x, &m.x, obj.scale, opts.basin_radius))
         };
-        let r = solve_from(obj, &mut qp, start, opts, &mut abandon);
-        iterations += r.iterations;
+        let r = solve_from(obj, &mut self.qp, start, opts, &mut abandon);
+        self.iterations += r.iterations;
         if matches!(
             r.status,
             SolveStatus::Converged | SolveStatus::MaxIterations
         ) {
-            minima.push(r);
-        }
-    };
-    for s in starts {
-        if !minima
-            .iter()
-            .any(|m| near(s, &m.x, obj.scale, opts.basin_radius))
-        {
-            run(s, &mut minima);
+            self.minima.push(r);
         }
     }
-    if let Some(f_best) = minima.iter().map(|m| m.objective).min_by(f64::total_cmp) {
+
+    /// The lowest of `samples` points in the region where any minimum better than the best so
+    /// far must lie, at most `count` of them, none within `sample_separation` of a known
+    /// minimum or of each other, lowest first.
+    fn samples(&self, count: usize) -> Vec<Vec<f64>> {
+        let (obj, opts) = (self.obj, self.opts);
+        let Some(f_best) = self
+            .minima
+            .iter()
+            .map(|m| m.objective)
+            .min_by(f64::total_cmp)
+        else {
+            return Vec::new();
+        };
         let mut ranked: Vec<(f64, Vec<f64>)> = region_samples(obj, f_best, opts.samples)
             .into_iter()
             .map(|x| (obj.value(&x), x))
@@ -607,10 +643,11 @@ pub fn solve(obj: &Objective<'_>, starts: &[Vec<f64>], opts: &SqpOptions) -> Sol
         ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
         let mut chosen: Vec<Vec<f64>> = Vec::new();
         for (_, x) in ranked {
-            if chosen.len() >= opts.sample_runs {
+            if chosen.len() >= count {
                 break;
             }
-            let taken = minima
+            let taken = self
+                .minima
                 .iter()
                 .map(|m| &m.x)
                 .chain(&chosen)
@@ -619,25 +656,174 @@ pub fn solve(obj: &Objective<'_>, starts: &[Vec<f64>], opts: &SqpOptions) -> Sol
                 chosen.push(x);
             }
         }
-        for x in &chosen {
-            run(x, &mut minima);
+        chosen
+    }
+
+    /// The lowest minimum (its `iterations` the whole search's), and the distinct minima,
+    /// lowest first: of several within `basin_radius` of each other only the lowest is kept.
+    fn finish(self, fallback: &[f64]) -> (SolveResult, Vec<Vec<f64>>) {
+        let mut minima = self.minima;
+        minima.sort_by(|a, b| a.objective.total_cmp(&b.objective));
+        let mut distinct: Vec<Vec<f64>> = Vec::new();
+        for m in &minima {
+            if !distinct
+                .iter()
+                .any(|d| near(&m.x, d, self.obj.scale, self.opts.basin_radius))
+            {
+                distinct.push(m.x.clone());
+            }
+        }
+        let best = match minima.into_iter().next() {
+            Some(mut b) => {
+                b.iterations = self.iterations;
+                b
+            }
+            None => SolveResult {
+                x: fallback.to_vec(),
+                objective: f64::INFINITY,
+                iterations: self.iterations,
+                status: SolveStatus::Failed,
+            },
+        };
+        (best, distinct)
+    }
+}
+
+fn failed(starts: &[Vec<f64>]) -> SolveResult {
+    SolveResult {
+        x: starts.first().cloned().unwrap_or_default(),
+        objective: f64::INFINITY,
+        iterations: 0,
+        status: SolveStatus::Failed,
+    }
+}
+
+/// Multi-start for one problem on its own: runs the method from every start in turn, then
+/// from the lowest of `samples` points in the region where any better minimum must lie, and
+/// keeps the lowest objective. A run is abandoned as soon as it is above a minimum already
+/// found and within `basin_radius` of it, so starts that share a basin are paid for once.
+/// Deterministic for the same input.
+pub fn solve(obj: &Objective<'_>, starts: &[Vec<f64>], opts: &SqpOptions) -> SolveResult {
+    let Some(mut search) = Search::new(obj, opts) else {
+        return failed(starts);
+    };
+    for s in starts {
+        search.run(s);
+    }
+    for x in search.samples(opts.sample_runs) {
+        search.run(&x);
+    }
+    search.finish(starts.first().map_or(&[][..], |s| &s[..])).0
+}
+
+/// Multi-start spread over a stream of camera frames, for the planner node: each frame runs
+/// the first start (the clipped human input), then the previous frame's local minima (the
+/// previous solution among them), then one exploration start in rotation — each later start
+/// in turn, then each of the `sample_runs` best samples. A basin that [`solve`] finds in one
+/// frame is found within `starts.len() − 1 + sample_runs` frames here and then tracked while
+/// the hand moves, at a fraction of the cost per frame. Deterministic for the same input and
+/// memory.
+pub fn solve_tracked(
+    obj: &Objective<'_>,
+    starts: &[Vec<f64>],
+    memory: &mut Memory,
+    opts: &SqpOptions,
+) -> SolveResult {
+    let Some(mut search) = Search::new(obj, opts) else {
+        return failed(starts);
+    };
+    let Some((first, others)) = starts.split_first() else {
+        return failed(starts);
+    };
+    search.run(first);
+    for m in &memory.minima {
+        search.run(m);
+    }
+    let probes = others.len() + opts.sample_runs;
+    if probes > 0 {
+        let p = memory.probe % probes;
+        if let Some(s) = others.get(p) {
+            search.run(s);
+        } else if let Some(x) = search.samples(p - others.len() + 1).pop() {
+            search.run(&x);
         }
     }
-    let best = minima
-        .into_iter()
-        .reduce(|a, b| if b.objective < a.objective { b } else { a });
-    match best {
-        Some(mut b) => {
-            b.iterations = iterations;
-            b
-        }
-        None => fail(starts.first().cloned().unwrap_or_default(), iterations),
-    }
+    let (best, mut distinct) = search.finish(first);
+    distinct.truncate(REMEMBERED);
+    memory.minima = distinct;
+    memory.probe = memory.probe.wrapping_add(1);
+    best
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn halton_points_are_the_radical_inverses() {
+        let base2: Vec<f64> = (1..=4).map(|j| halton(j, 0)).collect();
+        assert_eq!(base2, [0.5, 0.25, 0.75, 0.125]);
+        let base3: Vec<f64> = (1..=4).map(|j| halton(j, 1)).collect();
+        let want = [1.0 / 3.0, 2.0 / 3.0, 1.0 / 9.0, 4.0 / 9.0];
+        assert!(base3.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-15));
+        // Past the table, the same sequence computed directly.
+        assert_eq!(
+            halton(HALTON_TABLE + 1, 4),
+            radical_inverse(HALTON_TABLE as u64 + 1, 11)
+        );
+    }
+
+    #[test]
+    fn positive_definite_tells_apart_convex_and_saddle_matrices() {
+        assert!(positive_definite(&[2.0, 1.0, 1.0, 2.0], 2));
+        assert!(!positive_definite(&[1.0, 2.0, 2.0, 1.0], 2));
+        assert!(!positive_definite(&[1.0, 0.0, 0.0, 0.0], 2));
+        assert!(!positive_definite(&[f64::NAN, 0.0, 0.0, 1.0], 2));
+    }
+
+    #[test]
+    fn region_samples_lie_where_a_better_minimum_can_be() {
+        // One component; c > 0 on the first two features, 0 on the third.
+        let comp = crate::gmm::Component {
+            mean: vec![0.0; 3],
+            cov: vec![
+                vec![1.0, 0.0, 0.0],
+                vec![0.0, 1.0, 0.0],
+                vec![0.0, 0.0, 1.0],
+            ],
+            prior: 1.0,
+        };
+        let gmm = Gmm::new(vec![comp]).unwrap();
+        let (c, human) = ([4.0, 1.0, 0.0], [0.1, -0.2, 0.0]);
+        let (lower, upper) = ([-1.0; 3], [1.0, 1.0, 0.5]);
+        let obj = Objective {
+            gmm: &gmm,
+            p_human: &[1.0],
+            human: &human,
+            c: &c,
+            lower: &lower,
+            upper: &upper,
+            scale: &[1.0; 3],
+        };
+        let f_best = 0.5;
+        let pts = region_samples(&obj, f_best, 300);
+        assert_eq!(pts.len(), 300);
+        let (mut lo3, mut hi3) = (f64::INFINITY, f64::NEG_INFINITY);
+        for x in &pts {
+            assert!(
+                (0..3).all(|i| x[i] >= lower[i] && x[i] <= upper[i]),
+                "{x:?}"
+            );
+            let mimic: f64 = (0..2).map(|i| c[i] * (x[i] - human[i]).powi(2)).sum();
+            assert!(
+                mimic <= f_best * (1.0 + 1e-12),
+                "{x:?} outside the ellipsoid"
+            );
+            (lo3, hi3) = (lo3.min(x[2]), hi3.max(x[2]));
+        }
+        // The feature without a mimic term spans its bounds.
+        assert!(lo3 < -0.9 && hi3 > 0.4, "{lo3} {hi3}");
+    }
 
     #[test]
     fn box_qp_solves_a_known_problem() {

@@ -14,7 +14,7 @@ use lcm::{Lcm, Received, Url};
 use lcmtypes::channels;
 use lcmtypes::telestudy::{ArmCommandT, GraspPlanT, HandPoseT, HeartbeatT, TrialControlT};
 use planner::schema::rotvec_to_quaternion;
-use planner::{Controller, Hand, HandSample, PlanRequest, PlanStatus, Planner};
+use planner::{Controller, Hand, HandSample, Memory, PlanRequest, PlanStatus, Planner};
 
 use crate::clock::Clock;
 
@@ -67,7 +67,8 @@ pub struct PlannerNode {
     config: NodeConfig,
     controller: Controller,
     gain: f64,
-    warm: Option<Vec<f64>>,
+    /// The multistart spread over frames (the previous solution and the other local minima).
+    memory: Memory,
     last_hand_seq: Option<i64>,
     plan_seq: i64,
     command_seq: i64,
@@ -119,7 +120,7 @@ impl PlannerNode {
             config,
             controller: Controller::Knitro,
             gain: 1.0,
-            warm: None,
+            memory: Memory::default(),
             last_hand_seq: None,
             plan_seq: 0,
             command_seq: 0,
@@ -153,7 +154,7 @@ impl PlannerNode {
                 | TrialControlT::PHASE_ATTEMPT_RESET
         ) {
             // A new attempt does not continue from the last one's grasp.
-            self.warm = None;
+            self.memory = Memory::default();
         }
     }
 
@@ -194,7 +195,7 @@ impl PlannerNode {
             gain: self.gain,
         };
         let t0 = std::time::Instant::now();
-        let plan = self.planner.plan(&req, self.warm.as_deref());
+        let plan = self.planner.plan_tracked(&req, &mut self.memory);
         let solve_us = t0.elapsed().as_micros().min(i32::MAX as u128) as i32;
         self.plan_seq += 1;
         let (status, text) = if hold {
@@ -263,7 +264,6 @@ impl PlannerNode {
             max_linear_speed: self.config.max_linear_speed,
             max_angular_speed: self.config.max_angular_speed,
         };
-        self.warm = Some(plan.robot);
         Some(Outputs {
             plan: out_plan,
             command: Some(command),
