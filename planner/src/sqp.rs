@@ -774,6 +774,42 @@ mod tests {
     }
 
     #[test]
+    fn a_non_finite_objective_fails_every_start_and_says_so() {
+        let comp = crate::gmm::Component {
+            mean: vec![0.0; 2],
+            cov: vec![vec![1.0, 0.0], vec![0.0, 1.0]],
+            prior: 1.0,
+        };
+        let gmm = Gmm::new(vec![comp]).unwrap();
+        let obj = Objective {
+            gmm: &gmm,
+            p_human: &[1.0],
+            human: &[f64::NAN, 0.0],
+            c: &[1.0, 1.0],
+            lower: &[-1.0; 2],
+            upper: &[1.0; 2],
+            scale: &[1.0; 2],
+        };
+        let starts = vec![vec![0.5, 0.5], vec![-0.5, 0.0]];
+        for r in [
+            solve(&obj, &starts, &SqpOptions::default()),
+            solve_tracked(
+                &obj,
+                &starts,
+                &mut Memory::default(),
+                &SqpOptions::default(),
+            ),
+        ] {
+            assert_eq!(r.status, SolveStatus::Failed);
+            assert_eq!(
+                r.x, starts[0],
+                "the caller gets a point it can fall back from"
+            );
+            assert!(r.objective.is_infinite());
+        }
+    }
+
+    #[test]
     fn positive_definite_tells_apart_convex_and_saddle_matrices() {
         assert!(positive_definite(&[2.0, 1.0, 1.0, 2.0], 2));
         assert!(!positive_definite(&[1.0, 2.0, 2.0, 1.0], 2));
