@@ -6,19 +6,17 @@
 //! `cargo bench -p orchestrator --bench frames [-- STREAMS]`.
 use std::time::Instant;
 
-use lcm::random::SplitMix64;
 use planner::{Controller, Hand, HandSample, Memory, PlanRequest, Probability};
+use rig::random::{normal, uniform, SplitMix64};
 
 struct Gauss(SplitMix64);
 
 impl Gauss {
     fn uniform(&mut self) -> f64 {
-        (self.0.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+        uniform(&mut self.0)
     }
     fn normal(&mut self, mean: f64, sd: f64) -> f64 {
-        let u = self.uniform().max(1e-300);
-        let v = self.uniform();
-        mean + sd * (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+        mean + sd * normal(&mut self.0)
     }
 }
 

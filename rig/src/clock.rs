@@ -7,6 +7,10 @@ use std::time::{SystemTime, UNIX_EPOCH};
 pub trait Clock: Send + Sync {
     /// Microseconds since the Unix epoch.
     fn now_utime(&self) -> i64;
+    /// Clock microseconds per wall microsecond (waits are divided by it).
+    fn scale(&self) -> f64 {
+        1.0
+    }
 }
 
 /// The system's wall clock.
@@ -18,6 +22,33 @@ impl Clock for WallClock {
         SystemTime::now()
             .duration_since(UNIX_EPOCH)
             .map_or(0, |d| d.as_micros() as i64)
+    }
+}
+
+/// Wall time sped up `scale` times around a common `epoch`: now = epoch + (wall − epoch)·scale.
+/// Every process of a rig given the same epoch and scale agrees on the time (as far as their
+/// wall clocks agree), so `--time-scale` runs a whole study faster than real time.
+#[derive(Debug, Clone, Copy)]
+pub struct ScaledClock {
+    epoch: i64,
+    scale: f64,
+}
+
+impl ScaledClock {
+    /// `None` unless `scale` is finite and positive.
+    pub fn new(epoch: i64, scale: f64) -> Option<ScaledClock> {
+        (scale.is_finite() && scale > 0.0).then_some(ScaledClock { epoch, scale })
+    }
+}
+
+impl Clock for ScaledClock {
+    fn now_utime(&self) -> i64 {
+        let wall = WallClock.now_utime();
+        self.epoch + ((wall - self.epoch) as f64 * self.scale) as i64
+    }
+
+    fn scale(&self) -> f64 {
+        self.scale
     }
 }
 
@@ -58,5 +89,16 @@ mod tests {
         c.set(-3);
         assert_eq!(c.now_utime(), -3);
         assert!(WallClock.now_utime() > 1_600_000_000_000_000);
+    }
+
+    #[test]
+    fn scaled_clock_runs_faster_around_its_epoch() {
+        assert!(ScaledClock::new(0, 0.0).is_none() && ScaledClock::new(0, f64::NAN).is_none());
+        let wall = WallClock.now_utime();
+        // An epoch one second ago at 10x: ten seconds have passed on the scaled clock.
+        let c = ScaledClock::new(wall - 1_000_000, 10.0).unwrap();
+        let t = c.now_utime();
+        assert!(t >= wall - 1_000_000 + 10_000_000, "{t}");
+        assert_eq!(c.scale(), 10.0);
     }
 }

@@ -6,21 +6,11 @@
 //! of tasks it satisfies, and kept until every combination has `per_combination` samples or the
 //! attempt budget is spent; "none" (combination 0) keeps the failed grasps.
 
-use lcm::SplitMix64;
 use planner::model::{Demos, COMBINATIONS};
 use planner::{Hand, Scene, Schema};
 
 use crate::affordance::Affordance;
-
-fn uniform(rng: &mut SplitMix64) -> f64 {
-    (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-}
-
-fn normal(rng: &mut SplitMix64) -> f64 {
-    let u = uniform(rng).max(1e-300);
-    let v = uniform(rng);
-    (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
-}
+use crate::random::{normal, uniform, SplitMix64};
 
 /// Generates demonstrations for `hand`, reproducibly from `seed`.
 pub fn generate(hand: Hand, scene: &Scene, seed: u64, per_combination: usize) -> Demos {

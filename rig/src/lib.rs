@@ -9,6 +9,16 @@
 #![forbid(unsafe_code)]
 
 pub mod affordance;
+pub mod bus;
 pub mod clock;
+pub mod counters;
 pub mod demos;
+pub mod geometry;
+pub mod mico;
+pub mod operator;
 pub mod planner_node;
+pub mod random;
+pub mod sim;
+pub mod supervisor;
+pub mod trials;
+pub mod world;

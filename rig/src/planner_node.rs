@@ -1,21 +1,22 @@
 //! The planner node: every `HAND_POSE` sample becomes a `GRASP_PLAN` and, unless the node must
 //! hold, a `MICO_COMMAND`. Controller and arbitration gain come from `TRIAL_CONTROL`.
 //!
-//! The node logic ([`PlannerNode`]) is transport-free and clock-injected; [`run`] wires it to
-//! LCM. It holds (plans, publishes a plan with `STATUS_HOLD`, commands no motion) while the
+//! The node logic ([`PlannerNode`]) is transport-free and clock-injected (a [`Node`]); the
+//! executors in [`crate::bus`] wire it to LCM. It holds (plans, publishes a plan with `STATUS_HOLD`, commands no motion) while the
 //! tracker has lost the hand or the sample is older than `stale_after`. Invalid samples (wrong
 //! array sizes, NaN, a quaternion that is not unit, closures outside [0, 1]) and undecodable
 //! messages are refused and counted, never planned on.
 
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Duration;
 
-use lcm::{Lcm, Received, Url};
+use lcm::Message;
 use lcmtypes::channels;
 use lcmtypes::telestudy::{ArmCommandT, GraspPlanT, HandPoseT, HeartbeatT, TrialControlT};
 use planner::schema::rotvec_to_quaternion;
 use planner::{Controller, Hand, HandSample, Memory, PlanRequest, PlanStatus, Planner};
 
+use crate::bus::{Node, Outbox};
 use crate::clock::Clock;
 
 /// A sequence jump larger than this is taken as a restarted publisher, not as loss.
@@ -76,6 +77,13 @@ pub struct PlannerNode {
     pub counters: Counters,
     /// Counters at the previous heartbeat: DEGRADED reports trouble since then, not forever.
     reported: Counters,
+    /// Times the solve: the wall clock in a process, the virtual one in lockstep (where a
+    /// solve takes no time, so the message stream stays reproducible).
+    stopwatch: Arc<dyn Clock>,
+    heartbeat_period: i64,
+    next_heartbeat: i64,
+    max_heartbeats: Option<u64>,
+    heartbeats_sent: u64,
 }
 
 fn controller_of(code: i8) -> Option<Controller> {
@@ -127,7 +135,25 @@ impl PlannerNode {
             heartbeat_seq: 0,
             counters: Counters::default(),
             reported: Counters::default(),
+            stopwatch: Arc::new(crate::clock::WallClock),
+            heartbeat_period: 500_000,
+            next_heartbeat: 0,
+            max_heartbeats: None,
+            heartbeats_sent: 0,
         })
+    }
+
+    /// The clock that times solves (default: the wall clock).
+    pub fn with_stopwatch(mut self, clock: Arc<dyn Clock>) -> Self {
+        self.stopwatch = clock;
+        self
+    }
+
+    /// Heartbeats every `period`; after `max` of them the node is finished (bounded runs).
+    pub fn with_heartbeats(mut self, period: Duration, max: Option<u64>) -> Self {
+        self.heartbeat_period = i64::try_from(period.as_micros()).unwrap_or(i64::MAX).max(1);
+        self.max_heartbeats = max;
+        self
     }
 
     pub fn controller(&self) -> Controller {
@@ -194,9 +220,9 @@ impl PlannerNode {
             intent: None,
             gain: self.gain,
         };
-        let t0 = std::time::Instant::now();
+        let t0 = self.stopwatch.now_utime();
         let plan = self.planner.plan_tracked(&req, &mut self.memory);
-        let solve_us = t0.elapsed().as_micros().min(i32::MAX as u128) as i32;
+        let solve_us = (self.stopwatch.now_utime() - t0).clamp(0, i64::from(i32::MAX)) as i32;
         self.plan_seq += 1;
         let (status, text) = if hold {
             self.counters.holds += 1;
@@ -312,77 +338,55 @@ impl PlannerNode {
     }
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum NodeError {
-    #[error("LCM")]
-    Lcm(#[from] lcm::Error),
-    #[error("{0}")]
-    Config(String),
-}
+impl Node for PlannerNode {
+    fn name(&self) -> &str {
+        "planner"
+    }
 
-/// Runs the node on LCM until the process is stopped (or `max_heartbeats` heartbeats, for
-/// bounded runs). Heartbeats every `heartbeat`.
-pub fn run(
-    node: PlannerNode,
-    url: Option<&Url>,
-    clock: Arc<dyn Clock>,
-    heartbeat: Duration,
-    max_heartbeats: Option<u64>,
-) -> Result<(), NodeError> {
-    let lcm = Lcm::new(url.map(Url::as_str))?;
-    let node = Arc::new(Mutex::new(node));
-    let (n1, l1, c1) = (Arc::clone(&node), lcm.clone(), Arc::clone(&clock));
-    let _hand = lcm.subscribe(channels::HAND_POSE, move |r: Received<HandPoseT>| {
-        let mut n = n1.lock().unwrap_or_else(|e| e.into_inner());
-        match r.message {
-            Ok(m) => {
-                if let Some(out) = n.on_hand_pose(&m, c1.now_utime()) {
-                    // A failed publish is counted and reported; the next sample tries again.
-                    let ok = l1.publish(channels::GRASP_PLAN, &out.plan).is_ok();
-                    n.published(ok);
-                    if let Some(cmd) = out.command {
-                        let ok = l1.publish(channels::MICO_COMMAND, &cmd).is_ok();
-                        n.published(ok);
+    fn channels(&self) -> Vec<&'static str> {
+        vec![channels::HAND_POSE, channels::TRIAL_CONTROL]
+    }
+
+    fn on_message(&mut self, channel: &str, data: &[u8], now: i64, out: &mut Outbox) {
+        if channel == channels::HAND_POSE {
+            match HandPoseT::decode(data) {
+                Ok(m) => {
+                    if let Some(o) = self.on_hand_pose(&m, now) {
+                        out.publish(channels::GRASP_PLAN, &o.plan);
+                        if let Some(cmd) = o.command {
+                            out.publish(channels::MICO_COMMAND, &cmd);
+                        }
                     }
                 }
+                Err(_) => self.on_decode_error(),
             }
-            Err(_) => n.on_decode_error(),
+        } else if channel == channels::TRIAL_CONTROL {
+            match TrialControlT::decode(data) {
+                Ok(m) => self.on_trial_control(&m),
+                Err(_) => self.on_decode_error(),
+            }
         }
-    })?;
-    let n2 = Arc::clone(&node);
-    let _trial = lcm.subscribe(
-        channels::TRIAL_CONTROL,
-        move |r: Received<TrialControlT>| {
-            let mut n = n2.lock().unwrap_or_else(|e| e.into_inner());
-            match r.message {
-                Ok(m) => n.on_trial_control(&m),
-                Err(_) => n.on_decode_error(),
-            }
-        },
-    )?;
-    let period = i64::try_from(heartbeat.as_micros()).unwrap_or(i64::MAX);
-    let mut next = clock.now_utime();
-    let mut sent = 0u64;
-    loop {
-        let now = clock.now_utime();
+    }
+
+    fn next_wake(&self) -> i64 {
+        self.next_heartbeat
+    }
+
+    fn on_wake(&mut self, now: i64, out: &mut Outbox) {
+        let hb = self.heartbeat(now);
+        out.publish(channels::HEARTBEAT, &hb);
+        self.heartbeats_sent += 1;
         // A clock stepped backwards must not silence the heartbeat until it catches up.
-        if next.saturating_sub(now) > period {
-            next = now;
-        }
-        if now >= next {
-            let mut n = node.lock().unwrap_or_else(|e| e.into_inner());
-            let hb = n.heartbeat(now);
-            let ok = lcm.publish(channels::HEARTBEAT, &hb).is_ok();
-            n.published(ok);
-            drop(n);
-            sent += 1;
-            if max_heartbeats.is_some_and(|m| sent >= m) {
-                return Ok(());
-            }
-            next = now.saturating_add(period);
-        }
-        let wait = Duration::from_micros(next.saturating_sub(now).clamp(1_000, 100_000) as u64);
-        lcm.handle_timeout(wait)?;
+        self.next_heartbeat = now.saturating_add(self.heartbeat_period);
+    }
+
+    fn published(&mut self, ok: bool) {
+        PlannerNode::published(self, ok);
+    }
+
+    fn finished(&self) -> bool {
+        self.max_heartbeats
+            .is_some_and(|m| self.heartbeats_sent >= m)
     }
 }
 

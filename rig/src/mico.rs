@@ -1,0 +1,563 @@
+//! The MICO arm driver node, with kinova-ros semantics: a Cartesian target pose and finger
+//! targets in turns (0 open … 6800 closed) per `MICO_COMMAND`, motion rate-limited toward the
+//! target, `MICO_STATUS` at 10 Hz. Safety lives here, whatever the planner did:
+//!
+//! - the workspace is clamped again (reach sphere around the base, table clearance as floor);
+//! - `ESTOP` latches: the arm halts and ignores every command until an explicit reset
+//!   (`engage = false`), which does not resume motion;
+//! - a watchdog halts the arm when no valid command came for 250 ms while it moves (the planner
+//!   or the tracker died), and says so in `fault`; the next valid command clears it.
+//!
+//! The node talks to the arm only through [`Driver`]. [`SimArm`] is the simulated MICO; a
+//! hardware backend (Kinova SDK, or kinova-ros' `/pose_action` and `/fingers_action`) is one
+//! more implementation of the same four calls, and the node, its safety and its tests stay.
+
+use lcm::Message;
+use lcmtypes::channels;
+use lcmtypes::telestudy::{ArmCommandT, ArmStatusT, EstopT};
+use planner::schema::PALM_CLEARANCE;
+use planner::Scene;
+
+use crate::bus::{Node, Outbox};
+use crate::counters::{heartbeat, Counters, SeqGaps};
+use crate::geometry::{angle_between, norm3, normalize, slerp, sub3, Quat};
+use crate::planner_node::FINGER_TURNS_CLOSED;
+
+/// A motion target, as the node hands it to the arm (already validated and clamped).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmTarget {
+    pub position: [f64; 3],
+    pub orientation: Quat,
+    pub finger_turns: [f64; 3],
+    pub max_linear_speed: f64,
+    pub max_angular_speed: f64,
+}
+
+/// What the arm reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmState {
+    pub position: [f64; 3],
+    pub orientation: Quat,
+    pub finger_turns: [f64; 3],
+    /// Still travelling toward its target (pose or fingers).
+    pub moving: bool,
+}
+
+/// The seam to the arm: the simulated MICO here, the Kinova SDK on the robot PC.
+pub trait Driver: Send {
+    fn set_target(&mut self, target: &ArmTarget, now: i64);
+    /// Stop where the arm is, fingers included.
+    fn halt(&mut self, now: i64);
+    /// Advance to `now` (the simulation integrates; hardware reads its state).
+    fn step(&mut self, now: i64);
+    fn state(&self) -> ArmState;
+}
+
+/// The simulated MICO: the hand moves in a straight line toward its target at no more than the
+/// target's linear speed, turns along the great circle at no more than its angular speed, and
+/// the fingers follow their targets as a first-order lag (time constant [`SimArm::FINGER_TAU`]).
+#[derive(Debug, Clone)]
+pub struct SimArm {
+    state: ArmState,
+    target: Option<ArmTarget>,
+    last_step: Option<i64>,
+}
+
+impl SimArm {
+    /// Finger time constant, seconds (a MICO finger closes fully in about a second).
+    pub const FINGER_TAU: f64 = 0.25;
+    /// Within this of the target the arm has arrived (m, rad, turns).
+    const ARRIVED: (f64, f64, f64) = (1e-4, 1e-3, 5.0);
+
+    /// The arm at its home pose: above the base, hand pointing forward, fingers open.
+    pub fn new(home: [f64; 3]) -> SimArm {
+        SimArm {
+            state: ArmState {
+                position: home,
+                orientation: [1.0, 0.0, 0.0, 0.0],
+                finger_turns: [0.0; 3],
+                moving: false,
+            },
+            target: None,
+            last_step: None,
+        }
+    }
+}
+
+impl Driver for SimArm {
+    fn set_target(&mut self, target: &ArmTarget, now: i64) {
+        self.step(now);
+        self.target = Some(*target);
+        self.state.moving = true;
+    }
+
+    fn halt(&mut self, now: i64) {
+        self.step(now);
+        self.target = None;
+        self.state.moving = false;
+    }
+
+    fn step(&mut self, now: i64) {
+        let dt = self
+            .last_step
+            .map_or(0.0, |t| (now - t).max(0) as f64 * 1e-6);
+        self.last_step = Some(now);
+        let Some(t) = self.target else { return };
+        let s = &mut self.state;
+        let d = sub3(t.position, s.position);
+        let dist = norm3(d);
+        let reach = t.max_linear_speed * dt;
+        if dist <= reach || dist < 1e-12 {
+            s.position = t.position;
+        } else {
+            s.position = std::array::from_fn(|i| s.position[i] + d[i] * reach / dist);
+        }
+        let angle = angle_between(s.orientation, t.orientation);
+        let turn = t.max_angular_speed * dt;
+        s.orientation = if angle <= turn || angle < 1e-12 {
+            t.orientation
+        } else {
+            slerp(s.orientation, t.orientation, turn / angle)
+        };
+        let a = 1.0 - (-dt / SimArm::FINGER_TAU).exp();
+        for i in 0..3 {
+            s.finger_turns[i] += a * (t.finger_turns[i] - s.finger_turns[i]);
+        }
+        let (p, o, f) = SimArm::ARRIVED;
+        s.moving = norm3(sub3(t.position, s.position)) > p
+            || angle_between(s.orientation, t.orientation) > o
+            || (0..3).any(|i| (t.finger_turns[i] - s.finger_turns[i]).abs() > f);
+    }
+
+    fn state(&self) -> ArmState {
+        self.state
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct MicoConfig {
+    pub scene: Scene,
+    /// Period of `MICO_STATUS`, µs (10 Hz).
+    pub status_period: i64,
+    /// Period of the control loop (arm step, watchdog), µs.
+    pub control_period: i64,
+    /// No valid command for this long while moving ⇒ halt, µs.
+    pub watchdog: i64,
+    pub heartbeat_period: i64,
+    /// The driver's own speed caps; a command may ask for less, never more.
+    pub max_linear_speed: f64,
+    pub max_angular_speed: f64,
+}
+
+impl Default for MicoConfig {
+    fn default() -> Self {
+        MicoConfig {
+            scene: Scene::default(),
+            status_period: 100_000,
+            control_period: 10_000,
+            watchdog: 250_000,
+            heartbeat_period: 1_000_000,
+            max_linear_speed: 0.25,
+            max_angular_speed: 1.2,
+        }
+    }
+}
+
+/// Why a command was refused.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Refusal {
+    Invalid(&'static str),
+    Latched,
+}
+
+/// The driver node over any [`Driver`].
+pub struct MicoNode<D: Driver> {
+    driver: D,
+    config: MicoConfig,
+    latched: Option<String>,
+    fault: String,
+    last_valid: Option<i64>,
+    last_command_seq: i64,
+    pub counters: Counters,
+    reported: Counters,
+    gaps: SeqGaps,
+    status_seq: i64,
+    heartbeat_seq: i64,
+    next_control: i64,
+    next_status: i64,
+    next_heartbeat: i64,
+}
+
+/// `p` clamped to the workspace: at least `PALM_CLEARANCE` above the table, within `reach`
+/// of the base (horizontally pulled in at the clamped height).
+pub fn clamp_to_workspace(p: [f64; 3], scene: &Scene) -> [f64; 3] {
+    let b = scene.robot_base;
+    let mut q = p;
+    q[2] = q[2].clamp(PALM_CLEARANCE, b[2] + scene.reach);
+    let dz = q[2] - b[2];
+    let horizontal = (scene.reach * scene.reach - dz * dz).max(0.0).sqrt();
+    let (dx, dy) = (q[0] - b[0], q[1] - b[1]);
+    let h = (dx * dx + dy * dy).sqrt();
+    if h > horizontal {
+        let s = horizontal / h;
+        q[0] = b[0] + dx * s;
+        q[1] = b[1] + dy * s;
+    }
+    q
+}
+
+impl<D: Driver> MicoNode<D> {
+    pub fn new(driver: D, config: MicoConfig, now: i64) -> Self {
+        MicoNode {
+            driver,
+            config,
+            latched: None,
+            fault: String::new(),
+            last_valid: None,
+            last_command_seq: -1,
+            counters: Counters::default(),
+            reported: Counters::default(),
+            gaps: SeqGaps::default(),
+            status_seq: 0,
+            heartbeat_seq: 0,
+            next_control: now,
+            next_status: now,
+            next_heartbeat: now,
+        }
+    }
+
+    pub fn driver(&self) -> &D {
+        &self.driver
+    }
+
+    pub fn latched(&self) -> bool {
+        self.latched.is_some()
+    }
+
+    pub fn fault(&self) -> &str {
+        &self.fault
+    }
+
+    /// Validates, clamps and hands a command to the arm.
+    pub fn command(&mut self, m: &ArmCommandT, now: i64) -> Result<ArmTarget, Refusal> {
+        if self.latched.is_some() {
+            return Err(Refusal::Latched);
+        }
+        let (Ok(p), Ok(q), Ok(f)) = (
+            <[f64; 3]>::try_from(m.position.as_slice()),
+            <[f64; 4]>::try_from(m.orientation.as_slice()),
+            <[f64; 3]>::try_from(m.finger_turns.as_slice()),
+        ) else {
+            return Err(Refusal::Invalid("array sizes"));
+        };
+        if p.iter().any(|v| !v.is_finite() || v.abs() > 10.0) {
+            return Err(Refusal::Invalid("position"));
+        }
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let Some(q) = normalize(q).filter(|_| (norm - 1.0).abs() <= 1e-3) else {
+            return Err(Refusal::Invalid("orientation is not a unit quaternion"));
+        };
+        if f.iter().any(|v| !(0.0..=FINGER_TURNS_CLOSED).contains(v)) {
+            return Err(Refusal::Invalid("finger turns outside 0..6800"));
+        }
+        let speeds = [m.max_linear_speed, m.max_angular_speed];
+        if speeds.iter().any(|v| !v.is_finite() || *v <= 0.0) {
+            return Err(Refusal::Invalid("speed caps must be positive"));
+        }
+        let target = ArmTarget {
+            position: clamp_to_workspace(p, &self.config.scene),
+            orientation: q,
+            finger_turns: f,
+            max_linear_speed: m.max_linear_speed.min(self.config.max_linear_speed),
+            max_angular_speed: m.max_angular_speed.min(self.config.max_angular_speed),
+        };
+        self.driver.set_target(&target, now);
+        self.last_valid = Some(now);
+        self.last_command_seq = m.seq;
+        // A watchdog halt ends with the first valid command (the planner is back).
+        self.fault.clear();
+        Ok(target)
+    }
+
+    /// `engage`: halt and latch. Otherwise a reset of the latch (the arm stays where it is).
+    pub fn estop(&mut self, m: &EstopT, now: i64) {
+        if m.engage {
+            self.driver.halt(now);
+            let why = format!("estop from {}: {}", m.source, m.reason);
+            self.fault = why.clone();
+            self.latched = Some(why);
+        } else if self.latched.take().is_some() {
+            self.fault.clear();
+        }
+    }
+
+    fn state_code(&self, s: &ArmState) -> i8 {
+        let closed = s.finger_turns.iter().sum::<f64>() / 3.0 > 0.5 * FINGER_TURNS_CLOSED;
+        if self.latched.is_some() {
+            ArmStatusT::STATE_STOPPED
+        } else if !self.fault.is_empty() {
+            ArmStatusT::STATE_FAULT
+        } else if s.moving && closed {
+            ArmStatusT::STATE_GRASPING
+        } else if s.moving {
+            ArmStatusT::STATE_MOVING
+        } else if closed {
+            ArmStatusT::STATE_HOLDING
+        } else {
+            ArmStatusT::STATE_IDLE
+        }
+    }
+
+    pub fn status(&mut self, now: i64) -> ArmStatusT {
+        self.status_seq += 1;
+        let s = self.driver.state();
+        ArmStatusT {
+            utime: now,
+            seq: self.status_seq,
+            position: s.position.to_vec(),
+            orientation: s.orientation.to_vec(),
+            finger_turns: s.finger_turns.to_vec(),
+            state: self.state_code(&s),
+            estop_latched: self.latched.is_some(),
+            last_command_seq: self.last_command_seq,
+            fault: self.fault.clone(),
+        }
+    }
+
+    /// One control step: advance the arm, and halt it if the watchdog fires. True when it did.
+    pub fn control(&mut self, now: i64) -> bool {
+        self.driver.step(now);
+        let silent = self
+            .last_valid
+            .is_none_or(|t| now - t > self.config.watchdog);
+        if self.driver.state().moving && silent && self.latched.is_none() {
+            self.driver.halt(now);
+            self.fault = format!(
+                "watchdog: no valid command for {} ms while moving",
+                self.config.watchdog / 1000
+            );
+            return true;
+        }
+        false
+    }
+}
+
+impl<D: Driver> Node for MicoNode<D> {
+    fn name(&self) -> &str {
+        "mico"
+    }
+
+    fn channels(&self) -> Vec<&'static str> {
+        vec![channels::MICO_COMMAND, channels::ESTOP]
+    }
+
+    fn on_message(&mut self, channel: &str, data: &[u8], now: i64, out: &mut Outbox) {
+        self.counters.messages_in += 1;
+        if channel == channels::MICO_COMMAND {
+            match ArmCommandT::decode(data) {
+                Ok(m) => {
+                    self.counters.seq_gaps += self.gaps.observe(channel, m.seq);
+                    if self.command(&m, now).is_err() {
+                        self.counters.rejected += 1;
+                    }
+                }
+                Err(_) => self.counters.decode_errors += 1,
+            }
+        } else if channel == channels::ESTOP {
+            match EstopT::decode(data) {
+                Ok(m) => {
+                    self.estop(&m, now);
+                    // Report the stop (or the reset) at once, not at the next status tick.
+                    let st = self.status(now);
+                    out.publish(channels::MICO_STATUS, &st);
+                }
+                Err(_) => self.counters.decode_errors += 1,
+            }
+        }
+    }
+
+    fn next_wake(&self) -> i64 {
+        self.next_control
+            .min(self.next_status)
+            .min(self.next_heartbeat)
+    }
+
+    fn on_wake(&mut self, now: i64, out: &mut Outbox) {
+        if now >= self.next_control {
+            let halted = self.control(now);
+            self.next_control = now + self.config.control_period;
+            if halted {
+                let st = self.status(now);
+                out.publish(channels::MICO_STATUS, &st);
+            }
+        }
+        if now >= self.next_status {
+            let st = self.status(now);
+            out.publish(channels::MICO_STATUS, &st);
+            self.next_status = now + self.config.status_period;
+        }
+        if now >= self.next_heartbeat {
+            self.heartbeat_seq += 1;
+            let c = self.counters;
+            let prev = std::mem::replace(&mut self.reported, c);
+            let detail = format!(
+                "latched={} fault={:?} rejected={}",
+                self.latched.is_some(),
+                self.fault,
+                c.rejected
+            );
+            let hb = heartbeat("mico", now, self.heartbeat_seq, &c, &prev, detail);
+            out.publish(channels::HEARTBEAT, &hb);
+            self.next_heartbeat = now + self.config.heartbeat_period;
+        }
+    }
+
+    fn published(&mut self, ok: bool) {
+        if ok {
+            self.counters.messages_out += 1;
+        } else {
+            self.counters.publish_errors += 1;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cmd(seq: i64, p: [f64; 3], fingers: f64) -> ArmCommandT {
+        ArmCommandT {
+            utime: 0,
+            seq,
+            plan_seq: seq,
+            position: p.to_vec(),
+            orientation: vec![1.0, 0.0, 0.0, 0.0],
+            finger_turns: vec![fingers; 3],
+            max_linear_speed: 0.2,
+            max_angular_speed: 0.6,
+        }
+    }
+
+    fn node() -> MicoNode<SimArm> {
+        MicoNode::new(SimArm::new([0.0, 0.2, 0.3]), MicoConfig::default(), 0)
+    }
+
+    #[test]
+    fn moves_at_the_speed_cap_and_closes_the_fingers_first_order() {
+        let mut n = node();
+        n.command(&cmd(1, [0.0, 0.4, 0.3], 6800.0), 0).unwrap();
+        for t in 1..=50 {
+            n.driver.step(t * 10_000);
+            n.last_valid = Some(t * 10_000); // commands keep coming
+        }
+        // 0.5 s at 0.2 m/s: 0.1 m of the 0.2 m.
+        let s = n.driver.state();
+        assert!((s.position[1] - 0.3).abs() < 1e-9, "{:?}", s.position);
+        // Fingers: 1 − e^(−0.5/0.25) of the way.
+        let want = 6800.0 * (1.0 - (-2.0f64).exp());
+        assert!(
+            (s.finger_turns[0] - want).abs() < 1.0,
+            "{}",
+            s.finger_turns[0]
+        );
+        assert!(s.moving);
+    }
+
+    #[test]
+    fn workspace_is_clamped_even_if_the_planner_forgot() {
+        let scene = Scene::default();
+        let mut n = node();
+        let t = n.command(&cmd(1, [0.0, 2.0, -0.5], 0.0), 0).unwrap();
+        assert!((t.position[2] - PALM_CLEARANCE).abs() < 1e-12);
+        assert!(norm3(sub3(t.position, scene.robot_base)) <= scene.reach + 1e-12);
+        let inside = clamp_to_workspace([0.1, 0.4, 0.2], &scene);
+        assert_eq!(inside, [0.1, 0.4, 0.2]);
+    }
+
+    #[test]
+    fn invalid_commands_are_refused() {
+        let mut n = node();
+        let mut bad = cmd(1, [f64::NAN, 0.0, 0.2], 0.0);
+        assert!(matches!(n.command(&bad, 0), Err(Refusal::Invalid(_))));
+        bad = cmd(1, [0.0, 0.4, 0.2], 7000.0);
+        assert!(matches!(n.command(&bad, 0), Err(Refusal::Invalid(_))));
+        bad = cmd(1, [0.0, 0.4, 0.2], 0.0);
+        bad.orientation = vec![0.5, 0.0, 0.0, 0.0];
+        assert!(matches!(n.command(&bad, 0), Err(Refusal::Invalid(_))));
+        bad.orientation = vec![1.0, 0.0, 0.0];
+        assert!(matches!(n.command(&bad, 0), Err(Refusal::Invalid(_))));
+        bad = cmd(1, [0.0, 0.4, 0.2], 0.0);
+        bad.max_linear_speed = 0.0;
+        assert!(matches!(n.command(&bad, 0), Err(Refusal::Invalid(_))));
+        assert!(!n.driver.state().moving);
+    }
+
+    #[test]
+    fn estop_latches_until_reset_and_the_reset_does_not_move() {
+        let mut n = node();
+        n.command(&cmd(1, [0.0, 0.4, 0.3], 0.0), 0).unwrap();
+        let stop = EstopT {
+            utime: 0,
+            seq: 1,
+            engage: true,
+            source: "experimenter".into(),
+            reason: "test".into(),
+        };
+        n.estop(&stop, 10_000);
+        assert!(!n.driver.state().moving);
+        assert_eq!(
+            n.command(&cmd(2, [0.0, 0.5, 0.3], 0.0), 20_000),
+            Err(Refusal::Latched)
+        );
+        let st = n.status(20_000);
+        assert!(st.estop_latched && st.state == ArmStatusT::STATE_STOPPED);
+        assert!(st.fault.contains("experimenter"));
+        n.estop(
+            &EstopT {
+                engage: false,
+                ..stop
+            },
+            30_000,
+        );
+        assert!(
+            !n.latched() && !n.driver.state().moving,
+            "a reset does not resume"
+        );
+        assert!(n.command(&cmd(3, [0.0, 0.5, 0.3], 0.0), 40_000).is_ok());
+    }
+
+    #[test]
+    fn watchdog_halts_a_moving_arm_without_commands_and_says_why() {
+        let mut n = node();
+        n.command(&cmd(1, [0.0, 0.5, 0.3], 0.0), 0).unwrap();
+        let mut halted_at = None;
+        for t in 1..=40 {
+            if n.control(t * 10_000) {
+                halted_at = Some(t * 10_000);
+                break;
+            }
+        }
+        // The first control step more than 250 ms after the command.
+        assert_eq!(halted_at, Some(260_000));
+        assert!(!n.driver.state().moving);
+        let st = n.status(260_000);
+        assert_eq!(st.state, ArmStatusT::STATE_FAULT);
+        assert!(st.fault.starts_with("watchdog"), "{}", st.fault);
+        // An arm at rest is not a watchdog case; a new command clears the fault.
+        assert!(!n.control(600_000));
+        n.command(&cmd(2, [0.0, 0.4, 0.3], 0.0), 600_000).unwrap();
+        assert!(n.fault().is_empty());
+    }
+
+    #[test]
+    fn hostile_bytes_are_counted_and_survived() {
+        let mut n = node();
+        let mut out = Outbox::default();
+        for junk in [&b""[..], b"\x00\x01\x02", &[0xffu8; 64][..]] {
+            n.on_message(channels::MICO_COMMAND, junk, 0, &mut out);
+            n.on_message(channels::ESTOP, junk, 0, &mut out);
+        }
+        assert_eq!(n.counters.decode_errors, 6);
+        assert!(!n.latched());
+    }
+}

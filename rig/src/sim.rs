@@ -1,0 +1,146 @@
+//! The simulated rig in one process: trial runner, simulated operator and tracker, planner
+//! node, simulated MICO and world, on `memq://` with a virtual clock ([`Lockstep`]). The
+//! nodes are the ones the processes run; only the transport and the clock differ.
+
+use std::sync::Arc;
+
+use planner::Planner;
+
+use crate::bus::{Lockstep, LockstepError, Node};
+use crate::clock::{Clock, ManualClock};
+use crate::mico::{MicoConfig, MicoNode, SimArm};
+use crate::operator::{Operator, OperatorConfig, Profile};
+use crate::planner_node::{NodeConfig, PlannerNode};
+use crate::trials::{TrialRunner, TrialSpec};
+use crate::world::{World, WorldConfig};
+
+/// Where the simulated MICO starts: above its base, in front of it.
+pub const HOME: [f64; 3] = [0.0, 0.25, 0.30];
+
+/// Virtual time a lockstep run starts at: 2026-01-01T00:00:00Z (any fixed time would do; a
+/// fixed one makes the message stream reproducible).
+pub const EPOCH: i64 = 1_767_225_600_000_000;
+
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    pub participant_seed: u64,
+    pub trials: Vec<TrialSpec>,
+    pub tracker_hz: f64,
+}
+
+/// Builds the lockstep rig. The planner node's solves are timed on the virtual clock (they
+/// take no virtual time), so nothing in the stream depends on the machine's speed.
+pub fn lockstep(planner: Planner, config: &SimConfig) -> Result<Lockstep, LockstepError> {
+    let clock = Arc::new(ManualClock::new(EPOCH));
+    let now = clock.now_utime();
+    let stopwatch: Arc<dyn Clock> = clock.clone();
+    let planner_node = PlannerNode::new(planner, NodeConfig::default())
+        .map_err(|e| LockstepError::Config(e.to_string()))?
+        .with_stopwatch(stopwatch);
+    let nodes: Vec<Box<dyn Node>> = vec![
+        Box::new(TrialRunner::new(
+            config.trials.clone(),
+            false,
+            now + 500_000,
+        )),
+        Box::new(Operator::new(
+            Profile::for_participant(config.participant_seed),
+            OperatorConfig {
+                rate_hz: config.tracker_hz,
+                ..Default::default()
+            },
+            now,
+        )),
+        Box::new(planner_node),
+        Box::new(MicoNode::new(SimArm::new(HOME), MicoConfig::default(), now)),
+        Box::new(World::new(WorldConfig::default(), now)),
+    ];
+    Lockstep::new(nodes, clock)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use lcm::Message;
+    use lcmtypes::channels;
+    use lcmtypes::telestudy::{ArmStatusT, GraspPlanT, HandPoseT};
+    use planner::gmm::FitOptions;
+    use planner::{GraspModel, Hand, Scene};
+
+    fn planner() -> Planner {
+        let scene = Scene::default();
+        let fit = |h| {
+            GraspModel::fit(
+                &crate::demos::generate(h, &scene, 1, 60),
+                &scene,
+                &FitOptions::default(),
+            )
+            .unwrap()
+        };
+        Planner::new(fit(Hand::Mico3), &fit(Hand::Human)).unwrap()
+    }
+
+    fn run(seed: u64, p: &Planner) -> Lockstep {
+        let trials = TrialSpec::rotation().into_iter().step_by(4).collect();
+        let config = SimConfig {
+            participant_seed: seed,
+            trials,
+            tracker_hz: 30.0,
+        };
+        let mut rig = lockstep(p.clone(), &config).unwrap();
+        rig.run_until(EPOCH + 40_000_000).unwrap();
+        rig
+    }
+
+    #[test]
+    fn lockstep_runs_are_byte_identical_for_the_same_seed() {
+        let p = planner();
+        let a = run(11, &p);
+        let b = run(11, &p);
+        assert!(a.log().len() > 1000, "{} messages", a.log().len());
+        assert_eq!(a.log(), b.log(), "same seed, same stream");
+        let c = run(12, &p);
+        assert_ne!(a.log(), c.log(), "another participant, another stream");
+
+        let count = |ch: &str| a.log().iter().filter(|m| m.channel == ch).count();
+        let hands = count(channels::HAND_POSE);
+        // One plan and (tracking, fresh input) one command per hand sample, at 30 Hz and 10 Hz
+        // of virtual time.
+        assert_eq!(count(channels::GRASP_PLAN), hands);
+        assert_eq!(count(channels::MICO_COMMAND), hands);
+        assert!((hands as i64 - 30 * 40).abs() <= 1, "{hands}");
+        let status = a
+            .log()
+            .iter()
+            .filter(|m| m.channel == channels::MICO_STATUS)
+            .filter_map(|m| ArmStatusT::decode(&m.data).ok())
+            .count();
+        assert!(status >= 400, "{status}");
+        for m in a.log() {
+            if m.channel == channels::HAND_POSE {
+                HandPoseT::decode(&m.data).unwrap();
+            } else if m.channel == channels::GRASP_PLAN {
+                let g = GraspPlanT::decode(&m.data).unwrap();
+                assert_eq!(g.solve_us, 0, "virtual time: solves take none");
+            }
+        }
+        // The trials ran: started, ended, and the first (Mimic, use) succeeded.
+        let ends: Vec<_> = a
+            .log()
+            .iter()
+            .filter(|m| m.channel == channels::TRIAL_CONTROL)
+            .filter_map(|m| lcmtypes::telestudy::TrialControlT::decode(&m.data).ok())
+            .filter(|t| t.phase == lcmtypes::telestudy::TrialControlT::PHASE_END)
+            .collect();
+        assert_eq!(ends.len(), 3);
+        let grasped = a
+            .log()
+            .iter()
+            .filter(|m| m.channel == channels::WORLD_STATE)
+            .filter_map(|m| lcmtypes::telestudy::WorldStateT::decode(&m.data).ok())
+            .any(|w| {
+                w.task == 0 && w.object_state == lcmtypes::telestudy::WorldStateT::OBJECT_GRASPED
+            });
+        assert!(grasped);
+    }
+}

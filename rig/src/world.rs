@@ -1,0 +1,473 @@
+//! The simulated world: one cup on the table. When the MICO's fingers close around it, the
+//! grasp is judged by the ground-truth affordance model ([`crate::affordance`], the one that
+//! generated the demonstrations; never the planner's learned model) for the trial's task:
+//!
+//! - the grasp satisfies the task (score above [`SATISFIED`](crate::affordance::SATISFIED)):
+//!   success, the cup is `GRASPED` and moves with the hand;
+//! - close to the task's region (score above [`WorldConfig::slip_score`]): a slip, the cup
+//!   stays standing and the operator may try again once the fingers have opened;
+//! - anything worse knocks the cup over: `FALLEN`, the trial is over and failed.
+//!
+//! Fingers closing away from the cup (palm farther than `grasp_radius` from it) grasp air and
+//! count for nothing. `WORLD_STATE` carries the trial's attempts, completion time and the hand
+//! and robot path lengths, which the orchestrator records.
+
+use lcm::Message;
+use lcmtypes::channels;
+use lcmtypes::telestudy::{ArmStatusT, HandPoseT, TrialControlT, WorldStateT};
+use planner::schema::quaternion_to_rotvec;
+use planner::{Hand, Scene};
+
+use crate::affordance::Affordance;
+use crate::bus::{Node, Outbox};
+use crate::counters::{heartbeat, Counters, SeqGaps};
+use crate::geometry::{add3, norm3, normalize, sub3};
+use crate::planner_node::FINGER_TURNS_CLOSED;
+
+#[derive(Debug, Clone)]
+pub struct WorldConfig {
+    pub scene: Scene,
+    /// Mean finger closure (0 … 1) above which the hand has closed, and below which it has
+    /// opened again (hysteresis: one closing is one attempt).
+    pub close_at: f64,
+    pub open_at: f64,
+    /// Farthest palm-to-cup-centre distance at which closing fingers touch the cup, m.
+    pub grasp_radius: f64,
+    /// Height of the cup's centre above its base, m.
+    pub cup_centre_height: f64,
+    /// Score above which a failed grasp only slips (exp(−2): within two widths, RMS).
+    pub slip_score: f64,
+    pub status_period: i64,
+    pub heartbeat_period: i64,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        WorldConfig {
+            scene: Scene::default(),
+            close_at: 0.45,
+            open_at: 0.25,
+            grasp_radius: 0.15,
+            cup_centre_height: 0.05,
+            slip_score: (-2.0f64).exp(),
+            status_period: 100_000,
+            heartbeat_period: 1_000_000,
+        }
+    }
+}
+
+/// What became of one closing of the fingers around the cup.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GraspOutcome {
+    Success,
+    Slip,
+    Fell,
+}
+
+pub struct World {
+    config: WorldConfig,
+    affordance: Affordance,
+    object_state: i8,
+    object_position: [f64; 3],
+    /// Cup position relative to the hand while it is grasped.
+    held_offset: [f64; 3],
+    attempts: i32,
+    task: Option<usize>,
+    trial_start: i64,
+    completed: Option<i64>,
+    hand_path: f64,
+    robot_path: f64,
+    last_hand: Option<[f64; 3]>,
+    last_robot: Option<[f64; 3]>,
+    closed: bool,
+    pub counters: Counters,
+    reported: Counters,
+    gaps: SeqGaps,
+    seq: i64,
+    heartbeat_seq: i64,
+    next_status: i64,
+    next_heartbeat: i64,
+}
+
+impl World {
+    pub fn new(config: WorldConfig, now: i64) -> World {
+        World {
+            affordance: Affordance::for_hand(Hand::Mico3),
+            object_state: WorldStateT::OBJECT_STANDING,
+            object_position: config.scene.object,
+            held_offset: [0.0; 3],
+            attempts: 0,
+            task: None,
+            trial_start: 0,
+            completed: None,
+            hand_path: 0.0,
+            robot_path: 0.0,
+            last_hand: None,
+            last_robot: None,
+            closed: false,
+            counters: Counters::default(),
+            reported: Counters::default(),
+            gaps: SeqGaps::default(),
+            seq: 0,
+            heartbeat_seq: 0,
+            next_status: now,
+            next_heartbeat: now,
+            config,
+        }
+    }
+
+    pub fn object_state(&self) -> i8 {
+        self.object_state
+    }
+
+    pub fn attempts(&self) -> i32 {
+        self.attempts
+    }
+
+    pub fn trial(&mut self, m: &TrialControlT, now: i64) {
+        match m.phase {
+            TrialControlT::PHASE_START | TrialControlT::PHASE_TRAINING => {
+                let task = usize::try_from(m.task).ok().filter(|t| *t < 3);
+                if task.is_none() {
+                    self.counters.rejected += 1;
+                    return;
+                }
+                *self = World {
+                    counters: self.counters,
+                    reported: self.reported,
+                    gaps: std::mem::take(&mut self.gaps),
+                    seq: self.seq,
+                    heartbeat_seq: self.heartbeat_seq,
+                    next_status: self.next_status,
+                    next_heartbeat: self.next_heartbeat,
+                    ..World::new(self.config.clone(), now)
+                };
+                self.task = task;
+                self.trial_start = now;
+            }
+            TrialControlT::PHASE_ATTEMPT_RESET => {
+                // The experimenter stood the cup up again.
+                self.object_state = WorldStateT::OBJECT_STANDING;
+                self.object_position = self.config.scene.object;
+            }
+            TrialControlT::PHASE_END | TrialControlT::PHASE_ABORT => self.task = None,
+            _ => self.counters.rejected += 1,
+        }
+    }
+
+    pub fn hand(&mut self, m: &HandPoseT) {
+        let Ok(p) = <[f64; 3]>::try_from(m.position.as_slice()) else {
+            self.counters.rejected += 1;
+            return;
+        };
+        if !m.tracking || p.iter().any(|v| !v.is_finite()) {
+            return;
+        }
+        if self.task.is_some() && self.completed.is_none() {
+            if let Some(last) = self.last_hand {
+                self.hand_path += norm3(sub3(p, last));
+            }
+        }
+        self.last_hand = Some(p);
+    }
+
+    /// The arm moved: paths, the cup in hand, and whether the fingers just closed on the cup.
+    pub fn arm(&mut self, m: &ArmStatusT, now: i64) -> Option<GraspOutcome> {
+        let (Ok(p), Ok(q), Ok(f)) = (
+            <[f64; 3]>::try_from(m.position.as_slice()),
+            <[f64; 4]>::try_from(m.orientation.as_slice()),
+            <[f64; 3]>::try_from(m.finger_turns.as_slice()),
+        ) else {
+            self.counters.rejected += 1;
+            return None;
+        };
+        let Some(q) = normalize(q).filter(|_| p.iter().chain(&f).all(|v| v.is_finite())) else {
+            self.counters.rejected += 1;
+            return None;
+        };
+        if self.task.is_some() && self.completed.is_none() {
+            if let Some(last) = self.last_robot {
+                self.robot_path += norm3(sub3(p, last));
+            }
+        }
+        self.last_robot = Some(p);
+        if self.object_state == WorldStateT::OBJECT_GRASPED {
+            self.object_position = add3(p, self.held_offset);
+        }
+        let closure = f.iter().sum::<f64>() / 3.0 / FINGER_TURNS_CLOSED;
+        if self.closed {
+            if closure < self.config.open_at {
+                self.closed = false;
+            }
+            return None;
+        }
+        if closure <= self.config.close_at {
+            return None;
+        }
+        self.closed = true;
+        let task = self.task?;
+        let centre = add3(
+            self.object_position,
+            [0.0, 0.0, self.config.cup_centre_height],
+        );
+        if self.object_state != WorldStateT::OBJECT_STANDING
+            || norm3(sub3(p, centre)) > self.config.grasp_radius
+        {
+            return None;
+        }
+        self.attempts += 1;
+        let mut x: Vec<f64> = sub3(p, self.config.scene.object).to_vec();
+        x.extend(quaternion_to_rotvec(q));
+        x.extend(f.iter().map(|t| (t / FINGER_TURNS_CLOSED).clamp(0.0, 1.0)));
+        let score = self.affordance.tasks[task].score(&x);
+        let outcome = if self.affordance.satisfies(task, &x) {
+            self.object_state = WorldStateT::OBJECT_GRASPED;
+            self.held_offset = sub3(self.object_position, p);
+            self.completed = Some(now);
+            GraspOutcome::Success
+        } else if score > self.config.slip_score {
+            GraspOutcome::Slip
+        } else {
+            self.object_state = WorldStateT::OBJECT_FALLEN;
+            GraspOutcome::Fell
+        };
+        Some(outcome)
+    }
+
+    pub fn state(&mut self, now: i64) -> WorldStateT {
+        self.seq += 1;
+        WorldStateT {
+            utime: now,
+            seq: self.seq,
+            object_state: self.object_state,
+            object_position: self.object_position.to_vec(),
+            object_orientation: if self.object_state == WorldStateT::OBJECT_FALLEN {
+                // Lying on its side.
+                vec![
+                    std::f64::consts::FRAC_1_SQRT_2,
+                    std::f64::consts::FRAC_1_SQRT_2,
+                    0.0,
+                    0.0,
+                ]
+            } else {
+                vec![1.0, 0.0, 0.0, 0.0]
+            },
+            attempts: self.attempts,
+            task: self.task.map_or(-1, |t| t as i8),
+            trial_start_utime: if self.task.is_some() {
+                self.trial_start
+            } else {
+                0
+            },
+            completion_s: self
+                .completed
+                .map_or(-1.0, |t| (t - self.trial_start) as f64 * 1e-6),
+            hand_path_m: self.hand_path,
+            robot_path_m: self.robot_path,
+        }
+    }
+}
+
+impl Node for World {
+    fn name(&self) -> &str {
+        "world"
+    }
+
+    fn channels(&self) -> Vec<&'static str> {
+        vec![
+            channels::TRIAL_CONTROL,
+            channels::HAND_POSE,
+            channels::MICO_STATUS,
+        ]
+    }
+
+    fn on_message(&mut self, channel: &str, data: &[u8], now: i64, out: &mut Outbox) {
+        self.counters.messages_in += 1;
+        let changed = match channel {
+            c if c == channels::TRIAL_CONTROL => match TrialControlT::decode(data) {
+                Ok(m) => {
+                    self.counters.seq_gaps += self.gaps.observe(channel, m.seq);
+                    self.trial(&m, now);
+                    true
+                }
+                Err(_) => {
+                    self.counters.decode_errors += 1;
+                    false
+                }
+            },
+            c if c == channels::HAND_POSE => match HandPoseT::decode(data) {
+                Ok(m) => {
+                    self.counters.seq_gaps += self.gaps.observe(channel, m.seq);
+                    self.hand(&m);
+                    false
+                }
+                Err(_) => {
+                    self.counters.decode_errors += 1;
+                    false
+                }
+            },
+            c if c == channels::MICO_STATUS => match ArmStatusT::decode(data) {
+                Ok(m) => {
+                    self.counters.seq_gaps += self.gaps.observe(channel, m.seq);
+                    self.arm(&m, now).is_some()
+                }
+                Err(_) => {
+                    self.counters.decode_errors += 1;
+                    false
+                }
+            },
+            _ => false,
+        };
+        if changed {
+            // Grasp outcomes and trial changes go out at once, not at the next tick.
+            let st = self.state(now);
+            out.publish(channels::WORLD_STATE, &st);
+        }
+    }
+
+    fn next_wake(&self) -> i64 {
+        self.next_status.min(self.next_heartbeat)
+    }
+
+    fn on_wake(&mut self, now: i64, out: &mut Outbox) {
+        if now >= self.next_status {
+            let st = self.state(now);
+            out.publish(channels::WORLD_STATE, &st);
+            self.next_status = now + self.config.status_period;
+        }
+        if now >= self.next_heartbeat {
+            self.heartbeat_seq += 1;
+            let c = self.counters;
+            let prev = std::mem::replace(&mut self.reported, c);
+            let detail = format!(
+                "object_state={} attempts={}",
+                self.object_state, self.attempts
+            );
+            let hb = heartbeat("world", now, self.heartbeat_seq, &c, &prev, detail);
+            out.publish(channels::HEARTBEAT, &hb);
+            self.next_heartbeat = now + self.config.heartbeat_period;
+        }
+    }
+
+    fn published(&mut self, ok: bool) {
+        if ok {
+            self.counters.messages_out += 1;
+        } else {
+            self.counters.publish_errors += 1;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use planner::schema::rotvec_to_quaternion;
+
+    fn start(task: i8) -> TrialControlT {
+        TrialControlT {
+            task,
+            phase: TrialControlT::PHASE_START,
+            controller: TrialControlT::CONTROLLER_KNITRO,
+            arbitration_gain: 1.0,
+            ..Default::default()
+        }
+    }
+
+    /// The arm at features `x` (relative to the cup) with the fingers at closure `c`.
+    fn arm_at(x: &[f64], c: f64) -> ArmStatusT {
+        let o = Scene::default().object;
+        ArmStatusT {
+            position: (0..3).map(|i| x[i] + o[i]).collect(),
+            orientation: rotvec_to_quaternion([x[3], x[4], x[5]]).to_vec(),
+            finger_turns: vec![c * FINGER_TURNS_CLOSED; 3],
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_grasp_in_the_task_region_succeeds_and_the_cup_moves_with_the_hand() {
+        let mut w = World::new(WorldConfig::default(), 0);
+        w.trial(&start(TrialControlT::TASK_USE), 0);
+        let centre = Affordance::for_hand(Hand::Mico3).tasks[0].centre.clone();
+        let mut back = centre.clone();
+        back[0] -= 0.05;
+        w.arm(&arm_at(&back, 0.1), 50);
+        assert_eq!(w.arm(&arm_at(&centre, 0.1), 100), None, "open: nothing yet");
+        let closure = centre[6];
+        assert_eq!(
+            w.arm(&arm_at(&centre, closure), 2_000_000),
+            Some(GraspOutcome::Success)
+        );
+        assert_eq!(w.object_state(), WorldStateT::OBJECT_GRASPED);
+        let mut lifted = centre.clone();
+        lifted[2] += 0.1;
+        w.arm(&arm_at(&lifted, closure), 2_100_000);
+        let st = w.state(2_100_000);
+        assert!(
+            (st.object_position[2] - 0.1).abs() < 1e-9,
+            "{:?}",
+            st.object_position
+        );
+        assert_eq!((st.attempts, st.task), (1, 0));
+        assert!((st.completion_s - 2.0).abs() < 1e-9);
+        // The approach counts, the lift after success does not.
+        assert!((st.robot_path_m - 0.05).abs() < 1e-9, "{}", st.robot_path_m);
+    }
+
+    #[test]
+    fn near_misses_slip_and_bad_grasps_knock_the_cup_over() {
+        let mut w = World::new(WorldConfig::default(), 0);
+        w.trial(&start(TrialControlT::TASK_USE), 0);
+        let aff = Affordance::for_hand(Hand::Mico3);
+        let r = &aff.tasks[0];
+        // 1.5 widths off in every feature: not satisfied (q̄ = 2.25 > 1), but a slip (< 4).
+        let near: Vec<f64> = r
+            .centre
+            .iter()
+            .zip(&r.width)
+            .map(|(c, w)| c + 1.5 * w)
+            .collect();
+        let fingers = near[6].min(1.0);
+        assert_eq!(w.arm(&arm_at(&near, fingers), 1), Some(GraspOutcome::Slip));
+        // The fingers must open before the next attempt counts.
+        assert_eq!(w.arm(&arm_at(&near, fingers), 2), None);
+        w.arm(&arm_at(&near, 0.0), 3);
+        // At the cup but turned 3 widths away and squeezing: q̄ ≈ 4.8, beyond a slip.
+        let mut far = r.centre.clone();
+        (3..6).for_each(|i| far[i] -= 3.0 * r.width[i]);
+        far[6..].iter_mut().for_each(|v| *v = 0.9);
+        assert_eq!(w.arm(&arm_at(&far, 0.9), 4), Some(GraspOutcome::Fell));
+        assert_eq!(
+            (w.object_state(), w.attempts()),
+            (WorldStateT::OBJECT_FALLEN, 2)
+        );
+        // A fallen cup is not grasped; the experimenter can stand it up again.
+        w.arm(&arm_at(&far, 0.0), 5);
+        assert_eq!(w.arm(&arm_at(&r.centre, 0.9), 6), None);
+        w.trial(
+            &TrialControlT {
+                phase: TrialControlT::PHASE_ATTEMPT_RESET,
+                ..start(0)
+            },
+            7,
+        );
+        assert_eq!(w.object_state(), WorldStateT::OBJECT_STANDING);
+    }
+
+    #[test]
+    fn closing_in_the_air_or_between_trials_is_no_attempt() {
+        let mut w = World::new(WorldConfig::default(), 0);
+        let centre = Affordance::for_hand(Hand::Mico3).tasks[0].centre.clone();
+        assert_eq!(w.arm(&arm_at(&centre, 0.9), 1), None, "no trial running");
+        w.trial(&start(TrialControlT::TASK_USE), 2);
+        w.arm(&arm_at(&centre, 0.0), 3);
+        let mut away = centre.clone();
+        away[1] += 0.4;
+        assert_eq!(w.arm(&arm_at(&away, 0.9), 4), None);
+        assert_eq!(w.attempts(), 0);
+        let mut out = Outbox::default();
+        w.on_message(channels::MICO_STATUS, b"junk", 5, &mut out);
+        w.on_message(channels::TRIAL_CONTROL, &[0; 8], 5, &mut out);
+        assert_eq!(w.counters.decode_errors, 2);
+    }
+}

@@ -1,0 +1,351 @@
+//! The simulated rig as processes on real multicast (`telestudy rig up --sim`): rates, one plan
+//! and command per hand sample, every message decodable by lcm-gen's Python types; the
+//! watchdog after kill -9 of the planner, the e-stop latch, the supervisor's report of the dead
+//! node, and hostile datagrams on every channel.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use lcm::{EventLogWriter, Lcm, Message, RawMessage};
+use lcmtypes::channels;
+use lcmtypes::telestudy::{
+    ArmCommandT, ArmStatusT, EstopT, GraspPlanT, HandPoseT, HeartbeatT, TrialControlT,
+};
+use telestudy_tests::harness::{telestudy_bin, Children, TestNet};
+use telestudy_tests::multicast_test;
+use telestudy_tests::reference::{self, PyTypes};
+
+/// Everything on the bus, in arrival order.
+struct Tap {
+    lcm: Lcm,
+    seen: Arc<Mutex<Vec<RawMessage>>>,
+    _sub: lcm::Subscription,
+}
+
+impl Tap {
+    fn new(net: &TestNet) -> Tap {
+        let lcm = Lcm::new(Some(&net.url)).unwrap();
+        let seen: Arc<Mutex<Vec<RawMessage>>> = Arc::default();
+        let s = Arc::clone(&seen);
+        let sub = lcm
+            .subscribe_raw(".*", move |m| s.lock().unwrap().push(m))
+            .unwrap();
+        Tap {
+            lcm,
+            seen,
+            _sub: sub,
+        }
+    }
+
+    /// Handles messages until `done` holds (at most 60 s of waiting on the bus).
+    fn until(&self, what: &str, done: impl Fn(&[RawMessage]) -> bool) {
+        for _ in 0..600 {
+            if done(&self.seen.lock().unwrap()) {
+                return;
+            }
+            self.lcm.handle_timeout(Duration::from_millis(100)).unwrap();
+        }
+        assert!(
+            done(&self.seen.lock().unwrap()),
+            "timed out waiting for {what}"
+        );
+    }
+
+    fn decoded<T: Message>(&self, channel: &str) -> Vec<T> {
+        self.seen
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|m| m.channel == channel)
+            .filter_map(|m| T::decode(&m.data).ok())
+            .collect()
+    }
+}
+
+fn decoded<T: Message>(seen: &[RawMessage], channel: &str) -> Vec<T> {
+    seen.iter()
+        .filter(|m| m.channel == channel)
+        .filter_map(|m| T::decode(&m.data).ok())
+        .collect()
+}
+
+/// `rig up --sim` with its stdout collected line by line.
+fn rig_up(kids: &mut Children, net: &TestNet, extra: &[&str]) -> (u32, Arc<Mutex<Vec<String>>>) {
+    let child = kids.spawn(
+        "rig",
+        Command::new(telestudy_bin())
+            .args(["rig", "up", "--sim", "--lcm-url", &net.url])
+            .args(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit()),
+    );
+    let pid = child.id();
+    let lines: Arc<Mutex<Vec<String>>> = Arc::default();
+    let l = Arc::clone(&lines);
+    let stdout = child.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            l.lock().unwrap().push(line);
+        }
+    });
+    (pid, lines)
+}
+
+fn pid_of(lines: &Mutex<Vec<String>>, node: &str) -> Option<u32> {
+    let prefix = format!("rig: started {node} (pid ");
+    lines
+        .lock()
+        .unwrap()
+        .iter()
+        .find_map(|l| l.strip_prefix(&prefix)?.strip_suffix(')')?.parse().ok())
+}
+
+/// Decodes every message of the log with lcm-gen's Python classes for its channel's type.
+const PY_DECODE: &str = r#"
+import collections, json, sys, lcm, importlib
+types = json.loads(sys.argv[2])
+ok, bad = collections.Counter(), collections.Counter()
+for e in lcm.EventLog(sys.argv[1], "r"):
+    if e.channel not in types:  # liblcm's own LCM_SELF_TEST
+        continue
+    pkg, name = types[e.channel].split(".")
+    cls = getattr(importlib.import_module(pkg + "." + name), name)
+    try:
+        cls.decode(e.data)
+        ok[e.channel] += 1
+    except Exception:
+        bad[e.channel] += 1
+print(json.dumps({"ok": ok, "bad": bad}, sort_keys=True))
+"#;
+
+fn python_decodes(seen: &[RawMessage]) -> serde_json::Value {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rig.lcmlog");
+    let mut w = EventLogWriter::create(&path).unwrap();
+    for m in seen {
+        w.write_event(m.recv_utime, &m.channel, &m.data).unwrap();
+    }
+    drop(w);
+    let types: serde_json::Map<String, serde_json::Value> = channels::CATALOGUE
+        .iter()
+        .map(|(c, t)| (c.to_string(), serde_json::Value::from(*t)))
+        .collect();
+    let py = PyTypes::generate(&reference::catalogue_files());
+    let out = reference::run(
+        Command::new(reference::venv_python())
+            .args(["-c", PY_DECODE])
+            .arg(&path)
+            .arg(serde_json::Value::Object(types).to_string())
+            .env("PYTHONPATH", py.path()),
+        "",
+    );
+    serde_json::from_str(out.trim()).unwrap()
+}
+
+/// Mean interval of the senders' utimes, µs.
+fn mean_interval(utimes: &[i64]) -> f64 {
+    (utimes[utimes.len() - 1] - utimes[0]) as f64 / (utimes.len() - 1) as f64
+}
+
+multicast_test!(
+    fn rig_up_sim_runs_at_rate_with_one_plan_per_sample_all_decodable_in_python(net) {
+        let tap = Tap::new(net);
+        let mut kids = Children::new();
+        let (_, lines) = rig_up(&mut kids, net, &["--loop-trials"]);
+        // Three seconds of samples and a finished trial.
+        tap.until("90 hand samples and a trial's end", |seen| {
+            decoded::<HandPoseT>(seen, channels::HAND_POSE).len() >= 90
+                && decoded::<TrialControlT>(seen, channels::TRIAL_CONTROL)
+                    .iter()
+                    .any(|t| t.phase == TrialControlT::PHASE_END)
+        });
+        let hands: Vec<HandPoseT> = tap.decoded(channels::HAND_POSE);
+        let last = hands.last().unwrap().seq;
+        tap.until("the plan and command for the last sample", |seen| {
+            decoded::<GraspPlanT>(seen, channels::GRASP_PLAN).iter().any(|p| p.hand_seq == last)
+        });
+        let hands: Vec<HandPoseT> = tap.decoded(channels::HAND_POSE);
+        let plans: Vec<GraspPlanT> = tap.decoded(channels::GRASP_PLAN);
+        let cmds: Vec<ArmCommandT> = tap.decoded(channels::MICO_COMMAND);
+        let status: Vec<ArmStatusT> = tap.decoded(channels::MICO_STATUS);
+        // 30 Hz and 10 Hz by the senders' clocks (their schedules, whatever the delivery).
+        let hz = 1e6 / mean_interval(&hands.iter().map(|h| h.utime).collect::<Vec<_>>());
+        assert!((hz - 30.0).abs() < 1.5, "HAND_POSE at {hz:.2} Hz");
+        let periodic: Vec<i64> = status.iter().map(|s| s.utime).collect();
+        let shz = 1e6 / mean_interval(&periodic);
+        assert!((8.0..12.5).contains(&shz), "MICO_STATUS at {shz:.2} Hz");
+        // Exactly one plan per sample up to the last, and one command per plan (no holds:
+        // the simulated tracker always tracks and the input is fresh).
+        let seqs: Vec<i64> = hands.iter().filter(|h| h.seq <= last).map(|h| h.seq).collect();
+        let answered: Vec<i64> = plans.iter().filter(|p| p.hand_seq <= last).map(|p| p.hand_seq).collect();
+        assert_eq!(answered, seqs, "one plan per hand sample, in order");
+        for p in plans.iter().filter(|p| p.hand_seq <= last) {
+            assert_eq!(p.status, GraspPlanT::STATUS_OK, "{}", p.status_text);
+            assert_eq!(cmds.iter().filter(|c| c.plan_seq == p.seq).count(), 1);
+        }
+        let seen = tap.seen.lock().unwrap().clone();
+        let report = python_decodes(&seen);
+        assert_eq!(report["bad"], serde_json::json!({}), "{report}");
+        for (ch, _) in channels::CATALOGUE.iter().filter(|(c, _)| *c != channels::ESTOP) {
+            assert!(report["ok"][ch].as_u64().unwrap_or(0) > 0, "nothing on {ch}: {report}");
+        }
+        assert!(lines.lock().unwrap().iter().any(|l| l.contains("started planner")));
+    }
+);
+
+multicast_test!(
+    fn a_dead_planner_stops_the_arm_and_the_estop_latches(net) {
+        let tap = Tap::new(net);
+        let mut kids = Children::new();
+        let (rig_pid, lines) = rig_up(&mut kids, net, &["--loop-trials"]);
+        tap.until("the arm moving on commands", |seen| {
+            decoded::<ArmStatusT>(seen, channels::MICO_STATUS)
+                .iter()
+                .any(|s| s.state == ArmStatusT::STATE_MOVING && s.last_command_seq > 10)
+        });
+        let planner = pid_of(&lines, "planner").expect("the supervisor says where the planner is");
+        let killed = Command::new("kill").args(["-9", &planner.to_string()]).status().unwrap();
+        assert!(killed.success());
+        tap.until("the watchdog's halt", |seen| {
+            decoded::<ArmStatusT>(seen, channels::MICO_STATUS)
+                .iter()
+                .any(|s| s.fault.starts_with("watchdog"))
+        });
+        let status: Vec<ArmStatusT> = tap.decoded(channels::MICO_STATUS);
+        let cmds: Vec<ArmCommandT> = tap.decoded(channels::MICO_COMMAND);
+        let halt = status.iter().find(|s| s.fault.starts_with("watchdog")).unwrap();
+        assert_eq!(halt.state, ArmStatusT::STATE_FAULT);
+        // The last command the driver accepted, by the planner's clock (one machine here).
+        let last = cmds.iter().find(|c| c.seq == halt.last_command_seq).unwrap();
+        let silence = halt.utime - last.utime;
+        assert!(silence <= 300_000, "halted {silence} µs after the last command");
+        assert!(silence >= 250_000, "not before the watchdog's 250 ms: {silence} µs");
+        tap.until("the supervisor's report of the dead planner", |_| {
+            lines.lock().unwrap().iter().any(|l| l.contains("node planner") && l.contains("died: signal 9"))
+        });
+
+        // E-stop: latched until reset, every command ignored meanwhile.
+        let estop = |engage| EstopT { utime: 0, seq: 1, engage, source: "test".into(), reason: "e2e".into() };
+        tap.lcm.publish(channels::ESTOP, &estop(true)).unwrap();
+        tap.until("the latch", |seen| {
+            decoded::<ArmStatusT>(seen, channels::MICO_STATUS).iter().any(|s| s.estop_latched)
+        });
+        let latched_at = tap.seen.lock().unwrap().len();
+        let cmd = ArmCommandT {
+            seq: 9_000,
+            position: vec![0.0, 0.4, 0.2],
+            orientation: vec![1.0, 0.0, 0.0, 0.0],
+            finger_turns: vec![0.0; 3],
+            max_linear_speed: 0.1,
+            max_angular_speed: 0.1,
+            ..Default::default()
+        };
+        tap.lcm.publish(channels::MICO_COMMAND, &cmd).unwrap();
+        tap.until("three status reports after the command", |seen| {
+            decoded::<ArmStatusT>(&seen[latched_at..], channels::MICO_STATUS).len() >= 3
+        });
+        let after: Vec<ArmStatusT> = decoded(&tap.seen.lock().unwrap()[latched_at..], channels::MICO_STATUS);
+        assert!(after.iter().all(|s| s.estop_latched && s.state == ArmStatusT::STATE_STOPPED));
+        assert!(after.iter().all(|s| s.last_command_seq != 9_000), "ignored while latched");
+        tap.lcm.publish(channels::ESTOP, &estop(false)).unwrap();
+        let reset_at = tap.seen.lock().unwrap().len();
+        tap.until("the reset", |seen| {
+            decoded::<ArmStatusT>(&seen[reset_at..], channels::MICO_STATUS).iter().any(|s| !s.estop_latched)
+        });
+
+        // A clean stop of the rest: SIGTERM to the supervisor, every node reported.
+        Command::new("kill").args(["-TERM", &rig_pid.to_string()]).status().unwrap();
+        let out = kids.wait("rig");
+        assert_eq!(out.status.code(), Some(1), "the dead planner makes the run a failure");
+        let text = lines.lock().unwrap().join("\n");
+        for node in ["mico", "world", "tracker", "trials"] {
+            let prefix = format!("rig: {node} (pid ");
+            assert!(
+                text.lines().any(|l| l.starts_with(&prefix) && l.ends_with("stopped: exit 0")),
+                "{node} not stopped cleanly: {text}"
+            );
+        }
+    }
+);
+
+multicast_test!(
+    fn hostile_datagrams_on_every_channel_are_counted_and_survived(net) {
+        let tap = Tap::new(net);
+        let mut kids = Children::new();
+        let (_, _lines) = rig_up(&mut kids, net, &[]);
+        tap.until("heartbeats of all four nodes", |seen| {
+            let nodes: std::collections::BTreeSet<String> =
+                decoded::<HeartbeatT>(seen, channels::HEARTBEAT).into_iter().map(|h| h.node).collect();
+            ["mico", "world", "planner", "tracker"].iter().all(|n| nodes.contains(*n))
+        });
+        // Per channel: empty, junk, a wrong fingerprint, and a valid message cut short.
+        for (ch, ty) in channels::CATALOGUE {
+            let valid = lcmtypes::random_encoded(ty, 7, 2).unwrap().unwrap();
+            let mut wrong = valid.clone();
+            wrong[0] ^= 0xff;
+            for junk in [vec![], b"\xde\xad\xbe\xef".to_vec(), wrong, valid[..valid.len() / 2].to_vec()] {
+                tap.lcm.publish_raw(ch, &junk).unwrap();
+            }
+        }
+        let start = tap.seen.lock().unwrap().len();
+        // Every listener counted its channels' junk (4 per channel) and still beats.
+        let want = [("mico", 8), ("world", 12), ("planner", 8), ("tracker", 12)];
+        tap.until("heartbeats counting the junk", |seen| {
+            let beats = decoded::<HeartbeatT>(&seen[start..], channels::HEARTBEAT);
+            want.iter().all(|(n, k)| beats.iter().any(|h| h.node == *n && h.decode_errors >= *k))
+        });
+        let beats: Vec<HeartbeatT> = decoded(&tap.seen.lock().unwrap()[start..], channels::HEARTBEAT);
+        for (n, k) in want {
+            let h = beats.iter().rev().find(|h| h.node == n).unwrap();
+            assert_eq!(h.decode_errors, k, "{n}: {h:?}");
+        }
+        // And the rig still plans: samples keep getting answered.
+        let before = tap.decoded::<GraspPlanT>(channels::GRASP_PLAN).len();
+        tap.until("more plans", |seen| decoded::<GraspPlanT>(seen, channels::GRASP_PLAN).len() > before + 10);
+    }
+);
+
+#[test]
+fn lockstep_logs_are_byte_identical_for_the_same_seed() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, seed: &str| {
+        let path = dir.path().join(name);
+        let out = Command::new(telestudy_bin())
+            .args([
+                "rig",
+                "lockstep",
+                "--participant-seed",
+                seed,
+                "--trials",
+                "2",
+                "--seconds",
+                "8",
+                "--log",
+            ])
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        std::fs::read(&path).unwrap()
+    };
+    let a = run("a.lcmlog", "5");
+    let b = run("b.lcmlog", "5");
+    let c = run("c.lcmlog", "6");
+    assert!(a.len() > 50_000, "{} bytes", a.len());
+    assert!(a == b, "the same seed gives the same bytes");
+    assert!(a != c, "another participant, another stream");
+    // An existing log is never overwritten.
+    let out = Command::new(telestudy_bin())
+        .args(["rig", "lockstep", "--seconds", "1", "--log"])
+        .arg(dir.path().join("a.lcmlog"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert_eq!(std::fs::read(dir.path().join("a.lcmlog")).unwrap(), a);
+}
