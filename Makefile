@@ -5,11 +5,13 @@ CARGO ?= cargo
 
 .PHONY: demo test setup bench lint clean-venv
 
-## Run the main job: for now, the smoke run of the LCM message catalogue.
+## Run the main job: for now, the smoke run of the LCM message catalogue, then the simulated
+## rig as processes running trials back to back for 20 s (the study orchestrator comes next).
 demo:
 	@scripts/setup.sh demo
 	$(CARGO) build --release -p orchestrator --bin telestudy
 	scripts/multicast.sh target/release/telestudy smoke
+	scripts/multicast.sh target/release/telestudy rig up --sim --loop-trials --duration-s 20
 
 ## Run the whole test suite (unit, property, end-to-end, reference-implementation checks).
 test:

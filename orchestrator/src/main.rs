@@ -118,7 +118,6 @@ enum NodeCommand {
     Tracker {
         #[command(flatten)]
         common: NodeArgs,
-        /// `sim`: the simulated operator.
         #[arg(long, value_enum)]
         source: Source,
         /// The simulated participant (the same seed, the same participant).
@@ -132,7 +131,10 @@ enum NodeCommand {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Source {
+    /// The simulated operator.
     Sim,
+    /// MediaPipe-Hands-style landmarks as JSON lines on stdin (scripts/camera_landmarks.py).
+    Landmarks,
 }
 
 #[derive(Debug, Subcommand)]
@@ -506,6 +508,28 @@ fn run_node(node: NodeCommand) -> anyhow::Result<()> {
             let now = common.clock()?.now_utime();
             let w = rig::world::World::new(rig::world::WorldConfig::default(), now);
             (common, Box::new(w))
+        }
+        NodeCommand::Tracker {
+            common,
+            source: Source::Landmarks,
+            ..
+        } => {
+            let now = common.clock()?.now_utime();
+            let (tx, rx) = std::sync::mpsc::channel();
+            // Stdin is read on its own thread; the node takes the lines as they come and ends
+            // with the input.
+            std::thread::spawn(move || {
+                use std::io::BufRead;
+                for line in std::io::stdin().lock().lines().map_while(Result::ok) {
+                    if tx.send(line).is_err() {
+                        break;
+                    }
+                }
+            });
+            (
+                common,
+                Box::new(rig::landmarks::LandmarksTracker::new(rx, now)),
+            )
         }
         NodeCommand::Tracker {
             common,

@@ -14,6 +14,7 @@ pub mod clock;
 pub mod counters;
 pub mod demos;
 pub mod geometry;
+pub mod landmarks;
 pub mod mico;
 pub mod operator;
 pub mod planner_node;

@@ -349,3 +349,49 @@ fn lockstep_logs_are_byte_identical_for_the_same_seed() {
     assert!(!out.status.success());
     assert_eq!(std::fs::read(dir.path().join("a.lcmlog")).unwrap(), a);
 }
+
+multicast_test!(
+    fn the_landmarks_tracker_publishes_camera_frames_and_reports_bad_lines(net) {
+        let tap = Tap::new(net);
+        let mut kids = Children::new();
+        let child = kids.spawn(
+            "tracker",
+            Command::new(telestudy_bin())
+                .args(["node", "tracker", "--source", "landmarks", "--lcm-url", &net.url])
+                .stdin(Stdio::piped())
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped()),
+        );
+        // A flat right hand, palm down (z up is the palm's back: the normal points down).
+        let mut l = vec![[0.0f64; 3]; 21];
+        for (f, x) in [0.03f64, 0.01, -0.01, -0.03].iter().enumerate() {
+            // Straight fingers go on along their metacarpals (wrist → MCP).
+            let n = (x * x + 0.08 * 0.08).sqrt();
+            for j in 0..4 {
+                let s = 1.0 + 0.03 * j as f64 / n;
+                l[5 + 4 * f + j] = [x * s, 0.08 * s, 0.1];
+            }
+        }
+        for (j, p) in l.iter_mut().enumerate().take(5).skip(1) {
+            *p = [0.03 + 0.015 * j as f64, 0.02 * j as f64, 0.1];
+        }
+        l[0] = [0.0, 0.0, 0.1];
+        let good = serde_json::json!({"utime": 1000, "handedness": "Right", "score": 0.8, "landmarks": l});
+        let mut stdin = child.stdin.take().unwrap();
+        use std::io::Write;
+        writeln!(stdin, "{good}").unwrap();
+        writeln!(stdin, "{{\"landmarks\": [[1, 2]]}}").unwrap();
+        writeln!(stdin, "{{\"utime\": 2000, \"landmarks\": null}}").unwrap();
+        drop(stdin);
+        let out = kids.wait("tracker");
+        assert!(out.status.success(), "ends with its input");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("line 2:"), "{err}");
+        tap.until("two samples", |seen| decoded::<HandPoseT>(seen, channels::HAND_POSE).len() == 2);
+        let h: Vec<HandPoseT> = tap.decoded(channels::HAND_POSE);
+        assert!(h[0].tracking && h[0].utime == 1000 && (h[0].confidence - 0.8).abs() < 1e-6);
+        assert!(h[0].fingers.iter().all(|f| *f < 0.05), "{:?}", h[0].fingers);
+        assert!(!h[1].tracking && h[1].utime == 2000);
+        assert_eq!((h[0].seq, h[1].seq), (1, 2));
+    }
+);
