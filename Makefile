@@ -26,6 +26,8 @@ bench:
 	scripts/multicast.sh $(CARGO) bench -p telestudy-tests --bench transport
 	$(CARGO) bench -p planner --bench solve
 	$(CARGO) bench -p orchestrator --bench frames
+	$(CARGO) build --release -p orchestrator --bin telestudy
+	scripts/multicast.sh $(CARGO) bench -p telestudy-tests --bench rig_latency
 
 ## Formatting and lints, as reviewers run them.
 lint:

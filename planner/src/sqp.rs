@@ -167,6 +167,10 @@ pub struct SolveResult {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SqpOptions {
     pub max_iterations: u32,
+    /// Iterations per run in one frame of [`solve_tracked`]: a run that is not done carries
+    /// on from where it stopped in the next frame (it is one of the remembered points), so a
+    /// frame's cost stays bounded where a valley needs many iterations.
+    pub frame_iterations: u32,
     /// Initial trust-region radius, in feature scales.
     pub initial_radius: f64,
     /// Stop when the scaled projected gradient is below this.
@@ -188,6 +192,7 @@ impl Default for SqpOptions {
     fn default() -> Self {
         SqpOptions {
             max_iterations: 100,
+            frame_iterations: 30,
             initial_radius: 1.0,
             gradient_tolerance: 1e-9,
             reduction_tolerance: 1e-12,
@@ -729,6 +734,11 @@ pub fn solve_tracked(
     memory: &mut Memory,
     opts: &SqpOptions,
 ) -> SolveResult {
+    let frame = SqpOptions {
+        max_iterations: opts.frame_iterations.min(opts.max_iterations),
+        ..*opts
+    };
+    let opts = &frame;
     let Some(mut search) = Search::new(obj, opts) else {
         return failed(starts);
     };

@@ -80,11 +80,16 @@ pub fn run_process(
     stop: &StopWhen,
 ) -> Result<(), lcm::Error> {
     let queue: Arc<Mutex<VecDeque<RawMessage>>> = Arc::default();
-    let q = Arc::clone(&queue);
-    let pattern = node.channels().join("|");
-    let _sub = lcm.subscribe_raw(&pattern, move |m| {
-        q.lock().unwrap_or_else(|e| e.into_inner()).push_back(m);
-    })?;
+    // One subscription (so one liblcm queue) per channel: a flood on one channel, e.g. hand
+    // samples faster than the node plans, must not push a TRIAL_CONTROL or ESTOP out of a
+    // shared queue.
+    let mut subs = Vec::new();
+    for channel in node.channels() {
+        let q = Arc::clone(&queue);
+        subs.push(lcm.subscribe_raw(channel, move |m| {
+            q.lock().unwrap_or_else(|e| e.into_inner()).push_back(m);
+        })?);
+    }
     let parent = std::os::unix::process::parent_id();
     let mut out = Outbox::default();
     loop {

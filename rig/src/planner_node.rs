@@ -214,8 +214,14 @@ impl PlannerNode {
         let age = now.saturating_sub(m.utime);
         let stale = age > tolerance || age < -tolerance;
         let hold = !m.tracking || stale;
+        // A hold is not solved (its plan is the clipped human input, and nothing moves): an
+        // overloaded node that falls behind catches up instead of solving stale samples.
         let req = PlanRequest {
-            controller: self.controller,
+            controller: if hold {
+                Controller::Mimic
+            } else {
+                self.controller
+            },
             sample,
             intent: None,
             gain: self.gain,
@@ -460,6 +466,12 @@ mod tests {
             .unwrap();
         assert!(out.command.is_none());
         assert_eq!(out.plan.status_text, "hold: stale input");
+        assert_eq!(out.plan.iterations, 0, "a hold is not solved");
+        assert_eq!(
+            out.plan.controller,
+            GraspPlanT::CONTROLLER_KNITRO,
+            "the trial's controller"
+        );
         assert_eq!(n.counters.holds, 2);
     }
 

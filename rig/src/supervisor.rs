@@ -345,7 +345,14 @@ pub fn status(
                 if m.channel == channels::HEARTBEAT {
                     if let Ok(h) = HeartbeatT::decode(&m.data) {
                         key = format!("{}/{}", m.channel, h.node);
-                        beats.insert(h.node.clone(), h);
+                        // "Last beat" by this receiver's clock: a node may run a scaled one.
+                        beats.insert(
+                            h.node.clone(),
+                            HeartbeatT {
+                                utime: m.recv_utime,
+                                ..h
+                            },
+                        );
                     }
                 }
                 if let Some(seq) = m.data.get(16..24).and_then(|b| b.try_into().ok()) {

@@ -185,6 +185,21 @@ multicast_test!(
             assert_eq!(p.status, GraspPlanT::STATUS_OK, "{}", p.status_text);
             assert_eq!(cmds.iter().filter(|c| c.plan_seq == p.seq).count(), 1);
         }
+        // The bus view sees the same: every channel, no decode errors, no gaps, every node.
+        let status = Command::new(telestudy_bin())
+            .args(["rig", "status", "--lcm-url", &net.url, "--every-s", "1", "--duration-s", "2"])
+            .output()
+            .unwrap();
+        assert!(status.status.success());
+        let view = String::from_utf8_lossy(&status.stdout);
+        for ch in [channels::HAND_POSE, channels::GRASP_PLAN, channels::MICO_COMMAND, channels::MICO_STATUS, channels::WORLD_STATE, channels::HEARTBEAT] {
+            let line = view.lines().rev().find(|l| l.starts_with(ch)).unwrap_or_else(|| panic!("{ch} missing: {view}"));
+            let cols: Vec<&str> = line.split_whitespace().collect();
+            assert_eq!(&cols[cols.len() - 2..], ["0", "0"], "gaps and decode errors on {ch}: {line}");
+        }
+        for node in ["mico", "world", "planner", "tracker", "trials"] {
+            assert!(view.contains(&format!("node {node} ")), "{node} missing: {view}");
+        }
         let seen = tap.seen.lock().unwrap().clone();
         let report = python_decodes(&seen);
         assert_eq!(report["bad"], serde_json::json!({}), "{report}");
