@@ -671,7 +671,7 @@ fn run_rig(command: RigCommand) -> anyhow::Result<()> {
                 common.exit_with_parent,
             )?;
             for o in runner.outcomes() {
-                println!("{}", serde_json::to_string(o)?);
+                println!("{}", serde_json::to_string(&o)?);
             }
         }
         RigCommand::Lockstep {
@@ -692,8 +692,19 @@ fn run_rig(command: RigCommand) -> anyhow::Result<()> {
                 trials: specs,
                 tracker_hz,
             };
-            let mut rig = rig::sim::lockstep(p, &cfg)?;
+            let (mut rig, outcomes) = rig::sim::lockstep_with_outcomes(p, &cfg)?;
+            let t0 = std::time::Instant::now();
             rig.run_until(rig::sim::EPOCH + (seconds * 1e6) as i64)?;
+            let wall = t0.elapsed().as_secs_f64();
+            let outcomes = outcomes.lock().unwrap_or_else(|e| e.into_inner()).clone();
+            for o in &outcomes {
+                println!("{}", serde_json::to_string(o)?);
+            }
+            eprintln!(
+                "{} trials, {} successes, in {wall:.1} s of wall time",
+                outcomes.len(),
+                outcomes.iter().filter(|o| o.success).count()
+            );
             let mut w = lcm::EventLogWriter::create(&log)?;
             for m in rig.log() {
                 w.write_event(m.utime, &m.channel, &m.data)?;

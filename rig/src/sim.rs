@@ -2,7 +2,7 @@
 //! node, simulated MICO and world, on `memq://` with a virtual clock ([`Lockstep`]). The
 //! nodes are the ones the processes run; only the transport and the clock differ.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 use planner::Planner;
 
@@ -11,7 +11,7 @@ use crate::clock::{Clock, ManualClock};
 use crate::mico::{MicoConfig, MicoNode, SimArm};
 use crate::operator::{Operator, OperatorConfig, Profile};
 use crate::planner_node::{NodeConfig, PlannerNode};
-use crate::trials::{TrialRunner, TrialSpec};
+use crate::trials::{TrialOutcome, TrialRunner, TrialSpec};
 use crate::world::{World, WorldConfig};
 
 /// Where the simulated MICO starts: above its base, in front of it.
@@ -31,18 +31,24 @@ pub struct SimConfig {
 /// Builds the lockstep rig. The planner node's solves are timed on the virtual clock (they
 /// take no virtual time), so nothing in the stream depends on the machine's speed.
 pub fn lockstep(planner: Planner, config: &SimConfig) -> Result<Lockstep, LockstepError> {
+    lockstep_with_outcomes(planner, config).map(|(l, _)| l)
+}
+
+/// [`lockstep`], with the trial runner's outcomes as they come.
+pub fn lockstep_with_outcomes(
+    planner: Planner,
+    config: &SimConfig,
+) -> Result<(Lockstep, Arc<Mutex<Vec<TrialOutcome>>>), LockstepError> {
     let clock = Arc::new(ManualClock::new(EPOCH));
     let now = clock.now_utime();
     let stopwatch: Arc<dyn Clock> = clock.clone();
     let planner_node = PlannerNode::new(planner, NodeConfig::default())
         .map_err(|e| LockstepError::Config(e.to_string()))?
         .with_stopwatch(stopwatch);
+    let runner = TrialRunner::new(config.trials.clone(), false, now + 500_000);
+    let outcomes = runner.outcomes_handle();
     let nodes: Vec<Box<dyn Node>> = vec![
-        Box::new(TrialRunner::new(
-            config.trials.clone(),
-            false,
-            now + 500_000,
-        )),
+        Box::new(runner),
         Box::new(Operator::new(
             Profile::for_participant(config.participant_seed),
             OperatorConfig {
@@ -55,7 +61,7 @@ pub fn lockstep(planner: Planner, config: &SimConfig) -> Result<Lockstep, Lockst
         Box::new(MicoNode::new(SimArm::new(HOME), MicoConfig::default(), now)),
         Box::new(World::new(WorldConfig::default(), now)),
     ];
-    Lockstep::new(nodes, clock)
+    Ok((Lockstep::new(nodes, clock)?, outcomes))
 }
 
 #[cfg(test)]

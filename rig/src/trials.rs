@@ -3,6 +3,8 @@
 //! `telestudy rig trial` (one trial) and `rig up --sim --loop-trials` (tasks and controllers in
 //! turn, for soak tests).
 
+use std::sync::{Arc, Mutex};
+
 use lcm::Message;
 use lcmtypes::channels;
 use lcmtypes::telestudy::{TrialControlT, WorldStateT};
@@ -87,7 +89,7 @@ pub struct TrialRunner {
     session: String,
     participant: String,
     last_world: Option<WorldStateT>,
-    outcomes: Vec<TrialOutcome>,
+    outcomes: Arc<Mutex<Vec<TrialOutcome>>>,
     pub counters: Counters,
     reported: Counters,
     gaps: SeqGaps,
@@ -110,7 +112,7 @@ impl TrialRunner {
             session: "rig".into(),
             participant: "sim".into(),
             last_world: None,
-            outcomes: Vec::new(),
+            outcomes: Arc::default(),
             counters: Counters::default(),
             reported: Counters::default(),
             gaps: SeqGaps::default(),
@@ -120,8 +122,16 @@ impl TrialRunner {
         }
     }
 
-    pub fn outcomes(&self) -> &[TrialOutcome] {
-        &self.outcomes
+    pub fn outcomes(&self) -> Vec<TrialOutcome> {
+        self.outcomes
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
+    }
+
+    /// The outcomes as they come, readable while the runner is owned by an executor.
+    pub fn outcomes_handle(&self) -> Arc<Mutex<Vec<TrialOutcome>>> {
+        Arc::clone(&self.outcomes)
     }
 
     fn message(&mut self, spec: &TrialSpec, phase: i8, now: i64) -> TrialControlT {
@@ -145,17 +155,20 @@ impl TrialRunner {
             return;
         };
         let w = self.last_world.take().unwrap_or_default();
-        self.outcomes.push(TrialOutcome {
-            trial: self.trial,
-            task: spec.task,
-            controller: spec.controller,
-            success: end == "grasped",
-            end,
-            attempts: w.attempts,
-            completion_s: (w.completion_s >= 0.0).then_some(w.completion_s),
-            hand_path_m: w.hand_path_m,
-            robot_path_m: w.robot_path_m,
-        });
+        self.outcomes
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push(TrialOutcome {
+                trial: self.trial,
+                task: spec.task,
+                controller: spec.controller,
+                success: end == "grasped",
+                end,
+                attempts: w.attempts,
+                completion_s: (w.completion_s >= 0.0).then_some(w.completion_s),
+                hand_path_m: w.hand_path_m,
+                robot_path_m: w.robot_path_m,
+            });
         let m = self.message(&spec, TrialControlT::PHASE_END, now);
         out.publish(channels::TRIAL_CONTROL, &m);
         self.index += 1;
@@ -249,8 +262,9 @@ impl Node for TrialRunner {
             self.heartbeat_seq += 1;
             let c = self.counters;
             let prev = std::mem::replace(&mut self.reported, c);
-            let done = self.outcomes.iter().filter(|o| o.success).count();
-            let detail = format!("trials={} successes={done}", self.outcomes.len());
+            let outcomes = self.outcomes();
+            let done = outcomes.iter().filter(|o| o.success).count();
+            let detail = format!("trials={} successes={done}", outcomes.len());
             let hb = heartbeat("trials", now, self.heartbeat_seq, &c, &prev, detail);
             out.publish(channels::HEARTBEAT, &hb);
             self.next_heartbeat = now + 1_000_000;

@@ -8,8 +8,9 @@
 //!   stays standing and the operator may try again once the fingers have opened;
 //! - anything worse knocks the cup over: `FALLEN`, the trial is over and failed.
 //!
-//! Fingers closing away from the cup (palm farther than `grasp_radius` from it) grasp air and
-//! count for nothing. `WORLD_STATE` carries the trial's attempts, completion time and the hand
+//! An attempt is the fingers closed (past `close_at`) with the palm within `grasp_radius` of the
+//! cup's centre, whichever came first; it ends when the fingers open (below `open_at`) or the
+//! hand moves away. Fingers closing away from the cup grasp air and count for nothing. `WORLD_STATE` carries the trial's attempts, completion time and the hand
 //! and robot path lengths, which the orchestrator records.
 
 use lcm::Message;
@@ -136,6 +137,9 @@ impl World {
                     counters: self.counters,
                     reported: self.reported,
                     gaps: std::mem::take(&mut self.gaps),
+                    // An arm still closed at the cup from the last trial must open (or leave)
+                    // before its next attempt: a new trial is not a grasp.
+                    closed: self.closed,
                     seq: self.seq,
                     heartbeat_seq: self.heartbeat_seq,
                     next_status: self.next_status,
@@ -195,24 +199,26 @@ impl World {
             self.object_position = add3(p, self.held_offset);
         }
         let closure = f.iter().sum::<f64>() / 3.0 / FINGER_TURNS_CLOSED;
-        if self.closed {
-            if closure < self.config.open_at {
-                self.closed = false;
-            }
-            return None;
-        }
-        if closure <= self.config.close_at {
-            return None;
-        }
-        self.closed = true;
-        let task = self.task?;
         let centre = add3(
             self.object_position,
             [0.0, 0.0, self.config.cup_centre_height],
         );
-        if self.object_state != WorldStateT::OBJECT_STANDING
-            || norm3(sub3(p, centre)) > self.config.grasp_radius
-        {
+        let dist = norm3(sub3(p, centre));
+        // One attempt per engagement: the fingers closed with the palm at the cup, in either
+        // order (a hand that arrives already closed meets the cup too). It ends when the
+        // fingers open or the hand leaves.
+        if self.closed {
+            if closure < self.config.open_at || dist > 1.5 * self.config.grasp_radius {
+                self.closed = false;
+            }
+            return None;
+        }
+        if closure <= self.config.close_at || dist > self.config.grasp_radius {
+            return None;
+        }
+        self.closed = true;
+        let task = self.task?;
+        if self.object_state != WorldStateT::OBJECT_STANDING {
             return None;
         }
         self.attempts += 1;
@@ -455,6 +461,19 @@ mod tests {
     }
 
     #[test]
+    fn an_arm_still_closed_at_the_cup_when_a_trial_starts_is_no_attempt() {
+        let mut w = World::new(WorldConfig::default(), 0);
+        let centre = Affordance::for_hand(Hand::Mico3).tasks[0].centre.clone();
+        w.trial(&start(TrialControlT::TASK_USE), 0);
+        w.arm(&arm_at(&centre, 0.9), 1);
+        w.trial(&start(TrialControlT::TASK_USE), 2);
+        assert_eq!(w.arm(&arm_at(&centre, 0.9), 3), None);
+        assert_eq!(w.attempts(), 0);
+        w.arm(&arm_at(&centre, 0.0), 4);
+        assert!(w.arm(&arm_at(&centre, centre[6]), 5).is_some());
+    }
+
+    #[test]
     fn closing_in_the_air_or_between_trials_is_no_attempt() {
         let mut w = World::new(WorldConfig::default(), 0);
         let centre = Affordance::for_hand(Hand::Mico3).tasks[0].centre.clone();
@@ -465,9 +484,15 @@ mod tests {
         away[1] += 0.4;
         assert_eq!(w.arm(&arm_at(&away, 0.9), 4), None);
         assert_eq!(w.attempts(), 0);
+        // Arriving with the fingers already closed meets the cup: that is an attempt.
+        let closure = centre[6];
+        assert_eq!(
+            w.arm(&arm_at(&centre, closure), 5),
+            Some(GraspOutcome::Success)
+        );
         let mut out = Outbox::default();
-        w.on_message(channels::MICO_STATUS, b"junk", 5, &mut out);
-        w.on_message(channels::TRIAL_CONTROL, &[0; 8], 5, &mut out);
+        w.on_message(channels::MICO_STATUS, b"junk", 6, &mut out);
+        w.on_message(channels::TRIAL_CONTROL, &[0; 8], 6, &mut out);
         assert_eq!(w.counters.decode_errors, 2);
     }
 }
