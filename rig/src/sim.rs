@@ -2,7 +2,7 @@
 //! node, simulated MICO and world, on `memq://` with a virtual clock ([`Lockstep`]). The
 //! nodes are the ones the processes run; only the transport and the clock differ.
 
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use planner::Planner;
 
@@ -11,7 +11,7 @@ use crate::clock::{Clock, ManualClock};
 use crate::mico::{MicoConfig, MicoNode, SimArm};
 use crate::operator::{Operator, OperatorConfig, Profile};
 use crate::planner_node::{NodeConfig, PlannerNode};
-use crate::trials::{TrialOutcome, TrialRunner, TrialSpec};
+use crate::trials::{Outcomes, TrialRunner, TrialSpec};
 use crate::world::{World, WorldConfig};
 
 /// Where the simulated MICO starts: above its base, in front of it.
@@ -38,7 +38,7 @@ pub fn lockstep(planner: Planner, config: &SimConfig) -> Result<Lockstep, Lockst
 pub fn lockstep_with_outcomes(
     planner: Planner,
     config: &SimConfig,
-) -> Result<(Lockstep, Arc<Mutex<Vec<TrialOutcome>>>), LockstepError> {
+) -> Result<(Lockstep, Outcomes), LockstepError> {
     let clock = Arc::new(ManualClock::new(EPOCH));
     let now = clock.now_utime();
     let stopwatch: Arc<dyn Clock> = clock.clone();

@@ -47,6 +47,9 @@ impl TrialSpec {
     }
 }
 
+/// The outcomes of a runner, shared with whoever watches it run.
+pub type Outcomes = Arc<Mutex<Vec<TrialOutcome>>>;
+
 /// How a trial ended, as the world reported it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TrialOutcome {
@@ -89,7 +92,7 @@ pub struct TrialRunner {
     session: String,
     participant: String,
     last_world: Option<WorldStateT>,
-    outcomes: Arc<Mutex<Vec<TrialOutcome>>>,
+    outcomes: Outcomes,
     pub counters: Counters,
     reported: Counters,
     gaps: SeqGaps,
@@ -130,7 +133,7 @@ impl TrialRunner {
     }
 
     /// The outcomes as they come, readable while the runner is owned by an executor.
-    pub fn outcomes_handle(&self) -> Arc<Mutex<Vec<TrialOutcome>>> {
+    pub fn outcomes_handle(&self) -> Outcomes {
         Arc::clone(&self.outcomes)
     }
 
