@@ -689,14 +689,20 @@ mod tests {
             let full = p.plan(&req, None);
             let mut memory = Memory::default();
             let mut tracked = Vec::new();
-            // Two starts beyond the human input and the samples, one explored per frame.
-            for _ in 0..2 + p.options.sample_runs + 1 {
+            // Two starts beyond the human input and the samples, one explored per frame; each
+            // run gets `frame_iterations` per frame, so a full run's budget takes
+            // max/frame frames.
+            let o = &p.options;
+            let frames = (2 + o.sample_runs + 1) * (o.max_iterations / o.frame_iterations) as usize;
+            for _ in 0..frames {
                 tracked.push(p.plan_tracked(&req, &mut memory));
             }
             let last = tracked.last().unwrap();
             assert!(p.schema().contains(&last.robot));
+            // Within the 1e-6 the quality criterion allows (a run restarts its trust region
+            // each frame, so a long valley is finished to within rounding, not bit for bit).
             assert!(
-                last.objective <= full.objective + 1e-9,
+                last.objective <= full.objective + 1e-6,
                 "{intent:?}: tracked {} full {}",
                 last.objective,
                 full.objective

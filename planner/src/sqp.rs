@@ -192,7 +192,7 @@ impl Default for SqpOptions {
     fn default() -> Self {
         SqpOptions {
             max_iterations: 100,
-            frame_iterations: 30,
+            frame_iterations: 10,
             initial_radius: 1.0,
             gradient_tolerance: 1e-9,
             reduction_tolerance: 1e-12,
