@@ -164,7 +164,10 @@ multicast_test!(
         let hands: Vec<HandPoseT> = tap.decoded(channels::HAND_POSE);
         let last = hands.last().unwrap().seq;
         tap.until("the plan and command for the last sample", |seen| {
-            decoded::<GraspPlanT>(seen, channels::GRASP_PLAN).iter().any(|p| p.hand_seq == last)
+            let cmds = decoded::<ArmCommandT>(seen, channels::MICO_COMMAND);
+            decoded::<GraspPlanT>(seen, channels::GRASP_PLAN)
+                .iter()
+                .any(|p| p.hand_seq == last && cmds.iter().any(|c| c.plan_seq == p.seq))
         });
         let hands: Vec<HandPoseT> = tap.decoded(channels::HAND_POSE);
         let plans: Vec<GraspPlanT> = tap.decoded(channels::GRASP_PLAN);
