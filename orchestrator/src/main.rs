@@ -201,6 +201,9 @@ enum RigCommand {
         seconds: f64,
         #[arg(long, default_value_t = 30.0, value_parser = positive_rate)]
         tracker_hz: f64,
+        /// A trial without a verdict ends as a timeout after this many (virtual) seconds.
+        #[arg(long, default_value_t = 20.0, value_parser = positive_seconds)]
+        timeout_s: f64,
         /// Event log to write (must not exist); readable by lcm-logplayer and lcm-spy.
         #[arg(long)]
         log: PathBuf,
@@ -679,6 +682,7 @@ fn run_rig(command: RigCommand) -> anyhow::Result<()> {
             trials,
             seconds,
             tracker_hz,
+            timeout_s,
             log,
         } => {
             let p = models::load_planner(Hand::Mico3, None, None)?;
@@ -691,6 +695,7 @@ fn run_rig(command: RigCommand) -> anyhow::Result<()> {
                 participant_seed,
                 trials: specs,
                 tracker_hz,
+                trial_timeout: (timeout_s * 1e6) as i64,
             };
             let (mut rig, outcomes) = rig::sim::lockstep_with_outcomes(p, &cfg)?;
             let t0 = std::time::Instant::now();

@@ -26,6 +26,8 @@ pub struct SimConfig {
     pub participant_seed: u64,
     pub trials: Vec<TrialSpec>,
     pub tracker_hz: f64,
+    /// A trial without a verdict ends as a timeout after this long, µs.
+    pub trial_timeout: i64,
 }
 
 /// Builds the lockstep rig. The planner node's solves are timed on the virtual clock (they
@@ -45,7 +47,8 @@ pub fn lockstep_with_outcomes(
     let planner_node = PlannerNode::new(planner, NodeConfig::default())
         .map_err(|e| LockstepError::Config(e.to_string()))?
         .with_stopwatch(stopwatch);
-    let runner = TrialRunner::new(config.trials.clone(), false, now + 500_000);
+    let mut runner = TrialRunner::new(config.trials.clone(), false, now + 500_000);
+    runner.timeout = config.trial_timeout;
     let outcomes = runner.outcomes_handle();
     let nodes: Vec<Box<dyn Node>> = vec![
         Box::new(runner),
@@ -92,6 +95,7 @@ mod tests {
             participant_seed: seed,
             trials,
             tracker_hz: 30.0,
+            trial_timeout: 20_000_000,
         };
         let mut rig = lockstep(p.clone(), &config).unwrap();
         rig.run_until(EPOCH + 40_000_000).unwrap();
