@@ -194,8 +194,8 @@ enum RigCommand {
         #[arg(long, default_value_t = 1)]
         participant_seed: u64,
         /// Trials of the rotation (every task under every controller) to run.
-        #[arg(long, default_value_t = 9)]
-        trials: usize,
+        #[arg(long, default_value_t = 9, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+        trials: u64,
         /// Virtual seconds to run.
         #[arg(long, default_value_t = 60.0, value_parser = positive_seconds)]
         seconds: f64,
@@ -689,7 +689,7 @@ fn run_rig(command: RigCommand) -> anyhow::Result<()> {
             let specs = rig::trials::TrialSpec::rotation()
                 .into_iter()
                 .cycle()
-                .take(trials)
+                .take(trials as usize)
                 .collect();
             let cfg = rig::sim::SimConfig {
                 participant_seed,

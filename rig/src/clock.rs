@@ -43,8 +43,10 @@ impl ScaledClock {
 
 impl Clock for ScaledClock {
     fn now_utime(&self) -> i64 {
+        // Saturating: the epoch comes from the command line.
         let wall = WallClock.now_utime();
-        self.epoch + ((wall - self.epoch) as f64 * self.scale) as i64
+        self.epoch
+            .saturating_add((wall.saturating_sub(self.epoch) as f64 * self.scale) as i64)
     }
 
     fn scale(&self) -> f64 {
@@ -100,5 +102,8 @@ mod tests {
         let t = c.now_utime();
         assert!(t >= wall - 1_000_000 + 10_000_000, "{t}");
         assert_eq!(c.scale(), 10.0);
+        // Absurd epochs saturate instead of overflowing (which panics in test builds).
+        let _ = ScaledClock::new(i64::MIN, 1000.0).unwrap().now_utime();
+        assert!(ScaledClock::new(i64::MAX, 2.0).unwrap().now_utime() < i64::MAX);
     }
 }
