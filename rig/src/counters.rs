@@ -29,9 +29,13 @@ impl SeqGaps {
     /// Messages missing between the last `seq` on `channel` and this one (0 for the first, a
     /// repeat, a step back or a restart).
     pub fn observe(&mut self, channel: &str, seq: i64) -> i64 {
+        // Checked: sequence numbers are external input, their difference may not fit.
         let gap = match self.last.get(channel) {
-            Some(&last) if seq > last && seq - last <= MAX_SEQ_GAP => seq - last - 1,
-            _ => 0,
+            Some(&last) => seq
+                .checked_sub(last)
+                .filter(|d| (1..=MAX_SEQ_GAP).contains(d))
+                .map_or(0, |d| d - 1),
+            None => 0,
         };
         self.last.insert(channel.to_string(), seq);
         gap
@@ -81,5 +85,11 @@ mod tests {
         assert_eq!(g.observe("B", 9), 0, "channels are separate");
         assert_eq!(g.observe("A", 1), 0, "a restarted publisher");
         assert_eq!(g.observe("A", 1 + MAX_SEQ_GAP + 1), 0);
+        assert_eq!(g.observe("C", i64::MIN), 0);
+        assert_eq!(
+            g.observe("C", i64::MAX),
+            0,
+            "no overflow on hostile numbers"
+        );
     }
 }

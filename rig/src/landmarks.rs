@@ -52,7 +52,7 @@ pub enum LandmarkError {
     Json(String),
     #[error("{0} landmarks, expected 21")]
     Count(usize),
-    #[error("a landmark or the palm position is not finite")]
+    #[error("a landmark or the palm position is not finite or farther than 10 m")]
     NotFinite,
     #[error("handedness must be \"Left\" or \"Right\", not {0:?}")]
     Handedness(String),
@@ -87,10 +87,11 @@ pub fn pose(frame: &Frame) -> Result<Option<Pose>, LandmarkError> {
     if l.len() != 21 {
         return Err(LandmarkError::Count(l.len()));
     }
-    let finite = l.iter().flatten().all(|v| v.is_finite())
-        && frame
-            .palm_position
-            .is_none_or(|p| p.iter().all(|v| v.is_finite()));
+    // Finite and within 10 m of the table frame's origin (as the planner requires), so no
+    // norm below overflows into NaN.
+    let sane = |v: &f64| v.is_finite() && v.abs() <= planner::schema::MAX_POSITION;
+    let finite =
+        l.iter().flatten().all(sane) && frame.palm_position.is_none_or(|p| p.iter().all(sane));
     if !finite {
         return Err(LandmarkError::NotFinite);
     }
@@ -412,6 +413,9 @@ mod tests {
             t.sample(&line, 0),
             Err(LandmarkError::Handedness(_))
         ));
+        let far = serde_json::to_string(&vec![[1e300, 0.0, 0.0]; 21]).unwrap();
+        let line = format!(r#"{{"landmarks": {far}}}"#);
+        assert_eq!(t.sample(&line, 0), Err(LandmarkError::NotFinite));
         let m = t.sample(r#"{"utime": 42, "landmarks": null}"#, 7).unwrap();
         assert!(!m.tracking && m.utime == 42 && m.seq == 1);
         let q = [1.0, 0.0, 0.0, 0.0];

@@ -237,7 +237,9 @@ impl Operator {
             self.counters.rejected += 1;
             return;
         };
-        if p.iter().any(|v| !v.is_finite()) {
+        if p.iter()
+            .any(|v| !v.is_finite() || v.abs() > planner::schema::MAX_POSITION)
+        {
             self.counters.rejected += 1;
             return;
         }

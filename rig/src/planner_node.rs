@@ -2,8 +2,9 @@
 //! hold, a `MICO_COMMAND`. Controller and arbitration gain come from `TRIAL_CONTROL`.
 //!
 //! The node logic ([`PlannerNode`]) is transport-free and clock-injected (a [`Node`]); the
-//! executors in [`crate::bus`] wire it to LCM. It holds (plans, publishes a plan with `STATUS_HOLD`, commands no motion) while the
-//! tracker has lost the hand or the sample is older than `stale_after`. Invalid samples (wrong
+//! executors in [`crate::bus`] wire it to LCM. It holds (publishes a plan with `STATUS_HOLD`,
+//! not solved: the clipped human input; commands no motion) while the tracker has lost the
+//! hand or the sample is older than `stale_after`. Invalid samples (wrong
 //! array sizes, NaN, a quaternion that is not unit, closures outside [0, 1]) and undecodable
 //! messages are refused and counted, never planned on.
 
@@ -19,8 +20,7 @@ use planner::{Controller, Hand, HandSample, Memory, PlanRequest, PlanStatus, Pla
 use crate::bus::{Node, Outbox};
 use crate::clock::Clock;
 
-/// A sequence jump larger than this is taken as a restarted publisher, not as loss.
-pub const MAX_SEQ_GAP: i64 = 1_000_000;
+pub use crate::counters::MAX_SEQ_GAP;
 
 /// Kinova finger position of a fully closed MICO finger, in turns (kinova-ros: 0 open … ~6800).
 pub const FINGER_TURNS_CLOSED: f64 = 6800.0;

@@ -185,7 +185,9 @@ impl World {
             self.counters.rejected += 1;
             return None;
         };
-        let Some(q) = normalize(q).filter(|_| p.iter().chain(&f).all(|v| v.is_finite())) else {
+        let sane = p.iter().all(|v| v.abs() <= planner::schema::MAX_POSITION)
+            && f.iter().all(|v| v.is_finite());
+        let Some(q) = normalize(q).filter(|_| sane) else {
             self.counters.rejected += 1;
             return None;
         };
