@@ -19,6 +19,55 @@ pub struct Counters {
     pub publish_errors: i64,
 }
 
+impl Counters {
+    /// Counts one message the node asked to publish: sent, or failed.
+    pub fn published(&mut self, ok: bool) {
+        if ok {
+            self.messages_out += 1;
+        } else {
+            self.publish_errors += 1;
+        }
+    }
+}
+
+/// A node's heartbeat schedule, and the counters it last reported (DEGRADED means trouble
+/// since then, not ever).
+#[derive(Debug, Clone, Default)]
+pub struct Beat {
+    seq: i64,
+    next: i64,
+    period: i64,
+    reported: Counters,
+}
+
+impl Beat {
+    /// The first heartbeat is due at `now`, then every `period` µs.
+    pub fn new(now: i64, period: i64) -> Beat {
+        Beat {
+            seq: 0,
+            next: now,
+            period: period.max(1),
+            reported: Counters::default(),
+        }
+    }
+
+    pub fn next(&self) -> i64 {
+        self.next
+    }
+
+    pub fn is_due(&self, now: i64) -> bool {
+        now >= self.next
+    }
+
+    /// The heartbeat for `now`; the next one is due a period later.
+    pub fn beat(&mut self, node: &str, now: i64, c: &Counters, detail: String) -> HeartbeatT {
+        self.seq += 1;
+        let prev = std::mem::replace(&mut self.reported, *c);
+        self.next = now.saturating_add(self.period);
+        heartbeat(node, now, self.seq, c, &prev, detail)
+    }
+}
+
 /// Per channel, the last sequence number seen.
 #[derive(Debug, Default, Clone)]
 pub struct SeqGaps {

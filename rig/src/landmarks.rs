@@ -29,7 +29,7 @@ use lcmtypes::telestudy::HandPoseT;
 use serde::Deserialize;
 
 use crate::bus::{Node, Outbox};
-use crate::counters::{heartbeat, Counters};
+use crate::counters::{Beat, Counters};
 use crate::geometry::{cross, dot3, norm3, quat_from_columns, scale3, sub3, Quat};
 
 /// Summed flexion of a finger in a full fist: MCP 90°, PIP 110°, DIP 80° (radians).
@@ -157,9 +157,7 @@ pub struct LandmarksTracker {
     ended: bool,
     seq: i64,
     pub counters: Counters,
-    reported: Counters,
-    heartbeat_seq: i64,
-    next_heartbeat: i64,
+    beat: Beat,
     next_poll: i64,
 }
 
@@ -174,9 +172,7 @@ impl LandmarksTracker {
             ended: false,
             seq: 0,
             counters: Counters::default(),
-            reported: Counters::default(),
-            heartbeat_seq: 0,
-            next_heartbeat: now,
+            beat: Beat::new(now, 1_000_000),
             next_poll: now,
         }
     }
@@ -226,7 +222,7 @@ impl Node for LandmarksTracker {
     fn on_message(&mut self, _channel: &str, _data: &[u8], _now: i64, _out: &mut Outbox) {}
 
     fn next_wake(&self) -> i64 {
-        self.next_poll.min(self.next_heartbeat)
+        self.next_poll.min(self.beat.next())
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
@@ -254,26 +250,19 @@ impl Node for LandmarksTracker {
             }
         }
         self.next_poll = now + POLL;
-        if now >= self.next_heartbeat {
-            self.heartbeat_seq += 1;
+        if self.beat.is_due(now) {
             let c = self.counters;
-            let prev = std::mem::replace(&mut self.reported, c);
             let detail = format!(
                 "source=landmarks lines={} rejected={}",
                 self.line_no, c.rejected
             );
-            let hb = heartbeat("tracker", now, self.heartbeat_seq, &c, &prev, detail);
+            let hb = self.beat.beat("tracker", now, &c, detail);
             out.publish(channels::HEARTBEAT, &hb);
-            self.next_heartbeat = now + 1_000_000;
         }
     }
 
     fn published(&mut self, ok: bool) {
-        if ok {
-            self.counters.messages_out += 1;
-        } else {
-            self.counters.publish_errors += 1;
-        }
+        self.counters.published(ok);
     }
 
     fn finished(&self) -> bool {

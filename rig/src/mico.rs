@@ -19,7 +19,7 @@ use planner::schema::PALM_CLEARANCE;
 use planner::Scene;
 
 use crate::bus::{Node, Outbox};
-use crate::counters::{heartbeat, Counters, SeqGaps};
+use crate::counters::{Beat, Counters, SeqGaps};
 use crate::geometry::{angle_between, norm3, normalize, slerp, sub3, Quat};
 use crate::planner_node::FINGER_TURNS_CLOSED;
 
@@ -179,13 +179,11 @@ pub struct MicoNode<D: Driver> {
     last_valid: Option<i64>,
     last_command_seq: i64,
     pub counters: Counters,
-    reported: Counters,
     gaps: SeqGaps,
     status_seq: i64,
-    heartbeat_seq: i64,
     next_control: i64,
     next_status: i64,
-    next_heartbeat: i64,
+    beat: Beat,
 }
 
 /// `p` clamped to the workspace: at least `PALM_CLEARANCE` above the table, within `reach`
@@ -210,19 +208,17 @@ impl<D: Driver> MicoNode<D> {
     pub fn new(driver: D, config: MicoConfig, now: i64) -> Self {
         MicoNode {
             driver,
+            beat: Beat::new(now, config.heartbeat_period),
             config,
             latched: None,
             fault: String::new(),
             last_valid: None,
             last_command_seq: -1,
             counters: Counters::default(),
-            reported: Counters::default(),
             gaps: SeqGaps::default(),
             status_seq: 0,
-            heartbeat_seq: 0,
             next_control: now,
             next_status: now,
-            next_heartbeat: now,
         }
     }
 
@@ -379,7 +375,7 @@ impl<D: Driver> Node for MicoNode<D> {
     fn next_wake(&self) -> i64 {
         self.next_control
             .min(self.next_status)
-            .min(self.next_heartbeat)
+            .min(self.beat.next())
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
@@ -396,28 +392,21 @@ impl<D: Driver> Node for MicoNode<D> {
             out.publish(channels::MICO_STATUS, &st);
             self.next_status = now + self.config.status_period;
         }
-        if now >= self.next_heartbeat {
-            self.heartbeat_seq += 1;
+        if self.beat.is_due(now) {
             let c = self.counters;
-            let prev = std::mem::replace(&mut self.reported, c);
             let detail = format!(
                 "latched={} fault={:?} rejected={}",
                 self.latched.is_some(),
                 self.fault,
                 c.rejected
             );
-            let hb = heartbeat("mico", now, self.heartbeat_seq, &c, &prev, detail);
+            let hb = self.beat.beat("mico", now, &c, detail);
             out.publish(channels::HEARTBEAT, &hb);
-            self.next_heartbeat = now + self.config.heartbeat_period;
         }
     }
 
     fn published(&mut self, ok: bool) {
-        if ok {
-            self.counters.messages_out += 1;
-        } else {
-            self.counters.publish_errors += 1;
-        }
+        self.counters.published(ok);
     }
 }
 

@@ -25,7 +25,7 @@ use planner::{Hand, Scene};
 
 use crate::affordance::Affordance;
 use crate::bus::{Node, Outbox};
-use crate::counters::{heartbeat, Counters, SeqGaps};
+use crate::counters::{Beat, Counters, SeqGaps};
 use crate::geometry::{add3, norm3, scale3, sub3};
 use crate::random::{normal, uniform, SplitMix64};
 
@@ -127,12 +127,10 @@ pub struct Operator {
     tremor_phase: [f64; 3],
     last_status: Option<i64>,
     pub counters: Counters,
-    reported: Counters,
     gaps: SeqGaps,
     seq: i64,
-    heartbeat_seq: i64,
     next_sample: i64,
-    next_heartbeat: i64,
+    beat: Beat,
 }
 
 /// Minimum-jerk profile: 0 → 1 with zero velocity and acceleration at both ends.
@@ -164,12 +162,10 @@ impl Operator {
             tremor_phase,
             last_status: None,
             counters: Counters::default(),
-            reported: Counters::default(),
             gaps: SeqGaps::default(),
             seq: 0,
-            heartbeat_seq: 0,
             next_sample: now,
-            next_heartbeat: now,
+            beat: Beat::new(now, config.heartbeat_period),
             profile,
             config,
         }
@@ -405,7 +401,7 @@ impl Node for Operator {
     }
 
     fn next_wake(&self) -> i64 {
-        self.next_sample.min(self.next_heartbeat)
+        self.next_sample.min(self.beat.next())
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
@@ -418,10 +414,8 @@ impl Node for Operator {
                 self.next_sample = now + self.period();
             }
         }
-        if now >= self.next_heartbeat {
-            self.heartbeat_seq += 1;
+        if self.beat.is_due(now) {
             let c = self.counters;
-            let prev = std::mem::replace(&mut self.reported, c);
             let phase = match self.phase {
                 Phase::Rest => "rest",
                 Phase::Reach { .. } => "reach",
@@ -433,18 +427,13 @@ impl Node for Operator {
                 "source=sim participant_seed={} phase={phase}",
                 self.profile.seed
             );
-            let hb = heartbeat("tracker", now, self.heartbeat_seq, &c, &prev, detail);
+            let hb = self.beat.beat("tracker", now, &c, detail);
             out.publish(channels::HEARTBEAT, &hb);
-            self.next_heartbeat = now + self.config.heartbeat_period;
         }
     }
 
     fn published(&mut self, ok: bool) {
-        if ok {
-            self.counters.messages_out += 1;
-        } else {
-            self.counters.publish_errors += 1;
-        }
+        self.counters.published(ok);
     }
 }
 

@@ -19,6 +19,7 @@ use planner::{Controller, Hand, HandSample, Memory, PlanRequest, PlanStatus, Pla
 
 use crate::bus::{Node, Outbox};
 use crate::clock::Clock;
+use crate::counters::Beat;
 
 pub use crate::counters::MAX_SEQ_GAP;
 
@@ -44,17 +45,7 @@ impl Default for NodeConfig {
     }
 }
 
-/// Counters reported in the heartbeat.
-#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
-pub struct Counters {
-    pub messages_in: i64,
-    pub messages_out: i64,
-    pub decode_errors: i64,
-    pub rejected: i64,
-    pub seq_gaps: i64,
-    pub holds: i64,
-    pub publish_errors: i64,
-}
+pub use crate::counters::Counters;
 
 /// What the node publishes in answer to a sample.
 #[derive(Debug, Clone, PartialEq)]
@@ -73,15 +64,13 @@ pub struct PlannerNode {
     last_hand_seq: Option<i64>,
     plan_seq: i64,
     command_seq: i64,
-    heartbeat_seq: i64,
     pub counters: Counters,
-    /// Counters at the previous heartbeat: DEGRADED reports trouble since then, not forever.
-    reported: Counters,
+    /// Samples answered with a hold (tracking lost or input stale).
+    pub holds: i64,
     /// Times the solve: the wall clock in a process, the virtual one in lockstep (where a
     /// solve takes no time, so the message stream stays reproducible).
     stopwatch: Arc<dyn Clock>,
-    heartbeat_period: i64,
-    next_heartbeat: i64,
+    beat: Beat,
     max_heartbeats: Option<u64>,
     heartbeats_sent: u64,
 }
@@ -132,12 +121,10 @@ impl PlannerNode {
             last_hand_seq: None,
             plan_seq: 0,
             command_seq: 0,
-            heartbeat_seq: 0,
             counters: Counters::default(),
-            reported: Counters::default(),
+            holds: 0,
             stopwatch: Arc::new(crate::clock::WallClock),
-            heartbeat_period: 500_000,
-            next_heartbeat: 0,
+            beat: Beat::new(0, 500_000),
             max_heartbeats: None,
             heartbeats_sent: 0,
         })
@@ -151,7 +138,7 @@ impl PlannerNode {
 
     /// Heartbeats every `period`; after `max` of them the node is finished (bounded runs).
     pub fn with_heartbeats(mut self, period: Duration, max: Option<u64>) -> Self {
-        self.heartbeat_period = i64::try_from(period.as_micros()).unwrap_or(i64::MAX).max(1);
+        self.beat = Beat::new(0, i64::try_from(period.as_micros()).unwrap_or(i64::MAX));
         self.max_heartbeats = max;
         self
     }
@@ -231,7 +218,7 @@ impl PlannerNode {
         let solve_us = (self.stopwatch.now_utime() - t0).clamp(0, i64::from(i32::MAX)) as i32;
         self.plan_seq += 1;
         let (status, text) = if hold {
-            self.counters.holds += 1;
+            self.holds += 1;
             (
                 GraspPlanT::STATUS_HOLD,
                 if stale {
@@ -304,43 +291,21 @@ impl PlannerNode {
 
     /// Counts a published message (or a failed publish).
     pub fn published(&mut self, ok: bool) {
-        if ok {
-            self.counters.messages_out += 1;
-        } else {
-            self.counters.publish_errors += 1;
-        }
+        self.counters.published(ok);
     }
 
     /// The next heartbeat: counters since start; DEGRADED if anything was refused or failed
     /// since the previous heartbeat.
     pub fn heartbeat(&mut self, now: i64) -> HeartbeatT {
-        self.heartbeat_seq += 1;
         let c = self.counters;
-        let r = std::mem::replace(&mut self.reported, c);
-        let trouble = c.rejected > r.rejected
-            || c.decode_errors > r.decode_errors
-            || c.publish_errors > r.publish_errors;
-        HeartbeatT {
-            utime: now,
-            seq: self.heartbeat_seq,
-            node: "planner".into(),
-            state: if trouble {
-                HeartbeatT::STATE_DEGRADED
-            } else {
-                HeartbeatT::STATE_RUNNING
-            },
-            messages_in: c.messages_in,
-            messages_out: c.messages_out,
-            decode_errors: c.decode_errors,
-            seq_gaps: c.seq_gaps,
-            detail: format!(
-                "controller={} rejected={} holds={} publish_errors={}",
-                self.controller.name(),
-                c.rejected,
-                c.holds,
-                c.publish_errors
-            ),
-        }
+        let detail = format!(
+            "controller={} rejected={} holds={} publish_errors={}",
+            self.controller.name(),
+            c.rejected,
+            self.holds,
+            c.publish_errors
+        );
+        self.beat.beat("planner", now, &c, detail)
     }
 }
 
@@ -375,15 +340,13 @@ impl Node for PlannerNode {
     }
 
     fn next_wake(&self) -> i64 {
-        self.next_heartbeat
+        self.beat.next()
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
         let hb = self.heartbeat(now);
         out.publish(channels::HEARTBEAT, &hb);
         self.heartbeats_sent += 1;
-        // A clock stepped backwards must not silence the heartbeat until it catches up.
-        self.next_heartbeat = now.saturating_add(self.heartbeat_period);
     }
 
     fn published(&mut self, ok: bool) {
@@ -472,7 +435,7 @@ mod tests {
             GraspPlanT::CONTROLLER_KNITRO,
             "the trial's controller"
         );
-        assert_eq!(n.counters.holds, 2);
+        assert_eq!(n.holds, 2);
     }
 
     #[test]

@@ -11,7 +11,7 @@ use lcmtypes::telestudy::{TrialControlT, WorldStateT};
 use serde::Serialize;
 
 use crate::bus::{Node, Outbox};
-use crate::counters::{heartbeat, Counters, SeqGaps};
+use crate::counters::{Beat, Counters, SeqGaps};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrialSpec {
@@ -94,11 +94,9 @@ pub struct TrialRunner {
     last_world: Option<WorldStateT>,
     outcomes: Outcomes,
     pub counters: Counters,
-    reported: Counters,
     gaps: SeqGaps,
     seq: i64,
-    heartbeat_seq: i64,
-    next_heartbeat: i64,
+    beat: Beat,
 }
 
 impl TrialRunner {
@@ -117,11 +115,9 @@ impl TrialRunner {
             last_world: None,
             outcomes: Arc::default(),
             counters: Counters::default(),
-            reported: Counters::default(),
             gaps: SeqGaps::default(),
             seq: 0,
-            heartbeat_seq: 0,
-            next_heartbeat: first,
+            beat: Beat::new(first, 1_000_000),
         }
     }
 
@@ -240,7 +236,7 @@ impl Node for TrialRunner {
             State::Running { started, .. } => started + self.timeout,
             State::Done => i64::MAX,
         };
-        t.min(self.next_heartbeat)
+        t.min(self.beat.next())
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
@@ -261,25 +257,18 @@ impl Node for TrialRunner {
             }
             _ => {}
         }
-        if now >= self.next_heartbeat {
-            self.heartbeat_seq += 1;
+        if self.beat.is_due(now) {
             let c = self.counters;
-            let prev = std::mem::replace(&mut self.reported, c);
             let outcomes = self.outcomes();
             let done = outcomes.iter().filter(|o| o.success).count();
             let detail = format!("trials={} successes={done}", outcomes.len());
-            let hb = heartbeat("trials", now, self.heartbeat_seq, &c, &prev, detail);
+            let hb = self.beat.beat("trials", now, &c, detail);
             out.publish(channels::HEARTBEAT, &hb);
-            self.next_heartbeat = now + 1_000_000;
         }
     }
 
     fn published(&mut self, ok: bool) {
-        if ok {
-            self.counters.messages_out += 1;
-        } else {
-            self.counters.publish_errors += 1;
-        }
+        self.counters.published(ok);
     }
 
     fn finished(&self) -> bool {

@@ -21,7 +21,7 @@ use planner::{Hand, Scene};
 
 use crate::affordance::Affordance;
 use crate::bus::{Node, Outbox};
-use crate::counters::{heartbeat, Counters, SeqGaps};
+use crate::counters::{Beat, Counters, SeqGaps};
 use crate::geometry::{add3, norm3, normalize, sub3};
 use crate::planner_node::FINGER_TURNS_CLOSED;
 
@@ -82,12 +82,10 @@ pub struct World {
     last_robot: Option<[f64; 3]>,
     closed: bool,
     pub counters: Counters,
-    reported: Counters,
     gaps: SeqGaps,
     seq: i64,
-    heartbeat_seq: i64,
     next_status: i64,
-    next_heartbeat: i64,
+    beat: Beat,
 }
 
 impl World {
@@ -107,12 +105,10 @@ impl World {
             last_robot: None,
             closed: false,
             counters: Counters::default(),
-            reported: Counters::default(),
             gaps: SeqGaps::default(),
             seq: 0,
-            heartbeat_seq: 0,
             next_status: now,
-            next_heartbeat: now,
+            beat: Beat::new(now, config.heartbeat_period),
             config,
         }
     }
@@ -135,15 +131,13 @@ impl World {
                 }
                 *self = World {
                     counters: self.counters,
-                    reported: self.reported,
+                    beat: std::mem::take(&mut self.beat),
                     gaps: std::mem::take(&mut self.gaps),
                     // An arm still closed at the cup from the last trial must open (or leave)
                     // before its next attempt: a new trial is not a grasp.
                     closed: self.closed,
                     seq: self.seq,
-                    heartbeat_seq: self.heartbeat_seq,
                     next_status: self.next_status,
-                    next_heartbeat: self.next_heartbeat,
                     ..World::new(self.config.clone(), now)
                 };
                 self.task = task;
@@ -334,7 +328,7 @@ impl Node for World {
     }
 
     fn next_wake(&self) -> i64 {
-        self.next_status.min(self.next_heartbeat)
+        self.next_status.min(self.beat.next())
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
@@ -343,26 +337,19 @@ impl Node for World {
             out.publish(channels::WORLD_STATE, &st);
             self.next_status = now + self.config.status_period;
         }
-        if now >= self.next_heartbeat {
-            self.heartbeat_seq += 1;
+        if self.beat.is_due(now) {
             let c = self.counters;
-            let prev = std::mem::replace(&mut self.reported, c);
             let detail = format!(
                 "object_state={} attempts={}",
                 self.object_state, self.attempts
             );
-            let hb = heartbeat("world", now, self.heartbeat_seq, &c, &prev, detail);
+            let hb = self.beat.beat("world", now, &c, detail);
             out.publish(channels::HEARTBEAT, &hb);
-            self.next_heartbeat = now + self.config.heartbeat_period;
         }
     }
 
     fn published(&mut self, ok: bool) {
-        if ok {
-            self.counters.messages_out += 1;
-        } else {
-            self.counters.publish_errors += 1;
-        }
+        self.counters.published(ok);
     }
 }
 
