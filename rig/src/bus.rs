@@ -60,6 +60,9 @@ pub trait Node: Send {
     fn finished(&self) -> bool {
         false
     }
+    /// The process is about to stop (a signal, or its parent died): a last word, normally a
+    /// heartbeat in state STOPPING, so watchers know the node left on purpose.
+    fn stopping(&mut self, _now: i64, _out: &mut Outbox) {}
 }
 
 /// When a process node stops on its own.
@@ -96,6 +99,8 @@ pub fn run_process(
         let stopped = stop.flag.as_ref().is_some_and(|f| f.load(Ordering::SeqCst))
             || (stop.parent_exits && std::os::unix::process::parent_id() != parent);
         if stopped || node.finished() {
+            node.stopping(clock.now_utime(), &mut out);
+            flush(lcm, node, &mut out);
             return Ok(());
         }
         let now = clock.now_utime();

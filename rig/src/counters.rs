@@ -59,6 +59,13 @@ impl Beat {
         now >= self.next
     }
 
+    /// The last heartbeat, in state STOPPING.
+    pub fn farewell(&mut self, node: &str, now: i64, c: &Counters) -> HeartbeatT {
+        let mut hb = self.beat(node, now, c, "stopping".into());
+        hb.state = HeartbeatT::STATE_STOPPING;
+        hb
+    }
+
     /// The heartbeat for `now`; the next one is due a period later.
     pub fn beat(&mut self, node: &str, now: i64, c: &Counters, detail: String) -> HeartbeatT {
         self.seq += 1;

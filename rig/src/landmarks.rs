@@ -265,6 +265,11 @@ impl Node for LandmarksTracker {
         self.counters.published(ok);
     }
 
+    fn stopping(&mut self, now: i64, out: &mut Outbox) {
+        let hb = self.beat.farewell("tracker", now, &self.counters);
+        out.publish(channels::HEARTBEAT, &hb);
+    }
+
     fn finished(&self) -> bool {
         self.ended
     }

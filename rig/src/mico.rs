@@ -408,6 +408,11 @@ impl<D: Driver> Node for MicoNode<D> {
     fn published(&mut self, ok: bool) {
         self.counters.published(ok);
     }
+
+    fn stopping(&mut self, now: i64, out: &mut Outbox) {
+        let hb = self.beat.farewell("mico", now, &self.counters);
+        out.publish(channels::HEARTBEAT, &hb);
+    }
 }
 
 #[cfg(test)]

@@ -435,6 +435,11 @@ impl Node for Operator {
     fn published(&mut self, ok: bool) {
         self.counters.published(ok);
     }
+
+    fn stopping(&mut self, now: i64, out: &mut Outbox) {
+        let hb = self.beat.farewell("tracker", now, &self.counters);
+        out.publish(channels::HEARTBEAT, &hb);
+    }
 }
 
 #[cfg(test)]

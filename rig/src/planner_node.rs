@@ -353,6 +353,11 @@ impl Node for PlannerNode {
         PlannerNode::published(self, ok);
     }
 
+    fn stopping(&mut self, now: i64, out: &mut Outbox) {
+        let hb = self.beat.farewell("planner", now, &self.counters);
+        out.publish(channels::HEARTBEAT, &hb);
+    }
+
     fn finished(&self) -> bool {
         self.max_heartbeats
             .is_some_and(|m| self.heartbeats_sent >= m)

@@ -271,6 +271,11 @@ impl Node for TrialRunner {
         self.counters.published(ok);
     }
 
+    fn stopping(&mut self, now: i64, out: &mut Outbox) {
+        let hb = self.beat.farewell("trials", now, &self.counters);
+        out.publish(channels::HEARTBEAT, &hb);
+    }
+
     fn finished(&self) -> bool {
         self.state == State::Done
     }

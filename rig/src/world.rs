@@ -351,6 +351,11 @@ impl Node for World {
     fn published(&mut self, ok: bool) {
         self.counters.published(ok);
     }
+
+    fn stopping(&mut self, now: i64, out: &mut Outbox) {
+        let hb = self.beat.farewell("world", now, &self.counters);
+        out.publish(channels::HEARTBEAT, &hb);
+    }
 }
 
 #[cfg(test)]

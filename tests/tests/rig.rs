@@ -413,3 +413,23 @@ multicast_test!(
         assert_eq!((h[0].seq, h[1].seq), (1, 2));
     }
 );
+
+multicast_test!(
+    fn every_node_leaves_when_its_supervisor_is_killed(net) {
+        let tap = Tap::new(net);
+        let mut kids = Children::new();
+        let (rig_pid, lines) = rig_up(&mut kids, net, &[]);
+        tap.until("all four nodes started", |_| pid_of(&lines, "tracker").is_some());
+        tap.until("a heartbeat from the tracker", |seen| {
+            decoded::<HeartbeatT>(seen, channels::HEARTBEAT).iter().any(|h| h.node == "tracker")
+        });
+        Command::new("kill").args(["-9", &rig_pid.to_string()]).status().unwrap();
+        // Each node notices that its parent is gone and says so on its way out.
+        tap.until("a STOPPING heartbeat from every node", |seen| {
+            let beats = decoded::<HeartbeatT>(seen, channels::HEARTBEAT);
+            ["mico", "world", "planner", "tracker"].iter().all(|n| {
+                beats.iter().any(|h| h.node == *n && h.state == HeartbeatT::STATE_STOPPING)
+            })
+        });
+    }
+);
