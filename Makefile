@@ -25,7 +25,7 @@ bench:
 	$(CARGO) bench -p telestudy-tests --bench codec
 	scripts/multicast.sh $(CARGO) bench -p telestudy-tests --bench transport
 	$(CARGO) bench -p planner --bench solve
-	$(CARGO) bench -p orchestrator --bench frames
+	$(CARGO) bench -p telestudy-tests --bench frames
 	$(CARGO) build --release -p orchestrator --bin telestudy
 	scripts/multicast.sh $(CARGO) bench -p telestudy-tests --bench rig_latency
 

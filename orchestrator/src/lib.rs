@@ -2,9 +2,12 @@
 //!
 //! Owns (filled by later issues): the counterbalanced within-subject study protocol, the
 //! SQLite store (`study.db`), crash recovery, replay, the bystander ranking sessions, and the
-//! paper's statistics and plots. Today: the catalogue smoke run ([`smoke`]) and the grasp
-//! models and batch planner behind `telestudy model` and `telestudy plan` ([`models`]).
+//! paper's statistics and plots. Today: the catalogue smoke run ([`smoke`]), the grasp
+//! models ([`models`]) and their reports ([`reports`]) behind `telestudy model`, and the
+//! batch planner behind `telestudy plan` ([`batch`]).
 #![forbid(unsafe_code)]
 
+pub mod batch;
 pub mod models;
+pub mod reports;
 pub mod smoke;

@@ -2,11 +2,11 @@
 //! are fitted from synthetic demonstrations made here (the planner crate has no IO and never
 //! sees the rig's ground truth); `bench/compare.py` measures the shipped models end to end.
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use planner::bench::{synthetic_demos, BoxQp};
 use planner::gmm::{Covariance, FitOptions};
-use planner::model::{synthetic_demos, Demos};
-use planner::sqp::BoxQp;
 use planner::{
-    Controller, GraspModel, Hand, HandSample, Memory, PlanRequest, Planner, Probability, Scene,
+    Controller, Demos, Gain, GraspModel, Hand, HandSample, Memory, PlanRequest, Planner,
+    Probability, Scene,
 };
 
 fn demos(hand: Hand, seed: u64) -> Demos {
@@ -30,7 +30,7 @@ fn bench(c: &mut Criterion) {
             controller: ctl,
             sample,
             intent,
-            gain: 1.0,
+            gain: Gain::ONE,
         };
         c.bench_function(&format!("{}/cold", ctl.name()), |b| {
             b.iter(|| p.plan(black_box(&req), None))
@@ -63,7 +63,7 @@ fn bench(c: &mut Criterion) {
                         controller: Controller::Knitro,
                         sample: *f,
                         intent: None,
-                        gain: 1.0,
+                        gain: Gain::ONE,
                     };
                     black_box(p.plan_tracked(&req, &mut memory));
                 }

@@ -64,34 +64,67 @@ impl Hand {
         6 + self.fingers()
     }
 
-    /// Maps five closures (thumb, index, middle, ring, little) onto this hand's fingers:
-    /// MICO: thumb → finger 1, mean(index, middle) → finger 2, mean(ring, little) → finger 3;
-    /// gripper: mean(thumb, index) (the pinch); five-finger hands: as they are.
-    pub fn fingers_from_five(self, f: &[f64; 5]) -> Vec<f64> {
-        match self {
-            Hand::Human | Hand::Hand5 => f.to_vec(),
-            Hand::Mico3 => vec![f[0], 0.5 * (f[1] + f[2]), 0.5 * (f[3] + f[4])],
-            Hand::Gripper2 => vec![0.5 * (f[0] + f[1])],
+    /// How the fingers of `self` map onto the fingers of `to` (retargeting): for each finger of
+    /// `to`, the fingers of `self` whose closures are averaged. `None` unless `to` has at most
+    /// as many fingers. Human or five-finger hand → MICO: thumb → finger 1, mean(index, middle)
+    /// → finger 2, mean(ring, little) → finger 3; → gripper: mean(thumb, index), the pinch;
+    /// MICO → gripper: finger 1 opposes finger 2, as a pinch; a hand → its own kind: as is.
+    /// The one place finger averaging is written: features, projections of models and the
+    /// text of `telestudy model show` all come from it.
+    pub fn finger_map(self, to: Hand) -> Option<&'static [&'static [usize]]> {
+        const SAME5: &[&[usize]] = &[&[0], &[1], &[2], &[3], &[4]];
+        const SAME3: &[&[usize]] = &[&[0], &[1], &[2]];
+        const FIVE_TO_THREE: &[&[usize]] = &[&[0], &[1, 2], &[3, 4]];
+        const PINCH: &[&[usize]] = &[&[0, 1]];
+        match (self.fingers(), to.fingers()) {
+            (5, 5) => Some(SAME5),
+            (3, 3) => Some(SAME3),
+            (1, 1) => Some(&[&[0]]),
+            (5, 3) => Some(FIVE_TO_THREE),
+            (5, 1) | (3, 1) => Some(PINCH),
+            _ => None,
         }
+    }
+
+    /// Closures of `self`'s fingers mapped onto `to`'s ([`Hand::finger_map`]).
+    pub fn map_fingers(self, to: Hand, f: &[f64]) -> Option<Vec<f64>> {
+        if f.len() != self.fingers() {
+            return None;
+        }
+        let map = self.finger_map(to)?;
+        Some(
+            map.iter()
+                .map(|src| src[1..].iter().fold(f[src[0]], |a, i| a + f[*i]) / src.len() as f64)
+                .collect(),
+        )
+    }
+
+    /// The retargeting of `self` onto `to` in words, e.g. `[thumb, (index+middle)/2, …]`.
+    pub fn finger_map_text(self, to: Hand) -> Option<String> {
+        let names = self.finger_names();
+        let parts: Vec<String> = self
+            .finger_map(to)?
+            .iter()
+            .map(|src| match src {
+                [one] => names[*one].to_string(),
+                many => format!(
+                    "({})/{}",
+                    many.iter().map(|i| names[*i]).collect::<Vec<_>>().join("+"),
+                    many.len()
+                ),
+            })
+            .collect();
+        Some(format!("[{}]", parts.join(", ")))
     }
 
     /// Maps a feature vector of `self` into the schema of `to`, which must have no more fingers
     /// (the richer hand is reduced, as retargeting does). `None` if `to` has more fingers.
     pub fn project(self, to: Hand, x: &[f64]) -> Option<Vec<f64>> {
-        if to.fingers() > self.fingers() || x.len() != self.dim() {
+        if x.len() != self.dim() {
             return None;
         }
         let mut out = x[..6].to_vec();
-        let f = &x[6..];
-        let reduced = match (self.fingers(), to.fingers()) {
-            (a, b) if a == b => f.to_vec(),
-            (5, 3) => vec![f[0], 0.5 * (f[1] + f[2]), 0.5 * (f[3] + f[4])],
-            (5, 1) => vec![0.5 * (f[0] + f[1])],
-            // MICO → gripper: finger 1 opposes fingers 2 and 3, as a pinch.
-            (3, 1) => vec![0.5 * (f[0] + f[1])],
-            _ => return None,
-        };
-        out.extend(reduced);
+        out.extend(self.map_fingers(to, &x[6..])?);
         Some(out)
     }
 }
@@ -285,7 +318,12 @@ impl HandSample {
     pub fn features(&self, hand: Hand, scene: &Scene) -> Vec<f64> {
         let mut x: Vec<f64> = (0..3).map(|i| self.position[i] - scene.object[i]).collect();
         x.extend(quaternion_to_rotvec(self.orientation));
-        x.extend(hand.fingers_from_five(&self.fingers));
+        // Five closures are a human hand's: every hand has at most five fingers.
+        x.extend(
+            Hand::Human
+                .map_fingers(hand, &self.fingers)
+                .unwrap_or_default(),
+        );
         x
     }
 }

@@ -8,7 +8,7 @@
 //! the operator's hand wraps the cup (closures ~0.8) and holds it more upright, the MICO's three
 //! fingers close less and approach from a steeper angle, the gripper pinches near the rim.
 
-use planner::{Hand, Schema};
+use planner::{Combination, Hand, Schema, Task};
 
 /// Score above which a grasp satisfies a task.
 pub const SATISFIED: f64 = 0.606_530_659_712_633_4; // exp(-1/2)
@@ -101,18 +101,22 @@ impl Affordance {
         Affordance { hand, tasks }
     }
 
-    /// The combination (bitmask, bit 0 use) of tasks the grasp `x` satisfies.
-    pub fn combination(&self, x: &[f64]) -> usize {
-        self.tasks
-            .iter()
-            .enumerate()
-            .filter(|(_, r)| r.score(x) > SATISFIED)
-            .fold(0, |k, (j, _)| k | (1 << j))
+    /// The region of `task`.
+    pub fn region(&self, task: Task) -> &Region {
+        &self.tasks[task.index()]
     }
 
-    /// Whether `x` satisfies task `task` (0 use, 1 transfer, 2 handover).
-    pub fn satisfies(&self, task: usize, x: &[f64]) -> bool {
-        self.tasks.get(task).is_some_and(|r| r.score(x) > SATISFIED)
+    /// The combination of tasks the grasp `x` satisfies.
+    pub fn combination(&self, x: &[f64]) -> Combination {
+        Task::ALL
+            .into_iter()
+            .filter(|t| self.satisfies(*t, x))
+            .fold(Combination::NONE, Combination::with)
+    }
+
+    /// Whether `x` satisfies `task`.
+    pub fn satisfies(&self, task: Task, x: &[f64]) -> bool {
+        self.region(task).score(x) > SATISFIED
     }
 
     /// Every region lies inside the schema's bounds (so demonstrations can be valid grasps).
@@ -131,8 +135,8 @@ mod tests {
         for hand in Hand::ALL {
             let a = Affordance::for_hand(hand);
             assert!(a.inside(&Schema::new(hand, &Scene::default())), "{hand:?}");
-            for (j, r) in a.tasks.iter().enumerate() {
-                assert_eq!(a.combination(&r.centre) & (1 << j), 1 << j);
+            for t in Task::ALL {
+                assert!(a.combination(&a.region(t).centre).contains(t));
             }
         }
     }

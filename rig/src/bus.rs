@@ -16,6 +16,7 @@ use std::time::Duration;
 use lcm::{Lcm, Message, RawMessage};
 
 use crate::clock::{Clock, ManualClock};
+use crate::node_core::NodeCore;
 
 /// What a node publishes in answer to a message or a wake-up, in order.
 #[derive(Debug, Default)]
@@ -42,10 +43,15 @@ impl Outbox {
     }
 }
 
-/// One node of the rig.
+/// One node of the rig. What every node shares (name, counters, heartbeats) is its
+/// [`NodeCore`]; the defaults below use it.
 pub trait Node: Send {
+    fn core(&self) -> &NodeCore;
+    fn core_mut(&mut self) -> &mut NodeCore;
     /// The name in heartbeats and logs.
-    fn name(&self) -> &str;
+    fn name(&self) -> &str {
+        self.core().name()
+    }
     /// The channels it listens to (exact names).
     fn channels(&self) -> Vec<&'static str>;
     /// A message arrived on `channel`; `now` is the node's clock when it is handled. Bytes
@@ -55,14 +61,18 @@ pub trait Node: Send {
     fn next_wake(&self) -> i64;
     fn on_wake(&mut self, now: i64, out: &mut Outbox);
     /// Whether each message of the last outbox went out (for the node's counters).
-    fn published(&mut self, _ok: bool) {}
+    fn published(&mut self, ok: bool) {
+        self.core_mut().published(ok);
+    }
     /// A bounded run is over (e.g. `--heartbeats N`).
     fn finished(&self) -> bool {
         false
     }
-    /// The process is about to stop (a signal, or its parent died): a last word, normally a
-    /// heartbeat in state STOPPING, so watchers know the node left on purpose.
-    fn stopping(&mut self, _now: i64, _out: &mut Outbox) {}
+    /// The process is about to stop (a signal, or its parent died): a last word, a heartbeat
+    /// in state STOPPING, so watchers know the node left on purpose.
+    fn stopping(&mut self, now: i64, out: &mut Outbox) {
+        self.core_mut().farewell(now, out);
+    }
 }
 
 /// When a process node stops on its own.
@@ -142,8 +152,6 @@ pub enum LockstepError {
     Lcm(#[from] lcm::Error),
     #[error("the nodes kept publishing without letting time move ({0} messages at one instant)")]
     Storm(usize),
-    #[error("{0}")]
-    Config(String),
 }
 
 /// Every node in one process on `memq://`, driven by a virtual clock.

@@ -2,7 +2,13 @@
 //! lockstep simulation can drive them with virtual time.
 
 use std::sync::atomic::{AtomicI64, Ordering};
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+/// A duration in whole microseconds, the unit of every `utime` (saturating at `i64::MAX`,
+/// some 292 000 years: no truncating cast).
+pub fn micros(d: Duration) -> i64 {
+    i64::try_from(d.as_micros()).unwrap_or(i64::MAX)
+}
 
 pub trait Clock: Send + Sync {
     /// Microseconds since the Unix epoch.
@@ -21,7 +27,7 @@ impl Clock for WallClock {
     fn now_utime(&self) -> i64 {
         SystemTime::now()
             .duration_since(UNIX_EPOCH)
-            .map_or(0, |d| d.as_micros() as i64)
+            .map_or(0, micros)
     }
 }
 
@@ -81,6 +87,12 @@ impl Clock for ManualClock {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn micros_saturate_instead_of_truncating() {
+        assert_eq!(micros(Duration::from_millis(250)), 250_000);
+        assert_eq!(micros(Duration::MAX), i64::MAX);
+    }
 
     #[test]
     fn manual_clock_moves_only_when_told() {

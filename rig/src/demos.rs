@@ -6,8 +6,7 @@
 //! of tasks it satisfies, and kept until every combination has `per_combination` samples or the
 //! attempt budget is spent; "none" (combination 0) keeps the failed grasps.
 
-use planner::model::{Demos, COMBINATIONS};
-use planner::{Hand, Scene, Schema};
+use planner::{Demos, Hand, Scene, Schema, COMBINATIONS};
 
 use crate::affordance::Affordance;
 use crate::random::{normal, uniform, SplitMix64};
@@ -45,8 +44,8 @@ pub fn generate(hand: Hand, scene: &Scene, seed: u64, per_combination: usize) ->
         };
         let x = schema.clip(&x);
         let k = truth.combination(&x);
-        if counts[k] < per_combination {
-            counts[k] += 1;
+        if counts[k.index()] < per_combination {
+            counts[k.index()] += 1;
             demos.features.push(x);
             demos.combinations.push(k);
         }
@@ -64,7 +63,7 @@ mod tests {
             let d = generate(hand, &Scene::default(), 1, 60);
             let mut counts = [0; COMBINATIONS];
             for k in &d.combinations {
-                counts[*k] += 1;
+                counts[k.index()] += 1;
             }
             assert!(counts.iter().all(|c| *c == 60), "{hand:?}: {counts:?}");
             assert_eq!(d, generate(hand, &Scene::default(), 1, 60));

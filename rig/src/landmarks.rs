@@ -28,8 +28,10 @@ use lcmtypes::channels;
 use lcmtypes::telestudy::HandPoseT;
 use serde::Deserialize;
 
+use crate::node_core::NodeCore;
+use crate::topology::Role;
+
 use crate::bus::{Node, Outbox};
-use crate::counters::{Beat, Counters};
 use crate::geometry::{cross, dot3, norm3, quat_from_columns, scale3, sub3, Quat};
 
 /// Summed flexion of a finger in a full fist: MCP 90°, PIP 110°, DIP 80° (radians).
@@ -156,8 +158,7 @@ pub struct LandmarksTracker {
     line_no: u64,
     ended: bool,
     seq: i64,
-    pub counters: Counters,
-    beat: Beat,
+    core: NodeCore,
     next_poll: i64,
 }
 
@@ -171,8 +172,7 @@ impl LandmarksTracker {
             line_no: 0,
             ended: false,
             seq: 0,
-            counters: Counters::default(),
-            beat: Beat::new(now, 1_000_000),
+            core: NodeCore::new(Role::Tracker.name(), now, std::time::Duration::from_secs(1)),
             next_poll: now,
         }
     }
@@ -211,8 +211,12 @@ impl LandmarksTracker {
 }
 
 impl Node for LandmarksTracker {
-    fn name(&self) -> &str {
-        "tracker"
+    fn core(&self) -> &NodeCore {
+        &self.core
+    }
+
+    fn core_mut(&mut self) -> &mut NodeCore {
+        &mut self.core
     }
 
     fn channels(&self) -> Vec<&'static str> {
@@ -222,7 +226,7 @@ impl Node for LandmarksTracker {
     fn on_message(&mut self, _channel: &str, _data: &[u8], _now: i64, _out: &mut Outbox) {}
 
     fn next_wake(&self) -> i64 {
-        self.next_poll.min(self.beat.next())
+        self.next_poll.min(self.core.next_beat())
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
@@ -230,14 +234,14 @@ impl Node for LandmarksTracker {
             match self.lines.try_recv() {
                 Ok(line) => {
                     self.line_no += 1;
-                    self.counters.messages_in += 1;
+                    self.core.received();
                     if line.trim().is_empty() {
                         continue;
                     }
                     match self.sample(&line, now) {
                         Ok(m) => out.publish(channels::HAND_POSE, &m),
                         Err(e) => {
-                            self.counters.rejected += 1;
+                            self.core.rejected();
                             eprintln!("tracker: line {}: {e}", self.line_no);
                         }
                     }
@@ -250,24 +254,10 @@ impl Node for LandmarksTracker {
             }
         }
         self.next_poll = now + POLL;
-        if self.beat.is_due(now) {
-            let c = self.counters;
-            let detail = format!(
-                "source=landmarks lines={} rejected={}",
-                self.line_no, c.rejected
-            );
-            let hb = self.beat.beat("tracker", now, &c, detail);
-            out.publish(channels::HEARTBEAT, &hb);
-        }
-    }
-
-    fn published(&mut self, ok: bool) {
-        self.counters.published(ok);
-    }
-
-    fn stopping(&mut self, now: i64, out: &mut Outbox) {
-        let hb = self.beat.farewell("tracker", now, &self.counters);
-        out.publish(channels::HEARTBEAT, &hb);
+        let lines = self.line_no;
+        self.core.beat_if_due(now, out, |c| {
+            format!("source=landmarks lines={lines} rejected={}", c.rejected)
+        });
     }
 
     fn finished(&self) -> bool {

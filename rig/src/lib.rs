@@ -1,25 +1,36 @@
-//! `rig`: the processes of the study rig and the simulated world.
+//! `rig`: the processes of the study rig and the simulated world, as transport-free nodes.
 //!
-//! Owns (the rig issue fills most of it): the hand tracker (simulated operator, camera bridge),
-//! the planner node, the MICO driver (simulated), the supervisor, and the simulated world.
-//! Today: the world's ground-truth grasp affordances ([`affordance`]), the demonstration
-//! generator built on them ([`demos`]), the clock abstraction ([`clock`]) and the planner node
-//! ([`planner_node`]). The planner crate never sees the ground truth: it only
-//! gets demonstrations, as with a real robot.
+//! - The rig, described once: [`topology`] (which nodes, their names, start order, settings).
+//! - How nodes meet the transport: [`bus`] (the `Node` trait, the process and lockstep
+//!   executors); what every node shares: [`node_core`] (counters, sequence gaps, heartbeats).
+//! - The wire vocabulary: [`wire`] (catalogue codes ↔ tasks, controllers, phases, states).
+//! - The nodes: [`planner_node`], [`mico`] (the driver over the `Driver` seam), [`world`]
+//!   (judged by the ground truth in [`affordance`]), [`operator`] (the simulated participant
+//!   and tracker), [`landmarks`] (the camera seam), [`trials`] (trials without the
+//!   orchestrator).
+//! - Around them: [`supervisor`] (a node as a process, `rig up`, `rig status`), [`monitor`]
+//!   (the pure bus view), [`sim`] (the lockstep rig), [`clock`], [`demos`] (the seeded
+//!   demonstration generator), [`geometry`], [`random`].
+//!
+//! The planner crate never sees the ground truth: it only gets demonstrations, as with a real
+//! robot.
 #![forbid(unsafe_code)]
 
 pub mod affordance;
 pub mod bus;
 pub mod clock;
-pub mod counters;
 pub mod demos;
 pub mod geometry;
 pub mod landmarks;
 pub mod mico;
+pub mod monitor;
+pub mod node_core;
 pub mod operator;
 pub mod planner_node;
 pub mod random;
 pub mod sim;
 pub mod supervisor;
+pub mod topology;
 pub mod trials;
+pub mod wire;
 pub mod world;

@@ -12,6 +12,8 @@
 //! hardware backend (Kinova SDK, or kinova-ros' `/pose_action` and `/fingers_action`) is one
 //! more implementation of the same four calls, and the node, its safety and its tests stay.
 
+use std::time::Duration;
+
 use lcm::Message;
 use lcmtypes::channels;
 use lcmtypes::telestudy::{ArmCommandT, ArmStatusT, EstopT};
@@ -19,9 +21,12 @@ use planner::schema::PALM_CLEARANCE;
 use planner::Scene;
 
 use crate::bus::{Node, Outbox};
-use crate::counters::{Beat, Counters, SeqGaps};
+use crate::clock::micros;
 use crate::geometry::{angle_between, norm3, normalize, slerp, sub3, Quat};
+use crate::node_core::NodeCore;
 use crate::planner_node::FINGER_TURNS_CLOSED;
+use crate::topology::Role;
+use crate::wire::{ArmMode, Code};
 
 /// A motion target, as the node hands it to the arm (already validated and clamped).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -137,13 +142,13 @@ impl Driver for SimArm {
 #[derive(Debug, Clone)]
 pub struct MicoConfig {
     pub scene: Scene,
-    /// Period of `MICO_STATUS`, µs (10 Hz).
-    pub status_period: i64,
-    /// Period of the control loop (arm step, watchdog), µs.
-    pub control_period: i64,
-    /// No valid command for this long while moving ⇒ halt, µs.
-    pub watchdog: i64,
-    pub heartbeat_period: i64,
+    /// Period of `MICO_STATUS` (10 Hz).
+    pub status_period: Duration,
+    /// Period of the control loop (arm step, watchdog).
+    pub control_period: Duration,
+    /// No valid command for this long while moving ⇒ halt.
+    pub watchdog: Duration,
+    pub heartbeat_period: Duration,
     /// The driver's own speed caps; a command may ask for less, never more.
     pub max_linear_speed: f64,
     pub max_angular_speed: f64,
@@ -153,10 +158,10 @@ impl Default for MicoConfig {
     fn default() -> Self {
         MicoConfig {
             scene: Scene::default(),
-            status_period: 100_000,
-            control_period: 10_000,
-            watchdog: 250_000,
-            heartbeat_period: 1_000_000,
+            status_period: Duration::from_millis(100),
+            control_period: Duration::from_millis(10),
+            watchdog: Duration::from_millis(250),
+            heartbeat_period: Duration::from_secs(1),
             max_linear_speed: 0.25,
             max_angular_speed: 1.2,
         }
@@ -178,12 +183,10 @@ pub struct MicoNode<D: Driver> {
     fault: String,
     last_valid: Option<i64>,
     last_command_seq: i64,
-    pub counters: Counters,
-    gaps: SeqGaps,
+    core: NodeCore,
     status_seq: i64,
     next_control: i64,
     next_status: i64,
-    beat: Beat,
 }
 
 /// `p` clamped to the workspace: at least `PALM_CLEARANCE` above the table, within `reach`
@@ -208,14 +211,12 @@ impl<D: Driver> MicoNode<D> {
     pub fn new(driver: D, config: MicoConfig, now: i64) -> Self {
         MicoNode {
             driver,
-            beat: Beat::new(now, config.heartbeat_period),
+            core: NodeCore::new(Role::Mico.name(), now, config.heartbeat_period),
             config,
             latched: None,
             fault: String::new(),
             last_valid: None,
             last_command_seq: -1,
-            counters: Counters::default(),
-            gaps: SeqGaps::default(),
             status_seq: 0,
             next_control: now,
             next_status: now,
@@ -287,20 +288,20 @@ impl<D: Driver> MicoNode<D> {
         }
     }
 
-    fn state_code(&self, s: &ArmState) -> i8 {
+    fn mode(&self, s: &ArmState) -> ArmMode {
         let closed = s.finger_turns.iter().sum::<f64>() / 3.0 > 0.5 * FINGER_TURNS_CLOSED;
         if self.latched.is_some() {
-            ArmStatusT::STATE_STOPPED
+            ArmMode::Stopped
         } else if !self.fault.is_empty() {
-            ArmStatusT::STATE_FAULT
+            ArmMode::Fault
         } else if s.moving && closed {
-            ArmStatusT::STATE_GRASPING
+            ArmMode::Grasping
         } else if s.moving {
-            ArmStatusT::STATE_MOVING
+            ArmMode::Moving
         } else if closed {
-            ArmStatusT::STATE_HOLDING
+            ArmMode::Holding
         } else {
-            ArmStatusT::STATE_IDLE
+            ArmMode::Idle
         }
     }
 
@@ -313,7 +314,7 @@ impl<D: Driver> MicoNode<D> {
             position: s.position.to_vec(),
             orientation: s.orientation.to_vec(),
             finger_turns: s.finger_turns.to_vec(),
-            state: self.state_code(&s),
+            state: self.mode(&s).code(),
             estop_latched: self.latched.is_some(),
             last_command_seq: self.last_command_seq,
             fault: self.fault.clone(),
@@ -325,12 +326,12 @@ impl<D: Driver> MicoNode<D> {
         self.driver.step(now);
         let silent = self
             .last_valid
-            .is_none_or(|t| now - t > self.config.watchdog);
+            .is_none_or(|t| now - t > micros(self.config.watchdog));
         if self.driver.state().moving && silent && self.latched.is_none() {
             self.driver.halt(now);
             self.fault = format!(
                 "watchdog: no valid command for {} ms while moving",
-                self.config.watchdog / 1000
+                self.config.watchdog.as_millis()
             );
             return true;
         }
@@ -339,8 +340,12 @@ impl<D: Driver> MicoNode<D> {
 }
 
 impl<D: Driver> Node for MicoNode<D> {
-    fn name(&self) -> &str {
-        "mico"
+    fn core(&self) -> &NodeCore {
+        &self.core
+    }
+
+    fn core_mut(&mut self) -> &mut NodeCore {
+        &mut self.core
     }
 
     fn channels(&self) -> Vec<&'static str> {
@@ -348,16 +353,16 @@ impl<D: Driver> Node for MicoNode<D> {
     }
 
     fn on_message(&mut self, channel: &str, data: &[u8], now: i64, out: &mut Outbox) {
-        self.counters.messages_in += 1;
+        self.core.received();
         if channel == channels::MICO_COMMAND {
             match ArmCommandT::decode(data) {
                 Ok(m) => {
-                    self.counters.seq_gaps += self.gaps.observe(channel, m.seq);
+                    self.core.observe_seq(channel, m.seq);
                     if self.command(&m, now).is_err() {
-                        self.counters.rejected += 1;
+                        self.core.rejected();
                     }
                 }
-                Err(_) => self.counters.decode_errors += 1,
+                Err(_) => self.core.decode_error(),
             }
         } else if channel == channels::ESTOP {
             match EstopT::decode(data) {
@@ -367,7 +372,7 @@ impl<D: Driver> Node for MicoNode<D> {
                     let st = self.status(now);
                     out.publish(channels::MICO_STATUS, &st);
                 }
-                Err(_) => self.counters.decode_errors += 1,
+                Err(_) => self.core.decode_error(),
             }
         }
     }
@@ -375,13 +380,13 @@ impl<D: Driver> Node for MicoNode<D> {
     fn next_wake(&self) -> i64 {
         self.next_control
             .min(self.next_status)
-            .min(self.beat.next())
+            .min(self.core.next_beat())
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
         if now >= self.next_control {
             let halted = self.control(now);
-            self.next_control = now + self.config.control_period;
+            self.next_control = now + micros(self.config.control_period);
             if halted {
                 let st = self.status(now);
                 out.publish(channels::MICO_STATUS, &st);
@@ -390,28 +395,12 @@ impl<D: Driver> Node for MicoNode<D> {
         if now >= self.next_status {
             let st = self.status(now);
             out.publish(channels::MICO_STATUS, &st);
-            self.next_status = now + self.config.status_period;
+            self.next_status = now + micros(self.config.status_period);
         }
-        if self.beat.is_due(now) {
-            let c = self.counters;
-            let detail = format!(
-                "latched={} fault={:?} rejected={}",
-                self.latched.is_some(),
-                self.fault,
-                c.rejected
-            );
-            let hb = self.beat.beat("mico", now, &c, detail);
-            out.publish(channels::HEARTBEAT, &hb);
-        }
-    }
-
-    fn published(&mut self, ok: bool) {
-        self.counters.published(ok);
-    }
-
-    fn stopping(&mut self, now: i64, out: &mut Outbox) {
-        let hb = self.beat.farewell("mico", now, &self.counters);
-        out.publish(channels::HEARTBEAT, &hb);
+        let (latched, fault) = (self.latched.is_some(), &self.fault);
+        self.core.beat_if_due(now, out, |c| {
+            format!("latched={latched} fault={fault:?} rejected={}", c.rejected)
+        });
     }
 }
 
@@ -551,7 +540,7 @@ mod tests {
             n.on_message(channels::MICO_COMMAND, junk, 0, &mut out);
             n.on_message(channels::ESTOP, junk, 0, &mut out);
         }
-        assert_eq!(n.counters.decode_errors, 6);
+        assert_eq!(n.core.counters.decode_errors, 6);
         assert!(!n.latched());
     }
 }

@@ -17,17 +17,21 @@
 //! Every sample adds white noise and a physiological tremor (8–12 Hz). A [`Profile`] is drawn
 //! from the participant's seed, so a participant is reproducible.
 
+use std::time::Duration;
+
 use lcm::Message;
 use lcmtypes::channels;
 use lcmtypes::telestudy::{ArmStatusT, HandPoseT, TrialControlT, WorldStateT};
 use planner::schema::rotvec_to_quaternion;
-use planner::{Hand, Scene};
+use planner::{Hand, Scene, Task};
 
 use crate::affordance::Affordance;
 use crate::bus::{Node, Outbox};
-use crate::counters::{Beat, Counters, SeqGaps};
 use crate::geometry::{add3, norm3, scale3, sub3};
+use crate::node_core::NodeCore;
 use crate::random::{normal, uniform, SplitMix64};
+use crate::topology::Role;
+use crate::wire::{Code, ObjectState, Phase};
 
 /// One simulated participant.
 #[derive(Debug, Clone, PartialEq)]
@@ -82,7 +86,7 @@ pub struct OperatorConfig {
     pub scene: Scene,
     /// HAND_POSE rate, Hz.
     pub rate_hz: f64,
-    pub heartbeat_period: i64,
+    pub heartbeat_period: Duration,
     /// Where the hand waits between trials (table frame, m).
     pub rest: [f64; 3],
 }
@@ -92,14 +96,15 @@ impl Default for OperatorConfig {
         OperatorConfig {
             scene: Scene::default(),
             rate_hz: 30.0,
-            heartbeat_period: 1_000_000,
+            heartbeat_period: Duration::from_secs(1),
             rest: [-0.25, 0.25, 0.30],
         }
     }
 }
 
+/// Where the operator's hand is in its movement.
 #[derive(Debug, Clone, Copy, PartialEq)]
-enum Phase {
+enum Motion {
     Rest,
     Reach { from: [f64; 3], t0: i64 },
     Close { t0: i64 },
@@ -112,8 +117,8 @@ pub struct Operator {
     profile: Profile,
     config: OperatorConfig,
     rng: SplitMix64,
-    phase: Phase,
-    task: Option<usize>,
+    phase: Motion,
+    task: Option<Task>,
     /// The participant's preferred grasp for the task: palm relative to the cup, rotation
     /// vector, closure.
     goal: ([f64; 3], [f64; 3], f64),
@@ -126,11 +131,9 @@ pub struct Operator {
     gave_up: bool,
     tremor_phase: [f64; 3],
     last_status: Option<i64>,
-    pub counters: Counters,
-    gaps: SeqGaps,
+    core: NodeCore,
     seq: i64,
     next_sample: i64,
-    beat: Beat,
 }
 
 /// Minimum-jerk profile: 0 → 1 with zero velocity and acceleration at both ends.
@@ -151,7 +154,7 @@ impl Operator {
         let tremor_phase = std::array::from_fn(|_| uniform(&mut rng) * std::f64::consts::TAU);
         Operator {
             rng,
-            phase: Phase::Rest,
+            phase: Motion::Rest,
             task: None,
             goal: ([0.0; 3], [0.0; 3], 0.0),
             palm: config.rest,
@@ -161,11 +164,9 @@ impl Operator {
             gave_up: false,
             tremor_phase,
             last_status: None,
-            counters: Counters::default(),
-            gaps: SeqGaps::default(),
+            core: NodeCore::new(Role::Tracker.name(), now, config.heartbeat_period),
             seq: 0,
             next_sample: now,
-            beat: Beat::new(now, config.heartbeat_period),
             profile,
             config,
         }
@@ -180,8 +181,9 @@ impl Operator {
     }
 
     /// The participant's own grasp for `task`.
-    fn goal_for(&self, task: usize) -> ([f64; 3], [f64; 3], f64) {
-        let c = &Affordance::for_hand(Hand::Human).tasks[task].centre;
+    fn goal_for(&self, task: Task) -> ([f64; 3], [f64; 3], f64) {
+        let human = Affordance::for_hand(Hand::Human);
+        let c = &human.region(task).centre;
         let p = &self.profile;
         (
             std::array::from_fn(|i| c[i] + p.bias_position[i]),
@@ -199,10 +201,10 @@ impl Operator {
     }
 
     pub fn trial(&mut self, m: &TrialControlT, now: i64) {
-        match m.phase {
-            TrialControlT::PHASE_START | TrialControlT::PHASE_TRAINING => {
-                let Some(task) = usize::try_from(m.task).ok().filter(|t| *t < 3) else {
-                    self.counters.rejected += 1;
+        match Phase::from_code(m.phase) {
+            Ok(Phase::Start | Phase::Training) => {
+                let Ok(task) = Task::from_code(m.task) else {
+                    self.core.rejected();
                     return;
                 };
                 self.task = Some(task);
@@ -211,14 +213,14 @@ impl Operator {
                 self.attempts_seen = 0;
                 self.gave_up = false;
                 let delay = (self.profile.reaction * 1e6) as i64;
-                self.phase = Phase::Reach {
+                self.phase = Motion::Reach {
                     from: self.palm,
                     t0: now + delay,
                 };
             }
-            TrialControlT::PHASE_END | TrialControlT::PHASE_ABORT => {
+            Ok(Phase::End | Phase::Abort) => {
                 self.task = None;
-                self.phase = Phase::Reach {
+                self.phase = Motion::Reach {
                     from: self.palm,
                     t0: now,
                 };
@@ -230,13 +232,13 @@ impl Operator {
     /// The robot's report: correct for its deviation from where the operator wants it.
     pub fn robot(&mut self, m: &ArmStatusT, now: i64) {
         let Ok(p) = <[f64; 3]>::try_from(m.position.as_slice()) else {
-            self.counters.rejected += 1;
+            self.core.rejected();
             return;
         };
         if p.iter()
             .any(|v| !v.is_finite() || v.abs() > planner::schema::MAX_POSITION)
         {
-            self.counters.rejected += 1;
+            self.core.rejected();
             return;
         }
         let dt = self
@@ -244,10 +246,10 @@ impl Operator {
             .map_or(0.0, |t| ((now - t).max(0) as f64 * 1e-6).min(0.5));
         self.last_status = Some(now);
         let watching = match self.phase {
-            Phase::Reach { t0, .. } => {
+            Motion::Reach { t0, .. } => {
                 (now - t0) as f64 * 1e-6 > 0.8 * self.reach_seconds() && self.task.is_some()
             }
-            Phase::Close { .. } | Phase::Hold => self.task.is_some(),
+            Motion::Close { .. } | Motion::Hold => self.task.is_some(),
             _ => false,
         };
         if !watching || self.gave_up {
@@ -271,14 +273,14 @@ impl Operator {
         if self.task.is_none() {
             return;
         }
-        match m.object_state {
-            WorldStateT::OBJECT_FALLEN => {
+        match ObjectState::from_code(m.object_state) {
+            Ok(ObjectState::Fallen) => {
                 self.gave_up = true;
-                self.phase = Phase::Retreat { t0: now };
+                self.phase = Motion::Retreat { t0: now };
             }
-            WorldStateT::OBJECT_STANDING if m.attempts > self.attempts_seen => {
+            Ok(ObjectState::Standing) if m.attempts > self.attempts_seen => {
                 self.attempts_seen = m.attempts;
-                self.phase = Phase::Retreat { t0: now };
+                self.phase = Motion::Retreat { t0: now };
             }
             _ => {}
         }
@@ -289,11 +291,11 @@ impl Operator {
         let dt_reach = self.reach_seconds();
         let rest = self.config.rest;
         match self.phase {
-            Phase::Rest => {
+            Motion::Rest => {
                 self.palm = rest;
                 self.closure = OPEN;
             }
-            Phase::Reach { from, t0 } => {
+            Motion::Reach { from, t0 } => {
                 let tau = (now - t0) as f64 * 1e-6 / dt_reach;
                 let goal = if self.task.is_some() && !self.gave_up {
                     self.target_palm()
@@ -305,31 +307,31 @@ impl Operator {
                 self.closure = OPEN;
                 if tau >= 1.0 {
                     self.phase = if self.task.is_some() && !self.gave_up {
-                        Phase::Close { t0: now }
+                        Motion::Close { t0: now }
                     } else {
-                        Phase::Rest
+                        Motion::Rest
                     };
                 }
             }
-            Phase::Close { t0 } => {
+            Motion::Close { t0 } => {
                 let s = ((now - t0) as f64 * 1e-6 / CLOSE_S).clamp(0.0, 1.0);
                 self.palm = self.target_palm();
                 self.closure = OPEN + s * (self.goal.2 - OPEN);
                 if s >= 1.0 {
-                    self.phase = Phase::Hold;
+                    self.phase = Motion::Hold;
                 }
             }
-            Phase::Hold => {
+            Motion::Hold => {
                 self.palm = self.target_palm();
                 self.closure = self.goal.2;
             }
-            Phase::Retreat { t0 } => {
+            Motion::Retreat { t0 } => {
                 let s = (now - t0) as f64 * 1e-6 / RETREAT_S;
                 self.closure = OPEN;
                 if s >= 1.0 {
                     let from = add3(self.palm, [-0.05, 0.0, 0.03]);
                     self.palm = from;
-                    self.phase = Phase::Reach { from, t0: now };
+                    self.phase = Motion::Reach { from, t0: now };
                 }
             }
         }
@@ -341,7 +343,7 @@ impl Operator {
             self.palm[i] + tremor + p.noise * normal(&mut self.rng)
         });
         // The participant's rotation at rest is half-turned toward the grasp.
-        let share = if self.phase == Phase::Rest { 0.5 } else { 1.0 };
+        let share = if self.phase == Motion::Rest { 0.5 } else { 1.0 };
         let rot: [f64; 3] =
             std::array::from_fn(|i| share * self.goal.1[i] + 0.01 * normal(&mut self.rng));
         let fingers: Vec<f32> = (0..5)
@@ -365,8 +367,12 @@ impl Operator {
 }
 
 impl Node for Operator {
-    fn name(&self) -> &str {
-        "tracker"
+    fn core(&self) -> &NodeCore {
+        &self.core
+    }
+
+    fn core_mut(&mut self) -> &mut NodeCore {
+        &mut self.core
     }
 
     fn channels(&self) -> Vec<&'static str> {
@@ -378,7 +384,7 @@ impl Node for Operator {
     }
 
     fn on_message(&mut self, channel: &str, data: &[u8], now: i64, _out: &mut Outbox) {
-        self.counters.messages_in += 1;
+        self.core.received();
         let seq = match channel {
             c if c == channels::TRIAL_CONTROL => TrialControlT::decode(data).map(|m| {
                 self.trial(&m, now);
@@ -395,13 +401,13 @@ impl Node for Operator {
             _ => return,
         };
         match seq {
-            Ok(s) => self.counters.seq_gaps += self.gaps.observe(channel, s),
-            Err(_) => self.counters.decode_errors += 1,
+            Ok(s) => self.core.observe_seq(channel, s),
+            Err(_) => self.core.decode_error(),
         }
     }
 
     fn next_wake(&self) -> i64 {
-        self.next_sample.min(self.beat.next())
+        self.next_sample.min(self.core.next_beat())
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
@@ -414,31 +420,17 @@ impl Node for Operator {
                 self.next_sample = now + self.period();
             }
         }
-        if self.beat.is_due(now) {
-            let c = self.counters;
-            let phase = match self.phase {
-                Phase::Rest => "rest",
-                Phase::Reach { .. } => "reach",
-                Phase::Close { .. } => "close",
-                Phase::Hold => "hold",
-                Phase::Retreat { .. } => "retreat",
-            };
-            let detail = format!(
-                "source=sim participant_seed={} phase={phase}",
-                self.profile.seed
-            );
-            let hb = self.beat.beat("tracker", now, &c, detail);
-            out.publish(channels::HEARTBEAT, &hb);
-        }
-    }
-
-    fn published(&mut self, ok: bool) {
-        self.counters.published(ok);
-    }
-
-    fn stopping(&mut self, now: i64, out: &mut Outbox) {
-        let hb = self.beat.farewell("tracker", now, &self.counters);
-        out.publish(channels::HEARTBEAT, &hb);
+        let phase = match self.phase {
+            Motion::Rest => "rest",
+            Motion::Reach { .. } => "reach",
+            Motion::Close { .. } => "close",
+            Motion::Hold => "hold",
+            Motion::Retreat { .. } => "retreat",
+        };
+        let seed = self.profile.seed;
+        self.core.beat_if_due(now, out, |_| {
+            format!("source=sim participant_seed={seed} phase={phase}")
+        });
     }
 }
 
@@ -471,7 +463,7 @@ mod tests {
             last = op.sample(i * 33_333);
         }
         // 5 s later: at the participant's grasp (noise and tremor aside), hand closed.
-        let (goal, _, closure) = op.goal_for(0);
+        let (goal, _, closure) = op.goal_for(Task::Use);
         let want = add3(Scene::default().object, goal);
         let p = [last.position[0], last.position[1], last.position[2]];
         assert!(norm3(sub3(p, want)) < 0.01, "{p:?} vs {want:?}");
@@ -512,6 +504,6 @@ mod tests {
         );
         let s = op.sample(6_100_000);
         assert!(f64::from(s.fingers[1]) < 0.2, "opens to try again");
-        assert!(matches!(op.phase, Phase::Retreat { .. }));
+        assert!(matches!(op.phase, Motion::Retreat { .. }));
     }
 }

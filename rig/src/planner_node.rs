@@ -15,13 +15,13 @@ use lcm::Message;
 use lcmtypes::channels;
 use lcmtypes::telestudy::{ArmCommandT, GraspPlanT, HandPoseT, HeartbeatT, TrialControlT};
 use planner::schema::rotvec_to_quaternion;
-use planner::{Controller, Hand, HandSample, Memory, PlanRequest, PlanStatus, Planner};
+use planner::{Controller, Gain, Hand, HandSample, Memory, PlanRequest, PlanStatus, Planner};
 
 use crate::bus::{Node, Outbox};
 use crate::clock::Clock;
-use crate::counters::Beat;
-
-pub use crate::counters::MAX_SEQ_GAP;
+use crate::node_core::NodeCore;
+use crate::topology::Role;
+use crate::wire::{Code, Phase};
 
 /// Kinova finger position of a fully closed MICO finger, in turns (kinova-ros: 0 open … ~6800).
 pub const FINGER_TURNS_CLOSED: f64 = 6800.0;
@@ -45,7 +45,12 @@ impl Default for NodeConfig {
     }
 }
 
-pub use crate::counters::Counters;
+/// Why a planner node cannot be built.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PlannerNodeError {
+    #[error("the planner node commands a MICO; its model is for {0}")]
+    NotMico(&'static str),
+}
 
 /// What the node publishes in answer to a sample.
 #[derive(Debug, Clone, PartialEq)]
@@ -58,38 +63,19 @@ pub struct PlannerNode {
     planner: Planner,
     config: NodeConfig,
     controller: Controller,
-    gain: f64,
+    gain: Gain,
     /// The multistart spread over frames (the previous solution and the other local minima).
     memory: Memory,
-    last_hand_seq: Option<i64>,
     plan_seq: i64,
     command_seq: i64,
-    pub counters: Counters,
+    core: NodeCore,
     /// Samples answered with a hold (tracking lost or input stale).
     pub holds: i64,
     /// Times the solve: the wall clock in a process, the virtual one in lockstep (where a
     /// solve takes no time, so the message stream stays reproducible).
     stopwatch: Arc<dyn Clock>,
-    beat: Beat,
     max_heartbeats: Option<u64>,
     heartbeats_sent: u64,
-}
-
-fn controller_of(code: i8) -> Option<Controller> {
-    match code {
-        TrialControlT::CONTROLLER_MIMIC => Some(Controller::Mimic),
-        TrialControlT::CONTROLLER_INTENT => Some(Controller::Intent),
-        TrialControlT::CONTROLLER_KNITRO => Some(Controller::Knitro),
-        _ => None,
-    }
-}
-
-fn controller_code(c: Controller) -> i8 {
-    match c {
-        Controller::Mimic => GraspPlanT::CONTROLLER_MIMIC,
-        Controller::Intent => GraspPlanT::CONTROLLER_INTENT,
-        Controller::Knitro => GraspPlanT::CONTROLLER_KNITRO,
-    }
 }
 
 fn sample_of(m: &HandPoseT) -> Result<HandSample, String> {
@@ -105,26 +91,21 @@ fn sample_of(m: &HandPoseT) -> Result<HandSample, String> {
 
 impl PlannerNode {
     /// The node drives a MICO: the planner's robot hand must be `mico3`.
-    pub fn new(planner: Planner, config: NodeConfig) -> Result<PlannerNode, String> {
+    pub fn new(planner: Planner, config: NodeConfig) -> Result<PlannerNode, PlannerNodeError> {
         if planner.model().hand != Hand::Mico3 {
-            return Err(format!(
-                "the planner node commands a MICO; its model is for {}",
-                planner.model().hand.name()
-            ));
+            return Err(PlannerNodeError::NotMico(planner.model().hand.name()));
         }
         Ok(PlannerNode {
             planner,
             config,
             controller: Controller::Knitro,
-            gain: 1.0,
+            gain: Gain::ONE,
             memory: Memory::default(),
-            last_hand_seq: None,
             plan_seq: 0,
             command_seq: 0,
-            counters: Counters::default(),
+            core: NodeCore::new(Role::Planner.name(), 0, Duration::from_millis(500)),
             holds: 0,
             stopwatch: Arc::new(crate::clock::WallClock),
-            beat: Beat::new(0, 500_000),
             max_heartbeats: None,
             heartbeats_sent: 0,
         })
@@ -138,7 +119,7 @@ impl PlannerNode {
 
     /// Heartbeats every `period`; after `max` of them the node is finished (bounded runs).
     pub fn with_heartbeats(mut self, period: Duration, max: Option<u64>) -> Self {
-        self.beat = Beat::new(0, i64::try_from(period.as_micros()).unwrap_or(i64::MAX));
+        self.core.reschedule(0, period);
         self.max_heartbeats = max;
         self
     }
@@ -148,50 +129,41 @@ impl PlannerNode {
     }
 
     pub fn on_trial_control(&mut self, m: &TrialControlT) {
-        self.counters.messages_in += 1;
-        match controller_of(m.controller) {
-            Some(c) if (0.0..=planner::model::MAX_GAIN).contains(&m.arbitration_gain) => {
+        self.core.received();
+        self.core.observe_seq(channels::TRIAL_CONTROL, m.seq);
+        match (
+            Controller::from_code(m.controller),
+            Gain::new(m.arbitration_gain),
+        ) {
+            (Ok(c), Ok(g)) => {
                 self.controller = c;
-                self.gain = m.arbitration_gain;
+                self.gain = g;
             }
             _ => {
-                self.counters.rejected += 1;
+                self.core.rejected();
                 return;
             }
         }
-        if matches!(
-            m.phase,
-            TrialControlT::PHASE_START
-                | TrialControlT::PHASE_END
-                | TrialControlT::PHASE_ABORT
-                | TrialControlT::PHASE_ATTEMPT_RESET
-        ) {
-            // A new attempt does not continue from the last one's grasp.
+        // Every phase starts, restarts or ends an attempt, and a new attempt does not continue
+        // from the last one's grasp.
+        if Phase::from_code(m.phase).is_ok() {
             self.memory = Memory::default();
         }
     }
 
     pub fn on_decode_error(&mut self) {
-        self.counters.messages_in += 1;
-        self.counters.decode_errors += 1;
+        self.core.received();
+        self.core.decode_error();
     }
 
     /// Plans one sample; `None` if it is refused (counted).
     pub fn on_hand_pose(&mut self, m: &HandPoseT, now: i64) -> Option<Outputs> {
-        self.counters.messages_in += 1;
-        if let Some(last) = self.last_hand_seq {
-            // Saturating: sequence numbers are external input. A backward or huge jump is a
-            // restarted tracker, not lost samples.
-            let gap = m.seq.saturating_sub(last).saturating_sub(1);
-            if (1..=MAX_SEQ_GAP).contains(&gap) {
-                self.counters.seq_gaps += gap;
-            }
-        }
-        self.last_hand_seq = Some(m.seq);
+        self.core.received();
+        self.core.observe_seq(channels::HAND_POSE, m.seq);
         let sample = match sample_of(m) {
             Ok(s) => s,
             Err(_) => {
-                self.counters.rejected += 1;
+                self.core.rejected();
                 return None;
             }
         };
@@ -245,7 +217,7 @@ impl PlannerNode {
             seq: self.plan_seq,
             hand_seq: m.seq,
             hand_utime: m.utime,
-            controller: controller_code(self.controller),
+            controller: self.controller.code(),
             num_tasks: 3,
             p_task: plan.intent.to_vec(),
             num_combinations: n(plan.p_human.len()),
@@ -289,15 +261,10 @@ impl PlannerNode {
         })
     }
 
-    /// Counts a published message (or a failed publish).
-    pub fn published(&mut self, ok: bool) {
-        self.counters.published(ok);
-    }
-
     /// The next heartbeat: counters since start; DEGRADED if anything was refused or failed
     /// since the previous heartbeat.
     pub fn heartbeat(&mut self, now: i64) -> HeartbeatT {
-        let c = self.counters;
+        let c = self.core.counters;
         let detail = format!(
             "controller={} rejected={} holds={} publish_errors={}",
             self.controller.name(),
@@ -305,13 +272,17 @@ impl PlannerNode {
             self.holds,
             c.publish_errors
         );
-        self.beat.beat("planner", now, &c, detail)
+        self.core.heartbeat(now, detail)
     }
 }
 
 impl Node for PlannerNode {
-    fn name(&self) -> &str {
-        "planner"
+    fn core(&self) -> &NodeCore {
+        &self.core
+    }
+
+    fn core_mut(&mut self) -> &mut NodeCore {
+        &mut self.core
     }
 
     fn channels(&self) -> Vec<&'static str> {
@@ -340,22 +311,13 @@ impl Node for PlannerNode {
     }
 
     fn next_wake(&self) -> i64 {
-        self.beat.next()
+        self.core.next_beat()
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
         let hb = self.heartbeat(now);
         out.publish(channels::HEARTBEAT, &hb);
         self.heartbeats_sent += 1;
-    }
-
-    fn published(&mut self, ok: bool) {
-        PlannerNode::published(self, ok);
-    }
-
-    fn stopping(&mut self, now: i64, out: &mut Outbox) {
-        let hb = self.beat.farewell("planner", now, &self.counters);
-        out.publish(channels::HEARTBEAT, &hb);
     }
 
     fn finished(&self) -> bool {
@@ -463,8 +425,8 @@ mod tests {
             assert!(n.on_hand_pose(b, 0).is_none());
         }
         n.on_decode_error();
-        assert_eq!(n.counters.rejected, 4);
-        assert_eq!(n.counters.decode_errors, 1);
+        assert_eq!(n.core().counters.rejected, 4);
+        assert_eq!(n.core().counters.decode_errors, 1);
         let hb = n.heartbeat(5);
         assert_eq!(hb.state, HeartbeatT::STATE_DEGRADED);
         assert!(hb.detail.contains("rejected=4"));
@@ -480,10 +442,10 @@ mod tests {
         p.utime = i64::MAX;
         assert!(n.on_hand_pose(&p, 0).unwrap().command.is_none());
         // Gaps in the tracker's sequence are counted.
-        let before = n.counters.seq_gaps;
+        let before = n.core().counters.seq_gaps;
         n.on_hand_pose(&pose(3, 0), 0);
         n.on_hand_pose(&pose(10, 0), 0);
-        assert_eq!(n.counters.seq_gaps - before, 6);
+        assert_eq!(n.core().counters.seq_gaps - before, 6);
     }
 
     #[test]
@@ -503,7 +465,7 @@ mod tests {
             ..Default::default()
         });
         assert_eq!(n.controller(), Controller::Mimic);
-        assert_eq!(n.counters.rejected, 1);
+        assert_eq!(n.core().counters.rejected, 1);
         assert!(PlannerNode::new(
             Planner::new(
                 GraspModel::fit(

@@ -1,18 +1,17 @@
-//! The simulated rig in one process: trial runner, simulated operator and tracker, planner
-//! node, simulated MICO and world, on `memq://` with a virtual clock ([`Lockstep`]). The
+//! The simulated rig in one process: a trial driver and the nodes of
+//! [`Topology::sim`](crate::topology::Topology::sim) (simulated operator and tracker, planner
+//! node, simulated MICO and world) on `memq://` with a virtual clock ([`Lockstep`]). The
 //! nodes are the ones the processes run; only the transport and the clock differ.
 
 use std::sync::Arc;
+use std::time::Duration;
 
 use planner::Planner;
 
-use crate::bus::{Lockstep, LockstepError, Node};
+use crate::bus::Lockstep;
 use crate::clock::{Clock, ManualClock};
-use crate::mico::{MicoConfig, MicoNode, SimArm};
-use crate::operator::{Operator, OperatorConfig, Profile};
-use crate::planner_node::{NodeConfig, PlannerNode};
+use crate::topology::{Role, Topology, TopologyError};
 use crate::trials::{Outcomes, TrialRunner, TrialSpec};
-use crate::world::{World, WorldConfig};
 
 /// Where the simulated MICO starts: above its base, in front of it.
 pub const HOME: [f64; 3] = [0.0, 0.25, 0.30];
@@ -26,13 +25,12 @@ pub struct SimConfig {
     pub participant_seed: u64,
     pub trials: Vec<TrialSpec>,
     pub tracker_hz: f64,
-    /// A trial without a verdict ends as a timeout after this long, µs.
-    pub trial_timeout: i64,
+    /// A trial without a verdict ends as a timeout after this long.
+    pub trial_timeout: Duration,
 }
 
-/// Builds the lockstep rig. The planner node's solves are timed on the virtual clock (they
-/// take no virtual time), so nothing in the stream depends on the machine's speed.
-pub fn lockstep(planner: Planner, config: &SimConfig) -> Result<Lockstep, LockstepError> {
+/// Builds the lockstep rig, driven by a trial runner.
+pub fn lockstep(planner: Planner, config: &SimConfig) -> Result<Lockstep, TopologyError> {
     lockstep_with_outcomes(planner, config).map(|(l, _)| l)
 }
 
@@ -40,31 +38,18 @@ pub fn lockstep(planner: Planner, config: &SimConfig) -> Result<Lockstep, Lockst
 pub fn lockstep_with_outcomes(
     planner: Planner,
     config: &SimConfig,
-) -> Result<(Lockstep, Outcomes), LockstepError> {
+) -> Result<(Lockstep, Outcomes), TopologyError> {
     let clock = Arc::new(ManualClock::new(EPOCH));
     let now = clock.now_utime();
-    let stopwatch: Arc<dyn Clock> = clock.clone();
-    let planner_node = PlannerNode::new(planner, NodeConfig::default())
-        .map_err(|e| LockstepError::Config(e.to_string()))?
-        .with_stopwatch(stopwatch);
     let mut runner = TrialRunner::new(config.trials.clone(), false, now + 500_000);
     runner.timeout = config.trial_timeout;
     let outcomes = runner.outcomes_handle();
-    let nodes: Vec<Box<dyn Node>> = vec![
-        Box::new(runner),
-        Box::new(Operator::new(
-            Profile::for_participant(config.participant_seed),
-            OperatorConfig {
-                rate_hz: config.tracker_hz,
-                ..Default::default()
-            },
-            now,
-        )),
-        Box::new(planner_node),
-        Box::new(MicoNode::new(SimArm::new(HOME), MicoConfig::default(), now)),
-        Box::new(World::new(WorldConfig::default(), now)),
-    ];
-    Ok((Lockstep::new(nodes, clock)?, outcomes))
+    let rig = Topology::sim(config.participant_seed, config.tracker_hz).lockstep(
+        (Role::Trials, Box::new(runner)),
+        planner,
+        clock,
+    )?;
+    Ok((rig, outcomes))
 }
 
 #[cfg(test)]
@@ -95,7 +80,7 @@ mod tests {
             participant_seed: seed,
             trials,
             tracker_hz: 30.0,
-            trial_timeout: 20_000_000,
+            trial_timeout: Duration::from_secs(20),
         };
         let mut rig = lockstep(p.clone(), &config).unwrap();
         rig.run_until(EPOCH + 40_000_000).unwrap();

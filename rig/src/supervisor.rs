@@ -6,7 +6,6 @@
 //! SIGINT and SIGTERM become flags (signal-hook), never an abrupt exit: the supervisor sends
 //! SIGTERM to every child, waits for each, and reports how each one ended.
 
-use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -14,13 +13,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use lcm::{Lcm, Message, Url};
+use lcm::{Lcm, Url};
 use lcmtypes::channels;
-use lcmtypes::telestudy::HeartbeatT;
 
 use crate::bus::{run_process, Node, StopWhen};
-use crate::clock::Clock;
-use crate::counters::SeqGaps;
+use crate::clock::{Clock, WallClock};
+use crate::monitor::{BusMonitor, Snapshot};
 
 #[derive(Debug, thiserror::Error)]
 pub enum SupervisorError {
@@ -106,12 +104,6 @@ fn describe(status: ExitStatus) -> String {
     }
 }
 
-#[derive(Debug, Clone, Default)]
-struct Beat {
-    last: Option<Instant>,
-    message: HeartbeatT,
-}
-
 /// Starts the children, prints their heartbeats, reports any that dies, and stops them all on
 /// SIGINT/SIGTERM (or after `duration`).
 pub fn supervise(
@@ -121,20 +113,7 @@ pub fn supervise(
 ) -> Result<Vec<ChildEnd>, SupervisorError> {
     let stop = stop_on_signals()?;
     let lcm = Lcm::new(url.map(Url::as_str))?;
-    let beats: Arc<Mutex<BTreeMap<String, Beat>>> = Arc::default();
-    let b = Arc::clone(&beats);
-    let _sub = lcm.subscribe(channels::HEARTBEAT, move |r: lcm::Received<HeartbeatT>| {
-        if let Ok(m) = r.message {
-            let mut beats = b.lock().unwrap_or_else(|e| e.into_inner());
-            beats.insert(
-                m.node.clone(),
-                Beat {
-                    last: Some(Instant::now()),
-                    message: m,
-                },
-            );
-        }
-    })?;
+    let beats = watch(&lcm, channels::HEARTBEAT)?;
     let mut running: Vec<(ChildSpec, Child)> = Vec::new();
     for spec in &config.children {
         let mut cmd = Command::new(&config.exe);
@@ -149,10 +128,12 @@ pub fn supervise(
                 // In order: each node is up (its first heartbeat says it has subscribed)
                 // before the next starts, so the tracker's first sample finds a planner.
                 let up = Instant::now();
-                while !beats
+                while beats
+                    .0
                     .lock()
                     .unwrap_or_else(|e| e.into_inner())
-                    .contains_key(&spec.name)
+                    .node(&spec.name)
+                    .is_none()
                     && up.elapsed() < config.start_timeout
                     && !stop.load(Ordering::SeqCst)
                 {
@@ -197,8 +178,13 @@ pub fn supervise(
         }
         if Instant::now() >= next_report {
             next_report += config.report_every;
-            let beats = beats.lock().unwrap_or_else(|e| e.into_inner()).clone();
-            report(&beats, &running, config.silent_after, out).map_err(SupervisorError::Output)?;
+            let snapshot = beats
+                .0
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .snapshot(WallClock.now_utime());
+            report(&snapshot, &running, config.silent_after, out)
+                .map_err(SupervisorError::Output)?;
         }
     }
     writeln!(out, "rig: stopping {} nodes", running.len()).map_err(SupervisorError::Output)?;
@@ -206,32 +192,45 @@ pub fn supervise(
     Ok(ends)
 }
 
+/// A [`BusMonitor`] fed by a subscription to `channels` (a regex) on `lcm`, with the
+/// subscription that feeds it.
+fn watch(
+    lcm: &Lcm,
+    channels: &str,
+) -> Result<(Arc<Mutex<BusMonitor>>, lcm::Subscription), SupervisorError> {
+    let monitor: Arc<Mutex<BusMonitor>> = Arc::default();
+    let m = Arc::clone(&monitor);
+    let sub = lcm.subscribe_raw(channels, move |msg| {
+        m.lock().unwrap_or_else(|e| e.into_inner()).observe(
+            &msg.channel,
+            &msg.data,
+            msg.recv_utime,
+        );
+    })?;
+    Ok((monitor, sub))
+}
+
 fn report(
-    beats: &BTreeMap<String, Beat>,
+    snapshot: &Snapshot,
     running: &[(ChildSpec, Child)],
     silent_after: Duration,
     out: &mut dyn Write,
 ) -> std::io::Result<()> {
     for (spec, child) in running {
-        let line = match beats.get(&spec.name) {
-            Some(Beat {
-                last: Some(t),
-                message: m,
-            }) => {
-                let age = t.elapsed();
-                let state = match m.state {
-                    HeartbeatT::STATE_RUNNING => "running",
-                    HeartbeatT::STATE_DEGRADED => "DEGRADED",
-                    HeartbeatT::STATE_STARTING => "starting",
-                    HeartbeatT::STATE_STOPPING => "stopping",
-                    _ => "?",
+        let line = match snapshot.nodes.iter().find(|n| n.node == spec.name) {
+            Some(n) => {
+                let m = &n.heartbeat;
+                let state = n.state.map_or("?", |s| s.name());
+                let silent = if n.beat_age_s > silent_after.as_secs_f64() {
+                    " SILENT"
+                } else {
+                    ""
                 };
-                let silent = if age > silent_after { " SILENT" } else { "" };
                 format!(
                     "{:8} pid {:6} {state:8}{silent} beat {:5.1} s ago  in {} out {} decode_errors {} seq_gaps {}  {}",
                     spec.name,
                     child.id(),
-                    age.as_secs_f64(),
+                    n.beat_age_s,
                     m.messages_in,
                     m.messages_out,
                     m.decode_errors,
@@ -239,7 +238,7 @@ fn report(
                     m.detail
                 )
             }
-            _ => format!("{:8} pid {:6} no heartbeat yet", spec.name, child.id()),
+            None => format!("{:8} pid {:6} no heartbeat yet", spec.name, child.id()),
         };
         writeln!(out, "rig: {line}")?;
     }
@@ -291,130 +290,43 @@ fn stop_children(
     Ok(ends)
 }
 
-/// Per channel, what `rig status` shows.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct ChannelStats {
-    pub messages: u64,
-    pub bytes: u64,
-    pub decode_errors: u64,
-    pub seq_gaps: i64,
-    pub last_recv_utime: i64,
-    /// Messages and bytes since the last report (for rates).
-    window_messages: u64,
-    window_bytes: u64,
-}
-
-/// Per channel stats, sequence numbers seen, and the last heartbeat of every node.
-type BusView = (
-    BTreeMap<String, ChannelStats>,
-    SeqGaps,
-    BTreeMap<String, HeartbeatT>,
-);
-
-/// Watches every channel like lcm-spy: rates, bytes/s, last seen, sequence gaps and decode
-/// errors (against the catalogue's type for the channel), and the nodes' heartbeats. Prints a
-/// table every `every` until SIGINT/SIGTERM or `duration`.
+/// Watches every channel like lcm-spy (a [`BusMonitor`]) and prints its table every
+/// `every` until SIGINT/SIGTERM or `duration`. Returns the last snapshot.
 pub fn status(
     url: Option<&Url>,
     every: Duration,
     duration: Option<Duration>,
     out: &mut dyn Write,
-) -> Result<BTreeMap<String, ChannelStats>, SupervisorError> {
+) -> Result<Snapshot, SupervisorError> {
     let stop = stop_on_signals()?;
     let lcm = Lcm::new(url.map(Url::as_str))?;
-    let stats: Arc<Mutex<BusView>> = Arc::default();
-    let s = Arc::clone(&stats);
-    let _sub = lcm.subscribe_raw(".*", move |m| {
-        let mut guard = s.lock().unwrap_or_else(|e| e.into_inner());
-        let (table, gaps, beats) = &mut *guard;
-        let c = table.entry(m.channel.clone()).or_default();
-        c.messages += 1;
-        c.window_messages += 1;
-        c.bytes += m.data.len() as u64;
-        c.window_bytes += m.data.len() as u64;
-        c.last_recv_utime = m.recv_utime;
-        let ty = channels::CATALOGUE
-            .iter()
-            .find(|(ch, _)| *ch == m.channel)
-            .map(|(_, t)| *t);
-        match ty.and_then(|t| lcmtypes::reencode(t, &m.data)) {
-            Some(Ok(_)) => {
-                // Every catalogue type begins with utime then seq, after the fingerprint.
-                // Sequence numbers are per publisher: heartbeats come from every node.
-                let mut key = m.channel.clone();
-                if m.channel == channels::HEARTBEAT {
-                    if let Ok(h) = HeartbeatT::decode(&m.data) {
-                        key = format!("{}/{}", m.channel, h.node);
-                        // "Last beat" by this receiver's clock: a node may run a scaled one.
-                        beats.insert(
-                            h.node.clone(),
-                            HeartbeatT {
-                                utime: m.recv_utime,
-                                ..h
-                            },
-                        );
-                    }
-                }
-                if let Some(seq) = m.data.get(16..24).and_then(|b| b.try_into().ok()) {
-                    c.seq_gaps += gaps.observe(&key, i64::from_be_bytes(seq));
-                }
-            }
-            Some(Err(_)) => c.decode_errors += 1,
-            // Not a catalogue channel: counted, not judged.
-            None => {}
-        }
-    })?;
+    let (monitor, _sub) = watch(&lcm, ".*")?;
     let started = Instant::now();
     let mut last = Instant::now();
+    let mut snapshot = None;
     loop {
         let done = stop.load(Ordering::SeqCst) || duration.is_some_and(|d| started.elapsed() >= d);
         lcm.handle_timeout(Duration::from_millis(50))?;
         // The last report covers what is left of the period, unless that is too short for a
         // rate to mean anything.
         if last.elapsed() >= every || (done && last.elapsed() >= every / 4) {
-            let window = last.elapsed().as_secs_f64().max(1e-3);
             last = Instant::now();
-            let now = crate::clock::WallClock.now_utime();
-            let mut guard = stats.lock().unwrap_or_else(|e| e.into_inner());
-            let (table, _, beats) = &mut *guard;
-            let mut text = String::new();
-            text.push_str(&format!(
-                "{:14} {:>8} {:>10} {:>10} {:>8} {:>6} {:>6}\n",
-                "channel", "msg/s", "bytes/s", "last seen", "total", "gaps", "errors"
-            ));
-            for (name, c) in table.iter_mut() {
-                text.push_str(&format!(
-                    "{:14} {:>8.1} {:>10.0} {:>8.2} s {:>8} {:>6} {:>6}\n",
-                    name,
-                    c.window_messages as f64 / window,
-                    c.window_bytes as f64 / window,
-                    (now - c.last_recv_utime) as f64 * 1e-6,
-                    c.messages,
-                    c.seq_gaps,
-                    c.decode_errors
-                ));
-                c.window_messages = 0;
-                c.window_bytes = 0;
-            }
-            for (node, h) in beats.iter() {
-                text.push_str(&format!(
-                    "node {:10} state {} in {} out {} decode_errors {} seq_gaps {} beat {:.1} s ago  {}\n",
-                    node,
-                    h.state,
-                    h.messages_in,
-                    h.messages_out,
-                    h.decode_errors,
-                    h.seq_gaps,
-                    (now - h.utime) as f64 * 1e-6,
-                    h.detail
-                ));
-            }
-            writeln!(out, "{text}").map_err(SupervisorError::Output)?;
+            let s = monitor
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .snapshot(WallClock.now_utime());
+            writeln!(out, "{}", s.render()).map_err(SupervisorError::Output)?;
             out.flush().map_err(SupervisorError::Output)?;
+            snapshot = Some(s);
         }
         if done {
-            let guard = stats.lock().unwrap_or_else(|e| e.into_inner());
-            return Ok(guard.0.clone());
+            let now = WallClock.now_utime();
+            return Ok(snapshot.unwrap_or_else(|| {
+                monitor
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .snapshot(now)
+            }));
         }
     }
 }

@@ -4,42 +4,38 @@
 //! turn, for soak tests).
 
 use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 use lcm::Message;
 use lcmtypes::channels;
 use lcmtypes::telestudy::{TrialControlT, WorldStateT};
+use planner::{Controller, Gain, Task};
 use serde::Serialize;
 
 use crate::bus::{Node, Outbox};
-use crate::counters::{Beat, Counters, SeqGaps};
+use crate::clock::micros;
+use crate::node_core::NodeCore;
+use crate::supervisor::ChildSpec;
+use crate::topology::Role;
+use crate::wire::{self, Code, ObjectState, Phase};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrialSpec {
-    /// `TrialControlT::TASK_*`.
-    pub task: i8,
-    /// `TrialControlT::CONTROLLER_*`.
-    pub controller: i8,
-    pub gain: f64,
+    pub task: Task,
+    pub controller: Controller,
+    pub gain: Gain,
 }
 
 impl TrialSpec {
     /// Every task under every controller, tasks first: 9 specs.
     pub fn rotation() -> Vec<TrialSpec> {
         let mut v = Vec::new();
-        for controller in [
-            TrialControlT::CONTROLLER_MIMIC,
-            TrialControlT::CONTROLLER_KNITRO,
-            TrialControlT::CONTROLLER_INTENT,
-        ] {
-            for task in [
-                TrialControlT::TASK_USE,
-                TrialControlT::TASK_TRANSFER,
-                TrialControlT::TASK_HANDOVER,
-            ] {
+        for controller in [Controller::Mimic, Controller::Knitro, Controller::Intent] {
+            for task in Task::ALL {
                 v.push(TrialSpec {
                     task,
                     controller,
-                    gain: 1.0,
+                    gain: Gain::ONE,
                 });
             }
         }
@@ -47,18 +43,40 @@ impl TrialSpec {
     }
 }
 
+/// The child that `rig up --loop-trials` adds: trials in rotation until stopped.
+pub fn loop_child() -> ChildSpec {
+    ChildSpec {
+        name: Role::Trials.name().to_string(),
+        args: ["rig", "trial", "--loop"].map(String::from).to_vec(),
+    }
+}
+
 /// The outcomes of a runner, shared with whoever watches it run.
 pub type Outcomes = Arc<Mutex<Vec<TrialOutcome>>>;
 
-/// How a trial ended, as the world reported it.
+/// How a trial ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrialEnd {
+    /// The world reported the cup grasped (or delivered).
+    Grasped,
+    /// The world reported the cup fallen.
+    Fallen,
+    /// No verdict in time.
+    Timeout,
+}
+
+/// How a trial ended, as the world reported it. In JSON the task and controller are their
+/// `trial_control_t` codes.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TrialOutcome {
     pub trial: i32,
-    pub task: i8,
-    pub controller: i8,
+    #[serde(serialize_with = "wire::serialize_code")]
+    pub task: Task,
+    #[serde(serialize_with = "wire::serialize_code")]
+    pub controller: Controller,
     pub success: bool,
-    /// "grasped", "fallen" or "timeout".
-    pub end: &'static str,
+    pub end: TrialEnd,
     pub attempts: i32,
     pub completion_s: Option<f64>,
     pub hand_path_m: f64,
@@ -85,18 +103,16 @@ pub struct TrialRunner {
     index: usize,
     trial: i32,
     state: State,
-    /// A trial with no verdict after this long ends as a timeout, µs.
-    pub timeout: i64,
-    /// Pause between trials, µs.
-    pub pause: i64,
+    /// A trial with no verdict after this long ends as a timeout.
+    pub timeout: Duration,
+    /// Pause between trials.
+    pub pause: Duration,
     session: String,
     participant: String,
     last_world: Option<WorldStateT>,
     outcomes: Outcomes,
-    pub counters: Counters,
-    gaps: SeqGaps,
+    core: NodeCore,
     seq: i64,
-    beat: Beat,
 }
 
 impl TrialRunner {
@@ -108,16 +124,14 @@ impl TrialRunner {
             index: 0,
             trial: 0,
             state: State::Waiting { until: first },
-            timeout: 20_000_000,
-            pause: 1_000_000,
+            timeout: Duration::from_secs(20),
+            pause: Duration::from_secs(1),
             session: "rig".into(),
             participant: "sim".into(),
             last_world: None,
             outcomes: Arc::default(),
-            counters: Counters::default(),
-            gaps: SeqGaps::default(),
+            core: NodeCore::new(Role::Trials.name(), first, Duration::from_secs(1)),
             seq: 0,
-            beat: Beat::new(first, 1_000_000),
         }
     }
 
@@ -133,7 +147,7 @@ impl TrialRunner {
         Arc::clone(&self.outcomes)
     }
 
-    fn message(&mut self, spec: &TrialSpec, phase: i8, now: i64) -> TrialControlT {
+    fn message(&mut self, spec: &TrialSpec, phase: Phase, now: i64) -> TrialControlT {
         self.seq += 1;
         TrialControlT {
             utime: now,
@@ -142,14 +156,14 @@ impl TrialRunner {
             participant: self.participant.clone(),
             block: 0,
             trial: self.trial,
-            controller: spec.controller,
-            task: spec.task,
-            phase,
-            arbitration_gain: spec.gain,
+            controller: spec.controller.code(),
+            task: spec.task.code(),
+            phase: phase.code(),
+            arbitration_gain: spec.gain.get(),
         }
     }
 
-    fn end(&mut self, now: i64, end: &'static str, out: &mut Outbox) {
+    fn end(&mut self, now: i64, end: TrialEnd, out: &mut Outbox) {
         let Some(spec) = self.specs.get(self.index).copied() else {
             return;
         };
@@ -161,14 +175,14 @@ impl TrialRunner {
                 trial: self.trial,
                 task: spec.task,
                 controller: spec.controller,
-                success: end == "grasped",
+                success: end == TrialEnd::Grasped,
                 end,
                 attempts: w.attempts,
                 completion_s: (w.completion_s >= 0.0).then_some(w.completion_s),
                 hand_path_m: w.hand_path_m,
                 robot_path_m: w.robot_path_m,
             });
-        let m = self.message(&spec, TrialControlT::PHASE_END, now);
+        let m = self.message(&spec, Phase::End, now);
         out.publish(channels::TRIAL_CONTROL, &m);
         self.index += 1;
         self.trial += 1;
@@ -177,7 +191,7 @@ impl TrialRunner {
         }
         self.state = if self.index < self.specs.len() {
             State::Waiting {
-                until: now + self.pause,
+                until: now + micros(self.pause),
             }
         } else {
             State::Done
@@ -186,8 +200,12 @@ impl TrialRunner {
 }
 
 impl Node for TrialRunner {
-    fn name(&self) -> &str {
-        "trials"
+    fn core(&self) -> &NodeCore {
+        &self.core
+    }
+
+    fn core_mut(&mut self) -> &mut NodeCore {
+        &mut self.core
     }
 
     fn channels(&self) -> Vec<&'static str> {
@@ -195,23 +213,24 @@ impl Node for TrialRunner {
     }
 
     fn on_message(&mut self, channel: &str, data: &[u8], now: i64, out: &mut Outbox) {
-        self.counters.messages_in += 1;
+        self.core.received();
         let Ok(w) = WorldStateT::decode(data) else {
-            self.counters.decode_errors += 1;
+            self.core.decode_error();
             return;
         };
-        self.counters.seq_gaps += self.gaps.observe(channel, w.seq);
+        self.core.observe_seq(channel, w.seq);
         let State::Running { started, reset } = self.state else {
             return;
         };
         let Some(spec) = self.specs.get(self.index) else {
             return;
         };
-        if w.task != spec.task {
+        if wire::world_task(w.task) != Ok(Some(spec.task)) {
             return;
         }
+        let object = ObjectState::from_code(w.object_state);
         if !reset {
-            if w.object_state == WorldStateT::OBJECT_STANDING && w.attempts == 0 {
+            if object == Ok(ObjectState::Standing) && w.attempts == 0 {
                 self.state = State::Running {
                     started,
                     reset: true,
@@ -219,9 +238,9 @@ impl Node for TrialRunner {
             }
             return;
         }
-        let verdict = match w.object_state {
-            WorldStateT::OBJECT_GRASPED | WorldStateT::OBJECT_DELIVERED => Some("grasped"),
-            WorldStateT::OBJECT_FALLEN => Some("fallen"),
+        let verdict = match object {
+            Ok(ObjectState::Grasped | ObjectState::Delivered) => Some(TrialEnd::Grasped),
+            Ok(ObjectState::Fallen) => Some(TrialEnd::Fallen),
             _ => None,
         };
         self.last_world = Some(w);
@@ -233,10 +252,10 @@ impl Node for TrialRunner {
     fn next_wake(&self) -> i64 {
         let t = match self.state {
             State::Waiting { until } => until,
-            State::Running { started, .. } => started + self.timeout,
+            State::Running { started, .. } => started + micros(self.timeout),
             State::Done => i64::MAX,
         };
-        t.min(self.beat.next())
+        t.min(self.core.next_beat())
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
@@ -244,7 +263,7 @@ impl Node for TrialRunner {
             State::Waiting { until } if now >= until => {
                 if let Some(spec) = self.specs.get(self.index).copied() {
                     self.last_world = None;
-                    let m = self.message(&spec, TrialControlT::PHASE_START, now);
+                    let m = self.message(&spec, Phase::Start, now);
                     out.publish(channels::TRIAL_CONTROL, &m);
                     self.state = State::Running {
                         started: now,
@@ -252,28 +271,18 @@ impl Node for TrialRunner {
                     };
                 }
             }
-            State::Running { started, .. } if now >= started + self.timeout => {
-                self.end(now, "timeout", out);
+            State::Running { started, .. } if now >= started + micros(self.timeout) => {
+                self.end(now, TrialEnd::Timeout, out);
             }
             _ => {}
         }
-        if self.beat.is_due(now) {
-            let c = self.counters;
+        if self.core.beat_due(now) {
             let outcomes = self.outcomes();
             let done = outcomes.iter().filter(|o| o.success).count();
             let detail = format!("trials={} successes={done}", outcomes.len());
-            let hb = self.beat.beat("trials", now, &c, detail);
+            let hb = self.core.heartbeat(now, detail);
             out.publish(channels::HEARTBEAT, &hb);
         }
-    }
-
-    fn published(&mut self, ok: bool) {
-        self.counters.published(ok);
-    }
-
-    fn stopping(&mut self, now: i64, out: &mut Outbox) {
-        let hb = self.beat.farewell("trials", now, &self.counters);
-        out.publish(channels::HEARTBEAT, &hb);
     }
 
     fn finished(&self) -> bool {

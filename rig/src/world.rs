@@ -13,17 +13,22 @@
 //! hand moves away. Fingers closing away from the cup grasp air and count for nothing. `WORLD_STATE` carries the trial's attempts, completion time and the hand
 //! and robot path lengths, which the orchestrator records.
 
+use std::time::Duration;
+
 use lcm::Message;
 use lcmtypes::channels;
 use lcmtypes::telestudy::{ArmStatusT, HandPoseT, TrialControlT, WorldStateT};
 use planner::schema::quaternion_to_rotvec;
-use planner::{Hand, Scene};
+use planner::{Hand, Scene, Task};
 
 use crate::affordance::Affordance;
 use crate::bus::{Node, Outbox};
-use crate::counters::{Beat, Counters, SeqGaps};
+use crate::clock::micros;
 use crate::geometry::{add3, norm3, normalize, sub3};
+use crate::node_core::NodeCore;
 use crate::planner_node::FINGER_TURNS_CLOSED;
+use crate::topology::Role;
+use crate::wire::{world_task_code, Code, ObjectState, Phase};
 
 #[derive(Debug, Clone)]
 pub struct WorldConfig {
@@ -38,8 +43,8 @@ pub struct WorldConfig {
     pub cup_centre_height: f64,
     /// Score above which a failed grasp only slips (exp(−2): within two widths, RMS).
     pub slip_score: f64,
-    pub status_period: i64,
-    pub heartbeat_period: i64,
+    pub status_period: Duration,
+    pub heartbeat_period: Duration,
 }
 
 impl Default for WorldConfig {
@@ -51,8 +56,8 @@ impl Default for WorldConfig {
             grasp_radius: 0.15,
             cup_centre_height: 0.05,
             slip_score: (-2.0f64).exp(),
-            status_period: 100_000,
-            heartbeat_period: 1_000_000,
+            status_period: Duration::from_millis(100),
+            heartbeat_period: Duration::from_secs(1),
         }
     }
 }
@@ -68,12 +73,12 @@ pub enum GraspOutcome {
 pub struct World {
     config: WorldConfig,
     affordance: Affordance,
-    object_state: i8,
+    object_state: ObjectState,
     object_position: [f64; 3],
     /// Cup position relative to the hand while it is grasped.
     held_offset: [f64; 3],
     attempts: i32,
-    task: Option<usize>,
+    task: Option<Task>,
     trial_start: i64,
     completed: Option<i64>,
     hand_path: f64,
@@ -81,18 +86,16 @@ pub struct World {
     last_hand: Option<[f64; 3]>,
     last_robot: Option<[f64; 3]>,
     closed: bool,
-    pub counters: Counters,
-    gaps: SeqGaps,
+    core: NodeCore,
     seq: i64,
     next_status: i64,
-    beat: Beat,
 }
 
 impl World {
     pub fn new(config: WorldConfig, now: i64) -> World {
         World {
             affordance: Affordance::for_hand(Hand::Mico3),
-            object_state: WorldStateT::OBJECT_STANDING,
+            object_state: ObjectState::Standing,
             object_position: config.scene.object,
             held_offset: [0.0; 3],
             attempts: 0,
@@ -104,16 +107,14 @@ impl World {
             last_hand: None,
             last_robot: None,
             closed: false,
-            counters: Counters::default(),
-            gaps: SeqGaps::default(),
+            core: NodeCore::new(Role::World.name(), now, config.heartbeat_period),
             seq: 0,
             next_status: now,
-            beat: Beat::new(now, config.heartbeat_period),
             config,
         }
     }
 
-    pub fn object_state(&self) -> i8 {
+    pub fn object_state(&self) -> ObjectState {
         self.object_state
     }
 
@@ -122,17 +123,19 @@ impl World {
     }
 
     pub fn trial(&mut self, m: &TrialControlT, now: i64) {
-        match m.phase {
-            TrialControlT::PHASE_START | TrialControlT::PHASE_TRAINING => {
-                let task = usize::try_from(m.task).ok().filter(|t| *t < 3);
-                if task.is_none() {
-                    self.counters.rejected += 1;
+        let Ok(phase) = Phase::from_code(m.phase) else {
+            self.core.rejected();
+            return;
+        };
+        match phase {
+            Phase::Start | Phase::Training => {
+                let Ok(task) = Task::from_code(m.task) else {
+                    self.core.rejected();
                     return;
-                }
+                };
+                let core = self.core.clone();
                 *self = World {
-                    counters: self.counters,
-                    beat: std::mem::take(&mut self.beat),
-                    gaps: std::mem::take(&mut self.gaps),
+                    core,
                     // An arm still closed at the cup from the last trial must open (or leave)
                     // before its next attempt: a new trial is not a grasp.
                     closed: self.closed,
@@ -140,22 +143,21 @@ impl World {
                     next_status: self.next_status,
                     ..World::new(self.config.clone(), now)
                 };
-                self.task = task;
+                self.task = Some(task);
                 self.trial_start = now;
             }
-            TrialControlT::PHASE_ATTEMPT_RESET => {
+            Phase::AttemptReset => {
                 // The experimenter stood the cup up again.
-                self.object_state = WorldStateT::OBJECT_STANDING;
+                self.object_state = ObjectState::Standing;
                 self.object_position = self.config.scene.object;
             }
-            TrialControlT::PHASE_END | TrialControlT::PHASE_ABORT => self.task = None,
-            _ => self.counters.rejected += 1,
+            Phase::End | Phase::Abort => self.task = None,
         }
     }
 
     pub fn hand(&mut self, m: &HandPoseT) {
         let Ok(p) = <[f64; 3]>::try_from(m.position.as_slice()) else {
-            self.counters.rejected += 1;
+            self.core.rejected();
             return;
         };
         if !m.tracking || p.iter().any(|v| !v.is_finite()) {
@@ -176,13 +178,13 @@ impl World {
             <[f64; 4]>::try_from(m.orientation.as_slice()),
             <[f64; 3]>::try_from(m.finger_turns.as_slice()),
         ) else {
-            self.counters.rejected += 1;
+            self.core.rejected();
             return None;
         };
         let sane = p.iter().all(|v| v.abs() <= planner::schema::MAX_POSITION)
             && f.iter().all(|v| v.is_finite());
         let Some(q) = normalize(q).filter(|_| sane) else {
-            self.counters.rejected += 1;
+            self.core.rejected();
             return None;
         };
         if self.task.is_some() && self.completed.is_none() {
@@ -191,7 +193,7 @@ impl World {
             }
         }
         self.last_robot = Some(p);
-        if self.object_state == WorldStateT::OBJECT_GRASPED {
+        if self.object_state == ObjectState::Grasped {
             self.object_position = add3(p, self.held_offset);
         }
         let closure = f.iter().sum::<f64>() / 3.0 / FINGER_TURNS_CLOSED;
@@ -214,23 +216,23 @@ impl World {
         }
         self.closed = true;
         let task = self.task?;
-        if self.object_state != WorldStateT::OBJECT_STANDING {
+        if self.object_state != ObjectState::Standing {
             return None;
         }
         self.attempts += 1;
         let mut x: Vec<f64> = sub3(p, self.config.scene.object).to_vec();
         x.extend(quaternion_to_rotvec(q));
         x.extend(f.iter().map(|t| (t / FINGER_TURNS_CLOSED).clamp(0.0, 1.0)));
-        let score = self.affordance.tasks[task].score(&x);
+        let score = self.affordance.region(task).score(&x);
         let outcome = if self.affordance.satisfies(task, &x) {
-            self.object_state = WorldStateT::OBJECT_GRASPED;
+            self.object_state = ObjectState::Grasped;
             self.held_offset = sub3(self.object_position, p);
             self.completed = Some(now);
             GraspOutcome::Success
         } else if score > self.config.slip_score {
             GraspOutcome::Slip
         } else {
-            self.object_state = WorldStateT::OBJECT_FALLEN;
+            self.object_state = ObjectState::Fallen;
             GraspOutcome::Fell
         };
         Some(outcome)
@@ -241,9 +243,9 @@ impl World {
         WorldStateT {
             utime: now,
             seq: self.seq,
-            object_state: self.object_state,
+            object_state: self.object_state.code(),
             object_position: self.object_position.to_vec(),
-            object_orientation: if self.object_state == WorldStateT::OBJECT_FALLEN {
+            object_orientation: if self.object_state == ObjectState::Fallen {
                 // Lying on its side.
                 vec![
                     std::f64::consts::FRAC_1_SQRT_2,
@@ -255,7 +257,7 @@ impl World {
                 vec![1.0, 0.0, 0.0, 0.0]
             },
             attempts: self.attempts,
-            task: self.task.map_or(-1, |t| t as i8),
+            task: world_task_code(self.task),
             trial_start_utime: if self.task.is_some() {
                 self.trial_start
             } else {
@@ -271,8 +273,12 @@ impl World {
 }
 
 impl Node for World {
-    fn name(&self) -> &str {
-        "world"
+    fn core(&self) -> &NodeCore {
+        &self.core
+    }
+
+    fn core_mut(&mut self) -> &mut NodeCore {
+        &mut self.core
     }
 
     fn channels(&self) -> Vec<&'static str> {
@@ -284,37 +290,37 @@ impl Node for World {
     }
 
     fn on_message(&mut self, channel: &str, data: &[u8], now: i64, out: &mut Outbox) {
-        self.counters.messages_in += 1;
+        self.core.received();
         let changed = match channel {
             c if c == channels::TRIAL_CONTROL => match TrialControlT::decode(data) {
                 Ok(m) => {
-                    self.counters.seq_gaps += self.gaps.observe(channel, m.seq);
+                    self.core.observe_seq(channel, m.seq);
                     self.trial(&m, now);
                     true
                 }
                 Err(_) => {
-                    self.counters.decode_errors += 1;
+                    self.core.decode_error();
                     false
                 }
             },
             c if c == channels::HAND_POSE => match HandPoseT::decode(data) {
                 Ok(m) => {
-                    self.counters.seq_gaps += self.gaps.observe(channel, m.seq);
+                    self.core.observe_seq(channel, m.seq);
                     self.hand(&m);
                     false
                 }
                 Err(_) => {
-                    self.counters.decode_errors += 1;
+                    self.core.decode_error();
                     false
                 }
             },
             c if c == channels::MICO_STATUS => match ArmStatusT::decode(data) {
                 Ok(m) => {
-                    self.counters.seq_gaps += self.gaps.observe(channel, m.seq);
+                    self.core.observe_seq(channel, m.seq);
                     self.arm(&m, now).is_some()
                 }
                 Err(_) => {
-                    self.counters.decode_errors += 1;
+                    self.core.decode_error();
                     false
                 }
             },
@@ -328,33 +334,19 @@ impl Node for World {
     }
 
     fn next_wake(&self) -> i64 {
-        self.next_status.min(self.beat.next())
+        self.next_status.min(self.core.next_beat())
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
         if now >= self.next_status {
             let st = self.state(now);
             out.publish(channels::WORLD_STATE, &st);
-            self.next_status = now + self.config.status_period;
+            self.next_status = now + micros(self.config.status_period);
         }
-        if self.beat.is_due(now) {
-            let c = self.counters;
-            let detail = format!(
-                "object_state={} attempts={}",
-                self.object_state, self.attempts
-            );
-            let hb = self.beat.beat("world", now, &c, detail);
-            out.publish(channels::HEARTBEAT, &hb);
-        }
-    }
-
-    fn published(&mut self, ok: bool) {
-        self.counters.published(ok);
-    }
-
-    fn stopping(&mut self, now: i64, out: &mut Outbox) {
-        let hb = self.beat.farewell("world", now, &self.counters);
-        out.publish(channels::HEARTBEAT, &hb);
+        let (state, attempts) = (self.object_state.code(), self.attempts);
+        self.core.beat_if_due(now, out, |_| {
+            format!("object_state={state} attempts={attempts}")
+        });
     }
 }
 
@@ -398,7 +390,7 @@ mod tests {
             w.arm(&arm_at(&centre, closure), 2_000_000),
             Some(GraspOutcome::Success)
         );
-        assert_eq!(w.object_state(), WorldStateT::OBJECT_GRASPED);
+        assert_eq!(w.object_state(), ObjectState::Grasped);
         let mut lifted = centre.clone();
         lifted[2] += 0.1;
         w.arm(&arm_at(&lifted, closure), 2_100_000);
@@ -437,10 +429,7 @@ mod tests {
         (3..6).for_each(|i| far[i] -= 3.0 * r.width[i]);
         far[6..].iter_mut().for_each(|v| *v = 0.9);
         assert_eq!(w.arm(&arm_at(&far, 0.9), 4), Some(GraspOutcome::Fell));
-        assert_eq!(
-            (w.object_state(), w.attempts()),
-            (WorldStateT::OBJECT_FALLEN, 2)
-        );
+        assert_eq!((w.object_state(), w.attempts()), (ObjectState::Fallen, 2));
         // A fallen cup is not grasped; the experimenter can stand it up again.
         w.arm(&arm_at(&far, 0.0), 5);
         assert_eq!(w.arm(&arm_at(&r.centre, 0.9), 6), None);
@@ -451,7 +440,7 @@ mod tests {
             },
             7,
         );
-        assert_eq!(w.object_state(), WorldStateT::OBJECT_STANDING);
+        assert_eq!(w.object_state(), ObjectState::Standing);
     }
 
     #[test]
@@ -487,6 +476,6 @@ mod tests {
         let mut out = Outbox::default();
         w.on_message(channels::MICO_STATUS, b"junk", 6, &mut out);
         w.on_message(channels::TRIAL_CONTROL, &[0; 8], 6, &mut out);
-        assert_eq!(w.counters.decode_errors, 2);
+        assert_eq!(w.core.counters.decode_errors, 2);
     }
 }

@@ -17,6 +17,7 @@ use std::time::{Duration, Instant};
 use lcm::{Lcm, Received};
 use lcmtypes::channels;
 use lcmtypes::telestudy::{ArmCommandT, GraspPlanT, HandPoseT, HeartbeatT, TrialControlT};
+use telestudy_tests::bench::pct;
 
 const URL: &str = "udpm://239.255.76.67:7702?ttl=0";
 
@@ -50,14 +51,6 @@ struct Run {
     answered: u64,
     latencies: Vec<f64>,
     planner_gaps: i64,
-}
-
-fn pct(v: &mut [f64], p: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((p / 100.0) * (v.len() - 1) as f64).round() as usize]
 }
 
 fn run(lcm: &Lcm, rate: f64, seconds: f64, first_seq: i64) -> Run {

@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 
 use lcm::{Lcm, Message, Received};
 use lcmtypes::telestudy::{HandPoseT, HeartbeatT};
+use telestudy_tests::bench::pct;
 
 const ROLE: &str = "TRANSPORT_BENCH_ROLE";
 const URL: &str = "udpm://239.255.76.67:7701?ttl=0";
@@ -104,11 +105,6 @@ fn wait_ready(lcm: &Lcm) {
     }
 }
 
-fn percentile(v: &mut [f64], p: f64) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[((v.len() - 1) as f64 * p).round() as usize]
-}
-
 fn latency(lcm: &Lcm, n: i64, period: Duration) {
     let got = Arc::new(AtomicI64::new(-1));
     let g = Arc::clone(&got);
@@ -129,7 +125,7 @@ fn latency(lcm: &Lcm, n: i64, period: Duration) {
         }
         rtt.push(t0.elapsed().as_secs_f64() * 1e6);
     }
-    let (p50, p99) = (percentile(&mut rtt, 0.5), percentile(&mut rtt, 0.99));
+    let (p50, p99) = (pct(&mut rtt, 50.0), pct(&mut rtt, 99.0));
     println!(
         "latency at {:.0} Hz, {n} round trips: rtt p50 {p50:.1} us, p99 {p99:.1} us (one way ~ p50 {:.1} us, p99 {:.1} us)",
         1.0 / period.as_secs_f64(),

@@ -4,11 +4,26 @@
 //!   multicast routed to `lo`, each test with its own LCM URL; every child is killed at the end.
 //! - [`reference`]: the installed reference implementation (lcm-gen, Python, C compiler,
 //!   lcm-logger, lcm-logplayer) driven from tests.
-//! - [`torture`]: Rust types generated from `tests/lcm/*.lcm`, the generator's torture set.
+//! - [`torture_types`]: Rust types generated from `tests/lcm/*.lcm`, the generator's torture
+//!   set.
+//! - [`bench`]: what the benchmarks share.
 #![forbid(unsafe_code)]
 
 pub mod harness;
 pub mod reference;
+
+/// What the benchmarks share.
+pub mod bench {
+    /// The `p`-th percentile (0 … 100) of `v` by nearest rank on the sorted values (sorts `v`);
+    /// NaN for no values.
+    pub fn pct(v: &mut [f64], p: f64) -> f64 {
+        if v.is_empty() {
+            return f64::NAN;
+        }
+        v.sort_by(f64::total_cmp);
+        v[((p / 100.0) * (v.len() - 1) as f64).round() as usize]
+    }
+}
 
 #[allow(clippy::all, unused_parens, non_snake_case)]
 pub mod torture_types {

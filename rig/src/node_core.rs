@@ -1,9 +1,16 @@
-//! What every node counts and reports in its heartbeat, and sequence-gap detection: UDP loss
-//! is visible, never silent.
+//! What every node has in common, written once: its name, what it counts, sequence-gap
+//! detection per channel (UDP loss is visible, never silent), its heartbeat schedule, and the
+//! heartbeat itself ([`NodeCore`]).
 
 use std::collections::HashMap;
+use std::time::Duration;
 
+use lcmtypes::channels;
 use lcmtypes::telestudy::HeartbeatT;
+
+use crate::bus::Outbox;
+use crate::clock::micros;
+use crate::wire::{Code, NodeState};
 
 /// A sequence jump larger than this is taken as a restarted publisher, not as loss.
 pub const MAX_SEQ_GAP: i64 = 1_000_000;
@@ -33,7 +40,7 @@ impl Counters {
 /// A node's heartbeat schedule, and the counters it last reported (DEGRADED means trouble
 /// since then, not ever).
 #[derive(Debug, Clone, Default)]
-pub struct Beat {
+struct Beat {
     seq: i64,
     next: i64,
     period: i64,
@@ -42,7 +49,7 @@ pub struct Beat {
 
 impl Beat {
     /// The first heartbeat is due at `now`, then every `period` µs.
-    pub fn new(now: i64, period: i64) -> Beat {
+    fn new(now: i64, period: i64) -> Beat {
         Beat {
             seq: 0,
             next: now,
@@ -51,23 +58,23 @@ impl Beat {
         }
     }
 
-    pub fn next(&self) -> i64 {
+    fn next(&self) -> i64 {
         self.next
     }
 
-    pub fn is_due(&self, now: i64) -> bool {
+    fn is_due(&self, now: i64) -> bool {
         now >= self.next
     }
 
     /// The last heartbeat, in state STOPPING.
-    pub fn farewell(&mut self, node: &str, now: i64, c: &Counters) -> HeartbeatT {
+    fn farewell(&mut self, node: &str, now: i64, c: &Counters) -> HeartbeatT {
         let mut hb = self.beat(node, now, c, "stopping".into());
-        hb.state = HeartbeatT::STATE_STOPPING;
+        hb.state = NodeState::Stopping.code();
         hb
     }
 
     /// The heartbeat for `now`; the next one is due a period later.
-    pub fn beat(&mut self, node: &str, now: i64, c: &Counters, detail: String) -> HeartbeatT {
+    fn beat(&mut self, node: &str, now: i64, c: &Counters, detail: String) -> HeartbeatT {
         self.seq += 1;
         let prev = std::mem::replace(&mut self.reported, *c);
         self.next = now.saturating_add(self.period);
@@ -116,15 +123,109 @@ pub fn heartbeat(
         seq,
         node: node.to_string(),
         state: if trouble {
-            HeartbeatT::STATE_DEGRADED
+            NodeState::Degraded
         } else {
-            HeartbeatT::STATE_RUNNING
-        },
+            NodeState::Running
+        }
+        .code(),
         messages_in: c.messages_in,
         messages_out: c.messages_out,
         decode_errors: c.decode_errors,
         seq_gaps: c.seq_gaps,
         detail,
+    }
+}
+
+/// The part of every node that is the same in all of them: its name (the one in its
+/// heartbeats, which the supervisor and the orchestrator match), its counters, the sequence
+/// gaps it has seen per channel, and its heartbeat schedule.
+#[derive(Debug, Clone)]
+pub struct NodeCore {
+    name: &'static str,
+    pub counters: Counters,
+    gaps: SeqGaps,
+    beat: Beat,
+}
+
+impl NodeCore {
+    /// The first heartbeat is due at `now`, then every `period`.
+    pub fn new(name: &'static str, now: i64, period: Duration) -> NodeCore {
+        NodeCore {
+            name,
+            counters: Counters::default(),
+            gaps: SeqGaps::default(),
+            beat: Beat::new(now, micros(period)),
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        self.name
+    }
+
+    /// A message arrived (decoded or not).
+    pub fn received(&mut self) {
+        self.counters.messages_in += 1;
+    }
+
+    pub fn decode_error(&mut self) {
+        self.counters.decode_errors += 1;
+    }
+
+    /// A message decoded but was refused (invalid values, an unknown code).
+    pub fn rejected(&mut self) {
+        self.counters.rejected += 1;
+    }
+
+    /// Counts the messages missing before `seq` on `channel`.
+    pub fn observe_seq(&mut self, channel: &str, seq: i64) {
+        self.counters.seq_gaps += self.gaps.observe(channel, seq);
+    }
+
+    /// Counts one message the node asked to publish: sent, or failed.
+    pub fn published(&mut self, ok: bool) {
+        self.counters.published(ok);
+    }
+
+    /// Heartbeats from now on at `now`, then every `period` (the counters are kept).
+    pub fn reschedule(&mut self, now: i64, period: Duration) {
+        self.beat = Beat {
+            reported: self.beat.reported,
+            ..Beat::new(now, micros(period))
+        };
+    }
+
+    /// When the next heartbeat is due.
+    pub fn next_beat(&self) -> i64 {
+        self.beat.next()
+    }
+
+    pub fn beat_due(&self, now: i64) -> bool {
+        self.beat.is_due(now)
+    }
+
+    /// The heartbeat for `now` (the next one is due a period later), `detail` its free text.
+    pub fn heartbeat(&mut self, now: i64, detail: String) -> HeartbeatT {
+        self.beat.beat(self.name, now, &self.counters, detail)
+    }
+
+    /// Publishes the heartbeat if it is due; `detail` is only computed then.
+    pub fn beat_if_due(
+        &mut self,
+        now: i64,
+        out: &mut Outbox,
+        detail: impl FnOnce(&Counters) -> String,
+    ) {
+        if self.beat.is_due(now) {
+            let d = detail(&self.counters);
+            let hb = self.heartbeat(now, d);
+            out.publish(channels::HEARTBEAT, &hb);
+        }
+    }
+
+    /// The last word: a heartbeat in state STOPPING.
+    pub fn farewell(&mut self, now: i64, out: &mut Outbox) {
+        let hb = self.beat.farewell(self.name, now, &self.counters);
+        out.publish(channels::HEARTBEAT, &hb);
     }
 }
 

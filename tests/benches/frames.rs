@@ -3,11 +3,13 @@
 //! shipped models, once with the multistart spread over frames (`plan_tracked`, what the node
 //! does) and once with the whole multistart every frame (`plan`). Prints latency percentiles
 //! and how often the tracked objective matches the full one. Numbers only, nothing asserted:
-//! `cargo bench -p orchestrator --bench frames [-- STREAMS]`.
+//! `cargo bench -p telestudy-tests --bench frames [-- STREAMS]`.
 use std::time::Instant;
 
-use planner::{Controller, Hand, HandSample, Memory, PlanRequest, Probability};
+use planner::schema::rotvec_to_quaternion;
+use planner::{Controller, Gain, Hand, HandSample, Memory, PlanRequest, Probability};
 use rig::random::{normal, uniform, SplitMix64};
+use telestudy_tests::bench::pct;
 
 struct Gauss(SplitMix64);
 
@@ -20,24 +22,10 @@ impl Gauss {
     }
 }
 
-fn quat(r: [f64; 3]) -> [f64; 4] {
-    let a = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
-    if a < 1e-12 {
-        return [1.0, 0.0, 0.0, 0.0];
-    }
-    let s = (a / 2.0).sin() / a;
-    [(a / 2.0).cos(), r[0] * s, r[1] * s, r[2] * s]
-}
-
 const REPEATS: usize = 3;
 
 fn median(v: &mut [f64]) -> f64 {
     pct(v, 50.0)
-}
-
-fn pct(v: &mut [f64], p: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((p / 100.0) * (v.len() - 1) as f64).round() as usize]
 }
 
 fn main() {
@@ -81,14 +69,14 @@ fn main() {
             let fingers: [f64; 5] = std::array::from_fn(|k| {
                 (0.1 + ease * (close[k] - 0.1) + g.normal(0.0, 0.01)).clamp(0.0, 1.0)
             });
-            let Ok(sample) = HandSample::new(pos, quat(r), fingers) else {
+            let Ok(sample) = HandSample::new(pos, rotvec_to_quaternion(r), fingers) else {
                 continue;
             };
             let req = PlanRequest {
                 controller: Controller::Knitro,
                 sample,
                 intent,
-                gain: 1.0,
+                gain: Gain::ONE,
             };
             // Each frame is timed REPEATS times from the same state and the median kept: this
             // machine's speed drifts by tens of percent within a run.

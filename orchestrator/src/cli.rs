@@ -1,0 +1,301 @@
+//! The command line: clap types and the parsers that turn text into checked values. Nothing
+//! here runs anything; `commands` does.
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use orchestrator::models;
+use planner::{Controller, Gain, Hand, Task};
+
+/// telestudy: run, record, replay and analyse a shared-control telemanipulation study.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Publish one message on every catalogue channel over LCM and print what came back.
+    Smoke {
+        /// LCM URL; default: $LCM_DEFAULT_URL, else liblcm's default (udpm, ttl=0).
+        #[arg(long, value_parser = lcm::Url::parse)]
+        lcm_url: Option<lcm::Url>,
+        /// Seconds to wait for the messages to come back.
+        #[arg(long, default_value_t = 5.0, value_parser = positive_seconds)]
+        timeout: f64,
+    },
+    /// Grasp models: demonstrations, fitting, inspection, divergences.
+    Model {
+        #[command(subcommand)]
+        command: ModelCommand,
+    },
+    /// Run one node of the rig.
+    Node {
+        #[command(subcommand)]
+        node: NodeCommand,
+    },
+    /// The rig as a whole: start it, watch the bus, run trials without the orchestrator.
+    Rig {
+        #[command(subcommand)]
+        command: RigCommand,
+    },
+    /// Plan JSON problems from stdin (one per line), one JSON answer per line on stdout.
+    Plan {
+        /// Robot hand: human, mico3, gripper2, hand5.
+        #[arg(long, value_parser = parse_hand)]
+        hand: Hand,
+        /// Robot model file (default: fitted from the shipped demonstrations).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Human model file, for intent inference and arbitration (default: shipped).
+        #[arg(long)]
+        human_model: Option<PathBuf>,
+    },
+}
+
+/// What every node process takes: where the bus is, and how time runs.
+#[derive(Debug, Clone, clap::Args)]
+pub struct NodeArgs {
+    /// LCM URL; default: $LCM_DEFAULT_URL, else liblcm's default (udpm, ttl=0).
+    #[arg(long, value_parser = lcm::Url::parse)]
+    pub lcm_url: Option<lcm::Url>,
+    /// Run time this many times faster than the wall clock (simulations only).
+    #[arg(long, default_value_t = 1.0, value_parser = positive_scale)]
+    pub time_scale: f64,
+    /// The instant (µs since the epoch) the scaled clocks of a rig agree on; default: now.
+    #[arg(long)]
+    pub time_epoch: Option<i64>,
+    /// Exit when the parent process goes away (the supervisor passes it to its children).
+    #[arg(long)]
+    pub exit_with_parent: bool,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum NodeCommand {
+    /// HAND_POSE + TRIAL_CONTROL in; GRASP_PLAN, MICO_COMMAND and HEARTBEAT out.
+    Planner {
+        #[command(flatten)]
+        common: NodeArgs,
+        /// MICO model file (default: fitted from the shipped demonstrations).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long)]
+        human_model: Option<PathBuf>,
+        /// Milliseconds after which a hand sample is stale (the node then holds).
+        #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=60_000))]
+        stale_ms: u64,
+        /// Heartbeat period in milliseconds (200 to 1000: 1 to 5 Hz).
+        #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(200..=1000))]
+        heartbeat_ms: u64,
+        /// Stop after this many heartbeats (bounded runs); default: run until stopped.
+        #[arg(long)]
+        heartbeats: Option<u64>,
+    },
+    /// The MICO driver: MICO_COMMAND + ESTOP in, MICO_STATUS out (watchdog, e-stop latch).
+    Mico {
+        #[command(flatten)]
+        common: NodeArgs,
+        /// The simulated arm (the only backend built in; hardware implements rig::mico::Driver).
+        #[arg(long, required = true)]
+        sim: bool,
+        /// MICO_STATUS rate, Hz.
+        #[arg(long, default_value_t = 10.0, value_parser = positive_rate)]
+        status_hz: f64,
+        /// Halt when no valid command came for this long while moving, ms.
+        #[arg(long, default_value_t = 250, value_parser = clap::value_parser!(u64).range(20..=5_000))]
+        watchdog_ms: u64,
+    },
+    /// The simulated world: the cup, judged by the ground-truth affordances; WORLD_STATE out.
+    World {
+        #[command(flatten)]
+        common: NodeArgs,
+    },
+    /// The hand tracker: HAND_POSE out.
+    Tracker {
+        #[command(flatten)]
+        common: NodeArgs,
+        #[arg(long, value_enum)]
+        source: Source,
+        /// The simulated participant (the same seed, the same participant).
+        #[arg(long, default_value_t = 1)]
+        participant_seed: u64,
+        /// HAND_POSE rate, Hz.
+        #[arg(long, default_value_t = 30.0, value_parser = positive_rate)]
+        rate_hz: f64,
+    },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Source {
+    /// The simulated operator.
+    Sim,
+    /// MediaPipe-Hands-style landmarks as JSON lines on stdin (scripts/camera_landmarks.py).
+    Landmarks,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum RigCommand {
+    /// Start the rig's nodes as child processes, print their heartbeats, stop them on Ctrl-C.
+    Up {
+        #[command(flatten)]
+        common: NodeArgs,
+        /// The simulated rig: simulated operator, MICO and world (required until hardware).
+        #[arg(long, required = true)]
+        sim: bool,
+        /// Also run trials back to back (tasks and controllers in turn), for soak tests.
+        #[arg(long)]
+        loop_trials: bool,
+        #[arg(long, default_value_t = 1)]
+        participant_seed: u64,
+        #[arg(long, default_value_t = 30.0, value_parser = positive_rate)]
+        tracker_hz: f64,
+        /// Stop after this many seconds; default: until Ctrl-C/SIGTERM.
+        #[arg(long, value_parser = positive_seconds)]
+        duration_s: Option<f64>,
+    },
+    /// A live view of the bus, like lcm-spy: per channel rate, bytes/s, last seen, sequence
+    /// gaps and decode errors, and the nodes' heartbeats.
+    Status {
+        #[arg(long, value_parser = lcm::Url::parse)]
+        lcm_url: Option<lcm::Url>,
+        /// Print every this many seconds.
+        #[arg(long, default_value_t = 1.0, value_parser = positive_seconds)]
+        every_s: f64,
+        /// Stop after this many seconds; default: until Ctrl-C/SIGTERM.
+        #[arg(long, value_parser = positive_seconds)]
+        duration_s: Option<f64>,
+    },
+    /// Publish one trial's TRIAL_CONTROL start, wait for the world's verdict, publish the end
+    /// and print the outcome as JSON (or, with --loop, trials in turn until stopped).
+    Trial {
+        #[command(flatten)]
+        common: NodeArgs,
+        /// use, transfer or handover.
+        #[arg(long, default_value = "use", value_parser = parse_task)]
+        task: Task,
+        /// mimic, intent or knitro.
+        #[arg(long, default_value = "knitro", value_parser = parse_controller)]
+        controller: Controller,
+        /// Arbitration gain on the mimic term (1 = as fitted).
+        #[arg(long, default_value = "1")]
+        gain: Gain,
+        /// A trial without a verdict ends as a timeout after this many seconds.
+        #[arg(long, default_value_t = 20.0, value_parser = positive_seconds)]
+        timeout_s: f64,
+        /// Every task under every controller in turn, until stopped.
+        #[arg(long = "loop")]
+        repeat: bool,
+    },
+    /// The whole simulated rig in this process on memq:// with a virtual clock: the same
+    /// seed gives the same message stream, byte for byte. Writes it as an LCM event log.
+    Lockstep {
+        #[arg(long, default_value_t = 1)]
+        participant_seed: u64,
+        /// Trials of the rotation (every task under every controller) to run.
+        #[arg(long, default_value_t = 9, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+        trials: u64,
+        /// Virtual seconds to run.
+        #[arg(long, default_value_t = 60.0, value_parser = positive_seconds)]
+        seconds: f64,
+        #[arg(long, default_value_t = 30.0, value_parser = positive_rate)]
+        tracker_hz: f64,
+        /// A trial without a verdict ends as a timeout after this many (virtual) seconds.
+        #[arg(long, default_value_t = 20.0, value_parser = positive_seconds)]
+        timeout_s: f64,
+        /// Event log to write (must not exist); readable by lcm-logplayer and lcm-spy.
+        #[arg(long)]
+        log: PathBuf,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ModelCommand {
+    /// Generate seeded demonstrations from the simulated world's ground truth (CSV).
+    Demos {
+        #[arg(long, value_parser = parse_hand)]
+        hand: Hand,
+        #[arg(long, default_value_t = models::SHIPPED_SEED)]
+        seed: u64,
+        #[arg(long, default_value_t = models::SHIPPED_PER_COMBINATION)]
+        per_combination: usize,
+        /// Output CSV (must not exist).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Fit a grasp model (EM) to demonstrations.
+    Fit {
+        #[arg(long, value_parser = parse_hand)]
+        hand: Hand,
+        /// CSV: the schema's feature columns and `tasks`.
+        #[arg(long)]
+        demos: PathBuf,
+        /// Output model file (must not exist).
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value_t = Cov::Diagonal)]
+        covariance: Cov,
+    },
+    /// Print everything needed to rebuild the planner's objective.
+    Show {
+        #[arg(long, value_parser = parse_hand)]
+        hand: Hand,
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long)]
+        human_model: Option<PathBuf>,
+        #[arg(long, value_enum, default_value_t = Format::Json)]
+        format: Format,
+    },
+    /// The KL divergence matrix over the four hand structures (rows P, columns Q).
+    Divergence {
+        #[arg(long, value_enum, default_value_t = Format::Text)]
+        format: Format,
+    },
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Cov {
+    Diagonal,
+    Full,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    Json,
+    Text,
+}
+
+fn parse_hand(s: &str) -> Result<Hand, String> {
+    Hand::parse(s).ok_or_else(|| format!("unknown hand {s:?} (human, mico3, gripper2, hand5)"))
+}
+
+fn parse_task(s: &str) -> Result<Task, String> {
+    Task::parse(s).ok_or_else(|| format!("unknown task {s:?} (use, transfer, handover)"))
+}
+
+fn parse_controller(s: &str) -> Result<Controller, String> {
+    Controller::parse(s).ok_or_else(|| format!("unknown controller {s:?} (mimic, intent, knitro)"))
+}
+
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v < 1e6 => Ok(v),
+        _ => Err(format!("{s:?} is not a positive number of seconds")),
+    }
+}
+
+fn positive_scale(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 1000.0 => Ok(v),
+        _ => Err(format!("{s:?} is not a time scale in (0, 1000]")),
+    }
+}
+
+fn positive_rate(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 100_000.0 => Ok(v),
+        _ => Err(format!("{s:?} is not a rate in (0, 100000] Hz")),
+    }
+}

@@ -1,0 +1,41 @@
+//! One function per subcommand: each turns its parsed arguments into typed configurations and
+//! calls the library (`orchestrator`, `rig`).
+
+mod model;
+mod node;
+mod rig;
+
+use std::time::Duration;
+
+use ::rig::clock::{Clock, WallClock};
+
+use crate::cli::Command;
+
+pub fn run(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Smoke { lcm_url, timeout } => smoke(lcm_url, timeout),
+        Command::Model { command } => model::run(command),
+        Command::Plan {
+            hand,
+            model,
+            human_model,
+        } => model::plan(hand, model, human_model),
+        Command::Node { node } => node::run(node),
+        Command::Rig { command } => rig::run(command),
+    }
+}
+
+fn smoke(url: Option<lcm::Url>, timeout: f64) -> anyhow::Result<()> {
+    let cfg = orchestrator::smoke::SmokeConfig {
+        url,
+        timeout: Duration::from_secs_f64(timeout),
+    };
+    let report = orchestrator::smoke::run(&cfg, WallClock.now_utime())?;
+    print!("{}", report.render());
+    anyhow::ensure!(
+        report.decode_errors() == 0,
+        "{} catalogue messages did not decode",
+        report.decode_errors()
+    );
+    Ok(())
+}

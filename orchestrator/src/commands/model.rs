@@ -1,0 +1,87 @@
+//! `telestudy model …` and `telestudy plan`.
+
+use std::path::PathBuf;
+
+use orchestrator::{batch, models, reports};
+use planner::gmm::Covariance;
+use planner::Hand;
+
+use crate::cli::{Cov, Format, ModelCommand};
+
+pub fn run(command: ModelCommand) -> anyhow::Result<()> {
+    match command {
+        ModelCommand::Demos {
+            hand,
+            seed,
+            per_combination,
+            out,
+        } => {
+            let n = models::write_demos(hand, seed, per_combination, &out)?;
+            eprintln!(
+                "wrote {n} demonstrations of {} to {}",
+                hand.name(),
+                out.display()
+            );
+        }
+        ModelCommand::Fit {
+            hand,
+            demos,
+            out,
+            covariance,
+        } => {
+            let cov = match covariance {
+                Cov::Diagonal => Covariance::Diagonal,
+                Cov::Full => Covariance::Full,
+            };
+            let m = models::fit(hand, &demos, cov, &out)?;
+            eprintln!(
+                "fitted {} components for {} to {}",
+                m.components.len(),
+                hand.name(),
+                out.display()
+            );
+        }
+        ModelCommand::Show {
+            hand,
+            model,
+            human_model,
+            format,
+        } => {
+            let p = models::load_planner(hand, model.as_deref(), human_model.as_deref())?;
+            let human = models::load_model(Hand::Human, human_model.as_deref())?;
+            let r = reports::model_report(&p, &human)?;
+            if format == Format::Json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                print!("{}", r.render());
+            }
+        }
+        ModelCommand::Divergence { format } => {
+            let m = reports::divergence_matrix()?;
+            if format == Format::Json {
+                println!("{}", serde_json::to_string_pretty(&m)?);
+            } else {
+                print!("{}", m.render());
+            }
+        }
+    }
+    Ok(())
+}
+
+pub fn plan(
+    hand: Hand,
+    model: Option<PathBuf>,
+    human_model: Option<PathBuf>,
+) -> anyhow::Result<()> {
+    let p = models::load_planner(hand, model.as_deref(), human_model.as_deref())?;
+    let stdin = std::io::stdin();
+    let stdout = std::io::stdout();
+    let r = batch::plan_lines(&p, stdin.lock(), std::io::BufWriter::new(stdout.lock()))?;
+    if r.errors > 0 {
+        eprintln!(
+            "telestudy plan: {} problems planned, {} lines refused",
+            r.planned, r.errors
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,144 @@
+//! `telestudy rig …`: the rig as a whole, built from its [`Topology`].
+
+use std::time::Duration;
+
+use orchestrator::models;
+use planner::Hand;
+use rig::clock::{Clock, WallClock};
+use rig::topology::Topology;
+use rig::trials::{TrialRunner, TrialSpec};
+
+use crate::cli::RigCommand;
+
+pub fn run(command: RigCommand) -> anyhow::Result<()> {
+    match command {
+        RigCommand::Up {
+            common,
+            sim: _,
+            loop_trials,
+            participant_seed,
+            tracker_hz,
+            duration_s,
+        } => {
+            let epoch = common.time_epoch.unwrap_or_else(|| WallClock.now_utime());
+            let mut children =
+                Topology::sim(participant_seed, tracker_hz).children(&common.to_args(epoch));
+            if loop_trials {
+                let mut trials = rig::trials::loop_child();
+                trials.args.extend(common.to_args(epoch));
+                children.push(trials);
+            }
+            let cfg = rig::supervisor::SupervisorConfig {
+                exe: std::env::current_exe()?,
+                children,
+                duration: duration_s.map(Duration::from_secs_f64),
+                report_every: Duration::from_secs(2),
+                silent_after: Duration::from_secs(3),
+                start_timeout: Duration::from_secs(15),
+            };
+            let stdout = std::io::stdout();
+            let ends =
+                rig::supervisor::supervise(&cfg, common.lcm_url.as_ref(), &mut stdout.lock())?;
+            let died: Vec<_> = ends.iter().filter(|e| e.died).collect();
+            anyhow::ensure!(
+                died.is_empty(),
+                "{} node(s) died while the rig ran: {}",
+                died.len(),
+                died.iter()
+                    .map(|e| format!("{} ({})", e.name, e.how))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+        RigCommand::Status {
+            lcm_url,
+            every_s,
+            duration_s,
+        } => {
+            let stdout = std::io::stdout();
+            rig::supervisor::status(
+                lcm_url.as_ref(),
+                Duration::from_secs_f64(every_s),
+                duration_s.map(Duration::from_secs_f64),
+                &mut stdout.lock(),
+            )?;
+        }
+        RigCommand::Trial {
+            common,
+            task,
+            controller,
+            gain,
+            timeout_s,
+            repeat,
+        } => {
+            let clock = common.clock()?;
+            let specs = if repeat {
+                TrialSpec::rotation()
+            } else {
+                vec![TrialSpec {
+                    task,
+                    controller,
+                    gain,
+                }]
+            };
+            // Give the nodes a moment (of rig time) to subscribe before the first start.
+            let mut runner = TrialRunner::new(specs, repeat, clock.now_utime() + 500_000);
+            runner.timeout = Duration::from_secs_f64(timeout_s);
+            rig::supervisor::run_node(
+                &mut runner,
+                common.lcm_url.as_ref(),
+                clock.as_ref(),
+                common.exit_with_parent,
+            )?;
+            for o in runner.outcomes() {
+                println!("{}", serde_json::to_string(&o)?);
+            }
+        }
+        RigCommand::Lockstep {
+            participant_seed,
+            trials,
+            seconds,
+            tracker_hz,
+            timeout_s,
+            log,
+        } => {
+            let p = models::load_planner(Hand::Mico3, None, None)?;
+            let specs = TrialSpec::rotation()
+                .into_iter()
+                .cycle()
+                .take(usize::try_from(trials)?)
+                .collect();
+            let cfg = rig::sim::SimConfig {
+                participant_seed,
+                trials: specs,
+                tracker_hz,
+                trial_timeout: Duration::from_secs_f64(timeout_s),
+            };
+            let (mut rig, outcomes) = rig::sim::lockstep_with_outcomes(p, &cfg)?;
+            let t0 = std::time::Instant::now();
+            let end = rig::sim::EPOCH + rig::clock::micros(Duration::from_secs_f64(seconds));
+            rig.run_until(end)?;
+            let wall = t0.elapsed().as_secs_f64();
+            let outcomes = outcomes.lock().unwrap_or_else(|e| e.into_inner()).clone();
+            for o in &outcomes {
+                println!("{}", serde_json::to_string(o)?);
+            }
+            eprintln!(
+                "{} trials, {} successes, in {wall:.1} s of wall time",
+                outcomes.len(),
+                outcomes.iter().filter(|o| o.success).count()
+            );
+            let mut w = lcm::EventLogWriter::create(&log)?;
+            for m in rig.log() {
+                w.write_event(m.utime, &m.channel, &m.data)?;
+            }
+            eprintln!(
+                "wrote {} messages ({} s of virtual time) to {}",
+                rig.log().len(),
+                seconds,
+                log.display()
+            );
+        }
+    }
+    Ok(())
+}

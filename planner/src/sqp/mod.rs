@@ -1,0 +1,95 @@
+//! The bounded trust-region SQP solver for eq. 4 and eq. 7.
+//!
+//! Both objectives are half a sum of squares, f(R) = ½‖r(R)‖², with residuals
+//! r_k = P_k^R(R) − P_k^H for every combination k and, for eq. 7, r_{K+i} = √(2 c_i)(R_i − H_i)
+//! where c_i is the effective mimic coefficient of feature i. Each iteration solves the convex
+//! QP  min ½ δᵀ B δ + ∇fᵀ δ  subject to the bounds (eq. 5) intersected with the trust region
+//! |δ_i / s_i| ≤ Δ, with Clarabel: P upper-triangular CSC, the box as rows [I; −I] in a
+//! nonnegative cone. B is the exact Hessian where it is positive definite, else the same matrix
+//! with its eigenvalues replaced by their absolute values. A step is accepted by the ratio of
+//! actual to predicted reduction; a rejected step is backtracked along before Δ shrinks.
+//! Several starts are raced and the best point kept (the mixture makes f nonconvex).
+
+// Index loops read like the formulas in these small dense kernels.
+#![allow(clippy::needless_range_loop)]
+
+mod halton;
+mod multistart;
+mod objective;
+mod qp;
+mod trust_region;
+
+pub use multistart::{solve, solve_tracked, Memory};
+pub use objective::Objective;
+pub use qp::BoxQp;
+pub use trust_region::solve_from;
+
+/// How a solve ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SolveStatus {
+    /// A stationary point of the bounded problem (projected gradient ~ 0, or no progress).
+    Converged,
+    /// The iteration budget ran out; the best point found is returned.
+    MaxIterations,
+    /// Every start failed (QP failure or non-finite values): the caller falls back to Mimic.
+    Failed,
+    /// Left early: the run was heading into the basin of a better minimum already found.
+    Abandoned,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolveResult {
+    pub x: Vec<f64>,
+    pub objective: f64,
+    pub iterations: u32,
+    pub status: SolveStatus,
+}
+
+/// Solver settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SqpOptions {
+    pub max_iterations: u32,
+    /// Iterations per run in one frame of [`solve_tracked`]: a run that is not done carries
+    /// on from where it stopped in the next frame (it is one of the remembered points), so a
+    /// frame's cost stays bounded where a valley needs many iterations.
+    pub frame_iterations: u32,
+    /// Initial trust-region radius, in feature scales.
+    pub initial_radius: f64,
+    /// Stop when the scaled projected gradient is below this.
+    pub gradient_tolerance: f64,
+    /// Stop when the model predicts less reduction than this (relative to 1 + f).
+    pub reduction_tolerance: f64,
+    /// Points sampled, after the given starts, in the region where any better minimum must lie.
+    pub samples: usize,
+    /// Runs from the lowest of those samples.
+    pub sample_runs: usize,
+    /// A run is abandoned once it is above a minimum already found and this close to it (in
+    /// feature scales, every coordinate): it is descending into that minimum's basin.
+    pub basin_radius: f64,
+    /// Samples closer than this (in feature scales) to a minimum or a chosen sample are not run.
+    pub sample_separation: f64,
+}
+
+impl Default for SqpOptions {
+    fn default() -> Self {
+        SqpOptions {
+            max_iterations: 100,
+            frame_iterations: 10,
+            initial_radius: 1.0,
+            gradient_tolerance: 1e-9,
+            reduction_tolerance: 1e-12,
+            samples: 256,
+            sample_runs: 2,
+            basin_radius: 0.4,
+            sample_separation: 0.5,
+        }
+    }
+}
+
+/// Every coordinate of `a` within `radius` feature scales of `b`.
+pub(crate) fn near(a: &[f64], b: &[f64], scale: &[f64], radius: f64) -> bool {
+    a.iter()
+        .zip(b)
+        .zip(scale)
+        .all(|((x, y), s)| (x - y).abs() < radius * s)
+}

@@ -1,0 +1,253 @@
+//! The multistart: every start in turn with basin abandonment, then samples ([`solve`]); or
+//! spread over camera frames with a [`Memory`] ([`solve_tracked`]).
+
+use super::halton::region_samples;
+use super::{near, solve_from, BoxQp, Objective, SolveResult, SolveStatus, SqpOptions};
+
+/// What the multistart carries from one camera frame to the next (see [`solve_tracked`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Memory {
+    /// The distinct local minima of the last frame, lowest objective first.
+    minima: Vec<Vec<f64>>,
+    /// Which exploration start the next frame runs.
+    probe: usize,
+}
+
+impl Memory {
+    /// The last frame's local minima, lowest objective first.
+    pub fn minima(&self) -> &[Vec<f64>] {
+        &self.minima
+    }
+}
+
+/// Local minima kept in [`Memory`] from frame to frame.
+const REMEMBERED: usize = 4;
+
+/// A multistart in progress: the minima found so far, against which later runs are judged.
+struct Search<'a, 'b> {
+    obj: &'a Objective<'b>,
+    opts: &'a SqpOptions,
+    qp: BoxQp,
+    minima: Vec<SolveResult>,
+    iterations: u32,
+}
+
+impl<'a, 'b> Search<'a, 'b> {
+    fn new(obj: &'a Objective<'b>, opts: &'a SqpOptions) -> Option<Self> {
+        Some(Search {
+            obj,
+            opts,
+            qp: BoxQp::new(obj.lower.len())?,
+            minima: Vec::new(),
+            iterations: 0,
+        })
+    }
+
+    /// Runs the method from `start` unless it is already above a known minimum and within
+    /// `basin_radius` of it. The run is abandoned as soon as that holds for an iterate: it is
+    /// descending into that minimum's basin, which has been paid for already.
+    fn run(&mut self, start: &[f64]) {
+        let (obj, opts) = (self.obj, self.opts);
+        let f0 = obj.value(start);
+        if self
+            .minima
+            .iter()
+            .any(|m| f0 >= m.objective && near(start, &m.x, obj.scale, opts.basin_radius))
+        {
+            return;
+        }
+        let known = &self.minima;
+        let mut abandon = |x: &[f64], f: f64| {
+            known
+                .iter()
+                .any(|m| f > m.objective && near(x, &m.x, obj.scale, opts.basin_radius))
+        };
+        let r = solve_from(obj, &mut self.qp, start, opts, &mut abandon);
+        self.iterations += r.iterations;
+        if matches!(
+            r.status,
+            SolveStatus::Converged | SolveStatus::MaxIterations
+        ) {
+            self.minima.push(r);
+        }
+    }
+
+    /// The lowest of `samples` points in the region where any minimum better than the best so
+    /// far must lie, at most `count` of them, none within `sample_separation` of a known
+    /// minimum or of each other, lowest first.
+    fn samples(&self, count: usize) -> Vec<Vec<f64>> {
+        let (obj, opts) = (self.obj, self.opts);
+        let Some(f_best) = self
+            .minima
+            .iter()
+            .map(|m| m.objective)
+            .min_by(f64::total_cmp)
+        else {
+            return Vec::new();
+        };
+        let mut ranked: Vec<(f64, Vec<f64>)> = region_samples(obj, f_best, opts.samples)
+            .into_iter()
+            .map(|x| (obj.value(&x), x))
+            .filter(|(f, _)| f.is_finite())
+            .collect();
+        ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut chosen: Vec<Vec<f64>> = Vec::new();
+        for (_, x) in ranked {
+            if chosen.len() >= count {
+                break;
+            }
+            let taken = self
+                .minima
+                .iter()
+                .map(|m| &m.x)
+                .chain(&chosen)
+                .any(|m| near(&x, m, obj.scale, opts.sample_separation));
+            if !taken {
+                chosen.push(x);
+            }
+        }
+        chosen
+    }
+
+    /// The lowest minimum (its `iterations` the whole search's), and the distinct minima,
+    /// lowest first: of several within `basin_radius` of each other only the lowest is kept.
+    fn finish(self, fallback: &[f64]) -> (SolveResult, Vec<Vec<f64>>) {
+        let mut minima = self.minima;
+        minima.sort_by(|a, b| a.objective.total_cmp(&b.objective));
+        let mut distinct: Vec<Vec<f64>> = Vec::new();
+        for m in &minima {
+            if !distinct
+                .iter()
+                .any(|d| near(&m.x, d, self.obj.scale, self.opts.basin_radius))
+            {
+                distinct.push(m.x.clone());
+            }
+        }
+        let best = match minima.into_iter().next() {
+            Some(mut b) => {
+                b.iterations = self.iterations;
+                b
+            }
+            None => SolveResult {
+                x: fallback.to_vec(),
+                objective: f64::INFINITY,
+                iterations: self.iterations,
+                status: SolveStatus::Failed,
+            },
+        };
+        (best, distinct)
+    }
+}
+
+fn failed(starts: &[Vec<f64>]) -> SolveResult {
+    SolveResult {
+        x: starts.first().cloned().unwrap_or_default(),
+        objective: f64::INFINITY,
+        iterations: 0,
+        status: SolveStatus::Failed,
+    }
+}
+
+/// Multi-start for one problem on its own: runs the method from every start in turn, then
+/// from the lowest of `samples` points in the region where any better minimum must lie, and
+/// keeps the lowest objective. A run is abandoned as soon as it is above a minimum already
+/// found and within `basin_radius` of it, so starts that share a basin are paid for once.
+/// Deterministic for the same input.
+pub fn solve(obj: &Objective<'_>, starts: &[Vec<f64>], opts: &SqpOptions) -> SolveResult {
+    let Some(mut search) = Search::new(obj, opts) else {
+        return failed(starts);
+    };
+    for s in starts {
+        search.run(s);
+    }
+    for x in search.samples(opts.sample_runs) {
+        search.run(&x);
+    }
+    search.finish(starts.first().map_or(&[][..], |s| &s[..])).0
+}
+
+/// Multi-start spread over a stream of camera frames, for the planner node: each frame runs
+/// the first start (the clipped human input), then the previous frame's local minima (the
+/// previous solution among them), then one exploration start in rotation — each later start
+/// in turn, then each of the `sample_runs` best samples. A basin that [`solve`] finds in one
+/// frame is found within `starts.len() − 1 + sample_runs` frames here and then tracked while
+/// the hand moves, at a fraction of the cost per frame. Deterministic for the same input and
+/// memory.
+pub fn solve_tracked(
+    obj: &Objective<'_>,
+    starts: &[Vec<f64>],
+    memory: &mut Memory,
+    opts: &SqpOptions,
+) -> SolveResult {
+    let frame = SqpOptions {
+        max_iterations: opts.frame_iterations.min(opts.max_iterations),
+        ..*opts
+    };
+    let opts = &frame;
+    let Some(mut search) = Search::new(obj, opts) else {
+        return failed(starts);
+    };
+    let Some((first, others)) = starts.split_first() else {
+        return failed(starts);
+    };
+    search.run(first);
+    for m in &memory.minima {
+        search.run(m);
+    }
+    let probes = others.len() + opts.sample_runs;
+    if probes > 0 {
+        let p = memory.probe % probes;
+        if let Some(s) = others.get(p) {
+            search.run(s);
+        } else if let Some(x) = search.samples(p - others.len() + 1).pop() {
+            search.run(&x);
+        }
+    }
+    let (best, mut distinct) = search.finish(first);
+    distinct.truncate(REMEMBERED);
+    memory.minima = distinct;
+    memory.probe = memory.probe.wrapping_add(1);
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gmm::Gmm;
+
+    #[test]
+    fn a_non_finite_objective_fails_every_start_and_says_so() {
+        let comp = crate::gmm::Component {
+            mean: vec![0.0; 2],
+            cov: vec![vec![1.0, 0.0], vec![0.0, 1.0]],
+            prior: 1.0,
+        };
+        let gmm = Gmm::new(vec![comp]).unwrap();
+        let obj = Objective {
+            gmm: &gmm,
+            p_human: &[1.0],
+            human: &[f64::NAN, 0.0],
+            c: &[1.0, 1.0],
+            lower: &[-1.0; 2],
+            upper: &[1.0; 2],
+            scale: &[1.0; 2],
+        };
+        let starts = vec![vec![0.5, 0.5], vec![-0.5, 0.0]];
+        for r in [
+            solve(&obj, &starts, &SqpOptions::default()),
+            solve_tracked(
+                &obj,
+                &starts,
+                &mut Memory::default(),
+                &SqpOptions::default(),
+            ),
+        ] {
+            assert_eq!(r.status, SolveStatus::Failed);
+            assert_eq!(
+                r.x, starts[0],
+                "the caller gets a point it can fall back from"
+            );
+            assert!(r.objective.is_infinite());
+        }
+    }
+}

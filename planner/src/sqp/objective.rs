@@ -1,0 +1,178 @@
+//! The objective of eq. 4 and eq. 7 as the solver sees it: value, gradient and a convex model.
+
+// Index loops read like the formulas in these small dense kernels.
+#![allow(clippy::needless_range_loop)]
+
+use crate::gmm::{Gmm, MAX_COMPONENTS, MAX_DIM};
+
+/// The problem: eq. 7 with coefficients `c`, eq. 4 when every `c_i` is 0.
+pub struct Objective<'a> {
+    pub gmm: &'a Gmm,
+    pub p_human: &'a [f64],
+    pub human: &'a [f64],
+    /// Effective mimic coefficients c_i ≥ 0 (already divided by scale²).
+    pub c: &'a [f64],
+    pub lower: &'a [f64],
+    pub upper: &'a [f64],
+    /// Feature scales: the trust region is measured in them.
+    pub scale: &'a [f64],
+}
+
+impl Objective<'_> {
+    /// f(R), exactly as the report's `objective`.
+    pub fn value(&self, r: &[f64]) -> f64 {
+        let mut p = [0.0; MAX_COMPONENTS];
+        let p = &mut p[..self.gmm.len()];
+        self.gmm.posterior_into(r, p);
+        let intent: f64 = p
+            .iter()
+            .zip(self.p_human)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum();
+        // Terms with c_i = 0 (Intent Only) are absent, not 0 · ∞.
+        let mimic: f64 = (0..r.len())
+            .filter(|i| self.c[*i] != 0.0)
+            .map(|i| self.c[i] * (r[i] - self.human[i]) * (r[i] - self.human[i]))
+            .sum();
+        0.5 * intent + mimic
+    }
+
+    /// f, gradient and a positive definite model Hessian (row-major d × d, upper triangle used)
+    /// at R: the exact Hessian JᵀJ + Σ_k r_k ∇²P_k + 2 diag(c) where it is positive definite
+    /// (Newton steps converge quadratically near a minimum), else the same matrix with its
+    /// eigenvalues replaced by their absolute values.
+    pub(super) fn model(&self, r: &[f64], grad: &mut [f64], h: &mut [f64]) -> f64 {
+        // One evaluation of the mixture serves f, the gradient, JᵀJ and the second-order term.
+        let (k, d) = (self.gmm.len(), r.len());
+        let mut p = [0.0; MAX_COMPONENTS];
+        let mut u = [0.0; MAX_COMPONENTS * MAX_DIM];
+        self.gmm
+            .posterior_and_centred_gradients(r, &mut p[..k], &mut u[..k * d]);
+        let f = self.gauss_newton(r, &p[..k], &u[..k * d], grad, h);
+        let mut res = [0.0; MAX_COMPONENTS];
+        for kk in 0..k {
+            res[kk] = p[kk] - self.p_human[kk];
+        }
+        let mut second = [0.0; MAX_DIM * MAX_DIM];
+        self.gmm
+            .weighted_posterior_hessian(&p[..k], &u[..k * d], &res[..k], &mut second[..d * d]);
+        let mut full = [0.0; MAX_DIM * MAX_DIM];
+        for i in 0..d {
+            for j in 0..d {
+                let (a, b) = if i <= j { (i, j) } else { (j, i) };
+                full[i * d + j] = h[a * d + b] + 0.5 * (second[i * d + j] + second[j * d + i]);
+            }
+        }
+        if positive_definite(&full[..d * d], d) {
+            for i in 0..d {
+                for j in i..d {
+                    h[i * d + j] = full[i * d + j];
+                }
+            }
+            return f;
+        }
+        // Indefinite (a saddle or a ridge of the mixture): keep the curvature but make it
+        // convex by taking |λ| for every eigenvalue ("saddle-free Newton"), floored at a small
+        // fraction of the largest so the QP stays strictly convex.
+        let eig = nalgebra::DMatrix::from_row_slice(d, d, &full[..d * d]).symmetric_eigen();
+        let top = eig.eigenvalues.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let floor = 1e-8 * top.max(1e-12);
+        let lam = eig.eigenvalues.map(|v| v.abs().max(floor));
+        let model = &eig.eigenvectors
+            * nalgebra::DMatrix::from_diagonal(&lam)
+            * eig.eigenvectors.transpose();
+        for i in 0..d {
+            for j in i..d {
+                h[i * d + j] = model[(i, j)];
+            }
+        }
+        f
+    }
+
+    /// f, gradient Jᵀr and Gauss–Newton matrix JᵀJ + 2 diag(c) (upper triangle) at R, from
+    /// the posterior p and centred gradients u there (Jacobian row k = p_k u_k).
+    fn gauss_newton(
+        &self,
+        r: &[f64],
+        p: &[f64],
+        u: &[f64],
+        grad: &mut [f64],
+        h: &mut [f64],
+    ) -> f64 {
+        let (k, d) = (p.len(), r.len());
+        let mut row = [0.0; MAX_DIM];
+        let mut f = 0.0;
+        grad[..d].fill(0.0);
+        h[..d * d].fill(0.0);
+        for kk in 0..k {
+            let res = p[kk] - self.p_human[kk];
+            f += 0.5 * res * res;
+            for i in 0..d {
+                row[i] = p[kk] * u[kk * d + i];
+            }
+            for i in 0..d {
+                grad[i] += row[i] * res;
+                for j in i..d {
+                    h[i * d + j] += row[i] * row[j];
+                }
+            }
+        }
+        for i in (0..d).filter(|i| self.c[*i] != 0.0) {
+            let dr = r[i] - self.human[i];
+            f += self.c[i] * dr * dr;
+            grad[i] += 2.0 * self.c[i] * dr;
+            h[i * d + i] += 2.0 * self.c[i];
+        }
+        f
+    }
+}
+
+/// Whether the symmetric row-major d × d matrix `a` has a Cholesky factorisation (in place on a
+/// copy: the test runs every iteration and must not allocate).
+pub(super) fn positive_definite(a: &[f64], d: usize) -> bool {
+    let mut l = [0.0; MAX_DIM * MAX_DIM];
+    for j in 0..d {
+        let mut diag = a[j * d + j];
+        for m in 0..j {
+            diag -= l[j * d + m] * l[j * d + m];
+        }
+        if diag.is_nan() || diag <= 0.0 {
+            return false;
+        }
+        let ljj = diag.sqrt();
+        l[j * d + j] = ljj;
+        for i in j + 1..d {
+            let mut v = a[i * d + j];
+            for m in 0..j {
+                v -= l[i * d + m] * l[j * d + m];
+            }
+            l[i * d + j] = v / ljj;
+        }
+    }
+    true
+}
+
+/// δᵀ H δ with H given by its upper triangle.
+pub(super) fn quad_term(h: &[f64], v: &[f64], d: usize) -> f64 {
+    let mut q = 0.0;
+    for i in 0..d {
+        q += h[i * d + i] * v[i] * v[i];
+        for j in i + 1..d {
+            q += 2.0 * h[i * d + j] * v[i] * v[j];
+        }
+    }
+    q
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn positive_definite_tells_apart_convex_and_saddle_matrices() {
+        assert!(positive_definite(&[2.0, 1.0, 1.0, 2.0], 2));
+        assert!(!positive_definite(&[1.0, 2.0, 2.0, 1.0], 2));
+        assert!(!positive_definite(&[1.0, 0.0, 0.0, 0.0], 2));
+        assert!(!positive_definite(&[f64::NAN, 0.0, 0.0, 1.0], 2));
+    }
+}

@@ -1,0 +1,364 @@
+//! The rig, described once: which nodes it has ([`Role`], whose name is the one in their
+//! heartbeats), in which order they start, and with which settings ([`NodeSpec`]). Every way
+//! of running the rig is built from it:
+//!
+//! - `telestudy node …` parses its command line into a [`NodeSpec`] and [`NodeSpec::build`]s
+//!   the node;
+//! - `telestudy rig up` starts one child per spec of a [`Topology`], in its order, each with
+//!   the command line [`NodeSpec::args`] writes (a test parses every one of them back);
+//! - the lockstep rig ([`Topology::lockstep`]) builds the same nodes in one process.
+
+use std::path::PathBuf;
+use std::sync::mpsc::Receiver;
+use std::sync::Arc;
+use std::time::Duration;
+
+use planner::Planner;
+
+use crate::bus::{Lockstep, LockstepError, Node};
+use crate::clock::{Clock, ManualClock};
+use crate::landmarks::LandmarksTracker;
+use crate::mico::{MicoConfig, MicoNode, SimArm};
+use crate::operator::{Operator, OperatorConfig, Profile};
+use crate::planner_node::{NodeConfig, PlannerNode, PlannerNodeError};
+use crate::sim::HOME;
+use crate::supervisor::ChildSpec;
+use crate::world::{World, WorldConfig};
+
+/// A node of the rig (or a driver of it), by what it does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Role {
+    /// The MICO arm driver.
+    Mico,
+    /// The simulated world (the cup and its ground truth).
+    World,
+    /// The planner node.
+    Planner,
+    /// The hand tracker: the simulated operator, or the camera bridge.
+    Tracker,
+    /// Trials without the orchestrator (`rig trial`, `rig up --loop-trials`, lockstep runs).
+    Trials,
+}
+
+impl Role {
+    /// The node's name: in its heartbeats, in `rig status`, and the name the supervisor
+    /// waits for when it starts the node.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Role::Mico => "mico",
+            Role::World => "world",
+            Role::Planner => "planner",
+            Role::Tracker => "tracker",
+            Role::Trials => "trials",
+        }
+    }
+
+    /// In lockstep, nodes woken at the same instant run in the order a command flows through
+    /// the rig: the trial driver, the tracker, the planner, the arm, the world.
+    fn flow_rank(self) -> u8 {
+        match self {
+            Role::Trials => 0,
+            Role::Tracker => 1,
+            Role::Planner => 2,
+            Role::Mico => 3,
+            Role::World => 4,
+        }
+    }
+}
+
+/// Where the tracker's hand comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrackerSource {
+    /// The simulated operator drawn from this seed (the same seed, the same participant).
+    Sim { participant_seed: u64 },
+    /// MediaPipe-Hands-style landmarks as JSON lines on stdin.
+    Landmarks,
+}
+
+/// The settings of one node: what `telestudy node …` takes, and what [`NodeSpec::build`]
+/// builds from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum NodeSpec {
+    Mico {
+        /// `MICO_STATUS` rate, Hz.
+        status_hz: f64,
+        /// Halt when no valid command came for this long while moving.
+        watchdog: Duration,
+    },
+    World,
+    Planner {
+        /// Robot and human model files (default: fitted from the shipped demonstrations).
+        model: Option<PathBuf>,
+        human_model: Option<PathBuf>,
+        /// A hand sample older than this is stale (the node then holds).
+        stale_after: Duration,
+        heartbeat: Duration,
+        /// Stop after this many heartbeats (bounded runs).
+        heartbeats: Option<u64>,
+    },
+    Tracker {
+        source: TrackerSource,
+        /// `HAND_POSE` rate, Hz (simulated operator).
+        rate_hz: f64,
+    },
+}
+
+impl NodeSpec {
+    /// The simulated MICO as `rig up` and the lockstep rig run it.
+    pub fn mico() -> NodeSpec {
+        NodeSpec::Mico {
+            status_hz: 10.0,
+            watchdog: MicoConfig::default().watchdog,
+        }
+    }
+
+    pub fn planner() -> NodeSpec {
+        NodeSpec::Planner {
+            model: None,
+            human_model: None,
+            stale_after: NodeConfig::default().stale_after,
+            heartbeat: Duration::from_millis(500),
+            heartbeats: None,
+        }
+    }
+
+    pub fn sim_tracker(participant_seed: u64, rate_hz: f64) -> NodeSpec {
+        NodeSpec::Tracker {
+            source: TrackerSource::Sim { participant_seed },
+            rate_hz,
+        }
+    }
+
+    pub fn role(&self) -> Role {
+        match self {
+            NodeSpec::Mico { .. } => Role::Mico,
+            NodeSpec::World => Role::World,
+            NodeSpec::Planner { .. } => Role::Planner,
+            NodeSpec::Tracker { .. } => Role::Tracker,
+        }
+    }
+
+    /// The `telestudy` arguments that run this node as a process (the inverse of the CLI's
+    /// `node` command).
+    pub fn args(&self) -> Vec<String> {
+        let mut a: Vec<String> = vec!["node".into()];
+        let mut push = |k: &str, v: String| a.extend([k.to_string(), v]);
+        match self {
+            NodeSpec::Mico {
+                status_hz,
+                watchdog,
+            } => {
+                push("mico", "--sim".into());
+                push("--status-hz", status_hz.to_string());
+                push("--watchdog-ms", watchdog.as_millis().to_string());
+            }
+            NodeSpec::World => a.push("world".into()),
+            NodeSpec::Planner {
+                model,
+                human_model,
+                stale_after,
+                heartbeat,
+                heartbeats,
+            } => {
+                a.push("planner".into());
+                let mut push = |k: &str, v: String| a.extend([k.to_string(), v]);
+                if let Some(m) = model {
+                    push("--model", m.display().to_string());
+                }
+                if let Some(m) = human_model {
+                    push("--human-model", m.display().to_string());
+                }
+                push("--stale-ms", stale_after.as_millis().to_string());
+                push("--heartbeat-ms", heartbeat.as_millis().to_string());
+                if let Some(n) = heartbeats {
+                    push("--heartbeats", n.to_string());
+                }
+            }
+            NodeSpec::Tracker { source, rate_hz } => {
+                a.push("tracker".into());
+                let mut push = |k: &str, v: String| a.extend([k.to_string(), v]);
+                match source {
+                    TrackerSource::Sim { participant_seed } => {
+                        push("--source", "sim".into());
+                        push("--participant-seed", participant_seed.to_string());
+                    }
+                    TrackerSource::Landmarks => push("--source", "landmarks".into()),
+                }
+                push("--rate-hz", rate_hz.to_string());
+            }
+        }
+        a
+    }
+
+    /// Builds the node. `deps` holds what a spec cannot: the planner (loaded from the model
+    /// files by the caller), the clock that times solves, the landmark lines.
+    pub fn build(&self, now: i64, deps: Deps) -> Result<Box<dyn Node>, TopologyError> {
+        Ok(match self {
+            NodeSpec::Mico {
+                status_hz,
+                watchdog,
+            } => {
+                let cfg = MicoConfig {
+                    // Whole microseconds, as every utime: 10 Hz is exactly 100 000 µs.
+                    status_period: Duration::from_micros((1e6 / status_hz).round() as u64),
+                    watchdog: *watchdog,
+                    ..Default::default()
+                };
+                Box::new(MicoNode::new(SimArm::new(HOME), cfg, now))
+            }
+            NodeSpec::World => Box::new(World::new(WorldConfig::default(), now)),
+            NodeSpec::Planner {
+                stale_after,
+                heartbeat,
+                heartbeats,
+                ..
+            } => {
+                let planner = deps.planner.ok_or(TopologyError::NoPlanner)?;
+                let cfg = NodeConfig {
+                    stale_after: *stale_after,
+                    ..Default::default()
+                };
+                let mut node =
+                    PlannerNode::new(planner, cfg)?.with_heartbeats(*heartbeat, *heartbeats);
+                if let Some(s) = deps.stopwatch {
+                    node = node.with_stopwatch(s);
+                }
+                Box::new(node)
+            }
+            NodeSpec::Tracker {
+                source: TrackerSource::Sim { participant_seed },
+                rate_hz,
+            } => {
+                let cfg = OperatorConfig {
+                    rate_hz: *rate_hz,
+                    ..Default::default()
+                };
+                let profile = Profile::for_participant(*participant_seed);
+                Box::new(Operator::new(profile, cfg, now))
+            }
+            NodeSpec::Tracker {
+                source: TrackerSource::Landmarks,
+                ..
+            } => {
+                let lines = deps.lines.ok_or(TopologyError::NoLandmarks)?;
+                Box::new(LandmarksTracker::new(lines, now))
+            }
+        })
+    }
+}
+
+/// What building a node may need beyond its spec.
+#[derive(Default)]
+pub struct Deps {
+    /// The planner node's planner.
+    pub planner: Option<Planner>,
+    /// The clock that times the planner's solves (default: the wall clock).
+    pub stopwatch: Option<Arc<dyn Clock>>,
+    /// The landmark tracker's input lines.
+    pub lines: Option<Receiver<String>>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TopologyError {
+    #[error("the planner node needs a planner")]
+    NoPlanner,
+    #[error("the landmarks tracker needs its input lines")]
+    NoLandmarks,
+    #[error("planner node")]
+    Planner(#[from] PlannerNodeError),
+    #[error("lockstep rig")]
+    Lockstep(#[from] LockstepError),
+}
+
+/// The rig's nodes, in the order they start: each is up (its first heartbeat seen) before the
+/// next starts, sinks first, so the tracker's first sample finds a planner and the planner's
+/// first command finds an arm.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Topology {
+    pub nodes: Vec<NodeSpec>,
+}
+
+impl Topology {
+    /// The simulated rig: MICO driver, world, planner, simulated operator.
+    pub fn sim(participant_seed: u64, tracker_hz: f64) -> Topology {
+        Topology {
+            nodes: vec![
+                NodeSpec::mico(),
+                NodeSpec::World,
+                NodeSpec::planner(),
+                NodeSpec::sim_tracker(participant_seed, tracker_hz),
+            ],
+        }
+    }
+
+    /// One supervisor child per node, in start order; `shared` (bus URL, clock) is appended
+    /// to every command line.
+    pub fn children(&self, shared: &[String]) -> Vec<ChildSpec> {
+        self.nodes
+            .iter()
+            .map(|n| ChildSpec {
+                name: n.role().name().to_string(),
+                args: n.args().into_iter().chain(shared.iter().cloned()).collect(),
+            })
+            .collect()
+    }
+
+    /// The whole rig in this process on `memq://`, driven by `driver` (the trial runner or
+    /// the orchestrator), on `clock`. The planner's solves are timed on `clock` too (they take
+    /// no virtual time), so nothing in the stream depends on the machine's speed.
+    pub fn lockstep(
+        &self,
+        driver: (Role, Box<dyn Node>),
+        planner: Planner,
+        clock: Arc<ManualClock>,
+    ) -> Result<Lockstep, TopologyError> {
+        let now = clock.now_utime();
+        let mut nodes = vec![driver];
+        let mut planner = Some(planner);
+        for spec in &self.nodes {
+            let stopwatch: Arc<dyn Clock> = clock.clone();
+            let deps = Deps {
+                planner: if spec.role() == Role::Planner {
+                    planner.take()
+                } else {
+                    None
+                },
+                stopwatch: Some(stopwatch),
+                lines: None,
+            };
+            nodes.push((spec.role(), spec.build(now, deps)?));
+        }
+        nodes.sort_by_key(|(role, _)| role.flow_rank());
+        let nodes = nodes.into_iter().map(|(_, n)| n).collect();
+        Ok(Lockstep::new(nodes, clock)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_sim_rig_starts_sinks_first_and_names_its_children_by_role() {
+        let t = Topology::sim(3, 30.0);
+        let names: Vec<String> = t.children(&[]).into_iter().map(|c| c.name).collect();
+        assert_eq!(names, ["mico", "world", "planner", "tracker"]);
+        let c = t.children(&["--lcm-url".into(), "memq://".into()]);
+        assert_eq!(
+            c[3].args,
+            [
+                "node",
+                "tracker",
+                "--source",
+                "sim",
+                "--participant-seed",
+                "3",
+                "--rate-hz",
+                "30",
+                "--lcm-url",
+                "memq://"
+            ]
+        );
+        assert_eq!(c[0].args[..3], ["node", "mico", "--sim"]);
+    }
+}
