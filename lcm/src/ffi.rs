@@ -36,7 +36,8 @@ pub(crate) struct Delivery<'a> {
     pub recv_utime: i64,
 }
 
-/// Why a handler was not invoked or did not return normally.
+/// What a subscription hands each delivery to, on the dispatching thread (the typed and raw
+/// handlers of `lcm.rs`). It must not panic into C: the trampoline catches any unwinding.
 pub(crate) trait Dispatch: Send + Sync + 'static {
     fn dispatch(&self, delivery: Delivery<'_>);
 }
@@ -105,6 +106,7 @@ struct Registered {
 /// # Safety
 /// `p` came from `Box::into_raw(Box<Slot<D>>)` and is freed once, when no callback can use it.
 unsafe fn drop_slot<D>(p: *mut ()) {
+    // SAFETY: the caller's contract above: `p` is this function's `Slot<D>`, freed once.
     drop(unsafe { Box::from_raw(p as *mut Slot<D>) });
 }
 
@@ -153,6 +155,7 @@ pub(crate) struct RawLcm {
 // SAFETY: every liblcm call is internally synchronised (lcm.h); the one rule it does not enforce,
 // a single dispatching thread, is enforced by `dispatch`.
 unsafe impl Send for RawLcm {}
+// SAFETY: as for Send: shared references only make liblcm calls, which it synchronises.
 unsafe impl Sync for RawLcm {}
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {

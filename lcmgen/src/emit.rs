@@ -260,6 +260,8 @@ fn emit_struct(ctx: &Ctx<'_>, s: &Struct, out: &mut String, ind: &str) {
     let _ = writeln!(out, "{ind}}}\n");
 
     if !s.consts.is_empty() {
+        // Constants keep their `.lcm` names (lower case is legal there, e.g. `dim`).
+        let _ = writeln!(out, "{ind}#[allow(non_upper_case_globals)]");
         let _ = writeln!(out, "{ind}impl {name} {{");
     }
     for c in &s.consts {

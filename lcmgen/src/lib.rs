@@ -381,6 +381,39 @@ mod tests {
             .contains("both become Rust type AB"));
     }
 
+    /// LCM 1.5: a constant names a fixed size and is hashed as its value is written. The hash
+    /// is what lcm-gen 1.5.3's Python backend prints for the same type (its
+    /// `_get_hash_recursive` constant); tests/tests/conformance.rs runs the full check.
+    #[test]
+    fn constants_as_array_sizes_are_fixed_sizes() {
+        let set = parse(
+            "package lcmtest3;\nstruct arrays_t {\n const int8_t dim = 10;\n int8_t arr[dim];\n\
+             const int32_t W = 0x3, H = 2;\n double grid[W][H];\n int32_t n;\n int16_t mixed[H][n];\n}\n",
+        )
+        .unwrap();
+        let s = set.get("lcmtest3.arrays_t").unwrap();
+        let text = |size: usize, t: &str| Dim::Const {
+            size,
+            text: t.into(),
+        };
+        assert_eq!(s.members[0].dims, [text(10, "10")]);
+        assert_eq!(s.members[1].dims, [text(3, "0x3"), text(2, "2")]);
+        assert_eq!(
+            s.members[3].dims,
+            [text(2, "2"), Dim::Var { member: "n".into() }]
+        );
+        assert_eq!(hash::base_hash(s) as u64, 0x464465de7b25dd4a);
+        // What lcm-gen 1.5 refuses, and the sizes it accepts but cannot run.
+        assert!(err("struct a_t { int8_t a[d]; const int8_t d = 2; }").contains("declared before"));
+        assert!(
+            err("struct a_t { const double d = 2; int8_t a[d]; }").contains("must be an integer")
+        );
+        assert!(err("struct a_t { const int8_t d = 0; int8_t a[d]; }").contains("must be positive"));
+        assert!(
+            err("struct a_t { const int8_t d = -1; int8_t a[d]; }").contains("must be positive")
+        );
+    }
+
     /// Values printed by lcm-gen 1.3.1's Python backend (`_get_hash_recursive` constants and
     /// packed fingerprints) for two small types; the full proof against the installed lcm-gen
     /// runs in tests/tests/conformance.rs.

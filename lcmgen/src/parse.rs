@@ -420,6 +420,23 @@ impl<'a> Parser<'a> {
                         Some(size) => Dim::Const { size, text: n.clone() },
                         None => return self.error(d.line, format!("array size `{n}` must be a positive decimal (no leading zero) or hex integer")),
                     },
+                    // LCM 1.5: a constant declared before the array is a fixed size; lcm-gen
+                    // 1.5 hashes (and writes into every backend) the constant's value as
+                    // written, so `[dim]` with `dim = 10` is exactly `[10]`.
+                    Tok::Ident(m) if s.consts.iter().any(|c| &c.name == m) => {
+                        let c = s.consts.iter().find(|c| &c.name == m).expect("just found");
+                        match c.value {
+                            ConstValue::Int(v) if c.ty.is_integer() => {
+                                // lcm-gen 1.5 takes zero and negative constants and emits code
+                                // that cannot run; a literal size must be positive, so must this.
+                                match usize::try_from(v).ok().filter(|v| *v > 0) {
+                                    Some(size) => Dim::Const { size, text: c.text.clone() },
+                                    None => return self.error(d.line, format!("array size `{m}` of `{name}` is the constant {v}; an array size must be positive")),
+                                }
+                            }
+                            _ => return self.error(d.line, format!("array size `{m}` of `{name}` is a {} constant; it must be an integer", c.ty.lcm_name())),
+                        }
+                    }
                     Tok::Ident(m) => {
                         let ok = s.members.iter().any(|x| {
                             &x.name == m
@@ -429,7 +446,7 @@ impl<'a> Parser<'a> {
                         if !ok {
                             return self.error(
                                 d.line,
-                                format!("array size `{m}` of `{name}` must be an integer member declared before it (lcm-gen rejects constants here)"),
+                                format!("array size `{m}` of `{name}` must be an integer member or an integer constant declared before it"),
                             );
                         }
                         Dim::Var { member: m.clone() }

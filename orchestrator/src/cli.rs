@@ -43,16 +43,23 @@ pub enum Command {
     },
     /// Plan JSON problems from stdin (one per line), one JSON answer per line on stdout.
     Plan {
-        /// Robot hand: human, mico3, gripper2, hand5.
-        #[arg(long, value_parser = parse_hand)]
-        hand: Hand,
-        /// Robot model file (default: fitted from the shipped demonstrations).
-        #[arg(long)]
-        model: Option<PathBuf>,
-        /// Human model file, for intent inference and arbitration (default: shipped).
-        #[arg(long)]
-        human_model: Option<PathBuf>,
+        #[command(flatten)]
+        planner: PlannerArgs,
     },
+}
+
+/// Which planner: the robot hand and its model files.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PlannerArgs {
+    /// Robot hand: human, mico3, gripper2, hand5.
+    #[arg(long, value_parser = parse_hand)]
+    pub hand: Hand,
+    /// Robot model file (default: fitted from the shipped demonstrations).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Human model file, for intent inference and arbitration (default: shipped).
+    #[arg(long)]
+    pub human_model: Option<PathBuf>,
 }
 
 /// What every node process takes: where the bus is, and how time runs.
@@ -239,12 +246,8 @@ pub enum ModelCommand {
     },
     /// Print everything needed to rebuild the planner's objective.
     Show {
-        #[arg(long, value_parser = parse_hand)]
-        hand: Hand,
-        #[arg(long)]
-        model: Option<PathBuf>,
-        #[arg(long)]
-        human_model: Option<PathBuf>,
+        #[command(flatten)]
+        planner: PlannerArgs,
         #[arg(long, value_enum, default_value_t = Format::Json)]
         format: Format,
     },

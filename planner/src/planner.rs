@@ -152,11 +152,9 @@ impl Planner {
         p.map(|v| Probability::new(v.clamp(0.0, 1.0)).unwrap_or(Probability::ZERO))
     }
 
-    /// Starts of the multi-start search, and how many of them must run: the clipped human
-    /// input, the previous frame's solution, the (clipped) means of the two most likely
-    /// combinations by P^H always; the other means as candidates ranked by objective.
-    /// The starts the issue names: the clipped human input, the previous frame's solution and
-    /// the means of the two most likely combinations (ties: the lower index).
+    /// Starts of the multi-start search: the clipped human input, the previous frame's solution
+    /// (if any) and the clipped means of the two most likely combinations by P^H (ties: the
+    /// lower index).
     fn starts(&self, human: &[f64], p_human: &[f64], warm: Option<&[f64]>) -> Vec<Vec<f64>> {
         let s = &self.robot.schema;
         let mut starts = vec![s.clip(human)];
@@ -171,17 +169,17 @@ impl Planner {
         starts
     }
 
-    /// Plans one hand sample on its own, with the whole multistart ([`sqp::solve`]). `warm` is
-    /// the previous frame's solution, if any.
+    /// Plans one hand sample on its own, with the whole multistart (every start in turn, then
+    /// the samples). `warm` is the previous frame's solution, if any.
     pub fn plan(&self, req: &PlanRequest, warm: Option<&[f64]>) -> Plan {
         self.plan_with(req, |obj, human, p_human| {
             sqp::solve(obj, &self.starts(human, p_human, warm), &self.options)
         })
     }
 
-    /// Plans one frame of a stream ([`sqp::solve_tracked`]): the multistart is spread over
-    /// frames and `memory` carries the local minima from one frame to the next. For the node,
-    /// where a frame's cost is what counts; a new `Memory` starts a new stream.
+    /// Plans one frame of a stream: the multistart is spread over frames and `memory` carries
+    /// the local minima from one frame to the next. For the node, where a frame's cost is what
+    /// counts; a new `Memory` starts a new stream.
     pub fn plan_tracked(&self, req: &PlanRequest, memory: &mut Memory) -> Plan {
         self.plan_with(req, |obj, human, p_human| {
             sqp::solve_tracked(

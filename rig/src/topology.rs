@@ -361,4 +361,48 @@ mod tests {
         );
         assert_eq!(c[0].args[..3], ["node", "mico", "--sim"]);
     }
+
+    /// The name a node puts in its heartbeats is its role's, the one the supervisor waits for.
+    #[test]
+    fn every_built_node_is_named_by_its_role() {
+        use planner::gmm::FitOptions;
+        use planner::{GraspModel, Hand, Scene};
+        let scene = Scene::default();
+        let fit = |h| {
+            GraspModel::fit(
+                &crate::demos::generate(h, &scene, 1, 30),
+                &scene,
+                &FitOptions::default(),
+            )
+            .unwrap()
+        };
+        let planner = Planner::new(fit(Hand::Mico3), &fit(Hand::Human)).unwrap();
+        let (_tx, rx) = std::sync::mpsc::channel();
+        let mut lines = Some(rx);
+        let mut specs = Topology::sim(1, 30.0).nodes;
+        specs.push(NodeSpec::Tracker {
+            source: TrackerSource::Landmarks,
+            rate_hz: 30.0,
+        });
+        for spec in specs {
+            let landmarks = matches!(
+                spec,
+                NodeSpec::Tracker {
+                    source: TrackerSource::Landmarks,
+                    ..
+                }
+            );
+            let deps = Deps {
+                planner: Some(planner.clone()),
+                stopwatch: None,
+                lines: if landmarks { lines.take() } else { None },
+            };
+            let node = spec.build(0, deps).unwrap();
+            assert_eq!(node.name(), spec.role().name());
+        }
+        assert!(matches!(
+            NodeSpec::planner().build(0, Deps::default()),
+            Err(TopologyError::NoPlanner)
+        ));
+    }
 }

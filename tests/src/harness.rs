@@ -133,20 +133,34 @@ pub fn isolated(name: &str, body: impl FnOnce(&TestNet)) {
     );
 }
 
-/// Defines a `#[test]` whose body runs in a private network namespace (see [`isolated`]):
+/// Runs the body of the enclosing `#[test]` in a private network namespace (see
+/// [`isolated`]), under the test's own name (which libtest needs to re-run it there). The body
+/// is an ordinary closure, so rustfmt formats it:
 ///
 /// ```text
-/// multicast_test!(fn pubsub(net) { let lcm = Lcm::new(Some(&net.url)).unwrap(); });
+/// #[test]
+/// fn pubsub() {
+///     multicast_test!(|net| {
+///         let lcm = Lcm::new(Some(&net.url)).unwrap();
+///     });
+/// }
 /// ```
 #[macro_export]
 macro_rules! multicast_test {
-    ($(#[$meta:meta])* fn $name:ident($net:ident) $body:block) => {
-        $(#[$meta])*
-        #[test]
-        fn $name() {
-            $crate::harness::isolated(stringify!($name), |$net: &$crate::harness::TestNet| $body);
-        }
-    };
+    ($body:expr) => {{
+        fn here() {}
+        $crate::harness::isolated(
+            $crate::harness::test_name(::std::any::type_name_of_val(&here)),
+            $body,
+        )
+    }};
+}
+
+/// The libtest name of the test whose body holds a function with the type name `inner`:
+/// `crate::path::to::test::here` → `path::to::test` (the crate is the test binary).
+pub fn test_name(inner: &'static str) -> &'static str {
+    let path = inner.strip_suffix("::here").unwrap_or(inner);
+    path.split_once("::").map_or(path, |(_, rest)| rest)
 }
 
 /// Child processes that die with the test.
@@ -213,4 +227,17 @@ pub fn telestudy_bin() -> PathBuf {
         bin.display()
     );
     bin
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_test_name_is_the_path_below_the_crate() {
+        fn here() {}
+        assert_eq!(
+            super::test_name(std::any::type_name_of_val(&here)),
+            "harness::tests::the_test_name_is_the_path_below_the_crate"
+        );
+        assert_eq!(super::test_name("rig::udp_works::here"), "udp_works");
+    }
 }

@@ -2,11 +2,11 @@
 //!
 //! - [`harness`]: run a test body, or child processes, in a private network namespace with
 //!   multicast routed to `lo`, each test with its own LCM URL; every child is killed at the end.
-//! - [`reference`]: the installed reference implementation (lcm-gen, Python, C compiler,
+//! - [`reference`](mod@reference): the installed reference implementation (lcm-gen, Python, C compiler,
 //!   lcm-logger, lcm-logplayer) driven from tests.
 //! - [`torture_types`]: Rust types generated from `tests/lcm/*.lcm`, the generator's torture
-//!   set.
-//! - [`bench`]: what the benchmarks share.
+//!   set; [`lcm15_types`]: from `tests/lcm15/*.lcm`, the LCM 1.5 constructs.
+//! - [`bench`](mod@bench): what the benchmarks share.
 #![forbid(unsafe_code)]
 
 pub mod harness;
@@ -28,4 +28,10 @@ pub mod bench {
 #[allow(clippy::all, unused_parens, non_snake_case)]
 pub mod torture_types {
     include!(concat!(env!("OUT_DIR"), "/torture.rs"));
+}
+
+/// Rust types generated from `tests/lcm15/*.lcm`: arrays sized by constants (LCM 1.5).
+#[allow(clippy::all, unused_parens, non_snake_case)]
+pub mod lcm15_types {
+    include!(concat!(env!("OUT_DIR"), "/lcm15.rs"));
 }

@@ -28,6 +28,11 @@ pub fn torture_files() -> Vec<PathBuf> {
     lcm_files(&workspace_root().join("tests/lcm"))
 }
 
+/// The LCM 1.5 types' `.lcm` files (tests/lcm15/): arrays sized by constants.
+pub fn lcm15_files() -> Vec<PathBuf> {
+    lcm_files(&workspace_root().join("tests/lcm15"))
+}
+
 /// Catalogue and torture types, parsed by our generator.
 pub fn all_types() -> (Vec<PathBuf>, TypeSet) {
     let mut files = catalogue_files();
@@ -90,10 +95,16 @@ pub struct PyTypes {
 }
 
 impl PyTypes {
+    /// With the installed lcm-gen (Debian's 1.3.1).
     pub fn generate(files: &[PathBuf]) -> PyTypes {
+        PyTypes::generate_with(Path::new("lcm-gen"), files)
+    }
+
+    /// With the given lcm-gen (e.g. [`venv_lcm_gen`]).
+    pub fn generate_with(lcm_gen: &Path, files: &[PathBuf]) -> PyTypes {
         let dir = tempfile::tempdir().expect("tempdir");
         run(
-            Command::new("lcm-gen")
+            Command::new(lcm_gen)
                 .arg("-p")
                 .arg("--ppath")
                 .arg(dir.path())
@@ -126,15 +137,43 @@ pub fn system_python() -> PathBuf {
     PathBuf::from("python3")
 }
 
-/// The Python of `.venv` (made by `make test`), which has PyPI's `lcm` module.
-pub fn venv_python() -> PathBuf {
-    let p = workspace_root().join(".venv/bin/python");
+/// A program of `.venv`, which `make test` (scripts/setup.sh test) creates with PyPI's lcm.
+fn venv_program(name: &str) -> PathBuf {
+    let p = workspace_root().join(".venv/bin").join(name);
     assert!(
         p.exists(),
-        "{} is missing: `make test` (scripts/setup.sh test) creates it with PyPI's lcm",
+        "{} is missing: `make test` (scripts/setup.sh test) creates .venv with PyPI's lcm",
         p.display()
     );
     p
+}
+
+/// The Python of `.venv`, which has PyPI's `lcm` module.
+pub fn venv_python() -> PathBuf {
+    venv_program("python")
+}
+
+/// PyPI's lcm-gen (1.5.x) in `.venv`.
+pub fn venv_lcm_gen() -> PathBuf {
+    venv_program("lcm-gen")
+}
+
+/// Whether `lcm_gen` generates Python for `source` (one `.lcm` file's text), as its exit status
+/// says.
+pub fn lcm_gen_accepts(lcm_gen: &Path, source: &str) -> bool {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("probe.lcm");
+    std::fs::write(&file, source).expect("write probe");
+    Command::new(lcm_gen)
+        .arg("-p")
+        .arg("--ppath")
+        .arg(dir.path())
+        .arg(&file)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", lcm_gen.display()))
+        .success()
 }
 
 /// The type table that `lcm_reference.py random` fills values from (JSON).

@@ -123,26 +123,36 @@ fn rust_encodings_survive_python_and_c_unchanged() {
     assert_eq!(checked_by_c, count - 40 * excluded.len());
 }
 
-/// The reference encodes values it chose itself; Rust decodes them and encodes the same bytes.
-#[test]
-fn python_encodings_decode_in_rust() {
-    let (files, set) = reference::all_types();
-    let py = PyTypes::generate(&files);
+/// `py` encodes 40 values per type of `set` that it chose itself (seed `seed`); `reencode`
+/// (Rust) decodes each and must encode the same bytes.
+fn python_values_reencode_in_rust(
+    py: &PyTypes,
+    set: &lcmgen::TypeSet,
+    seed: &str,
+    reencode: impl Fn(&str, &[u8]) -> Result<Vec<u8>, lcm::Error>,
+) {
     let dir = tempfile::tempdir().unwrap();
     let table = dir.path().join("types.json");
-    std::fs::write(&table, reference::type_table_json(&set)).unwrap();
+    std::fs::write(&table, reference::type_table_json(set)).unwrap();
     let out = py.reference(
         &reference::system_python(),
-        &["random", table.to_str().unwrap(), "7", "40"],
+        &["random", table.to_str().unwrap(), seed, "40"],
         "",
     );
     let pairs = parse_pairs(&out);
     assert_eq!(pairs.len(), set.structs.len() * 40);
     for (name, h) in pairs {
-        let bytes = unhex(&h);
-        let again = reencode(&name, &bytes).unwrap_or_else(|e| panic!("{name}: {e:?} ({h})"));
+        let again = reencode(&name, &unhex(&h)).unwrap_or_else(|e| panic!("{name}: {e:?} ({h})"));
         assert_eq!(hex(&again), h, "{name}");
     }
+}
+
+/// The reference encodes values it chose itself; Rust decodes them and encodes the same bytes.
+#[test]
+fn python_encodings_decode_in_rust() {
+    let (files, set) = reference::all_types();
+    let py = PyTypes::generate(&files);
+    python_values_reencode_in_rust(&py, &set, "7", reencode);
 }
 
 /// And the values are the ones the reference set, field by field.
@@ -159,4 +169,113 @@ fn python_hand_pose_has_the_values_python_set() {
     assert_eq!(m.position, vec![0.1, -0.2, 0.3]);
     assert_eq!(m.orientation, vec![1.0, 0.0, 0.0, 0.0]);
     assert_eq!(m.fingers, vec![0.0, 0.25, 0.5, 0.75, 1.0]);
+}
+
+/// LCM 1.5's constant array sizes (`const int8_t dim = 10; int8_t arr[dim];`) against PyPI's
+/// lcm-gen 1.5.3: fingerprints, and bytes in both directions. Debian's lcm-gen 1.3.1 refuses
+/// the file, as our generator did before 1.5; both lcm-gen versions agree with us on the
+/// catalogue's fingerprints.
+#[test]
+fn constant_array_sizes_match_lcm_gen_1_5() {
+    use telestudy_tests::lcm15_types;
+    let lcm_gen = reference::venv_lcm_gen();
+    let files = reference::lcm15_files();
+    let set = lcmgen::TypeSet::from_paths(&files).expect("the LCM 1.5 types parse");
+    let rust: BTreeMap<&str, u64> = lcm15_types::TYPES.iter().map(|(n, f)| (*n, *f)).collect();
+    assert_eq!(
+        rust.keys().copied().collect::<Vec<_>>(),
+        ["lcm15.point_t", "lcm15.sizes_t"]
+    );
+    let source = std::fs::read_to_string(&files[0]).unwrap();
+    assert!(
+        !reference::lcm_gen_accepts(std::path::Path::new("lcm-gen"), &source),
+        "lcm-gen 1.3.1 refuses constant array sizes"
+    );
+
+    let py = PyTypes::generate_with(&lcm_gen, &files);
+    let mut args = vec!["fingerprints"];
+    args.extend(rust.keys());
+    let fps = parse_pairs(&py.reference(&reference::system_python(), &args, ""));
+    assert_eq!(fps.len(), rust.len());
+    for (name, fp) in &fps {
+        assert_eq!(*fp, format!("{:016x}", rust[name.as_str()]), "{name}");
+    }
+
+    // Rust → lcm-gen 1.5.3's Python → the same bytes.
+    let mut input = String::new();
+    for name in rust.keys() {
+        for seed in 0..40u64 {
+            let bytes = lcm15_types::random_encoded(name, seed, 3)
+                .expect("a generated type")
+                .expect("random values are consistent");
+            input.push_str(&format!("{name} {}\n", hex(&bytes)));
+        }
+    }
+    let sent = parse_pairs(&input);
+    let got = parse_pairs(&py.reference(&reference::system_python(), &["reencode"], &input));
+    assert_eq!(
+        got, sent,
+        "lcm-gen 1.5.3 re-encodes every message unchanged"
+    );
+
+    // lcm-gen 1.5.3's Python encodes values it chose → Rust decodes and re-encodes the same.
+    python_values_reencode_in_rust(&py, &set, "11", |name, bytes| {
+        lcm15_types::reencode(name, bytes).expect("a generated type")
+    });
+
+    // The catalogue needs either lcm-gen: 1.5.3's fingerprints are 1.3.1's and ours.
+    let catalogue = PyTypes::generate_with(&lcm_gen, &reference::catalogue_files());
+    let mut args = vec!["fingerprints"];
+    args.extend(lcmtypes::TYPES.iter().map(|(n, _)| *n));
+    for (name, fp) in parse_pairs(&catalogue.reference(&reference::system_python(), &args, "")) {
+        let ours = lcmtypes::TYPES.iter().find(|(n, _)| *n == name).unwrap().1;
+        assert_eq!(fp, format!("{ours:016x}"), "{name}");
+    }
+}
+
+/// What lcm-gen 1.5.3 refuses about constant array sizes, we refuse; where it accepts code
+/// that cannot run (a zero or negative size), we refuse too.
+#[test]
+fn constant_array_size_refusals_agree_with_lcm_gen_1_5() {
+    let lcm_gen = reference::venv_lcm_gen();
+    let cases = [
+        (
+            "int8_t arr[dim]; const int8_t dim = 3;",
+            false,
+            "declared before",
+        ),
+        ("const double dim = 3; int8_t arr[dim];", false, "integer"),
+        ("const float dim = 3; int8_t arr[dim];", false, "integer"),
+        ("int8_t arr[nothing];", false, "declared before"),
+        ("const int8_t dim = 3; int8_t arr[dim][dim];", true, ""),
+        ("const int64_t dim = 0x10; int8_t arr[dim];", true, ""),
+    ];
+    for (body, accepted, why) in cases {
+        let src = format!("struct t_t {{\n {body}\n}}\n");
+        assert_eq!(
+            reference::lcm_gen_accepts(&lcm_gen, &src),
+            accepted,
+            "lcm-gen 1.5.3 on {body}"
+        );
+        let ours = lcmgen::TypeSet::from_source(std::path::Path::new("t.lcm"), &src);
+        match ours {
+            Ok(_) => assert!(accepted, "we accept {body}"),
+            Err(e) => {
+                assert!(!accepted, "we refuse {body}: {e}");
+                assert!(e.to_string().contains(why), "{e}");
+            }
+        }
+    }
+    for (body, why) in [
+        ("const int8_t dim = 0; int8_t arr[dim];", "must be positive"),
+        (
+            "const int8_t dim = -2; int8_t arr[dim];",
+            "must be positive",
+        ),
+    ] {
+        let src = format!("struct t_t {{\n {body}\n}}\n");
+        assert!(reference::lcm_gen_accepts(&lcm_gen, &src), "1.5.3: {body}");
+        let e = lcmgen::TypeSet::from_source(std::path::Path::new("t.lcm"), &src).unwrap_err();
+        assert!(e.to_string().contains(why), "{e}");
+    }
 }

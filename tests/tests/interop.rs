@@ -44,9 +44,10 @@ hb.messages_in = len(got)
 lc.publish("HEARTBEAT", hb.encode())
 "#;
 
-multicast_test!(
-    /// Our messages decode in Python (lcm module + lcm-gen -p types) and Python's decode in Rust.
-    fn udp_interop_with_python_lcm(net) {
+/// Our messages decode in Python (lcm module + lcm-gen -p types) and Python's decode in Rust.
+#[test]
+fn udp_interop_with_python_lcm() {
+    multicast_test!(|net| {
         let (files, _) = reference::all_types();
         let py = PyTypes::generate(&files);
         let lcm = Lcm::new(Some(&net.url)).unwrap();
@@ -94,8 +95,8 @@ multicast_test!(
         assert_eq!(hb.node, "python");
         assert_eq!(hb.messages_in, 3);
         assert!(kids.wait("python").status.success());
-    }
-);
+    });
+}
 
 fn write_log(path: &std::path::Path, n: i64) {
     let mut w = EventLogWriter::create(path).unwrap();
@@ -218,9 +219,10 @@ fn eventlogs_are_shared_with_python() {
     }
 }
 
-multicast_test!(
-    /// lcm-logplayer publishes a log we wrote; we receive every message intact.
-    fn our_eventlog_plays_with_lcm_logplayer(net) {
+/// lcm-logplayer publishes a log we wrote; we receive every message intact.
+#[test]
+fn our_eventlog_plays_with_lcm_logplayer() {
+    multicast_test!(|net| {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("play.lcmlog");
         write_log(&path, 20);
@@ -255,8 +257,8 @@ multicast_test!(
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
-    }
-);
+    });
+}
 
 /// The Java classes lcm-spy loads carry our fingerprints, so lcm-spy decodes our traffic.
 #[test]

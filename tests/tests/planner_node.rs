@@ -30,21 +30,41 @@ fn now() -> i64 {
         .as_micros() as i64
 }
 
-multicast_test!(
-    fn planner_node_answers_every_sample_and_counts_bad_ones(net) {
+#[test]
+fn planner_node_answers_every_sample_and_counts_bad_ones() {
+    multicast_test!(|net| {
         let lcm = Lcm::new(Some(&net.url)).unwrap();
         let plans: Arc<Mutex<Vec<GraspPlanT>>> = Arc::default();
         let cmds: Arc<Mutex<Vec<ArmCommandT>>> = Arc::default();
         let beats: Arc<Mutex<Vec<HeartbeatT>>> = Arc::default();
         let (p, c, b) = (Arc::clone(&plans), Arc::clone(&cmds), Arc::clone(&beats));
-        let _s1 = lcm.subscribe(GRASP_PLAN, move |r: Received<GraspPlanT>| p.lock().unwrap().push(r.message.unwrap())).unwrap();
-        let _s2 = lcm.subscribe(MICO_COMMAND, move |r: Received<ArmCommandT>| c.lock().unwrap().push(r.message.unwrap())).unwrap();
-        let _s3 = lcm.subscribe(HEARTBEAT, move |r: Received<HeartbeatT>| b.lock().unwrap().push(r.message.unwrap())).unwrap();
+        let _s1 = lcm
+            .subscribe(GRASP_PLAN, move |r: Received<GraspPlanT>| {
+                p.lock().unwrap().push(r.message.unwrap())
+            })
+            .unwrap();
+        let _s2 = lcm
+            .subscribe(MICO_COMMAND, move |r: Received<ArmCommandT>| {
+                c.lock().unwrap().push(r.message.unwrap())
+            })
+            .unwrap();
+        let _s3 = lcm
+            .subscribe(HEARTBEAT, move |r: Received<HeartbeatT>| {
+                b.lock().unwrap().push(r.message.unwrap())
+            })
+            .unwrap();
         let mut kids = Children::new();
         kids.spawn(
             "planner",
             Command::new(telestudy_bin())
-                .args(["node", "planner", "--lcm-url", &net.url, "--heartbeat-ms", "200"])
+                .args([
+                    "node",
+                    "planner",
+                    "--lcm-url",
+                    &net.url,
+                    "--heartbeat-ms",
+                    "200",
+                ])
                 .stdout(Stdio::null())
                 .stderr(Stdio::inherit()),
         );
@@ -59,7 +79,16 @@ multicast_test!(
         };
         // The first heartbeat says the node is up and subscribed.
         wait("the first heartbeat", &|| !beats.lock().unwrap().is_empty());
-        lcm.publish(TRIAL_CONTROL, &TrialControlT { controller: TrialControlT::CONTROLLER_KNITRO, arbitration_gain: 1.0, phase: TrialControlT::PHASE_START, ..Default::default() }).unwrap();
+        lcm.publish(
+            TRIAL_CONTROL,
+            &TrialControlT {
+                controller: TrialControlT::CONTROLLER_KNITRO,
+                arbitration_gain: 1.0,
+                phase: TrialControlT::PHASE_START,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         for seq in 1..=5 {
             lcm.publish(HAND_POSE, &pose(seq, now())).unwrap();
             wait("the plan", &|| plans.lock().unwrap().len() == seq as usize);
@@ -73,11 +102,18 @@ multicast_test!(
         lcm.publish(HAND_POSE, &lost).unwrap();
         wait("the hold plan", &|| plans.lock().unwrap().len() == 6);
         wait("a heartbeat counting the refusals", &|| {
-            beats.lock().unwrap().last().is_some_and(|h| h.decode_errors == 1 && h.detail.contains("rejected=1"))
+            beats
+                .lock()
+                .unwrap()
+                .last()
+                .is_some_and(|h| h.decode_errors == 1 && h.detail.contains("rejected=1"))
         });
         let plans = plans.lock().unwrap();
         let cmds = cmds.lock().unwrap();
-        assert_eq!(plans.iter().map(|p| p.hand_seq).collect::<Vec<_>>(), [1, 2, 3, 4, 5, 7]);
+        assert_eq!(
+            plans.iter().map(|p| p.hand_seq).collect::<Vec<_>>(),
+            [1, 2, 3, 4, 5, 7]
+        );
         assert_eq!(plans[5].status, GraspPlanT::STATUS_HOLD);
         assert_eq!(cmds.len(), 5, "no motion while tracking is lost");
         for (p, c) in plans.iter().zip(cmds.iter()) {
@@ -88,5 +124,5 @@ multicast_test!(
         let hb = beats.lock().unwrap().last().cloned().unwrap();
         assert_eq!(hb.node, "planner");
         assert!(hb.messages_in >= 9 && hb.messages_out >= 11, "{hb:?}");
-    }
-);
+    });
+}

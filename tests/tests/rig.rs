@@ -149,8 +149,9 @@ fn mean_interval(utimes: &[i64]) -> f64 {
     (utimes[utimes.len() - 1] - utimes[0]) as f64 / (utimes.len() - 1) as f64
 }
 
-multicast_test!(
-    fn rig_up_sim_runs_at_rate_with_one_plan_per_sample_all_decodable_in_python(net) {
+#[test]
+fn rig_up_sim_runs_at_rate_with_one_plan_per_sample_all_decodable_in_python() {
+    multicast_test!(|net| {
         let tap = Tap::new(net);
         let mut kids = Children::new();
         let (_, lines) = rig_up(&mut kids, net, &["--loop-trials"]);
@@ -181,8 +182,16 @@ multicast_test!(
         assert!((8.0..12.5).contains(&shz), "MICO_STATUS at {shz:.2} Hz");
         // Exactly one plan per sample up to the last, and one command per plan (no holds:
         // the simulated tracker always tracks and the input is fresh).
-        let seqs: Vec<i64> = hands.iter().filter(|h| h.seq <= last).map(|h| h.seq).collect();
-        let answered: Vec<i64> = plans.iter().filter(|p| p.hand_seq <= last).map(|p| p.hand_seq).collect();
+        let seqs: Vec<i64> = hands
+            .iter()
+            .filter(|h| h.seq <= last)
+            .map(|h| h.seq)
+            .collect();
+        let answered: Vec<i64> = plans
+            .iter()
+            .filter(|p| p.hand_seq <= last)
+            .map(|p| p.hand_seq)
+            .collect();
         assert_eq!(answered, seqs, "one plan per hand sample, in order");
         for p in plans.iter().filter(|p| p.hand_seq <= last) {
             assert_eq!(p.status, GraspPlanT::STATUS_OK, "{}", p.status_text);
@@ -190,31 +199,69 @@ multicast_test!(
         }
         // The bus view sees the same: every channel, no decode errors, no gaps, every node.
         let status = Command::new(telestudy_bin())
-            .args(["rig", "status", "--lcm-url", &net.url, "--every-s", "1", "--duration-s", "2"])
+            .args([
+                "rig",
+                "status",
+                "--lcm-url",
+                &net.url,
+                "--every-s",
+                "1",
+                "--duration-s",
+                "2",
+            ])
             .output()
             .unwrap();
         assert!(status.status.success());
         let view = String::from_utf8_lossy(&status.stdout);
-        for ch in [channels::HAND_POSE, channels::GRASP_PLAN, channels::MICO_COMMAND, channels::MICO_STATUS, channels::WORLD_STATE, channels::HEARTBEAT] {
-            let line = view.lines().rev().find(|l| l.starts_with(ch)).unwrap_or_else(|| panic!("{ch} missing: {view}"));
+        for ch in [
+            channels::HAND_POSE,
+            channels::GRASP_PLAN,
+            channels::MICO_COMMAND,
+            channels::MICO_STATUS,
+            channels::WORLD_STATE,
+            channels::HEARTBEAT,
+        ] {
+            let line = view
+                .lines()
+                .rev()
+                .find(|l| l.starts_with(ch))
+                .unwrap_or_else(|| panic!("{ch} missing: {view}"));
             let cols: Vec<&str> = line.split_whitespace().collect();
-            assert_eq!(&cols[cols.len() - 2..], ["0", "0"], "gaps and decode errors on {ch}: {line}");
+            assert_eq!(
+                &cols[cols.len() - 2..],
+                ["0", "0"],
+                "gaps and decode errors on {ch}: {line}"
+            );
         }
         for node in ["mico", "world", "planner", "tracker", "trials"] {
-            assert!(view.contains(&format!("node {node} ")), "{node} missing: {view}");
+            assert!(
+                view.contains(&format!("node {node} ")),
+                "{node} missing: {view}"
+            );
         }
         let seen = tap.seen.lock().unwrap().clone();
         let report = python_decodes(&seen);
         assert_eq!(report["bad"], serde_json::json!({}), "{report}");
-        for (ch, _) in channels::CATALOGUE.iter().filter(|(c, _)| *c != channels::ESTOP) {
-            assert!(report["ok"][ch].as_u64().unwrap_or(0) > 0, "nothing on {ch}: {report}");
+        for (ch, _) in channels::CATALOGUE
+            .iter()
+            .filter(|(c, _)| *c != channels::ESTOP)
+        {
+            assert!(
+                report["ok"][ch].as_u64().unwrap_or(0) > 0,
+                "nothing on {ch}: {report}"
+            );
         }
-        assert!(lines.lock().unwrap().iter().any(|l| l.contains("started planner")));
-    }
-);
+        assert!(lines
+            .lock()
+            .unwrap()
+            .iter()
+            .any(|l| l.contains("started planner")));
+    });
+}
 
-multicast_test!(
-    fn a_dead_planner_stops_the_arm_and_the_estop_latches(net) {
+#[test]
+fn a_dead_planner_stops_the_arm_and_the_estop_latches() {
+    multicast_test!(|net| {
         let tap = Tap::new(net);
         let mut kids = Children::new();
         let (rig_pid, lines) = rig_up(&mut kids, net, &["--loop-trials"]);
@@ -224,7 +271,10 @@ multicast_test!(
                 .any(|s| s.state == ArmStatusT::STATE_MOVING && s.last_command_seq > 10)
         });
         let planner = pid_of(&lines, "planner").expect("the supervisor says where the planner is");
-        let killed = Command::new("kill").args(["-9", &planner.to_string()]).status().unwrap();
+        let killed = Command::new("kill")
+            .args(["-9", &planner.to_string()])
+            .status()
+            .unwrap();
         assert!(killed.success());
         tap.until("the watchdog's halt", |seen| {
             decoded::<ArmStatusT>(seen, channels::MICO_STATUS)
@@ -233,22 +283,46 @@ multicast_test!(
         });
         let status: Vec<ArmStatusT> = tap.decoded(channels::MICO_STATUS);
         let cmds: Vec<ArmCommandT> = tap.decoded(channels::MICO_COMMAND);
-        let halt = status.iter().find(|s| s.fault.starts_with("watchdog")).unwrap();
+        let halt = status
+            .iter()
+            .find(|s| s.fault.starts_with("watchdog"))
+            .unwrap();
         assert_eq!(halt.state, ArmStatusT::STATE_FAULT);
         // The last command the driver accepted, by the planner's clock (one machine here).
-        let last = cmds.iter().find(|c| c.seq == halt.last_command_seq).unwrap();
+        let last = cmds
+            .iter()
+            .find(|c| c.seq == halt.last_command_seq)
+            .unwrap();
         let silence = halt.utime - last.utime;
-        assert!(silence <= 300_000, "halted {silence} µs after the last command");
-        assert!(silence >= 250_000, "not before the watchdog's 250 ms: {silence} µs");
+        assert!(
+            silence <= 300_000,
+            "halted {silence} µs after the last command"
+        );
+        assert!(
+            silence >= 250_000,
+            "not before the watchdog's 250 ms: {silence} µs"
+        );
         tap.until("the supervisor's report of the dead planner", |_| {
-            lines.lock().unwrap().iter().any(|l| l.contains("node planner") && l.contains("died: signal 9"))
+            lines
+                .lock()
+                .unwrap()
+                .iter()
+                .any(|l| l.contains("node planner") && l.contains("died: signal 9"))
         });
 
         // E-stop: latched until reset, every command ignored meanwhile.
-        let estop = |engage| EstopT { utime: 0, seq: 1, engage, source: "test".into(), reason: "e2e".into() };
+        let estop = |engage| EstopT {
+            utime: 0,
+            seq: 1,
+            engage,
+            source: "test".into(),
+            reason: "e2e".into(),
+        };
         tap.lcm.publish(channels::ESTOP, &estop(true)).unwrap();
         tap.until("the latch", |seen| {
-            decoded::<ArmStatusT>(seen, channels::MICO_STATUS).iter().any(|s| s.estop_latched)
+            decoded::<ArmStatusT>(seen, channels::MICO_STATUS)
+                .iter()
+                .any(|s| s.estop_latched)
         });
         let latched_at = tap.seen.lock().unwrap().len();
         let cmd = ArmCommandT {
@@ -264,46 +338,75 @@ multicast_test!(
         tap.until("three status reports after the command", |seen| {
             decoded::<ArmStatusT>(&seen[latched_at..], channels::MICO_STATUS).len() >= 3
         });
-        let after: Vec<ArmStatusT> = decoded(&tap.seen.lock().unwrap()[latched_at..], channels::MICO_STATUS);
-        assert!(after.iter().all(|s| s.estop_latched && s.state == ArmStatusT::STATE_STOPPED));
-        assert!(after.iter().all(|s| s.last_command_seq != 9_000), "ignored while latched");
+        let after: Vec<ArmStatusT> = decoded(
+            &tap.seen.lock().unwrap()[latched_at..],
+            channels::MICO_STATUS,
+        );
+        assert!(after
+            .iter()
+            .all(|s| s.estop_latched && s.state == ArmStatusT::STATE_STOPPED));
+        assert!(
+            after.iter().all(|s| s.last_command_seq != 9_000),
+            "ignored while latched"
+        );
         tap.lcm.publish(channels::ESTOP, &estop(false)).unwrap();
         let reset_at = tap.seen.lock().unwrap().len();
         tap.until("the reset", |seen| {
-            decoded::<ArmStatusT>(&seen[reset_at..], channels::MICO_STATUS).iter().any(|s| !s.estop_latched)
+            decoded::<ArmStatusT>(&seen[reset_at..], channels::MICO_STATUS)
+                .iter()
+                .any(|s| !s.estop_latched)
         });
 
         // A clean stop of the rest: SIGTERM to the supervisor, every node reported.
-        Command::new("kill").args(["-TERM", &rig_pid.to_string()]).status().unwrap();
+        Command::new("kill")
+            .args(["-TERM", &rig_pid.to_string()])
+            .status()
+            .unwrap();
         let out = kids.wait("rig");
-        assert_eq!(out.status.code(), Some(1), "the dead planner makes the run a failure");
+        assert_eq!(
+            out.status.code(),
+            Some(1),
+            "the dead planner makes the run a failure"
+        );
         let text = lines.lock().unwrap().join("\n");
         for node in ["mico", "world", "tracker", "trials"] {
             let prefix = format!("rig: {node} (pid ");
             assert!(
-                text.lines().any(|l| l.starts_with(&prefix) && l.ends_with("stopped: exit 0")),
+                text.lines()
+                    .any(|l| l.starts_with(&prefix) && l.ends_with("stopped: exit 0")),
                 "{node} not stopped cleanly: {text}"
             );
         }
-    }
-);
+    });
+}
 
-multicast_test!(
-    fn hostile_datagrams_on_every_channel_are_counted_and_survived(net) {
+#[test]
+fn hostile_datagrams_on_every_channel_are_counted_and_survived() {
+    multicast_test!(|net| {
         let tap = Tap::new(net);
         let mut kids = Children::new();
         let (_, _lines) = rig_up(&mut kids, net, &[]);
         tap.until("heartbeats of all four nodes", |seen| {
             let nodes: std::collections::BTreeSet<String> =
-                decoded::<HeartbeatT>(seen, channels::HEARTBEAT).into_iter().map(|h| h.node).collect();
-            ["mico", "world", "planner", "tracker"].iter().all(|n| nodes.contains(*n))
+                decoded::<HeartbeatT>(seen, channels::HEARTBEAT)
+                    .into_iter()
+                    .map(|h| h.node)
+                    .collect();
+            ["mico", "world", "planner", "tracker"]
+                .iter()
+                .all(|n| nodes.contains(*n))
         });
         // Per channel: empty, junk, a wrong fingerprint, and a valid message cut short.
         for (ch, ty) in channels::CATALOGUE {
             let valid = lcmtypes::random_encoded(ty, 7, 2).unwrap().unwrap();
             let mut wrong = valid.clone();
             wrong[0] ^= 0xff;
-            for junk in [vec![], b"\xde\xad\xbe\xef".to_vec(), wrong, valid[..valid.len() / 2].to_vec()] {
+            for junk in [
+                vec![],
+                b"\xde\xad\xbe\xef".to_vec(),
+                wrong,
+                valid[..valid.len() / 2].to_vec(),
+            ] {
                 tap.lcm.publish_raw(ch, &junk).unwrap();
             }
         }
@@ -312,18 +415,22 @@ multicast_test!(
         let want = [("mico", 8), ("world", 12), ("planner", 8), ("tracker", 12)];
         tap.until("heartbeats counting the junk", |seen| {
             let beats = decoded::<HeartbeatT>(&seen[start..], channels::HEARTBEAT);
-            want.iter().all(|(n, k)| beats.iter().any(|h| h.node == *n && h.decode_errors >= *k))
+            want.iter()
+                .all(|(n, k)| beats.iter().any(|h| h.node == *n && h.decode_errors >= *k))
         });
-        let beats: Vec<HeartbeatT> = decoded(&tap.seen.lock().unwrap()[start..], channels::HEARTBEAT);
+        let beats: Vec<HeartbeatT> =
+            decoded(&tap.seen.lock().unwrap()[start..], channels::HEARTBEAT);
         for (n, k) in want {
             let h = beats.iter().rev().find(|h| h.node == n).unwrap();
             assert_eq!(h.decode_errors, k, "{n}: {h:?}");
         }
         // And the rig still plans: samples keep getting answered.
         let before = tap.decoded::<GraspPlanT>(channels::GRASP_PLAN).len();
-        tap.until("more plans", |seen| decoded::<GraspPlanT>(seen, channels::GRASP_PLAN).len() > before + 10);
-    }
-);
+        tap.until("more plans", |seen| {
+            decoded::<GraspPlanT>(seen, channels::GRASP_PLAN).len() > before + 10
+        });
+    });
+}
 
 #[test]
 fn lockstep_logs_are_byte_identical_for_the_same_seed() {
@@ -368,14 +475,22 @@ fn lockstep_logs_are_byte_identical_for_the_same_seed() {
     assert_eq!(std::fs::read(dir.path().join("a.lcmlog")).unwrap(), a);
 }
 
-multicast_test!(
-    fn the_landmarks_tracker_publishes_camera_frames_and_reports_bad_lines(net) {
+#[test]
+fn the_landmarks_tracker_publishes_camera_frames_and_reports_bad_lines() {
+    multicast_test!(|net| {
         let tap = Tap::new(net);
         let mut kids = Children::new();
         let child = kids.spawn(
             "tracker",
             Command::new(telestudy_bin())
-                .args(["node", "tracker", "--source", "landmarks", "--lcm-url", &net.url])
+                .args([
+                    "node",
+                    "tracker",
+                    "--source",
+                    "landmarks",
+                    "--lcm-url",
+                    &net.url,
+                ])
                 .stdin(Stdio::piped())
                 .stdout(Stdio::null())
                 .stderr(Stdio::piped()),
@@ -394,7 +509,8 @@ multicast_test!(
             *p = [0.03 + 0.015 * j as f64, 0.02 * j as f64, 0.1];
         }
         l[0] = [0.0, 0.0, 0.1];
-        let good = serde_json::json!({"utime": 1000, "handedness": "Right", "score": 0.8, "landmarks": l});
+        let good =
+            serde_json::json!({"utime": 1000, "handedness": "Right", "score": 0.8, "landmarks": l});
         let mut stdin = child.stdin.take().unwrap();
         use std::io::Write;
         writeln!(stdin, "{good}").unwrap();
@@ -405,31 +521,43 @@ multicast_test!(
         assert!(out.status.success(), "ends with its input");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains("line 2:"), "{err}");
-        tap.until("two samples", |seen| decoded::<HandPoseT>(seen, channels::HAND_POSE).len() == 2);
+        tap.until("two samples", |seen| {
+            decoded::<HandPoseT>(seen, channels::HAND_POSE).len() == 2
+        });
         let h: Vec<HandPoseT> = tap.decoded(channels::HAND_POSE);
         assert!(h[0].tracking && h[0].utime == 1000 && (h[0].confidence - 0.8).abs() < 1e-6);
         assert!(h[0].fingers.iter().all(|f| *f < 0.05), "{:?}", h[0].fingers);
         assert!(!h[1].tracking && h[1].utime == 2000);
         assert_eq!((h[0].seq, h[1].seq), (1, 2));
-    }
-);
+    });
+}
 
-multicast_test!(
-    fn every_node_leaves_when_its_supervisor_is_killed(net) {
+#[test]
+fn every_node_leaves_when_its_supervisor_is_killed() {
+    multicast_test!(|net| {
         let tap = Tap::new(net);
         let mut kids = Children::new();
         let (rig_pid, lines) = rig_up(&mut kids, net, &[]);
-        tap.until("all four nodes started", |_| pid_of(&lines, "tracker").is_some());
-        tap.until("a heartbeat from the tracker", |seen| {
-            decoded::<HeartbeatT>(seen, channels::HEARTBEAT).iter().any(|h| h.node == "tracker")
+        tap.until("all four nodes started", |_| {
+            pid_of(&lines, "tracker").is_some()
         });
-        Command::new("kill").args(["-9", &rig_pid.to_string()]).status().unwrap();
+        tap.until("a heartbeat from the tracker", |seen| {
+            decoded::<HeartbeatT>(seen, channels::HEARTBEAT)
+                .iter()
+                .any(|h| h.node == "tracker")
+        });
+        Command::new("kill")
+            .args(["-9", &rig_pid.to_string()])
+            .status()
+            .unwrap();
         // Each node notices that its parent is gone and says so on its way out.
         tap.until("a STOPPING heartbeat from every node", |seen| {
             let beats = decoded::<HeartbeatT>(seen, channels::HEARTBEAT);
             ["mico", "world", "planner", "tracker"].iter().all(|n| {
-                beats.iter().any(|h| h.node == *n && h.state == HeartbeatT::STATE_STOPPING)
+                beats
+                    .iter()
+                    .any(|h| h.node == *n && h.state == HeartbeatT::STATE_STOPPING)
             })
         });
-    }
-);
+    });
+}

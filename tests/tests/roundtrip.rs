@@ -4,20 +4,25 @@
 use lcm::{DecodeError, EncodeError, Message, Random, SplitMix64};
 use lcmtypes::telestudy::{GraspPlanT, HandPoseT};
 use proptest::prelude::*;
-use telestudy_tests::torture_types;
 use telestudy_tests::torture_types::torture::{MultidimT, SharedLenT, TreeT};
+use telestudy_tests::{lcm15_types, torture_types};
 
-fn all_types() -> Vec<&'static str> {
+/// Every generated type: the catalogue, the torture set, the LCM 1.5 constructs.
+fn every_type() -> impl Iterator<Item = &'static (&'static str, u64)> {
     lcmtypes::TYPES
         .iter()
         .chain(torture_types::TYPES)
-        .map(|(n, _)| *n)
-        .collect()
+        .chain(lcm15_types::TYPES)
+}
+
+fn all_types() -> Vec<&'static str> {
+    every_type().map(|(n, _)| *n).collect()
 }
 
 fn random_encoded(name: &str, seed: u64, depth: u32) -> Vec<u8> {
     lcmtypes::random_encoded(name, seed, depth)
         .or_else(|| torture_types::random_encoded(name, seed, depth))
+        .or_else(|| lcm15_types::random_encoded(name, seed, depth))
         .expect("known type")
         .expect("random values encode")
 }
@@ -25,6 +30,7 @@ fn random_encoded(name: &str, seed: u64, depth: u32) -> Vec<u8> {
 fn reencode(name: &str, bytes: &[u8]) -> Result<Vec<u8>, lcm::Error> {
     lcmtypes::reencode(name, bytes)
         .or_else(|| torture_types::reencode(name, bytes))
+        .or_else(|| lcm15_types::reencode(name, bytes))
         .expect("known type")
 }
 
@@ -71,7 +77,7 @@ proptest! {
     /// true, as in liblcm's decoders, and encodes as 1), and re-encoding is then a fixed point.
     #[test]
     fn hostile_bytes_never_panic(seed in any::<u64>(), junk in prop::collection::vec(any::<u8>(), 0..200), flip in any::<prop::sample::Index>()) {
-        for (name, fp) in lcmtypes::TYPES.iter().chain(torture_types::TYPES) {
+        for (name, fp) in every_type() {
             let mut bytes = fp.to_be_bytes().to_vec();
             bytes.extend(&junk);
             let mut valid = random_encoded(name, seed, 2);

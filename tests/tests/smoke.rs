@@ -5,8 +5,9 @@ use std::process::Command;
 use telestudy_tests::harness::telestudy_bin;
 use telestudy_tests::multicast_test;
 
-multicast_test!(
-    fn smoke_sees_the_whole_catalogue_over_udpm(net) {
+#[test]
+fn smoke_sees_the_whole_catalogue_over_udpm() {
+    multicast_test!(|net| {
         let out = Command::new(telestudy_bin())
             .args(["smoke", "--lcm-url", &net.url])
             .output()
@@ -28,11 +29,12 @@ multicast_test!(
                 .unwrap_or_else(|| panic!("no line for {channel}:\n{stdout}"));
             assert!(line.contains(ty), "{line}");
         }
-    }
-);
+    });
+}
 
-multicast_test!(
-    fn smoke_uses_lcm_default_url(net) {
+#[test]
+fn smoke_uses_lcm_default_url() {
+    multicast_test!(|net| {
         let out = Command::new(telestudy_bin())
             .arg("smoke")
             .env("LCM_DEFAULT_URL", &net.url)
@@ -40,8 +42,8 @@ multicast_test!(
             .unwrap();
         assert!(out.status.success());
         assert!(String::from_utf8_lossy(&out.stdout).contains(&net.url));
-    }
-);
+    });
+}
 
 #[test]
 fn bad_input_is_a_clear_error_and_a_failure() {

@@ -37,8 +37,9 @@ fn pose(seq: i64) -> HandPoseT {
     }
 }
 
-multicast_test!(
-    fn publish_and_receive_typed_and_raw(net) {
+#[test]
+fn publish_and_receive_typed_and_raw() {
+    multicast_test!(|net| {
         let lcm = Lcm::new(Some(&net.url)).expect("lcm");
         assert!(lcm.fileno() >= 0);
         let got: Arc<Mutex<Vec<HandPoseT>>> = Arc::default();
@@ -76,30 +77,42 @@ multicast_test!(
         assert_eq!(typed.stats().decode_errors, 0);
         assert_eq!(all.stats().received, 6);
         assert!(all.stats().bytes > 0);
-    }
-);
+    });
+}
 
-multicast_test!(
-    /// Channel patterns are whole-name regexes: `A|B` matches `A` and `B`, never `Axyz`.
-    fn channel_patterns_are_anchored(net) {
+/// Channel patterns are whole-name regexes: `A|B` matches `A` and `B`, never `Axyz`.
+#[test]
+fn channel_patterns_are_anchored() {
+    multicast_test!(|net| {
         let lcm = Lcm::new(Some(&net.url)).unwrap();
         let got: Arc<Mutex<Vec<String>>> = Arc::default();
         let g = Arc::clone(&got);
         let _s = lcm
-            .subscribe_raw("HAND_POSE|HEARTBEAT", move |m| g.lock().unwrap().push(m.channel))
+            .subscribe_raw("HAND_POSE|HEARTBEAT", move |m| {
+                g.lock().unwrap().push(m.channel)
+            })
             .unwrap();
-        for c in ["HAND_POSEX", "XHEARTBEAT", "HAND_POSE", "HAND_POSE|HEARTBEAT", "HEARTBEAT"] {
+        for c in [
+            "HAND_POSEX",
+            "XHEARTBEAT",
+            "HAND_POSE",
+            "HAND_POSE|HEARTBEAT",
+            "HEARTBEAT",
+        ] {
             lcm.publish_raw(c, b"x").unwrap();
         }
-        handle_until(&lcm, "HEARTBEAT", || got.lock().unwrap().last().map(String::as_str) == Some("HEARTBEAT"));
+        handle_until(&lcm, "HEARTBEAT", || {
+            got.lock().unwrap().last().map(String::as_str) == Some("HEARTBEAT")
+        });
         assert_eq!(*got.lock().unwrap(), ["HAND_POSE", "HEARTBEAT"]);
-    }
-);
+    });
+}
 
-multicast_test!(
-    /// Garbage published on a subscribed channel, and datagrams that are not LCM at all: the
-    /// subscriber keeps running, counts every undecodable message, and still gets the valid ones.
-    fn malformed_flood_is_counted_and_survived(net) {
+/// Garbage published on a subscribed channel, and datagrams that are not LCM at all: the
+/// subscriber keeps running, counts every undecodable message, and still gets the valid ones.
+#[test]
+fn malformed_flood_is_counted_and_survived() {
+    multicast_test!(|net| {
         let lcm = Lcm::new(Some(&net.url)).unwrap();
         let errors: Arc<Mutex<Vec<DecodeError>>> = Arc::default();
         let valid = Arc::new(AtomicUsize::new(0));
@@ -136,8 +149,7 @@ multicast_test!(
         let group = format!("239.255.76.67:{}", net.port);
         let mut lc02_no_nul = b"LC02\0\0\0\x01HAND_POSE".to_vec();
         lc02_no_nul.extend([0xab; 10]);
-        let lc03_bogus =
-            b"LC03\0\0\0\x02\xff\xff\xff\xff\0\0\0\0\0\x09\0\x01HAND_POSE\0".to_vec();
+        let lc03_bogus = b"LC03\0\0\0\x02\xff\xff\xff\xff\0\0\0\0\0\x09\0\x01HAND_POSE\0".to_vec();
         let mut sent = 0;
         for round in 0..20 {
             for g in &garbage {
@@ -168,12 +180,13 @@ multicast_test!(
         assert!(errors
             .iter()
             .any(|e| matches!(e, DecodeError::TrailingBytes { count: 1 })));
-    }
-);
+    });
+}
 
-multicast_test!(
-    /// Dropping a subscription inside its own handler is deferred, not a buffer overrun upstream.
-    fn unsubscribe_from_inside_a_handler(net) {
+/// Dropping a subscription inside its own handler is deferred, not a buffer overrun upstream.
+#[test]
+fn unsubscribe_from_inside_a_handler() {
+    multicast_test!(|net| {
         let lcm = Lcm::new(Some(&net.url)).unwrap();
         let slot: Arc<Mutex<Option<Subscription>>> = Arc::default();
         let calls = Arc::new(AtomicUsize::new(0));
@@ -199,13 +212,14 @@ multicast_test!(
             witness.load(Ordering::SeqCst) == 3
         });
         assert_eq!(calls.load(Ordering::SeqCst), 1);
-    }
-);
+    });
+}
 
-multicast_test!(
-    /// A panicking handler is caught and counted; the next message is handled normally; handling
-    /// from inside a handler is refused.
-    fn handler_panics_and_reentrancy_are_contained(net) {
+/// A panicking handler is caught and counted; the next message is handled normally; handling
+/// from inside a handler is refused.
+#[test]
+fn handler_panics_and_reentrancy_are_contained() {
+    multicast_test!(|net| {
         let lcm = Lcm::new(Some(&net.url)).unwrap();
         let inner = lcm.clone();
         let seen = Arc::new(AtomicUsize::new(0));
@@ -235,8 +249,8 @@ multicast_test!(
             .clone()
             .expect("second handler ran");
         assert!(r.unwrap_err().contains("inside a handler"));
-    }
-);
+    });
+}
 
 #[test]
 fn bad_urls_and_names_are_errors() {

@@ -15,11 +15,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Smoke { lcm_url, timeout } => smoke(lcm_url, timeout),
         Command::Model { command } => model::run(command),
-        Command::Plan {
-            hand,
-            model,
-            human_model,
-        } => model::plan(hand, model, human_model),
+        Command::Plan { planner } => model::plan(&planner),
         Command::Node { node } => node::run(node),
         Command::Rig { command } => rig::run(command),
     }

@@ -1,12 +1,10 @@
 //! `telestudy model …` and `telestudy plan`.
 
-use std::path::PathBuf;
-
 use orchestrator::{batch, models, reports};
 use planner::gmm::Covariance;
 use planner::Hand;
 
-use crate::cli::{Cov, Format, ModelCommand};
+use crate::cli::{Cov, Format, ModelCommand, PlannerArgs};
 
 pub fn run(command: ModelCommand) -> anyhow::Result<()> {
     match command {
@@ -41,14 +39,9 @@ pub fn run(command: ModelCommand) -> anyhow::Result<()> {
                 out.display()
             );
         }
-        ModelCommand::Show {
-            hand,
-            model,
-            human_model,
-            format,
-        } => {
-            let p = models::load_planner(hand, model.as_deref(), human_model.as_deref())?;
-            let human = models::load_model(Hand::Human, human_model.as_deref())?;
+        ModelCommand::Show { planner, format } => {
+            let p = load(&planner)?;
+            let human = models::load_model(Hand::Human, planner.human_model.as_deref())?;
             let r = reports::model_report(&p, &human)?;
             if format == Format::Json {
                 println!("{}", serde_json::to_string_pretty(&r)?);
@@ -68,12 +61,12 @@ pub fn run(command: ModelCommand) -> anyhow::Result<()> {
     Ok(())
 }
 
-pub fn plan(
-    hand: Hand,
-    model: Option<PathBuf>,
-    human_model: Option<PathBuf>,
-) -> anyhow::Result<()> {
-    let p = models::load_planner(hand, model.as_deref(), human_model.as_deref())?;
+fn load(a: &PlannerArgs) -> Result<planner::Planner, models::ModelsError> {
+    models::load_planner(a.hand, a.model.as_deref(), a.human_model.as_deref())
+}
+
+pub fn plan(planner: &PlannerArgs) -> anyhow::Result<()> {
+    let p = load(planner)?;
     let stdin = std::io::stdin();
     let stdout = std::io::stdout();
     let r = batch::plan_lines(&p, stdin.lock(), std::io::BufWriter::new(stdout.lock()))?;

@@ -1,5 +1,5 @@
 //! `telestudy node …`: one node of the rig as this process, built from its
-//! [`NodeSpec`](rig::topology::NodeSpec).
+//! [`rig::topology::NodeSpec`].
 
 use std::time::Duration;
 

@@ -4,7 +4,8 @@
 use super::halton::region_samples;
 use super::{near, solve_from, BoxQp, Objective, SolveResult, SolveStatus, SqpOptions};
 
-/// What the multistart carries from one camera frame to the next (see [`solve_tracked`]).
+/// What the multistart carries from one camera frame to the next, when it is spread over the
+/// frames of a stream (`Planner::plan_tracked`): a new `Memory` starts a new stream.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Memory {
     /// The distinct local minima of the last frame, lowest objective first.
