@@ -1,0 +1,265 @@
+//! The message log: every LCM message of a session, as received, written in batches of
+//! multi-row INSERTs (one transaction per batch); HAND_POSE and GRASP_PLAN during runs are
+//! also decoded into rows (the `hand_samples` and `plans` views).
+
+use sqlx::QueryBuilder;
+
+use crate::{Result, Store};
+
+/// Rows per INSERT statement: well below SQLite's 32 766 bound variables for the widest table.
+const ROWS_PER_STATEMENT: usize = 400;
+
+/// One received message.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoggedMessage {
+    pub session_id: i64,
+    /// The run it arrived during; `None` between trials.
+    pub run_id: Option<i64>,
+    pub recv_utime: i64,
+    /// The message's own `utime`, if it decoded far enough to have one.
+    pub utime: Option<i64>,
+    pub channel: String,
+    pub payload: Vec<u8>,
+    pub decoded: Option<Decoded>,
+}
+
+/// The decoded columns of a message during a run.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Decoded {
+    Hand(Box<HandRow>),
+    Plan(Box<PlanRow>),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct HandRow {
+    pub utime: i64,
+    pub seq: i64,
+    pub tracking: bool,
+    pub confidence: f64,
+    /// x, y, z; quaternion w, x, y, z; thumb … little (missing values are NULL).
+    pub position: [Option<f64>; 3],
+    pub orientation: [Option<f64>; 4],
+    pub fingers: [Option<f64>; 5],
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanRow {
+    pub utime: i64,
+    pub seq: i64,
+    pub hand_seq: i64,
+    pub controller: Option<String>,
+    pub status: i8,
+    pub objective: f64,
+    pub iterations: i32,
+    pub solve_us: i32,
+    pub gamma: f64,
+    pub p_task: [Option<f64>; 3],
+    pub robot: [Option<f64>; 9],
+    pub human: [Option<f64>; 9],
+    pub p_human: Vec<f64>,
+    pub p_robot: Vec<f64>,
+}
+
+impl LoggedMessage {
+    /// The payload's fingerprint (its first 8 bytes, big-endian), as SQLite's signed integer.
+    fn fingerprint(&self) -> Option<i64> {
+        self.payload
+            .get(..8)
+            .and_then(|b| b.try_into().ok())
+            .map(i64::from_be_bytes)
+    }
+}
+
+impl Store {
+    /// Appends a batch of messages in one transaction; returns how many were written.
+    pub fn insert_messages(&self, batch: &[LoggedMessage]) -> Result<usize> {
+        if batch.is_empty() {
+            return Ok(0);
+        }
+        self.block_on(async {
+            let mut tx = self.pool.begin().await?;
+            // One writer appends messages (the session's, under the database lock), so ids
+            // can be given here and the decoded rows can refer to them.
+            let last: Option<i64> = sqlx::query_scalar("SELECT max(id) FROM messages")
+                .fetch_one(&mut *tx)
+                .await?;
+            let first = last.unwrap_or(0) + 1;
+            let ids: Vec<i64> = (first..first + batch.len() as i64).collect();
+            for (chunk, ids) in batch
+                .chunks(ROWS_PER_STATEMENT)
+                .zip(ids.chunks(ROWS_PER_STATEMENT))
+            {
+                let mut q = QueryBuilder::new(
+                    "INSERT INTO messages (id, session_id, run_id, recv_utime, utime, channel, fingerprint, payload) ",
+                );
+                q.push_values(chunk.iter().zip(ids), |mut b, (m, id)| {
+                    b.push_bind(*id)
+                        .push_bind(m.session_id)
+                        .push_bind(m.run_id)
+                        .push_bind(m.recv_utime)
+                        .push_bind(m.utime)
+                        .push_bind(m.channel.clone())
+                        .push_bind(m.fingerprint())
+                        .push_bind(m.payload.clone());
+                });
+                q.build().execute(&mut *tx).await?;
+                let hands: Vec<(i64, i64, &HandRow)> = chunk
+                    .iter()
+                    .zip(ids)
+                    .filter_map(|(m, id)| match (&m.decoded, m.run_id) {
+                        (Some(Decoded::Hand(h)), Some(run)) => Some((*id, run, h.as_ref())),
+                        _ => None,
+                    })
+                    .collect();
+                if !hands.is_empty() {
+                    let mut q = QueryBuilder::new(
+                        "INSERT INTO hand_pose_rows (message_id, run_id, utime, seq, tracking, confidence, \
+                         x, y, z, qw, qx, qy, qz, thumb, index_finger, middle, ring, little) ",
+                    );
+                    q.push_values(hands, |mut b, (id, run, h)| {
+                        b.push_bind(id)
+                            .push_bind(run)
+                            .push_bind(h.utime)
+                            .push_bind(h.seq)
+                            .push_bind(h.tracking)
+                            .push_bind(h.confidence);
+                        for v in h.position.iter().chain(&h.orientation).chain(&h.fingers) {
+                            b.push_bind(*v);
+                        }
+                    });
+                    q.build().execute(&mut *tx).await?;
+                }
+                let plans: Vec<(i64, i64, &PlanRow)> = chunk
+                    .iter()
+                    .zip(ids)
+                    .filter_map(|(m, id)| match (&m.decoded, m.run_id) {
+                        (Some(Decoded::Plan(p)), Some(run)) => Some((*id, run, p.as_ref())),
+                        _ => None,
+                    })
+                    .collect();
+                if !plans.is_empty() {
+                    let mut q = QueryBuilder::new(
+                        "INSERT INTO plan_rows (message_id, run_id, utime, seq, hand_seq, controller, \
+                         status, objective, iterations, solve_us, gamma, p_use, p_transfer, p_handover, \
+                         r_x, r_y, r_z, r_rx, r_ry, r_rz, r_f1, r_f2, r_f3, \
+                         h_x, h_y, h_z, h_rx, h_ry, h_rz, h_f1, h_f2, h_f3, p_human, p_robot) ",
+                    );
+                    q.push_values(plans, |mut b, (id, run, p)| {
+                        b.push_bind(id)
+                            .push_bind(run)
+                            .push_bind(p.utime)
+                            .push_bind(p.seq)
+                            .push_bind(p.hand_seq)
+                            .push_bind(p.controller.clone())
+                            .push_bind(i64::from(p.status))
+                            .push_bind(p.objective)
+                            .push_bind(i64::from(p.iterations))
+                            .push_bind(i64::from(p.solve_us))
+                            .push_bind(p.gamma);
+                        for v in p.p_task.iter().chain(&p.robot).chain(&p.human) {
+                            b.push_bind(*v);
+                        }
+                        b.push_bind(serde_json::to_string(&p.p_human).unwrap_or_default())
+                            .push_bind(serde_json::to_string(&p.p_robot).unwrap_or_default());
+                    });
+                    q.build().execute(&mut *tx).await?;
+                }
+            }
+            tx.commit().await?;
+            Ok::<_, sqlx::Error>(batch.len())
+        })
+        .map_err(Into::into)
+    }
+
+    /// What the message writer did in a session (kept up to date as it goes).
+    pub fn log_stats(
+        &self,
+        session_id: i64,
+        logged: u64,
+        dropped: u64,
+        batches: u64,
+    ) -> Result<()> {
+        self.block_on(
+            sqlx::query(
+                "INSERT INTO log_stats (session_id, logged, dropped, batches) VALUES (?, ?, ?, ?) \
+                 ON CONFLICT (session_id) DO UPDATE SET logged = excluded.logged, \
+                   dropped = excluded.dropped, batches = excluded.batches",
+            )
+            .bind(session_id)
+            .bind(logged as i64)
+            .bind(dropped as i64)
+            .bind(batches as i64)
+            .execute(&self.pool),
+        )?;
+        Ok(())
+    }
+
+    /// The raw messages of a run (or of a session between runs when `run_id` is `None`), in the
+    /// order received: (recv_utime, channel, payload).
+    pub fn messages(
+        &self,
+        session_id: i64,
+        run_id: Option<i64>,
+    ) -> Result<Vec<(i64, String, Vec<u8>)>> {
+        Ok(self.block_on(
+            sqlx::query_as(
+                "SELECT recv_utime, channel, payload FROM messages \
+                 WHERE session_id = ? AND run_id IS ? ORDER BY id",
+            )
+            .bind(session_id)
+            .bind(run_id)
+            .fetch_all(&self.pool),
+        )?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tests::fresh;
+    use crate::{NewParticipant, Role};
+
+    #[test]
+    fn messages_come_back_byte_for_byte() {
+        let (_d, s) = fresh();
+        s.init_study(&crate::tests::study()).unwrap();
+        let p = s
+            .add_participant(
+                &NewParticipant {
+                    code: "P".into(),
+                    role: Role::Operator,
+                    position: 0,
+                    gain: None,
+                    sim_seed: None,
+                    enrolled_utime: 0,
+                },
+                &[],
+            )
+            .unwrap();
+        let sess = s
+            .begin_session(p, crate::SessionMode::Lockstep, "h", 1, 0)
+            .unwrap();
+        let batch: Vec<LoggedMessage> = (0..1000u32)
+            .map(|i| LoggedMessage {
+                session_id: sess,
+                run_id: None,
+                recv_utime: i64::from(i),
+                utime: Some(i64::from(i)),
+                channel: if i % 2 == 0 { "A" } else { "B" }.into(),
+                payload: (0..(i % 300)).map(|b| (b * 7 + i) as u8).collect(),
+                decoded: None,
+            })
+            .collect();
+        assert_eq!(s.insert_messages(&batch[..600]).unwrap(), 600);
+        assert_eq!(s.insert_messages(&batch[600..]).unwrap(), 400);
+        let back = s.messages(sess, None).unwrap();
+        assert_eq!(back.len(), 1000);
+        for (m, (t, ch, payload)) in batch.iter().zip(&back) {
+            assert_eq!((m.recv_utime, &m.channel, &m.payload), (*t, ch, payload));
+        }
+        s.log_stats(sess, 1000, 0, 2).unwrap();
+        s.log_stats(sess, 1001, 3, 3).unwrap();
+        let q = s.query_read_only("SELECT dropped FROM log_stats").unwrap();
+        assert_eq!(q.rows[0][0], crate::Value::Integer(3));
+    }
+}
