@@ -46,6 +46,195 @@ pub enum Command {
         #[command(flatten)]
         planner: PlannerArgs,
     },
+    /// Freeze the protocol (default: the paper's) into a new study database.
+    Init {
+        #[command(flatten)]
+        db: DbArg,
+        /// Protocol file (TOML; see `telestudy protocol show`).
+        #[arg(long)]
+        protocol: Option<PathBuf>,
+    },
+    /// The study protocol.
+    Protocol {
+        #[command(subcommand)]
+        command: ProtocolCommand,
+    },
+    /// Enrol and list participants (pseudonymous codes only).
+    Participant {
+        #[command(subcommand)]
+        command: ParticipantCommand,
+    },
+    /// Preview the counterbalanced plan of the first N operators.
+    Schedule {
+        #[command(flatten)]
+        db: DbArg,
+        #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u32).range(1..=1000))]
+        participants: u32,
+    },
+    /// Run an operator's session, or show how the sessions stand.
+    Session {
+        #[command(subcommand)]
+        command: SessionCommand,
+    },
+    /// Run a bystander's ranking session.
+    Bystander {
+        #[command(subcommand)]
+        command: BystanderCommand,
+    },
+    /// Run one SQL statement on the database, read-only.
+    Sql {
+        #[command(flatten)]
+        db: DbArg,
+        /// The statement, e.g. "SELECT controller, avg(success) FROM trial_results GROUP BY 1".
+        statement: String,
+        /// Comma-separated values with a header.
+        #[arg(long, conflicts_with = "json")]
+        csv: bool,
+        /// One JSON object per row, in a JSON array.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write the analysis views as tidy CSV files into a new directory.
+    Export {
+        #[command(flatten)]
+        db: DbArg,
+        /// Directory to create (must not exist).
+        #[arg(long)]
+        csv: PathBuf,
+    },
+    /// The whole simulated study: operators, their questionnaires, bystanders' rankings.
+    Demo {
+        #[command(flatten)]
+        db: DbArg,
+        #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=1000))]
+        operators: u32,
+        #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(0..=10_000))]
+        bystanders: u32,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Operators simulated at once (default: the machine's cores).
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=256))]
+        jobs: Option<u32>,
+        /// Add the simulated participants to a database that holds a real study.
+        #[arg(long)]
+        into_study: bool,
+    },
+}
+
+/// The study database.
+#[derive(Debug, Clone, clap::Args)]
+pub struct DbArg {
+    /// The study database (SQLite).
+    #[arg(long = "db", env = "TELESTUDY_DB", default_value = "study.db")]
+    pub path: PathBuf,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ProtocolCommand {
+    /// Print the protocol: the study's (frozen in --db), else the default.
+    Show {
+        #[command(flatten)]
+        db: DbArg,
+        /// A protocol file to check and print instead.
+        #[arg(long)]
+        file: Option<PathBuf>,
+        #[arg(long, value_enum, default_value_t = ProtocolFormat::Toml)]
+        format: ProtocolFormat,
+    },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ProtocolFormat {
+    Toml,
+    Json,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RoleArg {
+    Operator,
+    Bystander,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ParticipantCommand {
+    /// Enrol a participant; an operator's planned trials are stored at once.
+    Add {
+        #[command(flatten)]
+        db: DbArg,
+        #[arg(long, value_enum)]
+        role: RoleArg,
+        /// Pseudonymous code (default: the next P01, P02 … or B01, B02 …).
+        #[arg(long, value_parser = parse_code)]
+        code: Option<String>,
+        /// Operators: the arbitration gain on the mimic term (default: the protocol's).
+        #[arg(long)]
+        gain: Option<Gain>,
+    },
+    /// Every participant and their progress.
+    List {
+        #[command(flatten)]
+        db: DbArg,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum SessionCommand {
+    /// Run (or resume) an operator's session.
+    Run {
+        #[command(flatten)]
+        db: DbArg,
+        #[arg(long, value_parser = parse_code)]
+        participant: String,
+        /// The simulated rig (simulated operator, MICO and world) as child processes.
+        #[arg(long)]
+        sim: bool,
+        /// With --sim: the whole rig in this process, in virtual time (as the demo runs).
+        #[arg(long, requires = "sim")]
+        lockstep: bool,
+        /// Headless: trials start by themselves and the simulated operator answers (--sim).
+        #[arg(long)]
+        auto: bool,
+        /// Run time this many times faster than the wall clock (--sim).
+        #[arg(long, default_value_t = 1.0, value_parser = positive_scale)]
+        time_scale: f64,
+        /// LCM URL; default: $LCM_DEFAULT_URL, else liblcm's default (udpm, ttl=0).
+        #[arg(long, value_parser = lcm::Url::parse)]
+        lcm_url: Option<lcm::Url>,
+    },
+    /// How every operator's session stands.
+    Status {
+        #[command(flatten)]
+        db: DbArg,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BystanderCommand {
+    /// Run (or resume) an evaluator's ranking session.
+    Run {
+        #[command(flatten)]
+        db: DbArg,
+        #[arg(long, value_parser = parse_code)]
+        evaluator: String,
+        /// The simulated evaluator ranks.
+        #[arg(long)]
+        auto: bool,
+    },
+}
+
+/// A participant code: 1 to 32 letters, digits, `-` or `_`.
+fn parse_code(s: &str) -> Result<String, String> {
+    let ok = !s.is_empty()
+        && s.len() <= 32
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    if ok {
+        Ok(s.to_string())
+    } else {
+        Err(format!(
+            "{s:?} is not a participant code (1 to 32 letters, digits, - or _; pseudonymous: no names)"
+        ))
+    }
 }
 
 /// Which planner: the robot hand and its model files.

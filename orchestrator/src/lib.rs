@@ -8,6 +8,16 @@
 #![forbid(unsafe_code)]
 
 pub mod batch;
+pub mod bystander;
+pub mod demo;
+pub mod engine;
+pub mod lock;
+pub mod logger;
 pub mod models;
+pub mod participants;
+pub mod protocol;
 pub mod reports;
+pub mod schedule;
+pub mod session;
 pub mod smoke;
+pub mod tables;

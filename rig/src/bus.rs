@@ -164,6 +164,8 @@ pub struct Lockstep {
     log: Vec<Logged>,
     /// Messages at one instant beyond which the run is refused as a feedback storm.
     pub storm_limit: usize,
+    /// Keep every message in [`Lockstep::log`] (off when something else records them).
+    pub keep_log: bool,
 }
 
 impl Lockstep {
@@ -186,6 +188,7 @@ impl Lockstep {
             _sub: sub,
             log: Vec::new(),
             storm_limit: 100_000,
+            keep_log: true,
         })
     }
 
@@ -258,11 +261,13 @@ impl Lockstep {
                         self.send(i, &mut out)?;
                     }
                 }
-                self.log.push(Logged {
-                    utime: now,
-                    channel: m.channel,
-                    data: m.data,
-                });
+                if self.keep_log {
+                    self.log.push(Logged {
+                        utime: now,
+                        channel: m.channel,
+                        data: m.data,
+                    });
+                }
             }
         }
     }

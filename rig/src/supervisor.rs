@@ -104,61 +104,67 @@ fn describe(status: ExitStatus) -> String {
     }
 }
 
-/// Starts the children, prints their heartbeats, reports any that dies, and stops them all on
-/// SIGINT/SIGTERM (or after `duration`).
-pub fn supervise(
-    config: &SupervisorConfig,
-    url: Option<&Url>,
-    out: &mut dyn Write,
-) -> Result<Vec<ChildEnd>, SupervisorError> {
-    let stop = stop_on_signals()?;
-    let lcm = Lcm::new(url.map(Url::as_str))?;
-    let beats = watch(&lcm, channels::HEARTBEAT)?;
-    let mut running: Vec<(ChildSpec, Child)> = Vec::new();
-    for spec in &config.children {
-        let mut cmd = Command::new(&config.exe);
-        cmd.args(&spec.args)
-            .arg("--exit-with-parent")
-            .stdin(Stdio::null());
-        match cmd.spawn() {
-            Ok(child) => {
-                writeln!(out, "rig: started {} (pid {})", spec.name, child.id())
-                    .map_err(SupervisorError::Output)?;
-                running.push((spec.clone(), child));
-                // In order: each node is up (its first heartbeat says it has subscribed)
-                // before the next starts, so the tracker's first sample finds a planner.
-                let up = Instant::now();
-                while beats
-                    .0
-                    .lock()
-                    .unwrap_or_else(|e| e.into_inner())
-                    .node(&spec.name)
-                    .is_none()
-                    && up.elapsed() < config.start_timeout
-                    && !stop.load(Ordering::SeqCst)
-                {
-                    lcm.handle_timeout(Duration::from_millis(50))?;
+/// The rig's nodes as this process's children.
+pub struct Children {
+    running: Vec<(ChildSpec, Child)>,
+}
+
+impl Children {
+    /// Starts `config.children` in order, each once its first heartbeat is seen on `lcm` (it
+    /// has subscribed) or after `start_timeout`, so the tracker's first sample finds a
+    /// planner. A start that fails stops those already started.
+    pub fn start(
+        config: &SupervisorConfig,
+        lcm: &Lcm,
+        stop: &AtomicBool,
+        out: &mut dyn Write,
+    ) -> Result<Children, SupervisorError> {
+        let beats = watch(lcm, channels::HEARTBEAT)?;
+        let mut children = Children {
+            running: Vec::new(),
+        };
+        for spec in &config.children {
+            let mut cmd = Command::new(&config.exe);
+            cmd.args(&spec.args)
+                .arg("--exit-with-parent")
+                .stdin(Stdio::null());
+            match cmd.spawn() {
+                Ok(child) => {
+                    writeln!(out, "rig: started {} (pid {})", spec.name, child.id())
+                        .map_err(SupervisorError::Output)?;
+                    children.running.push((spec.clone(), child));
+                    let up = Instant::now();
+                    while beats
+                        .0
+                        .lock()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .node(&spec.name)
+                        .is_none()
+                        && up.elapsed() < config.start_timeout
+                        && !stop.load(Ordering::SeqCst)
+                    {
+                        lcm.handle_timeout(Duration::from_millis(50))?;
+                    }
+                }
+                Err(source) => {
+                    children.stop(out)?;
+                    return Err(SupervisorError::Spawn {
+                        name: spec.name.clone(),
+                        source,
+                    });
                 }
             }
-            Err(source) => {
-                stop_children(&mut running, out)?;
-                return Err(SupervisorError::Spawn {
-                    name: spec.name.clone(),
-                    source,
-                });
-            }
         }
+        Ok(children)
     }
-    let started = Instant::now();
-    let mut next_report = started + config.report_every;
-    let mut ends: Vec<ChildEnd> = Vec::new();
-    while !stop.load(Ordering::SeqCst) && config.duration.is_none_or(|d| started.elapsed() < d) {
-        lcm.handle_timeout(Duration::from_millis(100))?;
-        // A child that died on its own is reported at once, with how it ended.
+
+    /// The children that died since the last call, each reported on `out` with how it ended.
+    pub fn reap(&mut self, out: &mut dyn Write) -> Result<Vec<ChildEnd>, SupervisorError> {
+        let mut ends = Vec::new();
         let mut i = 0;
-        while i < running.len() {
-            if let Ok(Some(status)) = running[i].1.try_wait() {
-                let (spec, child) = running.remove(i);
+        while i < self.running.len() {
+            if let Ok(Some(status)) = self.running[i].1.try_wait() {
+                let (spec, child) = self.running.remove(i);
                 let end = ChildEnd {
                     name: spec.name.clone(),
                     pid: child.id(),
@@ -176,6 +182,33 @@ pub fn supervise(
                 i += 1;
             }
         }
+        Ok(ends)
+    }
+
+    /// Stops every child still running and reports how each ended.
+    pub fn stop(mut self, out: &mut dyn Write) -> Result<Vec<ChildEnd>, SupervisorError> {
+        stop_children(&mut self.running, out)
+    }
+}
+
+/// Starts the children, prints their heartbeats, reports any that dies, and stops them all on
+/// SIGINT/SIGTERM (or after `duration`).
+pub fn supervise(
+    config: &SupervisorConfig,
+    url: Option<&Url>,
+    out: &mut dyn Write,
+) -> Result<Vec<ChildEnd>, SupervisorError> {
+    let stop = stop_on_signals()?;
+    let lcm = Lcm::new(url.map(Url::as_str))?;
+    let beats = watch(&lcm, channels::HEARTBEAT)?;
+    let mut children = Children::start(config, &lcm, &stop, out)?;
+    let started = Instant::now();
+    let mut next_report = started + config.report_every;
+    let mut ends: Vec<ChildEnd> = Vec::new();
+    while !stop.load(Ordering::SeqCst) && config.duration.is_none_or(|d| started.elapsed() < d) {
+        lcm.handle_timeout(Duration::from_millis(100))?;
+        // A child that died on its own is reported at once, with how it ended.
+        ends.extend(children.reap(out)?);
         if Instant::now() >= next_report {
             next_report += config.report_every;
             let snapshot = beats
@@ -183,12 +216,13 @@ pub fn supervise(
                 .lock()
                 .unwrap_or_else(|e| e.into_inner())
                 .snapshot(WallClock.now_utime());
-            report(&snapshot, &running, config.silent_after, out)
+            report(&snapshot, &children.running, config.silent_after, out)
                 .map_err(SupervisorError::Output)?;
         }
     }
-    writeln!(out, "rig: stopping {} nodes", running.len()).map_err(SupervisorError::Output)?;
-    ends.extend(stop_children(&mut running, out)?);
+    writeln!(out, "rig: stopping {} nodes", children.running.len())
+        .map_err(SupervisorError::Output)?;
+    ends.extend(children.stop(out)?);
     Ok(ends)
 }
 

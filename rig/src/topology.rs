@@ -38,6 +38,8 @@ pub enum Role {
     Tracker,
     /// Trials without the orchestrator (`rig trial`, `rig up --loop-trials`, lockstep runs).
     Trials,
+    /// The study's session engine (`telestudy session run`, `telestudy demo`).
+    Orchestrator,
 }
 
 impl Role {
@@ -50,6 +52,7 @@ impl Role {
             Role::Planner => "planner",
             Role::Tracker => "tracker",
             Role::Trials => "trials",
+            Role::Orchestrator => "orchestrator",
         }
     }
 
@@ -57,7 +60,7 @@ impl Role {
     /// the rig: the trial driver, the tracker, the planner, the arm, the world.
     fn flow_rank(self) -> u8 {
         match self {
-            Role::Trials => 0,
+            Role::Trials | Role::Orchestrator => 0,
             Role::Tracker => 1,
             Role::Planner => 2,
             Role::Mico => 3,

@@ -101,7 +101,7 @@ impl Store {
     /// Creates the study's bystander sets, once: they are frozen like the protocol.
     pub fn create_sets(&self, sets: &[NewSet]) -> Result<()> {
         self.block_on(async {
-            let mut tx = self.pool.begin().await?;
+            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
             let existing: i64 = sqlx::query_scalar("SELECT count(*) FROM bystander_sets")
                 .fetch_one(&mut *tx)
                 .await?;
@@ -181,7 +181,7 @@ impl Store {
         rankings: &[RankingRow],
     ) -> Result<()> {
         self.block_on(async {
-            let mut tx = self.pool.begin().await?;
+            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
             for p in shown {
                 sqlx::query(
                     "INSERT INTO presentations (evaluator_id, set_id, position, label, member_id) \

@@ -7,7 +7,9 @@
 //! older one with the embedded migrations (`migrations/`). Connections run in WAL mode with
 //! `synchronous = NORMAL` (a commit is durable once the WAL is synced at checkpoints; a power
 //! cut may lose the last commits but never corrupts), `foreign_keys` on and a 10 s
-//! `busy_timeout`, so the message writer and the engine can write the same file.
+//! `busy_timeout`, so the message writer and the engine can write the same file; every write
+//! transaction is `BEGIN IMMEDIATE` (it takes the write lock first and waits for it, where a
+//! deferred one that read first would fail at once with "database is locked").
 //!
 //! The views (`trial_results`, `likert_answers`, `rankings_long`, `hand_samples`, `plans`) are
 //! a contract for analysis tools; ARCHITECTURE.md documents them.

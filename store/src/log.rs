@@ -77,7 +77,7 @@ impl Store {
             return Ok(0);
         }
         self.block_on(async {
-            let mut tx = self.pool.begin().await?;
+            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
             // One writer appends messages (the session's, under the database lock), so ids
             // can be given here and the decoded rows can refer to them.
             let last: Option<i64> = sqlx::query_scalar("SELECT max(id) FROM messages")

@@ -265,7 +265,7 @@ impl Store {
     /// each with a `takeover` event in `session_id`. Returns the aborted runs.
     pub fn take_over(&self, session_id: i64, utime: i64) -> Result<Vec<i64>> {
         self.block_on(async {
-            let mut tx = self.pool.begin().await?;
+            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
             let runs: Vec<i64> =
                 sqlx::query_scalar("SELECT id FROM runs WHERE state = 'running' ORDER BY id")
                     .fetch_all(&mut *tx)
@@ -313,7 +313,7 @@ impl Store {
         utime: i64,
     ) -> Result<i64> {
         self.block_on(async {
-            let mut tx = self.pool.begin().await?;
+            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
             let (runs, committed): (i64, bool) = sqlx::query_as(
                 "SELECT count(*), coalesce(max(state = 'committed'), 0) FROM runs WHERE trial_id = ?",
             )
@@ -390,7 +390,7 @@ impl Store {
             }
         }
         self.block_on(async {
-            let mut tx = self.pool.begin().await?;
+            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
             let done = sqlx::query(
                 "UPDATE runs SET state = 'committed', ended_at = ?, end_utime = ?, outcome = ?, \
                    decided_by = ?, attempts = ?, completion_s = ?, hand_path_m = ?, robot_path_m = ? \

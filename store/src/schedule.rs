@@ -119,7 +119,7 @@ impl Store {
             )));
         }
         self.block_on(async {
-            let mut tx = self.pool.begin().await?;
+            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
             let id: i64 = sqlx::query_scalar(
                 "INSERT INTO participants (code, role, position, gain, simulated, sim_seed, enrolled_at) \
                  VALUES (?, ?, ?, ?, ?, ?, ?) RETURNING id",

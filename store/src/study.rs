@@ -125,7 +125,7 @@ impl Store {
             )));
         }
         self.block_on(async {
-            let mut tx = self.pool.begin().await?;
+            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
             sqlx::query(
                 "INSERT INTO study (id, name, kind, created_at, seed, protocol_toml, protocol_json) \
                  VALUES (1, ?, ?, ?, ?, ?, ?)",

@@ -4,6 +4,7 @@
 mod model;
 mod node;
 mod rig;
+mod study;
 
 use std::time::Duration;
 
@@ -18,6 +19,27 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Plan { planner } => model::plan(&planner),
         Command::Node { node } => node::run(node),
         Command::Rig { command } => rig::run(command),
+        Command::Init { db, protocol } => study::init(&db, protocol.as_deref()),
+        Command::Protocol { command } => study::protocol(command),
+        Command::Participant { command } => study::participant(command),
+        Command::Schedule { db, participants } => study::schedule_preview(&db, participants),
+        Command::Session { command } => study::session(command),
+        Command::Bystander { command } => study::bystander_run(command),
+        Command::Sql {
+            db,
+            statement,
+            csv,
+            json,
+        } => study::sql(&db, &statement, csv, json),
+        Command::Export { db, csv } => study::export(&db, &csv),
+        Command::Demo {
+            db,
+            operators,
+            bystanders,
+            seed,
+            jobs,
+            into_study,
+        } => study::demo_run(&db, operators, bystanders, seed, jobs, into_study),
     }
 }
 

@@ -1,0 +1,512 @@
+//! The study's commands: init, protocol, participants, schedule, sessions, bystanders, SQL,
+//! export and the demo.
+
+use std::io::{BufRead, Write};
+use std::path::Path;
+use std::sync::mpsc;
+
+use anyhow::Context;
+use orchestrator::bystander::{self, BystanderDriver};
+use orchestrator::demo::{self, DemoConfig};
+use orchestrator::engine::Command as EngineCommand;
+use orchestrator::protocol::Protocol;
+use orchestrator::schedule::{preview, schedule};
+use orchestrator::session::{self, Driver, Progress, Rig, SessionSetup};
+use orchestrator::{models, tables as report};
+use planner::Hand;
+use rig::clock::{Clock, WallClock};
+use store::{Access, NewParticipant, NewStudy, Role, Store, StudyKind};
+
+use crate::cli::{
+    BystanderCommand, DbArg, ParticipantCommand, ProtocolCommand, ProtocolFormat, RoleArg,
+    SessionCommand,
+};
+
+pub fn init(db: &DbArg, protocol: Option<&Path>) -> anyhow::Result<()> {
+    let (toml, p) = match protocol {
+        Some(f) => {
+            let text = std::fs::read_to_string(f)
+                .with_context(|| format!("cannot read the protocol {}", f.display()))?;
+            let p = Protocol::from_toml(&text).with_context(|| f.display().to_string())?;
+            (text, p)
+        }
+        None => (
+            orchestrator::protocol::DEFAULT_TOML.to_string(),
+            Protocol::paper(),
+        ),
+    };
+    let store = Store::open(&db.path, Access::Create)?;
+    let created = store.init_study(&NewStudy {
+        name: p.study.name.clone(),
+        kind: StudyKind::Study,
+        seed: p.study.seed,
+        protocol_toml: toml,
+        protocol_json: p.to_json(),
+        items: p.likert_items(),
+        created_utime: WallClock.now_utime(),
+    })?;
+    if created {
+        println!(
+            "initialised {}: \"{}\", {} blocks × {} tasks × {} trials per operator, {} questionnaire items",
+            db.path.display(),
+            p.study.name,
+            p.design.blocks.len(),
+            p.design.tasks.len(),
+            p.design.trials_per_task,
+            p.questionnaire.items.len()
+        );
+        println!(
+            "next: telestudy participant add --role operator --db {}",
+            db.path.display()
+        );
+    } else {
+        println!(
+            "{} already holds this study with this protocol: nothing to do",
+            db.path.display()
+        );
+    }
+    Ok(())
+}
+
+pub fn protocol(c: ProtocolCommand) -> anyhow::Result<()> {
+    let ProtocolCommand::Show { db, file, format } = c;
+    let (p, whence) = if let Some(f) = file {
+        let text = std::fs::read_to_string(&f)
+            .with_context(|| format!("cannot read the protocol {}", f.display()))?;
+        (
+            Protocol::from_toml(&text).with_context(|| f.display().to_string())?,
+            format!("{} (checked)", f.display()),
+        )
+    } else if db.path.exists() {
+        let store = Store::open(&db.path, Access::ReadOnly)?;
+        (
+            session::frozen_protocol(&store)?,
+            format!("frozen in {}", db.path.display()),
+        )
+    } else {
+        (Protocol::paper(), "the default (the paper's)".into())
+    };
+    match format {
+        ProtocolFormat::Toml => {
+            println!("# protocol: {whence}");
+            print!("{}", p.to_toml());
+        }
+        ProtocolFormat::Json => println!("{}", p.to_json()),
+    }
+    Ok(())
+}
+
+pub fn participant(c: ParticipantCommand) -> anyhow::Result<()> {
+    match c {
+        ParticipantCommand::Add {
+            db,
+            role,
+            code,
+            gain,
+        } => {
+            let store = Store::open(&db.path, Access::Existing)?;
+            let p = session::frozen_protocol(&store)?;
+            let role = match role {
+                RoleArg::Operator => Role::Operator,
+                RoleArg::Bystander => Role::Bystander,
+            };
+            anyhow::ensure!(
+                role == Role::Operator || gain.is_none(),
+                "--gain is an operator's arbitration gain; bystanders have none"
+            );
+            let position = store.next_position(role)?;
+            let code = match code {
+                Some(c) => c,
+                None => {
+                    let prefix = if role == Role::Operator { "P" } else { "B" };
+                    (position + 1..)
+                        .map(|i| format!("{prefix}{i:02}"))
+                        .find(|c| store.participant(c).ok().flatten().is_none())
+                        .unwrap_or_default()
+                }
+            };
+            let blocks = if role == Role::Operator {
+                schedule(&p, position)
+            } else {
+                Vec::new()
+            };
+            let gain = (role == Role::Operator).then(|| gain.unwrap_or(p.arbitration.gain).get());
+            store.add_participant(
+                &NewParticipant {
+                    code: code.clone(),
+                    role,
+                    position,
+                    gain,
+                    sim_seed: None,
+                    enrolled_utime: WallClock.now_utime(),
+                },
+                &blocks,
+            )?;
+            let trials: usize = blocks.iter().map(|b| b.trials.len()).sum();
+            println!(
+                "enrolled {code} as {} (position {position}{})",
+                role.name(),
+                if role == Role::Operator {
+                    format!(", {trials} trials planned")
+                } else {
+                    String::new()
+                }
+            );
+        }
+        ParticipantCommand::List { db } => {
+            let store = Store::open(&db.path, Access::ReadOnly)?;
+            println!(
+                "{:<10} {:<10} {:>8} {:>6} {:>10}  enrolled",
+                "code", "role", "position", "gain", "committed"
+            );
+            for p in store.participants()? {
+                let progress = match p.role {
+                    Role::Operator => format!("{}/{}", p.committed, p.planned),
+                    Role::Bystander => {
+                        let done = store.evaluator_progress(p.id)?;
+                        format!("{}/{} sets", done.ranked.len(), done.sets)
+                    }
+                };
+                println!(
+                    "{:<10} {:<10} {:>8} {:>6} {:>10}  {}",
+                    p.code,
+                    p.role.name(),
+                    p.position,
+                    p.gain.map_or("-".into(), |g| format!("{g}")),
+                    progress,
+                    p.enrolled_at
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+pub fn schedule_preview(db: &DbArg, participants: u32) -> anyhow::Result<()> {
+    let p = if db.path.exists() {
+        session::frozen_protocol(&Store::open(&db.path, Access::ReadOnly)?)?
+    } else {
+        Protocol::paper()
+    };
+    print!("{}", preview(&p, participants));
+    Ok(())
+}
+
+fn print_progress(p: &Progress) {
+    match p {
+        Progress::Started {
+            ord,
+            block,
+            controller,
+            task,
+            training,
+        } => println!(
+            "trial {ord}: block {} {} {}{}: started",
+            block + 1,
+            controller.name(),
+            task.name(),
+            if *training { " (training)" } else { "" }
+        ),
+        Progress::Ended {
+            ord,
+            outcome,
+            experience,
+        } => println!(
+            "trial {ord}: {} after {:.1} s, {} attempts",
+            outcome.name(),
+            experience.duration_s,
+            experience.attempts
+        ),
+        Progress::Committed { ord } => println!("trial {ord}: committed"),
+        Progress::Refused(why) => println!("refused: {why}"),
+        Progress::Done => println!("session complete"),
+    }
+    let _ = std::io::stdout().flush();
+}
+
+/// The line console: one command per line on stdin.
+fn console() -> mpsc::Receiver<EngineCommand> {
+    eprintln!(
+        "console: start | start! (without every node) | success | fell | retry | abort [why] | \
+         answer N N … | pause | resume | note TEXT | estop | reset | quit"
+    );
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::stdin().lock().lines().map_while(Result::ok) {
+            let line = line.trim();
+            let (word, rest) = line.split_once(' ').unwrap_or((line, ""));
+            let cmd = match word {
+                "" => continue,
+                "start" => EngineCommand::StartTrial {
+                    confirm_missing: false,
+                },
+                "start!" => EngineCommand::StartTrial {
+                    confirm_missing: true,
+                },
+                "success" => EngineCommand::MarkSuccess,
+                "fell" => EngineCommand::MarkFell,
+                "retry" => EngineCommand::RetryAttempt,
+                "abort" => EngineCommand::AbortTrial {
+                    reason: if rest.is_empty() {
+                        "aborted by the experimenter".into()
+                    } else {
+                        rest.into()
+                    },
+                },
+                "answer" => match rest
+                    .split_whitespace()
+                    .map(str::parse::<u8>)
+                    .collect::<Result<Vec<_>, _>>()
+                {
+                    Ok(v) => EngineCommand::Submit(v),
+                    Err(_) => {
+                        eprintln!("console: answers are numbers on the scale");
+                        continue;
+                    }
+                },
+                "pause" => EngineCommand::Pause,
+                "resume" => EngineCommand::Resume,
+                "note" => EngineCommand::Note(rest.into()),
+                "estop" => EngineCommand::EStop,
+                "reset" => EngineCommand::ResetEStop,
+                "quit" => EngineCommand::Quit,
+                other => {
+                    eprintln!("console: unknown command {other:?}");
+                    continue;
+                }
+            };
+            if tx.send(cmd).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+pub fn session(c: SessionCommand) -> anyhow::Result<()> {
+    match c {
+        SessionCommand::Run {
+            db,
+            participant,
+            sim,
+            lockstep,
+            auto,
+            time_scale,
+            lcm_url,
+        } => {
+            anyhow::ensure!(
+                !auto || sim,
+                "--auto needs --sim: without the simulated world nobody judges the trials"
+            );
+            let rig = match (sim, lockstep) {
+                (true, true) => Rig::Lockstep,
+                (true, false) => Rig::Sim {
+                    url: lcm_url,
+                    time_scale,
+                },
+                (false, _) => {
+                    anyhow::ensure!(time_scale == 1.0, "--time-scale is for simulations (--sim)");
+                    Rig::Live { url: lcm_url }
+                }
+            };
+            let driver = if auto {
+                Driver::Auto
+            } else {
+                Driver::Commands(console())
+            };
+            let planner = if rig == Rig::Lockstep {
+                Some(models::load_planner(Hand::Mico3, None, None)?)
+            } else {
+                None
+            };
+            let (tx, rx) = mpsc::channel();
+            let printer = std::thread::spawn(move || {
+                for p in rx {
+                    print_progress(&p);
+                }
+            });
+            let r = session::run(SessionSetup {
+                db: &db.path,
+                participant: &participant,
+                rig,
+                driver,
+                progress: Some(tx),
+                planner,
+                writer: None,
+                lock: true,
+                exe: Some(std::env::current_exe()?),
+            });
+            let _ = printer.join();
+            let s = r?;
+            println!(
+                "{participant}: {} trials committed, {} to go; {} messages logged ({} dropped){}",
+                s.committed,
+                s.remaining,
+                s.messages,
+                s.dropped,
+                if s.aborted_on_takeover > 0 {
+                    format!(
+                        "; {} run(s) a stopped orchestrator left were marked aborted",
+                        s.aborted_on_takeover
+                    )
+                } else {
+                    String::new()
+                }
+            );
+            anyhow::ensure!(
+                s.dropped == 0,
+                "{} messages could not be logged (the writer fell behind); they are counted in log_stats",
+                s.dropped
+            );
+        }
+        SessionCommand::Status { db } => {
+            let store = Store::open(&db.path, Access::ReadOnly)?;
+            let q = store.query_read_only(
+                "SELECT p.code, p.role, \
+                   (SELECT count(*) FROM trials t WHERE t.participant_id = p.id) AS planned, \
+                   (SELECT count(*) FROM trials t JOIN runs r ON r.trial_id = t.id \
+                      WHERE t.participant_id = p.id AND r.state = 'committed') AS committed, \
+                   (SELECT count(*) FROM trials t JOIN runs r ON r.trial_id = t.id \
+                      WHERE t.participant_id = p.id AND r.state = 'aborted') AS aborted, \
+                   (SELECT count(*) FROM sessions s WHERE s.participant_id = p.id) AS sessions, \
+                   (SELECT coalesce(s.end_reason, 'running') FROM sessions s \
+                      WHERE s.participant_id = p.id ORDER BY s.id DESC LIMIT 1) AS last \
+                 FROM participants p ORDER BY p.role DESC, p.position",
+            )?;
+            print!("{}", report::table(&q));
+        }
+    }
+    Ok(())
+}
+
+pub fn bystander_run(c: BystanderCommand) -> anyhow::Result<()> {
+    let BystanderCommand::Run {
+        db,
+        evaluator,
+        auto,
+    } = c;
+    let (driver, interactive) = if auto {
+        (BystanderDriver::Auto, false)
+    } else {
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let mut orders = Vec::new();
+            for line in std::io::stdin().lock().lines().map_while(Result::ok) {
+                let labels: Vec<char> = line.chars().filter(|c| c.is_ascii_alphabetic()).collect();
+                if labels.is_empty() {
+                    continue;
+                }
+                orders.push(labels);
+                if orders.len() == 3 && tx.send(std::mem::take(&mut orders)).is_err() {
+                    break;
+                }
+            }
+        });
+        (BystanderDriver::Commands(rx), true)
+    };
+    let n = bystander::run(&db.path, &evaluator, driver, true, |shown, criteria| {
+        if interactive {
+            println!("set {} — task: {}", shown.set_id, shown.task.name());
+            for (label, m) in &shown.labelled {
+                if let Some(g) = &m.grasp {
+                    println!(
+                        "  {label}: robot {:?}\n     hand  {:?}",
+                        g.robot_features
+                            .iter()
+                            .map(|v| (v * 1000.0).round() / 1000.0)
+                            .collect::<Vec<_>>(),
+                        g.human_features
+                            .iter()
+                            .map(|v| (v * 1000.0).round() / 1000.0)
+                            .collect::<Vec<_>>()
+                    );
+                }
+            }
+            for c in criteria {
+                println!("  rank on {}: the labels best first (e.g. B A C)", c.name());
+            }
+        }
+    })?;
+    println!("{evaluator}: {n} sets ranked");
+    Ok(())
+}
+
+pub fn sql(db: &DbArg, statement: &str, csv: bool, json: bool) -> anyhow::Result<()> {
+    let store = Store::open(&db.path, Access::ReadOnly)?;
+    let q = store.query_read_only(statement)?;
+    let out = if csv {
+        report::csv(&q)
+    } else if json {
+        report::json(&q)
+    } else {
+        report::table(&q)
+    };
+    print!("{out}");
+    Ok(())
+}
+
+pub fn export(db: &DbArg, dir: &Path) -> anyhow::Result<()> {
+    let store = Store::open(&db.path, Access::ReadOnly)?;
+    std::fs::create_dir(dir).with_context(|| {
+        format!(
+            "{}: cannot create the export directory (it must not exist: nothing is overwritten)",
+            dir.display()
+        )
+    })?;
+    for view in report::VIEWS {
+        let q = store.query_read_only(&format!("SELECT * FROM {view} ORDER BY 1, 2, 3"))?;
+        let path = dir.join(format!("{view}.csv"));
+        models::write_new(&path, &report::csv(&q))?;
+        println!("{}: {} rows", path.display(), q.rows.len());
+    }
+    Ok(())
+}
+
+pub fn demo_run(
+    db: &DbArg,
+    operators: u32,
+    bystanders: u32,
+    seed: u64,
+    jobs: Option<u32>,
+    into_study: bool,
+) -> anyhow::Result<()> {
+    let jobs = jobs.map_or_else(
+        || std::thread::available_parallelism().map_or(2, |n| n.get()),
+        |j| j as usize,
+    );
+    let planner = models::load_planner(Hand::Mico3, None, None)?;
+    let t0 = std::time::Instant::now();
+    let cfg = DemoConfig {
+        operators,
+        bystanders,
+        seed,
+        jobs,
+        into_study,
+        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+    };
+    eprintln!(
+        "demo: {operators} simulated operators ({jobs} at a time) and {bystanders} bystanders into {}",
+        db.path.display()
+    );
+    let r = demo::run(&db.path, &cfg, &planner, WallClock.now_utime())?;
+    let store = Store::open(&db.path, Access::ReadOnly)?;
+    print!("{}", report::summary(&store)?);
+    let size = std::fs::metadata(&db.path).map(|m| m.len()).unwrap_or(0);
+    println!(
+        "\n{} in {:.1} s: {} messages logged ({} dropped), {} bystander sets; {:.0} MB{}",
+        db.path.display(),
+        t0.elapsed().as_secs_f64(),
+        r.messages,
+        r.dropped,
+        r.sets,
+        size as f64 / 1e6,
+        if r.resumed { " (resumed)" } else { "" }
+    );
+    let d = db.path.display();
+    println!("\nnext:");
+    println!("  telestudy sql --db {d} \"SELECT controller, task, avg(success), count(*) FROM trial_results WHERE training = 0 GROUP BY 1, 2\"");
+    println!("  telestudy export --db {d} --csv results/");
+    println!("  telestudy session status --db {d}");
+    println!("  telestudy participant list --db {d}");
+    Ok(())
+}

@@ -1,0 +1,262 @@
+//! The message log writer: off the control path. Sessions hand every received message to a
+//! [`LogSink`] (a bounded queue); one writer thread drains it in batches, decodes HAND_POSE and
+//! GRASP_PLAN of runs into rows, and appends each batch to `study.db` in one transaction of
+//! multi-row INSERTs. Live, a full queue drops the message and counts it (the control loop
+//! never waits on the disk); in lockstep the sender waits instead (virtual time can). Drops are
+//! reported per session in `log_stats` and at the end of the session, never silent.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use lcm::Message;
+use lcmtypes::channels;
+use lcmtypes::telestudy::{GraspPlanT, HandPoseT};
+use planner::Controller;
+use rig::wire::Code;
+use store::{Access, Decoded, HandRow, LoggedMessage, PlanRow, Store, StoreError};
+
+/// What a full queue does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backpressure {
+    /// Drop the message and count it (live: the control path never waits).
+    Drop,
+    /// Wait for room (lockstep: virtual time waits too, nothing is lost).
+    Block,
+}
+
+enum Item {
+    Message(LoggedMessage),
+    /// Write everything queued so far and the session's counts, then answer.
+    Flush {
+        session_id: i64,
+        dropped: u64,
+        done: mpsc::Sender<Result<u64, String>>,
+    },
+}
+
+/// One session's handle on the writer.
+pub struct LogSink {
+    tx: SyncSender<Item>,
+    mode: Backpressure,
+    session_id: i64,
+    dropped: Arc<AtomicU64>,
+}
+
+impl LogSink {
+    /// Queues a message received at `recv_utime` during `run_id` (None between trials).
+    pub fn log(&self, channel: &str, data: &[u8], recv_utime: i64, run_id: Option<i64>) {
+        let m = LoggedMessage {
+            session_id: self.session_id,
+            run_id,
+            recv_utime,
+            utime: None,
+            channel: channel.to_string(),
+            payload: data.to_vec(),
+            decoded: None,
+        };
+        match self.mode {
+            Backpressure::Block => {
+                if self.tx.send(Item::Message(m)).is_err() {
+                    self.dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            Backpressure::Drop => match self.tx.try_send(Item::Message(m)) {
+                Ok(()) => {}
+                Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
+                    self.dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            },
+        }
+    }
+
+    /// Messages this session could not queue.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Waits until everything queued is written, with the session's counts; returns how many
+    /// of its messages were written in all.
+    pub fn flush(&self) -> Result<u64, String> {
+        let (done, answer) = mpsc::channel();
+        self.tx
+            .send(Item::Flush {
+                session_id: self.session_id,
+                dropped: self.dropped(),
+                done,
+            })
+            .map_err(|_| "the message writer stopped".to_string())?;
+        answer
+            .recv()
+            .map_err(|_| "the message writer stopped".to_string())?
+    }
+}
+
+/// The writer thread.
+pub struct LogWriter {
+    tx: Option<SyncSender<Item>>,
+    handle: Option<JoinHandle<Result<WriterStats, StoreError>>>,
+}
+
+/// What the writer did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct WriterStats {
+    pub written: u64,
+    pub batches: u64,
+}
+
+/// Messages a batch holds at most.
+const BATCH: usize = 4000;
+/// How long a message may wait for its batch.
+const LINGER: Duration = Duration::from_millis(50);
+
+impl LogWriter {
+    /// Starts the writer on `db` with a queue of `capacity` messages.
+    pub fn start(db: &Path, capacity: usize) -> Result<LogWriter, StoreError> {
+        let store = Store::open(db, Access::Existing)?;
+        let (tx, rx) = mpsc::sync_channel(capacity.max(1));
+        let path: PathBuf = db.to_owned();
+        let handle = std::thread::Builder::new()
+            .name("message-log".into())
+            .spawn(move || write_loop(&store, &rx))
+            .map_err(|e| StoreError::Runtime { path, source: e })?;
+        Ok(LogWriter {
+            tx: Some(tx),
+            handle: Some(handle),
+        })
+    }
+
+    pub fn sink(&self, session_id: i64, mode: Backpressure) -> LogSink {
+        LogSink {
+            tx: self.tx.clone().expect("running writer"),
+            mode,
+            session_id,
+            dropped: Arc::default(),
+        }
+    }
+
+    /// Writes what is queued and stops (once every sink is dropped).
+    pub fn finish(mut self) -> Result<WriterStats, StoreError> {
+        self.tx = None;
+        match self.handle.take().map(JoinHandle::join) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(StoreError::Refused("the message writer panicked".into())),
+            None => Ok(WriterStats::default()),
+        }
+    }
+}
+
+impl Drop for LogWriter {
+    fn drop(&mut self) {
+        self.tx = None;
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+fn write_loop(store: &Store, rx: &Receiver<Item>) -> Result<WriterStats, StoreError> {
+    let mut stats = WriterStats::default();
+    let mut per_session: std::collections::HashMap<i64, u64> = Default::default();
+    let mut batch: Vec<LoggedMessage> = Vec::with_capacity(BATCH);
+    let mut open = true;
+    while open {
+        let mut flushes = Vec::new();
+        match rx.recv_timeout(LINGER) {
+            Ok(Item::Message(m)) => batch.push(m),
+            Ok(Item::Flush {
+                session_id,
+                dropped,
+                done,
+            }) => flushes.push((session_id, dropped, done)),
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => open = false,
+        }
+        let since = Instant::now();
+        while batch.len() < BATCH && flushes.is_empty() && since.elapsed() < LINGER {
+            match rx.try_recv() {
+                Ok(Item::Message(m)) => batch.push(m),
+                Ok(Item::Flush {
+                    session_id,
+                    dropped,
+                    done,
+                }) => flushes.push((session_id, dropped, done)),
+                Err(_) => break,
+            }
+        }
+        if !batch.is_empty() {
+            for m in &mut batch {
+                decode(m);
+                *per_session.entry(m.session_id).or_default() += 1;
+            }
+            store.insert_messages(&batch)?;
+            stats.written += batch.len() as u64;
+            stats.batches += 1;
+            batch.clear();
+        }
+        for (session_id, dropped, done) in flushes {
+            let logged = per_session.get(&session_id).copied().unwrap_or(0);
+            let r = store
+                .log_stats(session_id, logged, dropped, stats.batches)
+                .map(|()| logged)
+                .map_err(|e| format!("{e}"));
+            let _ = done.send(r);
+        }
+    }
+    Ok(stats)
+}
+
+fn arr<const N: usize>(v: &[f64]) -> [Option<f64>; N] {
+    std::array::from_fn(|i| v.get(i).copied())
+}
+
+/// The message's own utime and, during a run, its decoded columns.
+fn decode(m: &mut LoggedMessage) {
+    m.utime = m
+        .payload
+        .get(8..16)
+        .and_then(|b| b.try_into().ok())
+        .map(i64::from_be_bytes)
+        .filter(|_| rig::monitor::catalogue_type(&m.channel).is_some());
+    if m.run_id.is_none() {
+        return;
+    }
+    if m.channel == channels::HAND_POSE {
+        if let Ok(h) = HandPoseT::decode(&m.payload) {
+            let fingers: Vec<f64> = h.fingers.iter().map(|f| f64::from(*f)).collect();
+            m.decoded = Some(Decoded::Hand(Box::new(HandRow {
+                utime: h.utime,
+                seq: h.seq,
+                tracking: h.tracking,
+                confidence: f64::from(h.confidence),
+                position: arr(&h.position),
+                orientation: arr(&h.orientation),
+                fingers: arr(&fingers),
+            })));
+        }
+    } else if m.channel == channels::GRASP_PLAN {
+        if let Ok(p) = GraspPlanT::decode(&m.payload) {
+            m.decoded = Some(Decoded::Plan(Box::new(PlanRow {
+                utime: p.utime,
+                seq: p.seq,
+                hand_seq: p.hand_seq,
+                controller: Controller::from_code(p.controller)
+                    .ok()
+                    .map(|c| c.name().to_string()),
+                status: p.status,
+                objective: p.objective,
+                iterations: p.iterations,
+                solve_us: p.solve_us,
+                gamma: p.gamma,
+                p_task: arr(&p.p_task),
+                robot: arr(&p.robot_features),
+                human: arr(&p.human_features),
+                p_human: p.p_human,
+                p_robot: p.p_robot,
+            })));
+        }
+    }
+}
