@@ -67,7 +67,9 @@ pub fn draw_sets(store: &Store, p: &Protocol) -> Result<Vec<NewSet>, SessionErro
     }
     let mut sets = Vec::new();
     for task in &p.design.tasks {
-        let mut complete: Vec<(i64, u32, Vec<(Controller, i64)>)> = Vec::new();
+        // (operator, trial, one run per controller)
+        type Candidate = (i64, u32, Vec<(Controller, i64)>);
+        let mut complete: Vec<Candidate> = Vec::new();
         for ((t, _, operator, trial), by) in &groups {
             if t != task || !wanted.iter().all(|c| by.contains_key(c)) {
                 continue;

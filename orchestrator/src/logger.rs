@@ -254,8 +254,7 @@ fn decode(m: &mut LoggedMessage) {
                 p_task: arr(&p.p_task),
                 robot: arr(&p.robot_features),
                 human: arr(&p.human_features),
-                p_human: p.p_human,
-                p_robot: p.p_robot,
+                p_robot: arr(&p.p_robot),
             })));
         }
     }

@@ -312,7 +312,7 @@ mod tests {
                 "design.trials_per_task",
             ),
             ("max_attempts = 4", "max_attempts = 0", "trial.max_attempts"),
-            ("timeout_s = 90.0", "timeout_s = -1.0", "trial.timeout_s"),
+            ("timeout_s = 60.0", "timeout_s = -1.0", "trial.timeout_s"),
             ("points = 7", "points = 5", "questionnaire.labels"),
             ("key = \"q2\"", "key = \"q1\"", "questionnaire.items.key"),
             ("gain = 1.0", "gain = -2.0", "arbitration gain -2"),

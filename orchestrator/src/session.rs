@@ -93,7 +93,8 @@ pub enum Progress {
 }
 
 /// The `--auto` pilot: starts trials after a pause, answers the questionnaire as the simulated
-/// operator would, after the time it takes to read and answer it.
+/// operator would. Both take a few seconds of rig time only: between trials nothing happens on
+/// the rig (the hand is out of view), and every second of it is logged.
 pub struct Pilot {
     operator: SimOperator,
     items: Vec<(String, Polarity)>,
@@ -117,8 +118,8 @@ impl Pilot {
                 .collect(),
             points: protocol.questionnaire.points,
             next: None,
-            pause: 4_000_000,
-            answering: 16_000_000,
+            pause: 2_000_000,
+            answering: 4_000_000,
         }
     }
 }

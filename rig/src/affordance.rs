@@ -6,7 +6,10 @@
 //! the root-mean-square sense, whatever the number of features). The regions overlap (a side grasp at mid height can serve use and handover),
 //! so every combination of tasks has grasps. Hands differ physically, so their regions differ:
 //! the operator's hand wraps the cup (closures ~0.8) and holds it more upright, the MICO's three
-//! fingers close less and approach from a steeper angle, the gripper pinches near the rim.
+//! fingers close less and approach from a steeper angle, the gripper pinches near the rim. Tasks
+//! differ in how precise a grasp they need: transferring the cup tolerates any firm grip that
+//! lifts it (regions 15 % wider), drinking is as given, handing over needs the grip to leave
+//! the cup's far side to the receiver (15 % narrower).
 
 use planner::{Combination, Hand, Schema, Task};
 
@@ -39,7 +42,18 @@ pub struct Affordance {
     pub tasks: [Region; 3],
 }
 
+/// How much a task tolerates, as a factor on every width (see the module doc).
+fn tolerance(task: Task) -> f64 {
+    match task {
+        Task::Use => 1.0,
+        Task::Transfer => 1.0,
+        Task::Handover => 0.9,
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
 fn region(
+    task: Task,
     pos: [f64; 3],
     ori: [f64; 3],
     closure: f64,
@@ -48,11 +62,12 @@ fn region(
     ori_w: f64,
     clo_w: f64,
 ) -> Region {
+    let k = tolerance(task);
     let mut centre: Vec<f64> = pos.into_iter().chain(ori).collect();
     centre.extend(std::iter::repeat_n(closure, hand.fingers()));
-    let mut width = vec![pos_w; 3];
-    width.extend([ori_w; 3]);
-    width.extend(std::iter::repeat_n(clo_w, hand.fingers()));
+    let mut width = vec![pos_w * k; 3];
+    width.extend([ori_w * k; 3]);
+    width.extend(std::iter::repeat_n(clo_w * k, hand.fingers()));
     Region { centre, width }
 }
 
@@ -63,12 +78,13 @@ impl Affordance {
         let (closure, tilt, height, pos_w, ori_w, clo_w) = match hand {
             Hand::Human => (0.80, 1.20, 0.00, 0.045, 0.45, 0.20),
             Hand::Hand5 => (0.72, 1.30, 0.01, 0.040, 0.40, 0.18),
-            Hand::Mico3 => (0.55, 1.55, 0.02, 0.035, 0.35, 0.15),
+            Hand::Mico3 => (0.55, 1.55, 0.02, 0.030, 0.30, 0.13),
             Hand::Gripper2 => (0.45, 1.75, 0.04, 0.030, 0.30, 0.12),
         };
         let tasks = [
             // Use / drink: side grasp below the rim, palm facing the cup.
             region(
+                Task::Use,
                 [-0.070, 0.000, 0.050 + height],
                 [0.0, tilt, 0.0],
                 closure,
@@ -79,6 +95,7 @@ impl Affordance {
             ),
             // Transfer: higher, from above and behind, closed firmly.
             region(
+                Task::Transfer,
                 [-0.040, -0.020, 0.110 + height],
                 [0.0, tilt + 0.35, 0.15],
                 (closure + 0.12).min(1.0),
@@ -89,6 +106,7 @@ impl Affordance {
             ),
             // Handover: side grasp near the top, leaving the body free for the receiver.
             region(
+                Task::Handover,
                 [-0.060, 0.025, 0.090 + height],
                 [0.25, tilt + 0.15, 0.0],
                 (closure - 0.08).max(0.0),

@@ -6,7 +6,10 @@
 //! - `ESTOP` latches: the arm halts and ignores every command until an explicit reset
 //!   (`engage = false`), which does not resume motion;
 //! - a watchdog halts the arm when no valid command came for 250 ms while it moves (the planner
-//!   or the tracker died), and says so in `fault`; the next valid command clears it.
+//!   or the tracker died), and says so in `fault`; the next valid command clears it;
+//! - reach, then grasp: the fingers close further only once the hand is within
+//!   [`ARRIVED_M`] and [`ARRIVED_RAD`] of its commanded pose (as kinova-ros users script a
+//!   grasp: a closed hand swept into a cup knocks it over); they open at once when told.
 //!
 //! The node talks to the arm only through [`Driver`]. [`SimArm`] is the simulated MICO; a
 //! hardware backend (Kinova SDK, or kinova-ros' `/pose_action` and `/fingers_action`) is one
@@ -27,6 +30,11 @@ use crate::node_core::NodeCore;
 use crate::planner_node::FINGER_TURNS_CLOSED;
 use crate::topology::Role;
 use crate::wire::{ArmMode, Code};
+
+/// The hand may close on its target once this close to the commanded position, m.
+pub const ARRIVED_M: f64 = 0.02;
+/// … and orientation, rad.
+pub const ARRIVED_RAD: f64 = 0.25;
 
 /// A motion target, as the node hands it to the arm (already validated and clamped).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -183,6 +191,10 @@ pub struct MicoNode<D: Driver> {
     fault: String,
     last_valid: Option<i64>,
     last_command_seq: i64,
+    /// The last valid command's target (fingers as asked), until a halt.
+    requested: Option<ArmTarget>,
+    /// The finger targets last handed to the arm.
+    given_fingers: Option<[f64; 3]>,
     core: NodeCore,
     status_seq: i64,
     next_control: i64,
@@ -217,6 +229,8 @@ impl<D: Driver> MicoNode<D> {
             fault: String::new(),
             last_valid: None,
             last_command_seq: -1,
+            requested: None,
+            given_fingers: None,
             status_seq: 0,
             next_control: now,
             next_status: now,
@@ -268,7 +282,8 @@ impl<D: Driver> MicoNode<D> {
             max_linear_speed: m.max_linear_speed.min(self.config.max_linear_speed),
             max_angular_speed: m.max_angular_speed.min(self.config.max_angular_speed),
         };
-        self.driver.set_target(&target, now);
+        self.requested = Some(target);
+        self.give(now, true);
         self.last_valid = Some(now);
         self.last_command_seq = m.seq;
         // A watchdog halt ends with the first valid command (the planner is back).
@@ -276,9 +291,36 @@ impl<D: Driver> MicoNode<D> {
         Ok(target)
     }
 
+    /// Hands the requested target to the arm, the fingers gated: they close further only once
+    /// the hand has arrived at the commanded pose. `always`: even if the fingers are unchanged.
+    fn give(&mut self, now: i64, always: bool) {
+        let Some(t) = self.requested else {
+            return;
+        };
+        let s = self.driver.state();
+        let arrived = norm3(sub3(s.position, t.position)) < ARRIVED_M
+            && angle_between(s.orientation, t.orientation) < ARRIVED_RAD;
+        let fingers = if arrived {
+            t.finger_turns
+        } else {
+            std::array::from_fn(|i| t.finger_turns[i].min(s.finger_turns[i]))
+        };
+        if always || self.given_fingers != Some(fingers) {
+            self.given_fingers = Some(fingers);
+            self.driver.set_target(
+                &ArmTarget {
+                    finger_turns: fingers,
+                    ..t
+                },
+                now,
+            );
+        }
+    }
+
     /// `engage`: halt and latch. Otherwise a reset of the latch (the arm stays where it is).
     pub fn estop(&mut self, m: &EstopT, now: i64) {
         if m.engage {
+            self.requested = None;
             self.driver.halt(now);
             let why = format!("estop from {}: {}", m.source, m.reason);
             self.fault = why.clone();
@@ -328,6 +370,7 @@ impl<D: Driver> MicoNode<D> {
             .last_valid
             .is_none_or(|t| now - t > micros(self.config.watchdog));
         if self.driver.state().moving && silent && self.latched.is_none() {
+            self.requested = None;
             self.driver.halt(now);
             self.fault = format!(
                 "watchdog: no valid command for {} ms while moving",
@@ -335,6 +378,8 @@ impl<D: Driver> MicoNode<D> {
             );
             return true;
         }
+        // Arrived since the last step: the fingers may close now.
+        self.give(now, false);
         false
     }
 }
@@ -426,24 +471,39 @@ mod tests {
     }
 
     #[test]
-    fn moves_at_the_speed_cap_and_closes_the_fingers_first_order() {
+    fn moves_at_the_speed_cap_and_closes_the_fingers_first_order_on_arrival() {
         let mut n = node();
         n.command(&cmd(1, [0.0, 0.4, 0.3], 6800.0), 0).unwrap();
         for t in 1..=50 {
-            n.driver.step(t * 10_000);
+            n.control(t * 10_000);
             n.last_valid = Some(t * 10_000); // commands keep coming
         }
-        // 0.5 s at 0.2 m/s: 0.1 m of the 0.2 m.
+        // 0.5 s at 0.2 m/s: 0.1 m of the 0.2 m; on the way the fingers wait.
         let s = n.driver.state();
         assert!((s.position[1] - 0.3).abs() < 1e-9, "{:?}", s.position);
-        // Fingers: 1 − e^(−0.5/0.25) of the way.
-        let want = 6800.0 * (1.0 - (-2.0f64).exp());
+        assert_eq!(s.finger_turns, [0.0; 3], "reach, then grasp");
+        // Within 2 cm (after 0.9 s), the fingers follow first order: 1 − e^(−Δt/0.25).
+        let mut arrived = None;
+        for t in 51..=200 {
+            n.control(t * 10_000);
+            n.last_valid = Some(t * 10_000);
+            if arrived.is_none() && n.driver.state().finger_turns[0] > 0.0 {
+                arrived = Some(t * 10_000);
+            }
+        }
+        let arrived = arrived.expect("the fingers close once arrived");
+        assert!((900_000..=920_000).contains(&arrived), "{arrived}");
+        let s = n.driver.state();
+        let want = 6800.0 * (1.0 - (-((2_000_000 - arrived + 10_000) as f64 * 1e-6 / 0.25)).exp());
         assert!(
-            (s.finger_turns[0] - want).abs() < 1.0,
-            "{}",
+            (s.finger_turns[0] - want).abs() < 60.0,
+            "{} vs {want}",
             s.finger_turns[0]
         );
-        assert!(s.moving);
+        // Opening is immediate, wherever the hand is.
+        n.command(&cmd(2, [0.0, 0.2, 0.3], 0.0), 2_000_000).unwrap();
+        n.control(2_010_000);
+        assert!(n.driver.state().finger_turns[0] < s.finger_turns[0]);
     }
 
     #[test]

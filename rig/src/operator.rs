@@ -1,21 +1,31 @@
 //! The simulated operator and tracker (`telestudy node tracker --source sim`): a participant
 //! whose hand is published as `HAND_POSE` at 30 Hz, driven by `TRIAL_CONTROL` (the task the
-//! operator was told), watching `MICO_STATUS` and `WORLD_STATE`.
+//! operator was told), watching the robot on the screen (`MICO_STATUS`) and the cup
+//! (`WORLD_STATE`). The mechanisms, per trial:
 //!
-//! The operator model, per trial:
-//! 1. At rest until the trial starts; then, after a reaction time, a minimum-jerk reach from
-//!    the rest pose toward the participant's **own** preferred grasp for the task: the human
-//!    hand's ground-truth task region (which differs from the MICO's: the physical discrepancy
-//!    the paper is about) plus the participant's bias. Slower for less skilled participants.
-//! 2. At the cup the hand closes over 0.6 s and holds.
-//! 3. Throughout the end of the reach and the hold the operator watches the robot: where it is
-//!    away from where the operator wants it, they shift their own hand the other way, by
-//!    their gain times an over-reaction factor (≥ 1: operators fight too much autonomy).
-//! 4. A failed attempt (attempts rose, cup still standing): open, back off, re-approach. A
-//!    fallen cup ends the effort; success holds until the trial ends.
+//! 1. **Between trials** the hand rests off the table, out of the camera's view (samples say
+//!    `tracking = false`, so the planner holds). At the start the operator reads the task
+//!    (a reaction time), brings the hand into view and starts toward the cup.
+//! 2. **Sub-movements, no depth perception.** The operator steers the *robot* by eye, in
+//!    sub-movements: look at the screen, judge how far the robot's palm is from where they
+//!    want it (their own grasp for the task: the human hand's ground-truth region plus their
+//!    bias and a per-attempt variation: the physical discrepancy the paper is about), move the
+//!    hand a fraction of that (their gain) in a minimum-jerk movement whose duration follows
+//!    Fitts' law, wait for the robot to settle, look again. Seen through a camera the robot's
+//!    depth (the axis away from the operator) is misjudged by several centimetres per look,
+//!    the other axes by millimetres; movements land with an error that grows with their
+//!    length. Close enough (as they see it), or out of patience, they close the hand.
+//! 3. **Over-reaction.** When the robot is visibly not where their hand is (the controller took
+//!    over), operators correct more than needed: the gain is multiplied by their over-reaction
+//!    factor (≥ 1), so autonomy can make them fight the robot.
+//! 4. **Without haptics** the operator only learns the result from the cup: a slip (the
+//!    attempts rose, the cup still stands) makes them open, back off, think, change their grasp
+//!    a little (exploring: position, tilt and closure) and approach again; a fallen cup ends
+//!    the effort; success holds until the trial ends.
 //!
 //! Every sample adds white noise and a physiological tremor (8–12 Hz). A [`Profile`] is drawn
-//! from the participant's seed, so a participant is reproducible.
+//! from the participant's seed, so a participant is reproducible; nothing in it depends on the
+//! controller.
 
 use std::time::Duration;
 
@@ -41,17 +51,30 @@ pub struct Profile {
     pub bias_position: [f64; 3],
     pub bias_rotation: [f64; 3],
     pub bias_closure: f64,
-    /// 0.3 (novice) … 1 (expert): reach speed and correction gain.
+    /// 0.3 (novice) … 1 (expert): movement time, gain and precision.
     pub skill: f64,
     /// White noise on the palm position, m (σ).
     pub noise: f64,
     pub tremor_amplitude: f64,
     pub tremor_hz: f64,
-    /// ≥ 1: how much more than needed the operator corrects.
+    /// ≥ 1: how much more than needed the operator corrects a robot that does its own thing.
     pub overreaction: f64,
-    /// Seconds from the start of a trial to the start of the reach.
+    /// Seconds from the start of a trial to the first movement (reading the task).
     pub reaction: f64,
+    /// Fraction of the perceived error one sub-movement corrects.
+    pub gain: f64,
+    /// Seconds spent looking between sub-movements.
+    pub dwell: f64,
+    /// Misjudged depth of the robot per look, m (σ).
+    pub depth_error: f64,
+    /// How close (as seen) is close enough to close the hand, m.
+    pub tolerance: f64,
+    /// Seconds to close the hand.
+    pub close: f64,
 }
+
+/// Keeps profile draws apart from the other seeded streams of the same participant seed.
+const PROFILE_SALT: u64 = 0x0be7_a70f_5eed_0001;
 
 impl Profile {
     /// The participant drawn from `seed` (the same seed, the same participant).
@@ -63,23 +86,26 @@ impl Profile {
         let bias_closure = n(0.05);
         let mut u = SplitMix64::new(seed.wrapping_add(0x9e37_79b9_7f4a_7c15));
         let mut uni = |lo: f64, hi: f64| lo + (hi - lo) * uniform(&mut u);
+        let skill = uni(0.3, 1.0);
         Profile {
             seed,
             bias_position,
             bias_rotation,
             bias_closure,
-            skill: uni(0.3, 1.0),
+            skill,
             noise: uni(0.0005, 0.002),
             tremor_amplitude: uni(0.0005, 0.003),
             tremor_hz: uni(8.0, 12.0),
-            overreaction: uni(1.0, 2.5),
-            reaction: uni(0.2, 0.5),
+            overreaction: uni(1.5, 3.0),
+            reaction: uni(1.5, 3.0),
+            gain: 0.5 + 0.3 * skill + uni(-0.05, 0.05),
+            dwell: uni(1.0, 2.0),
+            depth_error: uni(0.012, 0.03),
+            tolerance: uni(0.008, 0.016),
+            close: uni(0.8, 1.6),
         }
     }
 }
-
-/// Keeps profile draws apart from the other seeded streams of the same participant seed.
-const PROFILE_SALT: u64 = 0x0be7_a70f_5eed_0001;
 
 #[derive(Debug, Clone)]
 pub struct OperatorConfig {
@@ -87,7 +113,7 @@ pub struct OperatorConfig {
     /// HAND_POSE rate, Hz.
     pub rate_hz: f64,
     pub heartbeat_period: Duration,
-    /// Where the hand waits between trials (table frame, m).
+    /// Where the hand comes into view (table frame, m).
     pub rest: [f64; 3],
 }
 
@@ -105,11 +131,29 @@ impl Default for OperatorConfig {
 /// Where the operator's hand is in its movement.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Motion {
-    Rest,
-    Reach { from: [f64; 3], t0: i64 },
+    /// Off the table, out of view.
+    Away,
+    /// In view at rest, reading the task.
+    Reading { until: i64 },
+    /// A sub-movement of the palm.
+    Move {
+        from: [f64; 3],
+        to: [f64; 3],
+        t0: i64,
+        duration: i64,
+    },
+    /// Looking at the screen before the next sub-movement.
+    Dwell { until: i64 },
+    /// Closing the hand.
     Close { t0: i64 },
+    /// Closed, waiting to see what the cup does.
+    Wait { until: i64 },
+    /// Opening and backing off after a slip.
+    Retreat { from: [f64; 3], t0: i64 },
+    /// Success: holding until the trial ends.
     Hold,
-    Retreat { t0: i64 },
+    /// The cup fell: the hand goes back.
+    GiveUp { from: [f64; 3], t0: i64 },
 }
 
 /// The simulated operator and tracker.
@@ -117,20 +161,27 @@ pub struct Operator {
     profile: Profile,
     config: OperatorConfig,
     rng: SplitMix64,
-    phase: Motion,
+    motion: Motion,
     task: Option<Task>,
-    /// The participant's preferred grasp for the task: palm relative to the cup, rotation
-    /// vector, closure.
+    /// This attempt's grasp: palm relative to the cup, rotation vector, closure.
     goal: ([f64; 3], [f64; 3], f64),
     /// Where the palm is (without noise), table frame.
     palm: [f64; 3],
+    /// The hand's rotation vector now, and at the start of the current movement.
+    rotation: [f64; 3],
+    rotation_from: [f64; 3],
     closure: f64,
-    /// The operator's compensation for the robot's deviation, m.
+    /// The operator's belief of the robot's offset from their hand, m.
     correction: [f64; 3],
     attempts_seen: i32,
-    gave_up: bool,
+    /// The world has reported this trial's fresh start: what it says next is about this
+    /// trial, not a late report on the last one.
+    fresh: bool,
+    /// Looks in this approach.
+    looks: u32,
+    last_robot: Option<([f64; 3], i64)>,
+    robot_moving: bool,
     tremor_phase: [f64; 3],
-    last_status: Option<i64>,
     core: NodeCore,
     seq: i64,
     next_sample: i64,
@@ -143,10 +194,23 @@ fn min_jerk(t: f64) -> f64 {
 }
 
 const OPEN: f64 = 0.1;
-const CLOSE_S: f64 = 0.6;
-const RETREAT_S: f64 = 0.8;
-/// The farthest the operator will push their hand away from their own grasp, m.
+/// How far toward their grasp's closure the fingers pre-shape near the cup.
+const PRESHAPE: f64 = 0.35;
+const RETREAT_S: f64 = 1.2;
+/// After a slip, seconds spent working out what to do differently.
+const THINK_S: f64 = 1.5;
+/// Seconds waiting, hand closed, for the cup's verdict.
+const WAIT_S: f64 = 1.0;
+/// Looks before an operator closes the hand anyway.
+const PATIENCE: u32 = 10;
+/// The robot is "not where my hand is" beyond this, m.
+const AUTONOMY_SEEN: f64 = 0.03;
+/// The farthest an operator shifts their hand from their own grasp to correct the robot, m.
 const MAX_CORRECTION: f64 = 0.08;
+
+fn us(s: f64) -> i64 {
+    (s * 1e6).round() as i64
+}
 
 impl Operator {
     pub fn new(profile: Profile, config: OperatorConfig, now: i64) -> Operator {
@@ -154,16 +218,20 @@ impl Operator {
         let tremor_phase = std::array::from_fn(|_| uniform(&mut rng) * std::f64::consts::TAU);
         Operator {
             rng,
-            phase: Motion::Rest,
+            motion: Motion::Away,
             task: None,
             goal: ([0.0; 3], [0.0; 3], 0.0),
             palm: config.rest,
+            rotation: [0.0; 3],
+            rotation_from: [0.0; 3],
             closure: OPEN,
             correction: [0.0; 3],
             attempts_seen: 0,
-            gave_up: false,
+            fresh: false,
+            looks: 0,
+            last_robot: None,
+            robot_moving: false,
             tremor_phase,
-            last_status: None,
             core: NodeCore::new(Role::Tracker.name(), now, config.heartbeat_period),
             seq: 0,
             next_sample: now,
@@ -180,7 +248,11 @@ impl Operator {
         (1e6 / self.config.rate_hz).round().max(1.0) as i64
     }
 
-    /// The participant's own grasp for `task`.
+    fn gauss(&mut self, sd: f64) -> f64 {
+        sd * normal(&mut self.rng)
+    }
+
+    /// The participant's own grasp for `task` (before this attempt's variation).
     fn goal_for(&self, task: Task) -> ([f64; 3], [f64; 3], f64) {
         let human = Affordance::for_hand(Hand::Human);
         let c = &human.region(task).centre;
@@ -192,12 +264,91 @@ impl Operator {
         )
     }
 
-    fn target_palm(&self) -> [f64; 3] {
-        add3(add3(self.config.scene.object, self.goal.0), self.correction)
+    /// Where the operator wants the robot's palm (table frame).
+    fn target(&self) -> [f64; 3] {
+        add3(self.config.scene.object, self.goal.0)
     }
 
-    fn reach_seconds(&self) -> f64 {
-        1.2 + 1.6 * (1.0 - self.profile.skill)
+    /// Varies this attempt's grasp: people do not grasp the same way twice, and after a
+    /// failure they try something a little different.
+    fn vary_goal(&mut self, scale: f64) {
+        let (mut p, mut r, mut c) = self.goal;
+        for v in &mut p {
+            *v += self.gauss(0.008 * scale);
+        }
+        for v in &mut r {
+            *v += self.gauss(0.10 * scale);
+        }
+        c = (c + self.gauss(0.06 * scale)).clamp(0.0, 1.0);
+        self.goal = (p, r, c);
+    }
+
+    /// A sub-movement from the palm to `to`: Fitts' law, slower for the less skilled.
+    fn move_to(&mut self, to: [f64; 3], now: i64) {
+        let d = norm3(sub3(to, self.palm));
+        let bits = (1.0 + d / 0.01).log2();
+        let slow = 1.6 - 0.6 * self.profile.skill;
+        let seconds = (0.45 + 0.3 * bits) * slow;
+        self.rotation_from = self.rotation;
+        self.motion = Motion::Move {
+            from: self.palm,
+            to,
+            t0: now,
+            duration: us(seconds),
+        };
+    }
+
+    /// A look at the screen: close the hand, or plan the next sub-movement. The operator aims
+    /// their hand at their own grasp, shifted by what they believe the robot's offset from
+    /// their hand to be (`correction`), which each look updates from what they see.
+    fn look(&mut self, now: i64) {
+        self.looks += 1;
+        let target = self.target();
+        let aim = add3(target, self.correction);
+        let far = norm3(sub3(aim, self.palm)) > 0.10;
+        let robot = match self.last_robot {
+            Some((r, _)) if !far => r,
+            // On the way to the cup, or nothing on the screen yet: head for it.
+            _ => {
+                self.move_to(aim, now);
+                return;
+            }
+        };
+        // The camera shows depth (y, away from the operator) poorly.
+        let depth = self.profile.depth_error;
+        let seen = [
+            robot[0] + self.gauss(0.003),
+            robot[1] + self.gauss(depth),
+            robot[2] + self.gauss(0.003),
+        ];
+        if norm3(sub3(target, seen)) < self.profile.tolerance || self.looks > PATIENCE {
+            self.motion = Motion::Close { t0: now };
+            return;
+        }
+        // Where the robot sits relative to the hand, as seen; a robot visibly doing its own
+        // thing makes the operator over-correct.
+        let offset = sub3(self.palm, seen);
+        let autonomy = norm3(sub3(robot, self.palm)) > AUTONOMY_SEEN;
+        let k = self.profile.gain
+            * if autonomy {
+                self.profile.overreaction
+            } else {
+                1.0
+            };
+        let c = add3(self.correction, scale3(sub3(offset, self.correction), k));
+        let n = norm3(c);
+        self.correction = if n > MAX_CORRECTION {
+            scale3(c, MAX_CORRECTION / n)
+        } else {
+            c
+        };
+        let aim = add3(target, self.correction);
+        let len = norm3(sub3(aim, self.palm));
+        let sd = 0.002 + 0.06 * len * (1.3 - 0.3 * self.profile.skill);
+        let mut to: [f64; 3] = std::array::from_fn(|i| aim[i] + self.gauss(sd));
+        // A hand stays above the table.
+        to[2] = to[2].max(self.config.scene.object[2] + 0.01);
+        self.move_to(to, now);
     }
 
     pub fn trial(&mut self, m: &TrialControlT, now: i64) {
@@ -209,27 +360,37 @@ impl Operator {
                 };
                 self.task = Some(task);
                 self.goal = self.goal_for(task);
-                self.correction = [0.0; 3];
+                self.vary_goal(1.0);
                 self.attempts_seen = 0;
-                self.gave_up = false;
-                let delay = (self.profile.reaction * 1e6) as i64;
-                self.phase = Motion::Reach {
-                    from: self.palm,
-                    t0: now + delay,
+                self.correction = [0.0; 3];
+                self.fresh = false;
+                self.looks = 0;
+                self.palm = self.config.rest;
+                self.closure = OPEN;
+                self.rotation = scale3(self.goal.1, 0.5);
+                let reading = self.profile.reaction + uniform(&mut self.rng) * 0.5;
+                self.motion = Motion::Reading {
+                    until: now + us(reading),
                 };
+            }
+            Ok(Phase::AttemptReset) => {
+                // The experimenter stood the cup up again: approach anew.
+                if self.task.is_some() {
+                    self.motion = Motion::Retreat {
+                        from: self.palm,
+                        t0: now,
+                    };
+                }
             }
             Ok(Phase::End | Phase::Abort) => {
                 self.task = None;
-                self.phase = Motion::Reach {
-                    from: self.palm,
-                    t0: now,
-                };
+                self.motion = Motion::Away;
             }
-            _ => {}
+            Err(_) => {}
         }
     }
 
-    /// The robot's report: correct for its deviation from where the operator wants it.
+    /// The robot as the screen shows it.
     pub fn robot(&mut self, m: &ArmStatusT, now: i64) {
         let Ok(p) = <[f64; 3]>::try_from(m.position.as_slice()) else {
             self.core.rejected();
@@ -241,46 +402,35 @@ impl Operator {
             self.core.rejected();
             return;
         }
-        let dt = self
-            .last_status
-            .map_or(0.0, |t| ((now - t).max(0) as f64 * 1e-6).min(0.5));
-        self.last_status = Some(now);
-        let watching = match self.phase {
-            Motion::Reach { t0, .. } => {
-                (now - t0) as f64 * 1e-6 > 0.8 * self.reach_seconds() && self.task.is_some()
-            }
-            Motion::Close { .. } | Motion::Hold => self.task.is_some(),
-            _ => false,
-        };
-        if !watching || self.gave_up {
-            return;
-        }
-        // Where the operator wants the robot: at their own grasp (they do not know the robot's).
-        let wanted = add3(self.config.scene.object, self.goal.0);
-        let error = sub3(p, wanted);
-        let gain = 1.5 * self.profile.skill * self.profile.overreaction;
-        let step = scale3(error, -gain * dt);
-        let c = add3(self.correction, step);
-        let n = norm3(c);
-        self.correction = if n > MAX_CORRECTION {
-            scale3(c, MAX_CORRECTION / n)
-        } else {
-            c
-        };
+        self.robot_moving = self
+            .last_robot
+            .is_some_and(|(q, t)| now > t && norm3(sub3(p, q)) / ((now - t) as f64 * 1e-6) > 0.02);
+        self.last_robot = Some((p, now));
     }
 
     pub fn world(&mut self, m: &WorldStateT, now: i64) {
-        if self.task.is_none() {
+        if self.task.is_none() || crate::wire::world_task(m.task) != Ok(self.task) {
             return;
         }
-        match ObjectState::from_code(m.object_state) {
-            Ok(ObjectState::Fallen) => {
-                self.gave_up = true;
-                self.phase = Motion::Retreat { t0: now };
+        let state = ObjectState::from_code(m.object_state);
+        if !self.fresh {
+            self.fresh = state == Ok(ObjectState::Standing) && m.attempts == 0;
+            return;
+        }
+        match state {
+            Ok(ObjectState::Fallen) if !matches!(self.motion, Motion::GiveUp { .. }) => {
+                self.motion = Motion::GiveUp {
+                    from: self.palm,
+                    t0: now,
+                };
             }
+            Ok(ObjectState::Grasped | ObjectState::Delivered) => self.motion = Motion::Hold,
             Ok(ObjectState::Standing) if m.attempts > self.attempts_seen => {
                 self.attempts_seen = m.attempts;
-                self.phase = Motion::Retreat { t0: now };
+                self.motion = Motion::Retreat {
+                    from: self.palm,
+                    t0: now,
+                };
             }
             _ => {}
         }
@@ -288,51 +438,83 @@ impl Operator {
 
     /// Advances the hand to `now` and returns the sample the tracker sees.
     pub fn sample(&mut self, now: i64) -> HandPoseT {
-        let dt_reach = self.reach_seconds();
-        let rest = self.config.rest;
-        match self.phase {
-            Motion::Rest => {
-                self.palm = rest;
-                self.closure = OPEN;
+        let mut tracking = true;
+        match self.motion {
+            Motion::Away => tracking = false,
+            Motion::Reading { until } => {
+                self.palm = self.config.rest;
+                if now >= until {
+                    self.look(now);
+                }
             }
-            Motion::Reach { from, t0 } => {
-                let tau = (now - t0) as f64 * 1e-6 / dt_reach;
-                let goal = if self.task.is_some() && !self.gave_up {
-                    self.target_palm()
-                } else {
-                    rest
-                };
+            Motion::Move {
+                from,
+                to,
+                t0,
+                duration,
+            } => {
+                let tau = (now - t0) as f64 / duration.max(1) as f64;
                 let s = min_jerk(tau);
-                self.palm = std::array::from_fn(|i| from[i] + s * (goal[i] - from[i]));
-                self.closure = OPEN;
+                self.palm = std::array::from_fn(|i| from[i] + s * (to[i] - from[i]));
+                // The hand shapes its grasp's orientation on the way.
+                let goal = self.goal.1;
+                self.rotation = std::array::from_fn(|i| {
+                    self.rotation_from[i] + s * (goal[i] - self.rotation_from[i])
+                });
+                // Near the cup the hand pre-shapes, half-way to its grasp, below a grip.
+                let near = norm3(sub3(self.palm, self.target())) < 0.10;
+                let shaped = OPEN + PRESHAPE * (self.goal.2 - OPEN);
+                let want = if near { shaped } else { OPEN };
+                self.closure += (want - self.closure) * 0.1;
                 if tau >= 1.0 {
-                    self.phase = if self.task.is_some() && !self.gave_up {
-                        Motion::Close { t0: now }
-                    } else {
-                        Motion::Rest
+                    let dwell = self.profile.dwell * (0.7 + 0.6 * uniform(&mut self.rng));
+                    self.motion = Motion::Dwell {
+                        until: now + us(dwell),
                     };
                 }
             }
+            Motion::Dwell { until } => {
+                // Looks once the robot has (nearly) settled, or after a while anyway.
+                if now >= until && (!self.robot_moving || now >= until + 1_500_000) {
+                    self.look(now);
+                }
+            }
             Motion::Close { t0 } => {
-                let s = ((now - t0) as f64 * 1e-6 / CLOSE_S).clamp(0.0, 1.0);
-                self.palm = self.target_palm();
-                self.closure = OPEN + s * (self.goal.2 - OPEN);
+                let s = ((now - t0) as f64 * 1e-6 / self.profile.close).clamp(0.0, 1.0);
+                let from = OPEN + PRESHAPE * (self.goal.2 - OPEN);
+                self.closure = from + s * (self.goal.2 - from);
                 if s >= 1.0 {
-                    self.phase = Motion::Hold;
+                    self.motion = Motion::Wait {
+                        until: now + us(WAIT_S),
+                    };
                 }
             }
-            Motion::Hold => {
-                self.palm = self.target_palm();
-                self.closure = self.goal.2;
+            Motion::Wait { until } => {
+                if now >= until {
+                    // Nothing happened: not in contact, as it turns out. Look again.
+                    self.looks = 0;
+                    self.closure = OPEN;
+                    self.look(now);
+                }
             }
-            Motion::Retreat { t0 } => {
-                let s = (now - t0) as f64 * 1e-6 / RETREAT_S;
+            Motion::Retreat { from, t0 } => {
+                let s = (now - t0) as f64 * 1e-6;
                 self.closure = OPEN;
-                if s >= 1.0 {
-                    let from = add3(self.palm, [-0.05, 0.0, 0.03]);
-                    self.palm = from;
-                    self.phase = Motion::Reach { from, t0: now };
+                // Back and up, away from the cup.
+                let back = [-0.05, 0.0, 0.04];
+                self.palm = add3(from, scale3(back, min_jerk(s / RETREAT_S)));
+                if s >= RETREAT_S + THINK_S {
+                    self.vary_goal(1.0);
+                    self.looks = 0;
+                    self.look(now);
                 }
+            }
+            Motion::Hold => {}
+            Motion::GiveUp { from, t0 } => {
+                let s = min_jerk((now - t0) as f64 * 1e-6 / 1.5);
+                let rest = self.config.rest;
+                self.palm = std::array::from_fn(|i| from[i] + s * (rest[i] - from[i]));
+                self.closure = OPEN;
             }
         }
         let t = now as f64 * 1e-6;
@@ -342,10 +524,8 @@ impl Operator {
                 * (std::f64::consts::TAU * p.tremor_hz * t + self.tremor_phase[i]).sin();
             self.palm[i] + tremor + p.noise * normal(&mut self.rng)
         });
-        // The participant's rotation at rest is half-turned toward the grasp.
-        let share = if self.phase == Motion::Rest { 0.5 } else { 1.0 };
         let rot: [f64; 3] =
-            std::array::from_fn(|i| share * self.goal.1[i] + 0.01 * normal(&mut self.rng));
+            std::array::from_fn(|i| self.rotation[i] + 0.01 * normal(&mut self.rng));
         let fingers: Vec<f32> = (0..5)
             .map(|k| {
                 // The thumb closes a little less than the others.
@@ -354,6 +534,17 @@ impl Operator {
             })
             .collect();
         self.seq += 1;
+        if !tracking {
+            return HandPoseT {
+                utime: now,
+                seq: self.seq,
+                tracking: false,
+                confidence: 0.0,
+                position: vec![0.0; 3],
+                orientation: vec![1.0, 0.0, 0.0, 0.0],
+                fingers: vec![0.0; 5],
+            };
+        }
         HandPoseT {
             utime: now,
             seq: self.seq,
@@ -420,16 +611,20 @@ impl Node for Operator {
                 self.next_sample = now + self.period();
             }
         }
-        let phase = match self.phase {
-            Motion::Rest => "rest",
-            Motion::Reach { .. } => "reach",
+        let motion = match self.motion {
+            Motion::Away => "away",
+            Motion::Reading { .. } => "reading",
+            Motion::Move { .. } => "move",
+            Motion::Dwell { .. } => "look",
             Motion::Close { .. } => "close",
-            Motion::Hold => "hold",
+            Motion::Wait { .. } => "wait",
             Motion::Retreat { .. } => "retreat",
+            Motion::Hold => "hold",
+            Motion::GiveUp { .. } => "give-up",
         };
         let seed = self.profile.seed;
         self.core.beat_if_due(now, out, |_| {
-            format!("source=sim participant_seed={seed} phase={phase}")
+            format!("source=sim participant_seed={seed} phase={motion}")
         });
     }
 }
@@ -446,6 +641,13 @@ mod tests {
         }
     }
 
+    fn status(p: [f64; 3]) -> ArmStatusT {
+        ArmStatusT {
+            position: p.to_vec(),
+            ..Default::default()
+        }
+    }
+
     #[test]
     fn participants_are_reproducible_and_differ() {
         assert_eq!(Profile::for_participant(7), Profile::for_participant(7));
@@ -455,55 +657,77 @@ mod tests {
     }
 
     #[test]
-    fn reaches_its_own_grasp_and_closes_the_hand() {
+    fn out_of_view_between_trials_and_steering_a_mimicking_robot_to_the_cup() {
         let mut op = Operator::new(Profile::for_participant(3), OperatorConfig::default(), 0);
+        assert!(
+            !op.sample(0).tracking,
+            "no trial: the hand is off the table"
+        );
         op.trial(&start(TrialControlT::TASK_USE), 0);
+        // A robot that mimics the hand (status at 10 Hz), until the hand closes.
         let mut last = op.sample(0);
-        for i in 1..=150 {
-            last = op.sample(i * 33_333);
+        let mut closed_at = None;
+        for i in 1..=900 {
+            let t = i * 33_333;
+            if i % 3 == 0 {
+                let p = [last.position[0], last.position[1], last.position[2]];
+                op.robot(&status(p), t);
+            }
+            last = op.sample(t);
+            if closed_at.is_none() && last.fingers[1] > 0.4 {
+                closed_at = Some(t);
+            }
         }
-        // 5 s later: at the participant's grasp (noise and tremor aside), hand closed.
-        let (goal, _, closure) = op.goal_for(Task::Use);
-        let want = add3(Scene::default().object, goal);
+        assert!(last.tracking);
+        let closed_at = closed_at.expect("the hand closes");
+        // Sub-movements and looks take seconds, as people need.
+        assert!(
+            (3_000_000..25_000_000).contains(&closed_at),
+            "closed after {closed_at} µs"
+        );
         let p = [last.position[0], last.position[1], last.position[2]];
-        assert!(norm3(sub3(p, want)) < 0.01, "{p:?} vs {want:?}");
-        assert!((f64::from(last.fingers[1]) - closure).abs() < 0.05);
-        assert_eq!(last.seq, 151);
-        let q: f64 = last.orientation.iter().map(|v| v * v).sum();
-        assert!((q - 1.0).abs() < 1e-9);
+        assert!(
+            norm3(sub3(p, op.target())) < 0.06,
+            "{p:?} vs {:?}",
+            op.target()
+        );
     }
 
     #[test]
-    fn corrects_against_a_deviating_robot_and_retreats_after_a_slip() {
+    fn retreats_after_a_slip_and_gives_up_when_the_cup_falls() {
         let mut op = Operator::new(Profile::for_participant(3), OperatorConfig::default(), 0);
         op.trial(&start(TrialControlT::TASK_USE), 0);
-        for i in 0..150 {
-            op.sample(i * 33_333);
-        }
-        let wanted = add3(Scene::default().object, op.goal.0);
-        // The robot sits 3 cm to the right of where the operator wants it.
-        for i in 0..10 {
-            let m = ArmStatusT {
-                position: add3(wanted, [0.03, 0.0, 0.0]).to_vec(),
+        // A late report on the last trial is not believed; the fresh start is.
+        op.world(
+            &WorldStateT {
+                object_state: WorldStateT::OBJECT_GRASPED,
+                attempts: 1,
                 ..Default::default()
-            };
-            op.robot(&m, 5_000_000 + i * 100_000);
-        }
-        assert!(
-            op.correction[0] < -0.01,
-            "moves the other way: {:?}",
-            op.correction
+            },
+            10,
         );
+        assert!(matches!(op.motion, Motion::Reading { .. }));
+        op.world(&WorldStateT::default(), 20);
+        op.closure = 0.8;
         op.world(
             &WorldStateT {
                 object_state: WorldStateT::OBJECT_STANDING,
                 attempts: 1,
                 ..Default::default()
             },
-            6_000_000,
+            1_000_000,
         );
-        let s = op.sample(6_100_000);
+        let s = op.sample(1_100_000);
         assert!(f64::from(s.fingers[1]) < 0.2, "opens to try again");
-        assert!(matches!(op.phase, Motion::Retreat { .. }));
+        assert!(matches!(op.motion, Motion::Retreat { .. }));
+        op.world(
+            &WorldStateT {
+                object_state: WorldStateT::OBJECT_FALLEN,
+                attempts: 2,
+                ..Default::default()
+            },
+            2_000_000,
+        );
+        assert!(matches!(op.motion, Motion::GiveUp { .. }));
     }
 }

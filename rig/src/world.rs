@@ -9,8 +9,9 @@
 //! - anything worse knocks the cup over: `FALLEN`, the trial is over and failed.
 //!
 //! An attempt is the fingers closed (past `close_at`) with the palm within `grasp_radius` of the
-//! cup's centre, whichever came first; it ends when the fingers open (below `open_at`) or the
-//! hand moves away. Fingers closing away from the cup grasp air and count for nothing. `WORLD_STATE` carries the trial's attempts, completion time and the hand
+//! cup's centre, whichever came first; it is judged on the grip the fingers settle into (they
+//! stop closing, or `settle` after contact), not on the first touch; it ends when the fingers
+//! open (below `open_at`) or the hand moves away. Fingers closing away from the cup grasp air and count for nothing. `WORLD_STATE` carries the trial's attempts, completion time and the hand
 //! and robot path lengths, which the orchestrator records.
 
 use std::time::Duration;
@@ -43,6 +44,8 @@ pub struct WorldConfig {
     pub cup_centre_height: f64,
     /// Score above which a failed grasp only slips (exp(−2): within two widths, RMS).
     pub slip_score: f64,
+    /// The longest the fingers take to settle on the cup after contact.
+    pub settle: Duration,
     pub status_period: Duration,
     pub heartbeat_period: Duration,
 }
@@ -56,6 +59,7 @@ impl Default for WorldConfig {
             grasp_radius: 0.15,
             cup_centre_height: 0.05,
             slip_score: (-2.0f64).exp(),
+            settle: Duration::from_millis(800),
             status_period: Duration::from_millis(100),
             heartbeat_period: Duration::from_secs(1),
         }
@@ -86,6 +90,8 @@ pub struct World {
     last_hand: Option<[f64; 3]>,
     last_robot: Option<[f64; 3]>,
     closed: bool,
+    /// The engagement not judged yet: since when, and the closure at the last report.
+    contact: Option<(i64, f64)>,
     core: NodeCore,
     seq: i64,
     next_status: i64,
@@ -107,6 +113,7 @@ impl World {
             last_hand: None,
             last_robot: None,
             closed: false,
+            contact: None,
             core: NodeCore::new(Role::World.name(), now, config.heartbeat_period),
             seq: 0,
             next_status: now,
@@ -203,18 +210,34 @@ impl World {
         );
         let dist = norm3(sub3(p, centre));
         // One attempt per engagement: the fingers closed with the palm at the cup, in either
-        // order (a hand that arrives already closed meets the cup too). It ends when the
-        // fingers open or the hand leaves.
+        // order (a hand that arrives already closed meets the cup too), judged once the
+        // fingers have settled. It ends when the fingers open or the hand leaves.
+        let released = closure < self.config.open_at || dist > 1.5 * self.config.grasp_radius;
         if self.closed {
-            if closure < self.config.open_at || dist > 1.5 * self.config.grasp_radius {
+            if released {
+                // Let go before the grip settled: no attempt.
                 self.closed = false;
+                self.contact = None;
+                return None;
+            }
+            let (since, last) = self.contact?;
+            let settled = (closure - last).abs() < 0.01
+                || now.saturating_sub(since) >= crate::clock::micros(self.config.settle);
+            if !settled {
+                self.contact = Some((since, closure));
+                return None;
+            }
+            self.contact = None;
+        } else {
+            if closure <= self.config.close_at || dist > self.config.grasp_radius {
+                return None;
+            }
+            self.closed = true;
+            if self.task.is_some() && self.object_state == ObjectState::Standing {
+                self.contact = Some((now, closure));
             }
             return None;
         }
-        if closure <= self.config.close_at || dist > self.config.grasp_radius {
-            return None;
-        }
-        self.closed = true;
         let task = self.task?;
         if self.object_state != ObjectState::Standing {
             return None;
@@ -365,6 +388,16 @@ mod tests {
         }
     }
 
+    /// Closes at `x` with closure `c` at `t`: contact, then the grip settled 0.1 s later.
+    fn grasp(w: &mut World, x: &[f64], c: f64, t: i64) -> Option<GraspOutcome> {
+        assert_eq!(
+            w.arm(&arm_at(x, c), t),
+            None,
+            "contact is not yet a verdict"
+        );
+        w.arm(&arm_at(x, c), t + 100_000)
+    }
+
     /// The arm at features `x` (relative to the cup) with the fingers at closure `c`.
     fn arm_at(x: &[f64], c: f64) -> ArmStatusT {
         let o = Scene::default().object;
@@ -387,7 +420,7 @@ mod tests {
         assert_eq!(w.arm(&arm_at(&centre, 0.1), 100), None, "open: nothing yet");
         let closure = centre[6];
         assert_eq!(
-            w.arm(&arm_at(&centre, closure), 2_000_000),
+            grasp(&mut w, &centre, closure, 1_900_000),
             Some(GraspOutcome::Success)
         );
         assert_eq!(w.object_state(), ObjectState::Grasped);
@@ -420,19 +453,20 @@ mod tests {
             .map(|(c, w)| c + 1.5 * w)
             .collect();
         let fingers = near[6].min(1.0);
-        assert_eq!(w.arm(&arm_at(&near, fingers), 1), Some(GraspOutcome::Slip));
+        assert_eq!(grasp(&mut w, &near, fingers, 1), Some(GraspOutcome::Slip));
         // The fingers must open before the next attempt counts.
-        assert_eq!(w.arm(&arm_at(&near, fingers), 2), None);
-        w.arm(&arm_at(&near, 0.0), 3);
+        assert_eq!(w.arm(&arm_at(&near, fingers), 200_000), None);
+        w.arm(&arm_at(&near, 0.0), 300_000);
         // At the cup but turned 3 widths away and squeezing: q̄ ≈ 4.8, beyond a slip.
         let mut far = r.centre.clone();
         (3..6).for_each(|i| far[i] -= 3.0 * r.width[i]);
         far[6..].iter_mut().for_each(|v| *v = 0.9);
-        assert_eq!(w.arm(&arm_at(&far, 0.9), 4), Some(GraspOutcome::Fell));
+        assert_eq!(grasp(&mut w, &far, 0.9, 400_000), Some(GraspOutcome::Fell));
         assert_eq!((w.object_state(), w.attempts()), (ObjectState::Fallen, 2));
         // A fallen cup is not grasped; the experimenter can stand it up again.
-        w.arm(&arm_at(&far, 0.0), 5);
-        assert_eq!(w.arm(&arm_at(&r.centre, 0.9), 6), None);
+        w.arm(&arm_at(&far, 0.0), 600_000);
+        assert_eq!(w.arm(&arm_at(&r.centre, 0.9), 700_000), None);
+        assert_eq!(w.arm(&arm_at(&r.centre, 0.9), 800_000), None);
         w.trial(
             &TrialControlT {
                 phase: TrialControlT::PHASE_ATTEMPT_RESET,
@@ -453,7 +487,33 @@ mod tests {
         assert_eq!(w.arm(&arm_at(&centre, 0.9), 3), None);
         assert_eq!(w.attempts(), 0);
         w.arm(&arm_at(&centre, 0.0), 4);
-        assert!(w.arm(&arm_at(&centre, centre[6]), 5).is_some());
+        assert!(grasp(&mut w, &centre, centre[6], 5).is_some());
+    }
+
+    #[test]
+    fn the_grip_is_judged_where_the_fingers_settle_not_at_first_touch() {
+        let mut w = World::new(WorldConfig::default(), 0);
+        w.trial(&start(TrialControlT::TASK_USE), 0);
+        let centre = Affordance::for_hand(Hand::Mico3).tasks[0].centre.clone();
+        // First touch at a good closure, but the fingers keep squeezing far past it.
+        assert_eq!(w.arm(&arm_at(&centre, centre[6]), 100_000), None);
+        assert_eq!(
+            w.arm(&arm_at(&centre, 0.95), 200_000),
+            None,
+            "still closing"
+        );
+        assert_eq!(w.arm(&arm_at(&centre, 1.0), 300_000), None, "still closing");
+        let verdict = w.arm(&arm_at(&centre, 1.0), 400_000);
+        assert!(
+            matches!(verdict, Some(GraspOutcome::Slip | GraspOutcome::Fell)),
+            "{verdict:?}"
+        );
+        // Letting go before the grip settles is no attempt.
+        let mut w = World::new(WorldConfig::default(), 0);
+        w.trial(&start(TrialControlT::TASK_USE), 0);
+        w.arm(&arm_at(&centre, centre[6]), 100_000);
+        w.arm(&arm_at(&centre, 0.1), 150_000);
+        assert_eq!(w.attempts(), 0);
     }
 
     #[test]
@@ -470,7 +530,7 @@ mod tests {
         // Arriving with the fingers already closed meets the cup: that is an attempt.
         let closure = centre[6];
         assert_eq!(
-            w.arm(&arm_at(&centre, closure), 5),
+            grasp(&mut w, &centre, closure, 5),
             Some(GraspOutcome::Success)
         );
         let mut out = Outbox::default();

@@ -227,9 +227,9 @@ CREATE TABLE plan_rows (
     -- three finger closures) and the operator's hand in the same schema.
     r_x REAL, r_y REAL, r_z REAL, r_rx REAL, r_ry REAL, r_rz REAL, r_f1 REAL, r_f2 REAL, r_f3 REAL,
     h_x REAL, h_y REAL, h_z REAL, h_rx REAL, h_ry REAL, h_rz REAL, h_f1 REAL, h_f2 REAL, h_f3 REAL,
-    -- P^H and P^R over the task combinations, bit 0 use, bit 1 transfer, bit 2 handover.
-    p_human TEXT NOT NULL,
-    p_robot TEXT NOT NULL
+    -- P^R over the task combinations k (bit 0 use, bit 1 transfer, bit 2 handover); P^H is
+    -- eq. 1 of p_use, p_transfer, p_handover.
+    pr_0 REAL, pr_1 REAL, pr_2 REAL, pr_3 REAL, pr_4 REAL, pr_5 REAL, pr_6 REAL, pr_7 REAL
 );
 CREATE INDEX plan_by_run ON plan_rows (run_id, utime);
 
@@ -348,8 +348,7 @@ SELECT r.trial_id,
        g.p_use, g.p_transfer, g.p_handover,
        g.r_x, g.r_y, g.r_z, g.r_rx, g.r_ry, g.r_rz, g.r_f1, g.r_f2, g.r_f3,
        g.h_x, g.h_y, g.h_z, g.h_rx, g.h_ry, g.h_rz, g.h_f1, g.h_f2, g.h_f3,
-       g.p_human,
-       g.p_robot
+       g.pr_0, g.pr_1, g.pr_2, g.pr_3, g.pr_4, g.pr_5, g.pr_6, g.pr_7
 FROM plan_rows g
 JOIN runs r ON r.id = g.run_id;
 

@@ -56,8 +56,8 @@ pub struct PlanRow {
     pub p_task: [Option<f64>; 3],
     pub robot: [Option<f64>; 9],
     pub human: [Option<f64>; 9],
-    pub p_human: Vec<f64>,
-    pub p_robot: Vec<f64>,
+    /// P^R per task combination.
+    pub p_robot: [Option<f64>; 8],
 }
 
 impl LoggedMessage {
@@ -142,7 +142,8 @@ impl Store {
                         "INSERT INTO plan_rows (message_id, run_id, utime, seq, hand_seq, controller, \
                          status, objective, iterations, solve_us, gamma, p_use, p_transfer, p_handover, \
                          r_x, r_y, r_z, r_rx, r_ry, r_rz, r_f1, r_f2, r_f3, \
-                         h_x, h_y, h_z, h_rx, h_ry, h_rz, h_f1, h_f2, h_f3, p_human, p_robot) ",
+                         h_x, h_y, h_z, h_rx, h_ry, h_rz, h_f1, h_f2, h_f3, \
+                         pr_0, pr_1, pr_2, pr_3, pr_4, pr_5, pr_6, pr_7) ",
                     );
                     q.push_values(plans, |mut b, (id, run, p)| {
                         b.push_bind(id)
@@ -156,11 +157,15 @@ impl Store {
                             .push_bind(i64::from(p.iterations))
                             .push_bind(i64::from(p.solve_us))
                             .push_bind(p.gamma);
-                        for v in p.p_task.iter().chain(&p.robot).chain(&p.human) {
+                        for v in p
+                            .p_task
+                            .iter()
+                            .chain(&p.robot)
+                            .chain(&p.human)
+                            .chain(&p.p_robot)
+                        {
                             b.push_bind(*v);
                         }
-                        b.push_bind(serde_json::to_string(&p.p_human).unwrap_or_default())
-                            .push_bind(serde_json::to_string(&p.p_robot).unwrap_or_default());
                     });
                     q.build().execute(&mut *tx).await?;
                 }

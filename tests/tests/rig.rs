@@ -39,9 +39,11 @@ impl Tap {
         }
     }
 
-    /// Handles messages until `done` holds (at most 60 s of waiting on the bus).
+    /// Handles messages until `done` holds (giving up after 120 s: a hang guard, not a
+    /// measurement).
     fn until(&self, what: &str, done: impl Fn(&[RawMessage]) -> bool) {
-        for _ in 0..600 {
+        let give_up = std::time::Instant::now() + Duration::from_secs(120);
+        while std::time::Instant::now() < give_up {
             if done(&self.seen.lock().unwrap()) {
                 return;
             }
@@ -163,12 +165,15 @@ fn rig_up_sim_runs_at_rate_with_one_plan_per_sample_all_decodable_in_python() {
                     .any(|t| t.phase == TrialControlT::PHASE_END)
         });
         let hands: Vec<HandPoseT> = tap.decoded(channels::HAND_POSE);
-        let last = hands.last().unwrap().seq;
-        tap.until("the plan and command for the last sample", |seen| {
+        let (last, last_tracked) = hands.last().map(|h| (h.seq, h.tracking)).unwrap();
+        tap.until("the plan (and command) for the last sample", |seen| {
             let cmds = decoded::<ArmCommandT>(seen, channels::MICO_COMMAND);
             decoded::<GraspPlanT>(seen, channels::GRASP_PLAN)
                 .iter()
-                .any(|p| p.hand_seq == last && cmds.iter().any(|c| c.plan_seq == p.seq))
+                .any(|p| {
+                    p.hand_seq == last
+                        && (!last_tracked || cmds.iter().any(|c| c.plan_seq == p.seq))
+                })
         });
         let hands: Vec<HandPoseT> = tap.decoded(channels::HAND_POSE);
         let plans: Vec<GraspPlanT> = tap.decoded(channels::GRASP_PLAN);
@@ -180,8 +185,9 @@ fn rig_up_sim_runs_at_rate_with_one_plan_per_sample_all_decodable_in_python() {
         let periodic: Vec<i64> = status.iter().map(|s| s.utime).collect();
         let shz = 1e6 / mean_interval(&periodic);
         assert!((8.0..12.5).contains(&shz), "MICO_STATUS at {shz:.2} Hz");
-        // Exactly one plan per sample up to the last, and one command per plan (no holds:
-        // the simulated tracker always tracks and the input is fresh).
+        // Exactly one plan per sample up to the last, and one command per plan but holds (the
+        // simulated operator's hand is out of view between trials; in a trial the input is
+        // tracked and fresh).
         let seqs: Vec<i64> = hands
             .iter()
             .filter(|h| h.seq <= last)
@@ -193,10 +199,19 @@ fn rig_up_sim_runs_at_rate_with_one_plan_per_sample_all_decodable_in_python() {
             .map(|p| p.hand_seq)
             .collect();
         assert_eq!(answered, seqs, "one plan per hand sample, in order");
+        let tracked: std::collections::HashSet<i64> =
+            hands.iter().filter(|h| h.tracking).map(|h| h.seq).collect();
         for p in plans.iter().filter(|p| p.hand_seq <= last) {
-            assert_eq!(p.status, GraspPlanT::STATUS_OK, "{}", p.status_text);
-            assert_eq!(cmds.iter().filter(|c| c.plan_seq == p.seq).count(), 1);
+            let commands = cmds.iter().filter(|c| c.plan_seq == p.seq).count();
+            if tracked.contains(&p.hand_seq) {
+                assert_eq!(p.status, GraspPlanT::STATUS_OK, "{}", p.status_text);
+                assert_eq!(commands, 1);
+            } else {
+                assert_eq!(p.status_text, "hold: tracking lost");
+                assert_eq!(commands, 0, "a hold moves nothing");
+            }
         }
+        assert!(!tracked.is_empty(), "trials ran with the hand in view");
         // The bus view sees the same: every channel, no decode errors, no gaps, every node.
         let status = Command::new(telestudy_bin())
             .args([

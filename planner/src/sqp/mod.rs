@@ -68,6 +68,9 @@ pub struct SqpOptions {
     pub basin_radius: f64,
     /// Samples closer than this (in feature scales) to a minimum or a chosen sample are not run.
     pub sample_separation: f64,
+    /// An objective at or below this is a global minimum (the objective is a sum of squares):
+    /// the search stops there.
+    pub optimal_floor: f64,
 }
 
 impl Default for SqpOptions {
@@ -82,6 +85,7 @@ impl Default for SqpOptions {
             sample_runs: 2,
             basin_radius: 0.4,
             sample_separation: 0.5,
+            optimal_floor: 1e-12,
         }
     }
 }

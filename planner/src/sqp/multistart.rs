@@ -49,6 +49,9 @@ impl<'a, 'b> Search<'a, 'b> {
     /// descending into that minimum's basin, which has been paid for already.
     fn run(&mut self, start: &[f64]) {
         let (obj, opts) = (self.obj, self.opts);
+        if self.optimal() {
+            return;
+        }
         let f0 = obj.value(start);
         if self
             .minima
@@ -73,11 +76,23 @@ impl<'a, 'b> Search<'a, 'b> {
         }
     }
 
+    /// A minimum at (numerically) zero is found: the objective is a sum of squares, so nothing
+    /// is lower, and the search is over. (Intent Only reaches it wherever the robot's posterior
+    /// can match a saturated P^H; without this every frame paid for a flat set's many points.)
+    fn optimal(&self) -> bool {
+        self.minima
+            .iter()
+            .any(|m| m.objective <= self.opts.optimal_floor)
+    }
+
     /// The lowest of `samples` points in the region where any minimum better than the best so
     /// far must lie, at most `count` of them, none within `sample_separation` of a known
     /// minimum or of each other, lowest first.
     fn samples(&self, count: usize) -> Vec<Vec<f64>> {
         let (obj, opts) = (self.obj, self.opts);
+        if self.optimal() {
+            return Vec::new();
+        }
         let Some(f_best) = self
             .minima
             .iter()
@@ -168,8 +183,8 @@ pub fn solve(obj: &Objective<'_>, starts: &[Vec<f64>], opts: &SqpOptions) -> Sol
 }
 
 /// Multi-start spread over a stream of camera frames, for the planner node: each frame runs
-/// the first start (the clipped human input), then the previous frame's local minima (the
-/// previous solution among them), then one exploration start in rotation — each later start
+/// the previous frame's local minima (the previous solution first), then the first start (the
+/// clipped human input), then one exploration start in rotation — each later start
 /// in turn, then each of the `sample_runs` best samples. A basin that [`solve`] finds in one
 /// frame is found within `starts.len() − 1 + sample_runs` frames here and then tracked while
 /// the hand moves, at a fraction of the cost per frame. Deterministic for the same input and
@@ -191,10 +206,13 @@ pub fn solve_tracked(
     let Some((first, others)) = starts.split_first() else {
         return failed(starts);
     };
-    search.run(first);
+    // The last frame's minima first (the previous solution first): the hand moved little, so
+    // one of them is usually still the answer, and one at the optimum ends the search there
+    // (the plan does not hop between equally good points of a flat set).
     for m in &memory.minima {
         search.run(m);
     }
+    search.run(first);
     let probes = others.len() + opts.sample_runs;
     if probes > 0 {
         let p = memory.probe % probes;

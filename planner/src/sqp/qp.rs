@@ -5,6 +5,8 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
+use crate::gmm::MAX_DIM;
+
 fn qp_settings() -> DefaultSettings<f64> {
     DefaultSettingsBuilder::default()
         .verbose(false)
@@ -67,6 +69,12 @@ impl BoxQp {
     /// `None` unless Clarabel reports Solved or AlmostSolved.
     pub fn solve(&mut self, h: &[f64], g: &[f64], lo: &[f64], hi: &[f64]) -> Option<Vec<f64>> {
         let d = self.d;
+        // The model's own minimiser, if it lies in the box, is the QP's solution: most steps
+        // near a minimum are, and a 9 × 9 Cholesky solve costs a microsecond where the
+        // interior-point method costs tens. Clarabel solves the steps where a bound binds.
+        if let Some(z) = interior_minimiser(h, g, lo, hi, d) {
+            return Some(z);
+        }
         let mut n = 0;
         for j in 0..d {
             for i in 0..=j {
@@ -99,9 +107,86 @@ impl BoxQp {
     }
 }
 
+/// −H⁻¹ g for the symmetric positive definite H given by its upper triangle (row-major d × d,
+/// with the QP's ridge), if that point lies within [lo, hi]; `None` if it does not, or if H
+/// is not positive definite.
+fn interior_minimiser(h: &[f64], g: &[f64], lo: &[f64], hi: &[f64], d: usize) -> Option<Vec<f64>> {
+    let mut l = [0.0; MAX_DIM * MAX_DIM];
+    for j in 0..d {
+        let mut diag = h[j * d + j] + 1e-12;
+        for m in 0..j {
+            diag -= l[j * d + m] * l[j * d + m];
+        }
+        if diag.is_nan() || diag <= 0.0 {
+            return None;
+        }
+        let ljj = diag.sqrt();
+        l[j * d + j] = ljj;
+        for i in j + 1..d {
+            // H[i][j] with i > j is the upper triangle's H[j][i].
+            let mut v = h[j * d + i];
+            for m in 0..j {
+                v -= l[i * d + m] * l[j * d + m];
+            }
+            l[i * d + j] = v / ljj;
+        }
+    }
+    // L y = −g, then Lᵀ z = y.
+    let mut y = [0.0; MAX_DIM];
+    for i in 0..d {
+        let mut v = -g[i];
+        for m in 0..i {
+            v -= l[i * d + m] * y[m];
+        }
+        y[i] = v / l[i * d + i];
+    }
+    let mut z = vec![0.0; d];
+    for i in (0..d).rev() {
+        let mut v = y[i];
+        for m in i + 1..d {
+            v -= l[m * d + i] * z[m];
+        }
+        z[i] = v / l[i * d + i];
+    }
+    let inside = z
+        .iter()
+        .zip(lo.iter().zip(hi))
+        .all(|(v, (a, b))| v.is_finite() && a <= v && v <= b);
+    inside.then_some(z)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn interior_steps_equal_clarabels() {
+        // An unconstrained minimiser inside the box: the shortcut and Clarabel agree.
+        let h = [4.0, 1.0, 0.0, 3.0];
+        let g = [-1.0, -2.0];
+        let z = interior_minimiser(&h, &g, &[-5.0; 2], &[5.0; 2], 2).unwrap();
+        let want = [1.0 / 11.0, 7.0 / 11.0];
+        assert!(
+            z.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-9),
+            "{z:?}"
+        );
+        assert_eq!(
+            interior_minimiser(&h, &g, &[-5.0; 2], &[0.5; 2], 2),
+            None,
+            "a bound binds"
+        );
+        assert_eq!(
+            interior_minimiser(&[1.0, 2.0, 0.0, 1.0], &g, &[-5.0; 2], &[5.0; 2], 2),
+            None,
+            "indefinite"
+        );
+        let mut qp = BoxQp::new(2).unwrap();
+        let c = qp.solve(&h, &g, &[-5.0; 2], &[0.5; 2]).unwrap();
+        assert!(
+            (c[1] - 0.5).abs() < 1e-6 && (c[0] - 0.125).abs() < 1e-6,
+            "{c:?}"
+        );
+    }
 
     #[test]
     fn box_qp_solves_a_known_problem() {

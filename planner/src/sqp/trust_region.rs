@@ -29,6 +29,16 @@ pub fn solve_from(
     if !f.is_finite() {
         return fail(x, 0);
     }
+    // A sum of squares this small is a global minimum: nothing to improve.
+    let optimal = |x: Vec<f64>, f: f64, it| SolveResult {
+        x,
+        objective: f,
+        iterations: it,
+        status: SolveStatus::Converged,
+    };
+    if f <= opts.optimal_floor {
+        return optimal(x, f, 0);
+    }
     let mut radius = opts.initial_radius;
     let mut lo = vec![0.0; d];
     let mut hi = vec![0.0; d];
@@ -121,6 +131,9 @@ pub fn solve_from(
         f = obj.model(&x, &mut grad, &mut h);
         if !f.is_finite() {
             return fail(x, it);
+        }
+        if f <= opts.optimal_floor {
+            return optimal(x, f, it);
         }
         if t < 1.0 {
             // The model was too optimistic that far: shrink, but not below what worked.
