@@ -1,17 +1,27 @@
 //! Ground truth of the simulated world: which grasps of the cup satisfy which task, per hand.
 //!
-//! A task's region is an axis-aligned Gaussian bump over a hand's features: its score at x is
-//! exp(−½ q̄) with q̄ = mean_i ((x_i − c_i) / w_i)², the mean squared distance in widths, and a
-//! grasp satisfies the task when the score is above [`SATISFIED`] (q̄ < 1: within one width in
-//! the root-mean-square sense, whatever the number of features). The regions overlap (a side grasp at mid height can serve use and handover),
+//! A task's region is an axis-aligned Gaussian bump over a hand's features, judged per feature
+//! group: for the position, the orientation and the fingers, q̄_g = mean_i ((x_i − c_i) / w_i)²
+//! over the group's features; the score at x is exp(−½ max_g q̄_g), and a grasp satisfies the
+//! task when the score is above [`SATISFIED`] (every group within one width in the
+//! root-mean-square sense). Per group, because a grasp is only as good as its worst part: a
+//! palm 4 cm from where the fingers can wrap the cup does not hold it, however well the hand
+//! is turned and closed. The regions overlap (a side grasp at mid height can serve use and
+//! handover),
 //! so every combination of tasks has grasps. Hands differ physically, so their regions differ:
 //! the operator's hand wraps the cup (closures ~0.8) and holds it more upright, the MICO's three
 //! fingers close less and approach from a steeper angle, the gripper pinches near the rim. Tasks
-//! differ in how precise a grasp they need: transferring the cup tolerates any firm grip that
-//! lifts it (regions 15 % wider), drinking is as given, handing over needs the grip to leave
-//! the cup's far side to the receiver (15 % narrower).
+//! differ in how precise a grasp they need, a factor on every width ([`tolerance`]): drinking
+//! 0.9 (the rim stays free of the palm), transferring 0.85 (a full cup lifted without
+//! spilling), handing over 0.86 (the far side left to the receiver). These factors and the
+//! MICO's widths are calibrated once, for every controller alike, so that the simulated study
+//! is neither trivial nor hopeless (ARCHITECTURE.md, "Simulated participants"); changing them
+//! means regenerating `data/demos` (`telestudy model demos`).
 
 use planner::{Combination, Hand, Schema, Task};
+
+/// Closure of a relaxed, open hand (human or robot), 0 = flat … 1 = fist.
+pub const OPEN: f64 = 0.1;
 
 /// Score above which a grasp satisfies a task.
 pub const SATISFIED: f64 = 0.606_530_659_712_633_4; // exp(-1/2)
@@ -24,13 +34,19 @@ pub struct Region {
 }
 
 impl Region {
+    /// exp(−½ q̄) with q̄ the worst of the three feature groups' mean squared distances in
+    /// widths (position, orientation, fingers; see the module doc).
     pub fn score(&self, x: &[f64]) -> f64 {
-        let q: f64 = x
-            .iter()
-            .zip(self.centre.iter().zip(&self.width))
-            .map(|(v, (c, w))| ((v - c) / w).powi(2))
-            .sum::<f64>()
-            / x.len().max(1) as f64;
+        let dist = |range: std::ops::Range<usize>| -> f64 {
+            let n = range.len().max(1) as f64;
+            range
+                .filter_map(|i| {
+                    Some(((x.get(i)? - self.centre.get(i)?) / self.width.get(i)?).powi(2))
+                })
+                .sum::<f64>()
+                / n
+        };
+        let q = dist(0..3).max(dist(3..6)).max(dist(6..self.centre.len()));
         (-0.5 * q).exp()
     }
 }
@@ -43,11 +59,11 @@ pub struct Affordance {
 }
 
 /// How much a task tolerates, as a factor on every width (see the module doc).
-fn tolerance(task: Task) -> f64 {
+pub fn tolerance(task: Task) -> f64 {
     match task {
-        Task::Use => 1.0,
-        Task::Transfer => 1.0,
-        Task::Handover => 0.9,
+        Task::Use => 0.9,
+        Task::Transfer => 0.85,
+        Task::Handover => 0.86,
     }
 }
 
@@ -78,8 +94,8 @@ impl Affordance {
         let (closure, tilt, height, pos_w, ori_w, clo_w) = match hand {
             Hand::Human => (0.80, 1.20, 0.00, 0.045, 0.45, 0.20),
             Hand::Hand5 => (0.72, 1.30, 0.01, 0.040, 0.40, 0.18),
-            Hand::Mico3 => (0.55, 1.55, 0.02, 0.030, 0.30, 0.13),
-            Hand::Gripper2 => (0.45, 1.75, 0.04, 0.030, 0.30, 0.12),
+            Hand::Mico3 => (0.60, 1.55, 0.02, 0.026, 0.36, 0.22),
+            Hand::Gripper2 => (0.52, 1.70, 0.04, 0.028, 0.34, 0.18),
         };
         let tasks = [
             // Use / drink: side grasp below the rim, palm facing the cup.
@@ -157,5 +173,26 @@ mod tests {
                 assert!(a.combination(&a.region(t).centre).contains(t));
             }
         }
+    }
+
+    /// A grasp is only as good as its worst part: a palm 1.2 widths off in every coordinate
+    /// fails however exact the orientation and the fingers are; 0.9 widths passes.
+    #[test]
+    fn every_feature_group_must_be_within_its_widths() {
+        let a = Affordance::for_hand(Hand::Mico3);
+        let r = a.region(Task::Use);
+        let shifted = |k: f64| -> Vec<f64> {
+            r.centre
+                .iter()
+                .zip(&r.width)
+                .enumerate()
+                .map(|(i, (c, w))| if i < 3 { c + k * w } else { *c })
+                .collect()
+        };
+        assert!(!a.satisfies(Task::Use, &shifted(1.2)));
+        assert!(a.satisfies(Task::Use, &shifted(0.9)));
+        // The mean over all nine features would have passed the first one.
+        let q_all = 3.0 * 1.2f64.powi(2) / 9.0;
+        assert!(q_all < 1.0);
     }
 }

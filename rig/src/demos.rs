@@ -4,9 +4,11 @@
 //! Proposal: with probability 0.8 a grasp near one task's centre (Gaussian, 0.9 × the region's
 //! widths), else uniform in the schema's bounds. Each sample is labelled with the combination
 //! of tasks it satisfies, and kept until every combination has `per_combination` samples or the
-//! attempt budget is spent; "none" (combination 0) keeps the failed grasps.
+//! attempt budget is spent; "none" (combination 0) keeps the failed grasps. A combination still
+//! short then (narrow regions that barely overlap) gets proposals around the mean of its tasks'
+//! centres (0.5 × their mean widths) until it is full.
 
-use planner::{Demos, Hand, Scene, Schema, COMBINATIONS};
+use planner::{Combination, Demos, Hand, Scene, Schema, COMBINATIONS};
 
 use crate::affordance::Affordance;
 use crate::random::{normal, uniform, SplitMix64};
@@ -22,7 +24,15 @@ pub fn generate(hand: Hand, scene: &Scene, seed: u64, per_combination: usize) ->
         features: Vec::new(),
         combinations: Vec::new(),
     };
-    let budget = per_combination.saturating_mul(COMBINATIONS * 400);
+    let budget = per_combination.saturating_mul(COMBINATIONS * 1000);
+    let keep = |demos: &mut Demos, counts: &mut [usize; COMBINATIONS], x: Vec<f64>| {
+        let k = truth.combination(&x);
+        if counts[k.index()] < per_combination {
+            counts[k.index()] += 1;
+            demos.features.push(x);
+            demos.combinations.push(k);
+        }
+    };
     for _ in 0..budget {
         if counts.iter().all(|c| *c >= per_combination) {
             break;
@@ -42,12 +52,25 @@ pub fn generate(hand: Hand, scene: &Scene, seed: u64, per_combination: usize) ->
                 .map(|(l, u)| l + (u - l) * uniform(&mut rng))
                 .collect()
         };
-        let x = schema.clip(&x);
-        let k = truth.combination(&x);
-        if counts[k.index()] < per_combination {
-            counts[k.index()] += 1;
-            demos.features.push(x);
-            demos.combinations.push(k);
+        keep(&mut demos, &mut counts, schema.clip(&x));
+    }
+    // Combinations the proposal rarely reaches (where narrow regions barely overlap): propose
+    // around the mean of their tasks' centres until they are full too.
+    for k in Combination::all().filter(|k| *k != Combination::NONE) {
+        let tasks: Vec<&crate::affordance::Region> = k.tasks().map(|t| truth.region(t)).collect();
+        let n = tasks.len() as f64;
+        for _ in 0..budget {
+            if counts[k.index()] >= per_combination {
+                break;
+            }
+            let x: Vec<f64> = (0..schema.dim())
+                .map(|i| {
+                    let c = tasks.iter().map(|r| r.centre[i]).sum::<f64>() / n;
+                    let w = tasks.iter().map(|r| r.width[i]).sum::<f64>() / n;
+                    c + 0.5 * w * normal(&mut rng)
+                })
+                .collect();
+            keep(&mut demos, &mut counts, schema.clip(&x));
         }
     }
     demos

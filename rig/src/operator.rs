@@ -14,16 +14,23 @@
 //!    Fitts' law, wait for the robot to settle, look again. Seen through a camera the robot's
 //!    depth (the axis away from the operator) is misjudged by several centimetres per look,
 //!    the other axes by millimetres; movements land with an error that grows with their
-//!    length. Close enough (as they see it), or out of patience, they close the hand.
-//! 3. **Over-reaction.** When the robot is visibly not where their hand is (the controller took
-//!    over), operators correct more than needed: the gain is multiplied by their over-reaction
-//!    factor (≥ 1), so autonomy can make them fight the robot.
+//!    length. Close enough (as they see it), or out of patience, they close the hand: the
+//!    grasp is theirs to trigger (the planner node never closes the robot's fingers further
+//!    than the operator's).
+//! 3. **Over-reaction, and letting the robot do it.** When the robot is visibly not where their
+//!    hand is (the controller took over), operators correct more than needed: the gain is
+//!    multiplied by their over-reaction factor (≥ 1), so autonomy can make them fight the
+//!    robot. They also watch whether the robot follows their sub-movements at all; one that
+//!    does not is not theirs to steer, and their corrections fade back to their own grasp.
+//!    A robot doing its own thing within [`TRUST_NEAR`] of where they want it has, as they see
+//!    it, found its grasp: they close.
 //! 4. **Without haptics** the operator only learns the result from the cup: a slip (the
 //!    attempts rose, the cup still stands) makes them open, back off, think, change their grasp
 //!    a little (exploring: position, tilt and closure) and approach again; a fallen cup ends
 //!    the effort; success holds until the trial ends.
 //!
-//! Every sample adds white noise and a physiological tremor (8–12 Hz). A [`Profile`] is drawn
+//! Every sample adds the tracker's noise (white on the palm, larger on the fingers' curl) and a
+//! physiological tremor (8–12 Hz). A [`Profile`] is drawn
 //! from the participant's seed, so a participant is reproducible; nothing in it depends on the
 //! controller.
 
@@ -35,7 +42,7 @@ use lcmtypes::telestudy::{ArmStatusT, HandPoseT, TrialControlT, WorldStateT};
 use planner::schema::rotvec_to_quaternion;
 use planner::{Hand, Scene, Task};
 
-use crate::affordance::Affordance;
+use crate::affordance::{Affordance, OPEN};
 use crate::bus::{Node, Outbox};
 use crate::geometry::{add3, norm3, scale3, sub3};
 use crate::node_core::NodeCore;
@@ -93,10 +100,10 @@ impl Profile {
             bias_rotation,
             bias_closure,
             skill,
-            noise: uni(0.0005, 0.002),
+            noise: uni(0.001, 0.004),
             tremor_amplitude: uni(0.0005, 0.003),
             tremor_hz: uni(8.0, 12.0),
-            overreaction: uni(1.5, 3.0),
+            overreaction: uni(1.2, 2.5),
             reaction: uni(1.5, 3.0),
             gain: 0.5 + 0.3 * skill + uni(-0.05, 0.05),
             dwell: uni(1.0, 2.0),
@@ -173,6 +180,10 @@ pub struct Operator {
     closure: f64,
     /// The operator's belief of the robot's offset from their hand, m.
     correction: [f64; 3],
+    /// How much the robot has followed the hand's sub-movements in this trial, 0 … 1.
+    response: f64,
+    /// Palm and robot (as seen) at the last look.
+    last_look: Option<([f64; 3], [f64; 3])>,
     attempts_seen: i32,
     /// The world has reported this trial's fresh start: what it says next is about this
     /// trial, not a late report on the last one.
@@ -193,7 +204,10 @@ fn min_jerk(t: f64) -> f64 {
     t * t * t * (10.0 - 15.0 * t + 6.0 * t * t)
 }
 
-const OPEN: f64 = 0.1;
+/// Tracking noise per sample on the palm's rotation (rad) and on each finger's closure: a
+/// camera tracker's estimates of finger curl are far noisier than of the palm.
+const ROTATION_NOISE: f64 = 0.02;
+const FINGER_NOISE: f64 = 0.04;
 /// How far toward their grasp's closure the fingers pre-shape near the cup.
 const PRESHAPE: f64 = 0.35;
 const RETREAT_S: f64 = 1.2;
@@ -202,11 +216,15 @@ const THINK_S: f64 = 1.5;
 /// Seconds waiting, hand closed, for the cup's verdict.
 const WAIT_S: f64 = 1.0;
 /// Looks before an operator closes the hand anyway.
-const PATIENCE: u32 = 10;
+const PATIENCE: u32 = 6;
 /// The robot is "not where my hand is" beyond this, m.
 const AUTONOMY_SEEN: f64 = 0.03;
+/// A robot doing its own thing this close (as seen) to the operator's grasp is let close, m.
+pub const TRUST_NEAR: f64 = 0.06;
+/// Sub-movements shorter than this (m) say nothing about whether the robot follows.
+const RESPONSE_MIN_MOVE: f64 = 0.005;
 /// The farthest an operator shifts their hand from their own grasp to correct the robot, m.
-const MAX_CORRECTION: f64 = 0.08;
+const MAX_CORRECTION: f64 = 0.06;
 
 fn us(s: f64) -> i64 {
     (s * 1e6).round() as i64
@@ -226,6 +244,8 @@ impl Operator {
             rotation_from: [0.0; 3],
             closure: OPEN,
             correction: [0.0; 3],
+            response: 1.0,
+            last_look: None,
             attempts_seen: 0,
             fresh: false,
             looks: 0,
@@ -321,27 +341,49 @@ impl Operator {
             robot[1] + self.gauss(depth),
             robot[2] + self.gauss(0.003),
         ];
-        if norm3(sub3(target, seen)) < self.profile.tolerance || self.looks > PATIENCE {
+        // A robot visibly doing its own thing (not where the hand is) that has come to rest
+        // near the operator's grasp has, as they see it, found its grasp: they let it close.
+        let autonomy = norm3(sub3(robot, self.palm)) > AUTONOMY_SEEN;
+        let miss = norm3(sub3(target, seen));
+        let let_it = autonomy && miss < TRUST_NEAR;
+        if miss < self.profile.tolerance || let_it || self.looks > PATIENCE {
             self.motion = Motion::Close { t0: now };
             return;
         }
         // Where the robot sits relative to the hand, as seen; a robot visibly doing its own
         // thing makes the operator over-correct.
         let offset = sub3(self.palm, seen);
-        let autonomy = norm3(sub3(robot, self.palm)) > AUTONOMY_SEEN;
         let k = self.profile.gain
             * if autonomy {
                 self.profile.overreaction
             } else {
                 1.0
             };
+        // How much the robot followed the hand since the last look: corrections only make
+        // sense for a robot that follows. One that does not is, in the operator's eyes, not
+        // theirs to steer, and they fall back to their own grasp.
+        if let Some((palm0, seen0)) = self.last_look {
+            let moved = sub3(self.palm, palm0);
+            let m2 = moved.iter().map(|v| v * v).sum::<f64>();
+            if m2 > RESPONSE_MIN_MOVE * RESPONSE_MIN_MOVE {
+                let along = sub3(seen, seen0)
+                    .iter()
+                    .zip(&moved)
+                    .map(|(a, b)| a * b)
+                    .sum::<f64>();
+                let r = (along / m2).clamp(0.0, 1.0);
+                self.response = 0.5 * self.response + 0.5 * r;
+            }
+        }
+        self.last_look = Some((self.palm, seen));
         let c = add3(self.correction, scale3(sub3(offset, self.correction), k));
         let n = norm3(c);
-        self.correction = if n > MAX_CORRECTION {
+        let c = if n > MAX_CORRECTION {
             scale3(c, MAX_CORRECTION / n)
         } else {
             c
         };
+        self.correction = scale3(c, self.response);
         let aim = add3(target, self.correction);
         let len = norm3(sub3(aim, self.palm));
         let sd = 0.002 + 0.06 * len * (1.3 - 0.3 * self.profile.skill);
@@ -363,6 +405,8 @@ impl Operator {
                 self.vary_goal(1.0);
                 self.attempts_seen = 0;
                 self.correction = [0.0; 3];
+                self.response = 1.0;
+                self.last_look = None;
                 self.fresh = false;
                 self.looks = 0;
                 self.palm = self.config.rest;
@@ -525,12 +569,12 @@ impl Operator {
             self.palm[i] + tremor + p.noise * normal(&mut self.rng)
         });
         let rot: [f64; 3] =
-            std::array::from_fn(|i| self.rotation[i] + 0.01 * normal(&mut self.rng));
+            std::array::from_fn(|i| self.rotation[i] + ROTATION_NOISE * normal(&mut self.rng));
         let fingers: Vec<f32> = (0..5)
             .map(|k| {
                 // The thumb closes a little less than the others.
                 let own = if k == 0 { -0.05 } else { 0.0 };
-                (self.closure + own + 0.01 * normal(&mut self.rng)).clamp(0.0, 1.0) as f32
+                (self.closure + own + FINGER_NOISE * normal(&mut self.rng)).clamp(0.0, 1.0) as f32
             })
             .collect();
         self.seq += 1;

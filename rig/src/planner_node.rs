@@ -7,6 +7,14 @@
 //! hand or the sample is older than `stale_after`. Invalid samples (wrong
 //! array sizes, NaN, a quaternion that is not unit, closures outside [0, 1]) and undecodable
 //! messages are refused and counted, never planned on.
+//!
+//! **The grasp is the operator's.** The command's fingers close no further than the operator's
+//! own (retargeted onto the MICO's fingers): the planner chooses *how* the robot grasps, the
+//! operator *when*. Without this rule an assisted robot that reads an intent from a hand still
+//! on its way closes on the cup before the operator has decided anything, and after a failed
+//! attempt stays closed on the cup while the operator opens their hand. For Mimic the rule
+//! changes nothing (the plan is the operator's hand). The plan on `GRASP_PLAN` is the planner's,
+//! uncapped.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -251,7 +259,11 @@ impl PlannerNode {
             plan_seq: self.plan_seq,
             position: (0..3).map(|i| r[i] + object[i]).collect(),
             orientation: rotvec_to_quaternion([r[3], r[4], r[5]]).to_vec(),
-            finger_turns: r[6..9].iter().map(|c| c * FINGER_TURNS_CLOSED).collect(),
+            finger_turns: r[6..9]
+                .iter()
+                .zip(&plan.human_features[6..])
+                .map(|(c, h)| c.min(*h) * FINGER_TURNS_CLOSED)
+                .collect(),
             max_linear_speed: self.config.max_linear_speed,
             max_angular_speed: self.config.max_angular_speed,
         };
@@ -381,6 +393,47 @@ mod tests {
         // Encodable as the catalogue says (array sizes agree with their length members).
         lcm::Message::encode(&out.plan).unwrap();
         lcm::Message::encode(&cmd).unwrap();
+    }
+
+    /// The planner chooses how the robot grasps, the operator when: with the hand half open
+    /// the command's fingers close no further than the operator's, whatever the plan says;
+    /// with the hand closed the plan's own closures go through.
+    #[test]
+    fn the_commanded_fingers_close_no_further_than_the_operator_s() {
+        let mut n = node();
+        // Intent Only: the plan's closures are the model's, not the hand's.
+        n.on_trial_control(&TrialControlT {
+            controller: TrialControlT::CONTROLLER_INTENT,
+            arbitration_gain: 1.0,
+            phase: TrialControlT::PHASE_START,
+            ..Default::default()
+        });
+        for (seq, open) in [(1, 0.2f32), (2, 0.95)] {
+            let mut m = pose(seq, seq * 1_000_000);
+            m.fingers = vec![open; 5];
+            let out = n.on_hand_pose(&m, seq * 1_000_000).unwrap();
+            let cmd = out.command.unwrap();
+            let plan = &out.plan.robot_features[6..9];
+            let human = &out.plan.human_features[6..9];
+            for i in 0..3 {
+                let want = plan[i].min(human[i]) * FINGER_TURNS_CLOSED;
+                assert!(
+                    (cmd.finger_turns[i] - want).abs() < 1e-9,
+                    "{seq}: finger {i}"
+                );
+            }
+            if open < 0.5 {
+                assert!(
+                    plan.iter().zip(human).any(|(p, h)| p > h),
+                    "the cap did something"
+                );
+            } else {
+                assert!(
+                    plan.iter().zip(human).all(|(p, h)| p <= h),
+                    "the plan went through"
+                );
+            }
+        }
     }
 
     #[test]

@@ -71,6 +71,10 @@ pub struct SqpOptions {
     /// An objective at or below this is a global minimum (the objective is a sum of squares):
     /// the search stops there.
     pub optimal_floor: f64,
+    /// In a stream ([`solve_tracked`]), the plan stays at the last frame's minimum unless
+    /// another is lower by more than this (objective units): a robot that jumps between two
+    /// nearly equal grasps from one camera frame to the next never settles into either.
+    pub hysteresis: f64,
 }
 
 impl Default for SqpOptions {
@@ -86,6 +90,7 @@ impl Default for SqpOptions {
             basin_radius: 0.4,
             sample_separation: 0.5,
             optimal_floor: 1e-12,
+            hysteresis: 0.01,
         }
     }
 }

@@ -8,14 +8,15 @@ use super::{near, solve_from, BoxQp, Objective, SolveResult, SolveStatus, SqpOpt
 /// frames of a stream (`Planner::plan_tracked`): a new `Memory` starts a new stream.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Memory {
-    /// The distinct local minima of the last frame, lowest objective first.
+    /// The distinct local minima of the last frame: the chosen one first, then the others,
+    /// lowest objective first.
     minima: Vec<Vec<f64>>,
     /// Which exploration start the next frame runs.
     probe: usize,
 }
 
 impl Memory {
-    /// The last frame's local minima, lowest objective first.
+    /// The last frame's local minima: the one it chose first, then lowest objective first.
     pub fn minima(&self) -> &[Vec<f64>] {
         &self.minima
     }
@@ -222,7 +223,28 @@ pub fn solve_tracked(
             search.run(&x);
         }
     }
-    let (best, mut distinct) = search.finish(first);
+    // Hysteresis: the minimum reached from the last frame's solution, if it is nearly as low.
+    let stay = memory.minima.first().and_then(|prev| {
+        let lowest = search
+            .minima
+            .iter()
+            .map(|m| m.objective)
+            .fold(f64::INFINITY, f64::min);
+        search
+            .minima
+            .iter()
+            .filter(|m| m.objective <= lowest + opts.hysteresis)
+            .find(|m| near(&m.x, prev, obj.scale, opts.basin_radius))
+            .cloned()
+    });
+    let (mut best, mut distinct) = search.finish(first);
+    if let Some(mut s) = stay {
+        s.iterations = best.iterations;
+        // The kept minimum leads the memory, so the next frame starts from it.
+        distinct.retain(|x| !near(x, &s.x, obj.scale, opts.basin_radius));
+        distinct.insert(0, s.x.clone());
+        best = s;
+    }
     distinct.truncate(REMEMBERED);
     memory.minima = distinct;
     memory.probe = memory.probe.wrapping_add(1);
@@ -268,5 +290,47 @@ mod tests {
             );
             assert!(r.objective.is_infinite());
         }
+    }
+
+    /// Two mirror-image minima (components at ±1, a third at 0 that the intent avoids, the
+    /// mimic term pulling toward the hand at `h`): a hand a hair left of the middle makes the
+    /// left minimum lower by less than the hysteresis, and a plan that was on the right stays
+    /// there; a hand well to the left makes the plan switch.
+    #[test]
+    fn a_stream_stays_at_its_minimum_unless_another_is_clearly_lower() {
+        let comp = |m: f64| crate::gmm::Component {
+            mean: vec![m],
+            cov: vec![vec![0.25]],
+            prior: 1.0 / 3.0,
+        };
+        let gmm = Gmm::new(vec![comp(-1.0), comp(0.0), comp(1.0)]).unwrap();
+        let opts = SqpOptions::default();
+        let plan = |h: f64, memory: &mut Memory| {
+            let human = [h];
+            let obj = Objective {
+                gmm: &gmm,
+                p_human: &[0.5, 0.0, 0.5],
+                human: &human,
+                c: &[0.05],
+                lower: &[-3.0],
+                upper: &[3.0],
+                scale: &[1.0],
+            };
+            let mut r = solve_tracked(&obj, &[vec![-1.0], vec![1.0]], memory, &opts);
+            for _ in 0..20 {
+                r = solve_tracked(&obj, &[vec![-1.0], vec![1.0]], memory, &opts);
+            }
+            r
+        };
+        // Settle on the right: a hand on the right.
+        let mut memory = Memory::default();
+        assert!(plan(0.5, &mut memory).x[0] > 0.0);
+        // A hair left of the middle: the left minimum is lower, but not by enough.
+        let r = plan(-0.01, &mut memory);
+        assert!(r.x[0] > 0.0, "stayed on the right: {r:?}");
+        // A fresh stream with the same hand takes the lower, left minimum.
+        assert!(plan(-0.01, &mut Memory::default()).x[0] < 0.0);
+        // Well to the left: the plan switches.
+        assert!(plan(-1.0, &mut memory).x[0] < 0.0);
     }
 }
