@@ -118,6 +118,10 @@ pub enum Command {
         /// Add the simulated participants to a database that holds a real study.
         #[arg(long)]
         into_study: bool,
+        /// The protocol to rehearse (TOML; default: the paper's). --seed and --bystanders
+        /// override its seed and number of evaluators.
+        #[arg(long)]
+        protocol: Option<PathBuf>,
     },
 }
 

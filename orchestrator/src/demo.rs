@@ -28,6 +28,8 @@ pub struct DemoConfig {
     pub into_study: bool,
     /// Progress bars (on a terminal).
     pub progress: bool,
+    /// The protocol rehearsed (the paper's by default); the demo sets its seed and evaluators.
+    pub protocol: Protocol,
 }
 
 /// What the demo did.
@@ -41,9 +43,9 @@ pub struct DemoReport {
     pub dropped: u64,
 }
 
-/// The demo's protocol: the paper's, with the demo's seed and number of evaluators.
+/// The demo's protocol: the one rehearsed, with the demo's seed and number of evaluators.
 pub fn protocol(c: &DemoConfig) -> Protocol {
-    let mut p = Protocol::paper();
+    let mut p = c.protocol.clone();
     p.study.seed = c.seed;
     p.study.name = format!("{} (simulated)", p.study.name);
     p.bystanders.evaluators = c.bystanders;
@@ -83,7 +85,7 @@ pub fn run(
         Some(s) if s.kind == StudyKind::Demo && s.protocol_json == p.to_json() => true,
         Some(s) if s.kind == StudyKind::Demo => {
             return Err(SessionError::Refused(format!(
-                "{} holds a demo with other settings (seed {}); use another --db, or the same --seed and --bystanders",
+                "{} holds a demo with other settings (seed {}); use another --db, or the same --seed, --bystanders and --protocol",
                 db.display(),
                 s.seed
             )))

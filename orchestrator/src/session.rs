@@ -89,6 +89,10 @@ pub enum Progress {
         ord: u32,
     },
     Refused(String),
+    /// The required nodes without a recent heartbeat changed (empty: all present).
+    Rig {
+        missing: Vec<String>,
+    },
     Done,
 }
 
@@ -139,6 +143,7 @@ pub struct SessionNode {
     poll: i64,
     next_poll: i64,
     last_state: State,
+    last_missing: Option<Vec<String>>,
     done: Arc<AtomicBool>,
 }
 
@@ -166,6 +171,7 @@ impl SessionNode {
             poll: 20_000,
             next_poll: now,
             last_state: State::Ready,
+            last_missing: None,
             done: Arc::default(),
         }
     }
@@ -199,16 +205,42 @@ impl SessionNode {
         }
     }
 
+    /// The trial under way and the commits so far: [`Self::said_commit`] compares.
+    fn mark(&self) -> (u32, Option<u32>) {
+        (
+            self.engine.committed(),
+            self.engine.current().map(|i| i.ord),
+        )
+    }
+
+    /// Says so if the trial that was under way at `mark` has been committed since.
+    fn said_commit(&self, (before, ord): (u32, Option<u32>)) {
+        if self.engine.committed() > before {
+            if let Some(ord) = ord {
+                self.say(Progress::Committed { ord });
+            }
+        }
+    }
+
     fn run(&mut self, cmd: Command, now: i64, out: &mut Outbox) {
         let missing = self.missing(now);
-        if let Err(e) = self.engine.command(cmd, &missing, now, out) {
-            self.say(Progress::Refused(e.to_string()));
+        let mark = self.mark();
+        match self.engine.command(cmd, &missing, now, out) {
+            Ok(()) => self.said_commit(mark),
+            Err(e) => self.say(Progress::Refused(e.to_string())),
         }
         self.report(now);
     }
 
     /// Progress lines for what changed since the last look.
-    fn report(&mut self, _now: i64) {
+    fn report(&mut self, now: i64) {
+        let missing = self.missing(now);
+        if self.last_missing.as_ref() != Some(&missing) {
+            self.say(Progress::Rig {
+                missing: missing.clone(),
+            });
+            self.last_missing = Some(missing);
+        }
         let state = self.engine.state();
         if state == self.last_state {
             return;
@@ -282,13 +314,9 @@ impl SessionNode {
                     let items: Vec<(&str, Polarity)> =
                         p.items.iter().map(|(k, pol)| (k.as_str(), *pol)).collect();
                     let answers = p.operator.answers(&items, p.points, &e);
-                    let ord = self.engine.current().map(|i| i.ord);
+                    let mark = self.mark();
                     match self.engine.command(Command::Submit(answers), &[], now, out) {
-                        Ok(()) => {
-                            if let Some(ord) = ord {
-                                self.say(Progress::Committed { ord });
-                            }
-                        }
+                        Ok(()) => self.said_commit(mark),
                         Err(e) => self.say(Progress::Refused(e.to_string())),
                     }
                 }
@@ -317,14 +345,10 @@ impl Node for SessionNode {
         if self.bus.observe(channel, data, now) == rig::monitor::Verdict::DecodeError {
             self.core.decode_error();
         }
-        let before = self.engine.committed();
+        // A training trial commits as soon as it ends.
+        let mark = self.mark();
         self.engine.observe(channel, data, now, out);
-        if self.engine.committed() > before {
-            // A training trial commits as soon as it ends.
-            if let Some(ord) = self.engine.current().map(|i| i.ord.saturating_sub(1)) {
-                self.say(Progress::Committed { ord });
-            }
-        }
+        self.said_commit(mark);
         self.report(now);
     }
 
@@ -348,13 +372,9 @@ impl Node for SessionNode {
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
-        let before = self.engine.committed();
+        let mark = self.mark();
         self.engine.tick(now, out);
-        if self.engine.committed() > before {
-            if let Some(ord) = self.engine.current().map(|i| i.ord.saturating_sub(1)) {
-                self.say(Progress::Committed { ord });
-            }
-        }
+        self.said_commit(mark);
         self.report(now);
         let cmds: Vec<Command> = self
             .commands
@@ -584,6 +604,9 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
             session_id,
         },
     );
+    // An experimenter at the console lives in wall-clock time: a lockstep rig they drive runs
+    // at its pace, not as fast as it can (which is for --auto and the demo).
+    let paced = matches!(driver, Driver::Commands(_));
     let (pilot, commands) = match driver {
         Driver::Auto => (Some(Pilot::new(&protocol, seed)), None),
         Driver::Commands(rx) => (None, Some(rx)),
@@ -614,9 +637,20 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
             // The message log is the database's; the rig need not keep a copy.
             ls.keep_log = false;
             let mut t = rig::sim::EPOCH;
+            let (step, wall0) = if paced {
+                (50_000, Some(std::time::Instant::now()))
+            } else {
+                (1_000_000, None)
+            };
             while !done.load(Ordering::SeqCst) {
-                t += 1_000_000;
+                t += step;
                 ls.run_until(t)?;
+                if let Some(w) = wall0 {
+                    let due = Duration::from_micros((t - rig::sim::EPOCH).unsigned_abs());
+                    if let Some(wait) = due.checked_sub(w.elapsed()) {
+                        std::thread::sleep(wait);
+                    }
+                }
             }
             Ok(())
         }
@@ -643,15 +677,36 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
                 silent_after: Duration::from_secs(3),
                 start_timeout: Duration::from_secs(15),
             };
+            // The children's messages before the session node runs (while they start) and
+            // after (their farewells) are logged too, outside any trial: every message a node
+            // reports having published is in the log.
+            let outside = Arc::new(AtomicBool::new(true));
+            let _startup = {
+                let (sink, clock, outside) =
+                    (Arc::clone(&sink), Arc::clone(&clock), Arc::clone(&outside));
+                lcm.subscribe_raw(".*", move |m| {
+                    if outside.load(Ordering::SeqCst) {
+                        sink.log(&m.channel, &m.data, clock.now_utime(), None);
+                    }
+                })?
+            };
             let mut err = std::io::stderr();
             let children = rig::supervisor::Children::start(&cfg, &lcm, &stop, &mut err)?;
             let stop_when = rig::bus::StopWhen {
                 flag: Some(stop),
                 parent_exits: false,
             };
+            outside.store(false, Ordering::SeqCst);
             let result = rig::bus::run_process(&mut node, &lcm, clock.as_ref(), &stop_when);
+            outside.store(true, Ordering::SeqCst);
             drop(node);
             children.stop(&mut err)?;
+            // The farewells are in the socket by now: take what is there (bounded, should
+            // anything else share the bus).
+            let drain_until = std::time::Instant::now() + Duration::from_secs(2);
+            while std::time::Instant::now() < drain_until
+                && lcm.handle_timeout(Duration::from_millis(200))?
+            {}
             result.map_err(SessionError::from)
         }
         Rig::Live { url } => {

@@ -69,6 +69,8 @@ pub enum StoreError {
     Missing { path: PathBuf },
     #[error("{}: not a telestudy database (application_id {found:#x}, and it has tables of its own); nothing was changed", path.display())]
     NotOurs { path: PathBuf, found: i64 },
+    #[error("{}: not a telestudy database (not an SQLite database at all); nothing was changed", path.display())]
+    NotSqlite { path: PathBuf },
     #[error("{}: made by a newer telestudy (schema {found}; this binary knows up to {known}); nothing was changed", path.display())]
     TooNew {
         path: PathBuf,
@@ -143,7 +145,22 @@ impl Store {
         };
         // Look before touching: a file that is not ours must not even be switched to WAL.
         if path.exists() {
-            rt.block_on(probe(path)).map_err(open_err)?.check(path)?;
+            rt.block_on(probe(path))
+                .map_err(|e| {
+                    // SQLITE_NOTADB: the file is something else altogether.
+                    let not_sqlite = e
+                        .as_database_error()
+                        .and_then(|d| d.code())
+                        .is_some_and(|c| c == "26");
+                    if not_sqlite {
+                        StoreError::NotSqlite {
+                            path: path.to_owned(),
+                        }
+                    } else {
+                        open_err(e)
+                    }
+                })?
+                .check(path)?;
         }
         let opts = SqliteConnectOptions::new()
             .filename(path)

@@ -39,7 +39,18 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             seed,
             jobs,
             into_study,
-        } => study::demo_run(&db, operators, bystanders, seed, jobs, into_study),
+            protocol,
+        } => study::demo_run(
+            &db,
+            study::DemoArgs {
+                operators,
+                bystanders,
+                seed,
+                jobs,
+                into_study,
+                protocol,
+            },
+        ),
     }
 }
 

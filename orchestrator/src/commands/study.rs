@@ -2,7 +2,7 @@
 //! export and the demo.
 
 use std::io::{BufRead, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 
 use anyhow::Context;
@@ -22,8 +22,9 @@ use crate::cli::{
     SessionCommand,
 };
 
-pub fn init(db: &DbArg, protocol: Option<&Path>) -> anyhow::Result<()> {
-    let (toml, p) = match protocol {
+/// The protocol in `file` (its text and its meaning), or the paper's.
+fn read_protocol(file: Option<&Path>) -> anyhow::Result<(String, Protocol)> {
+    Ok(match file {
         Some(f) => {
             let text = std::fs::read_to_string(f)
                 .with_context(|| format!("cannot read the protocol {}", f.display()))?;
@@ -34,7 +35,11 @@ pub fn init(db: &DbArg, protocol: Option<&Path>) -> anyhow::Result<()> {
             orchestrator::protocol::DEFAULT_TOML.to_string(),
             Protocol::paper(),
         ),
-    };
+    })
+}
+
+pub fn init(db: &DbArg, protocol: Option<&Path>) -> anyhow::Result<()> {
+    let (toml, p) = read_protocol(protocol)?;
     let store = Store::open(&db.path, Access::Create)?;
     let created = store.init_study(&NewStudy {
         name: p.study.name.clone(),
@@ -192,6 +197,7 @@ pub fn schedule_preview(db: &DbArg, participants: u32) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// One line per event; trials are numbered from 1 in the participant's schedule.
 fn print_progress(p: &Progress) {
     match p {
         Progress::Started {
@@ -201,7 +207,8 @@ fn print_progress(p: &Progress) {
             task,
             training,
         } => println!(
-            "trial {ord}: block {} {} {}{}: started",
+            "trial {}: block {} {} {}{}: started",
+            ord + 1,
             block + 1,
             controller.name(),
             task.name(),
@@ -212,13 +219,18 @@ fn print_progress(p: &Progress) {
             outcome,
             experience,
         } => println!(
-            "trial {ord}: {} after {:.1} s, {} attempts",
+            "trial {}: {} after {:.1} s, {} attempts",
+            ord + 1,
             outcome.name(),
             experience.duration_s,
             experience.attempts
         ),
-        Progress::Committed { ord } => println!("trial {ord}: committed"),
+        Progress::Committed { ord } => println!("trial {}: committed", ord + 1),
         Progress::Refused(why) => println!("refused: {why}"),
+        Progress::Rig { missing } if missing.is_empty() => {
+            println!("rig: every required node is present")
+        }
+        Progress::Rig { missing } => println!("rig: waiting for {}", missing.join(", ")),
         Progress::Done => println!("session complete"),
     }
     let _ = std::io::stdout().flush();
@@ -228,7 +240,7 @@ fn print_progress(p: &Progress) {
 fn console() -> mpsc::Receiver<EngineCommand> {
     eprintln!(
         "console: start | start! (without every node) | success | fell | retry | abort [why] | \
-         answer N N … | pause | resume | note TEXT | estop | reset | quit"
+         answer N N … | pause | resume | note TEXT | estop | reset | quit (or end of input)"
     );
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
@@ -276,9 +288,11 @@ fn console() -> mpsc::Receiver<EngineCommand> {
                 }
             };
             if tx.send(cmd).is_err() {
-                break;
+                return;
             }
         }
+        // End of input (^D, or the pipe closed) ends the session as `quit` does.
+        let _ = tx.send(EngineCommand::Quit);
     });
     rx
 }
@@ -462,14 +476,26 @@ pub fn export(db: &DbArg, dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-pub fn demo_run(
-    db: &DbArg,
-    operators: u32,
-    bystanders: u32,
-    seed: u64,
-    jobs: Option<u32>,
-    into_study: bool,
-) -> anyhow::Result<()> {
+/// `telestudy demo`'s options.
+pub struct DemoArgs {
+    pub operators: u32,
+    pub bystanders: u32,
+    pub seed: u64,
+    pub jobs: Option<u32>,
+    pub into_study: bool,
+    pub protocol: Option<PathBuf>,
+}
+
+pub fn demo_run(db: &DbArg, a: DemoArgs) -> anyhow::Result<()> {
+    let DemoArgs {
+        operators,
+        bystanders,
+        seed,
+        jobs,
+        into_study,
+        protocol,
+    } = a;
+    let (_, base) = read_protocol(protocol.as_deref())?;
     let jobs = jobs.map_or_else(
         || std::thread::available_parallelism().map_or(2, |n| n.get()),
         |j| j as usize,
@@ -483,6 +509,7 @@ pub fn demo_run(
         jobs,
         into_study,
         progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        protocol: base,
     };
     eprintln!(
         "demo: {operators} simulated operators ({jobs} at a time) and {bystanders} bystanders into {}",

@@ -1,0 +1,608 @@
+//! The study, end to end, through the `telestudy` binary and real SQLite files: a live
+//! simulated session over multicast (every message the nodes say they published is in the
+//! log), an orchestrator killed with SIGKILL at random moments (nothing committed is lost or
+//! doubled), the single-orchestrator lock and its takeover, bad input (a clear error, a
+//! non-zero exit, nothing changed), and a demo that gives the same study for the same seed.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdout, Command, Output, Stdio};
+
+use lcm::Message;
+use lcmtypes::channels;
+use lcmtypes::telestudy::HeartbeatT;
+use orchestrator::protocol::Protocol;
+use planner::Controller;
+use rig::random::SplitMix64;
+use telestudy_tests::harness::{telestudy_bin, Children};
+use telestudy_tests::multicast_test;
+
+fn telestudy(args: &[&str]) -> Command {
+    let mut c = Command::new(telestudy_bin());
+    c.args(args)
+        .env_remove("TELESTUDY_DB")
+        .env_remove("LCM_DEFAULT_URL")
+        .stdin(Stdio::null());
+    c
+}
+
+fn run(args: &[&str]) -> Output {
+    telestudy(args).output().expect("run telestudy")
+}
+
+/// Runs `args`, which must succeed; their stdout.
+fn ok(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(
+        out.status.success(),
+        "telestudy {args:?} failed: {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Runs `args`, which must fail; their stderr.
+fn refused(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(
+        !out.status.success(),
+        "telestudy {args:?} should have failed:\n{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    String::from_utf8(out.stderr).unwrap()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// `telestudy sql --csv`: rows of comma-separated cells (header dropped).
+fn sql(db: &Path, query: &str) -> Vec<String> {
+    ok(&["sql", "--db", s(db), "--csv", query])
+        .lines()
+        .skip(1)
+        .map(str::to_owned)
+        .collect()
+}
+
+fn count(db: &Path, query: &str) -> i64 {
+    let rows = sql(db, query);
+    assert_eq!(rows.len(), 1, "{query}: {rows:?}");
+    rows[0]
+        .parse()
+        .unwrap_or_else(|_| panic!("{query}: {rows:?}"))
+}
+
+/// Every table's rows, in a fixed order: what "nothing changed" compares.
+fn dump(db: &Path) -> String {
+    let tables = sql(
+        db,
+        "SELECT name FROM sqlite_schema WHERE type = 'table' AND name NOT LIKE 'sqlite_%' ORDER BY name",
+    );
+    tables
+        .iter()
+        .map(|t| {
+            format!(
+                "{t}\n{}\n",
+                sql(db, &format!("SELECT * FROM \"{t}\" ORDER BY 1")).join("\n")
+            )
+        })
+        .collect()
+}
+
+/// A small protocol (every controller once per task, no training) written to `dir`.
+fn small_protocol(dir: &Path, edit: impl FnOnce(&mut Protocol)) -> PathBuf {
+    let mut p = Protocol::paper();
+    p.design.blocks = vec![Controller::Mimic, Controller::Knitro, Controller::Intent];
+    p.design.trials_per_task = 1;
+    p.design.training_per_task = 0;
+    p.bystanders.sets_per_task = 1;
+    p.bystanders.evaluators = 2;
+    edit(&mut p);
+    let f = dir.join("protocol.toml");
+    std::fs::write(&f, p.to_toml()).unwrap();
+    f
+}
+
+/// A study with `protocol` and the operator P01.
+fn study(dir: &Path, protocol: &Path) -> PathBuf {
+    let db = dir.join("study.db");
+    ok(&["init", "--db", s(&db), "--protocol", s(protocol)]);
+    ok(&[
+        "participant",
+        "add",
+        "--db",
+        s(&db),
+        "--role",
+        "operator",
+        "--code",
+        "P01",
+    ]);
+    db
+}
+
+/// The node that publishes `channel` (heartbeats carry their node's name).
+fn publisher(channel: &str, data: &[u8]) -> Option<String> {
+    Some(
+        match channel {
+            c if c == channels::HAND_POSE => "tracker",
+            c if c == channels::GRASP_PLAN || c == channels::MICO_COMMAND => "planner",
+            c if c == channels::MICO_STATUS => "mico",
+            c if c == channels::WORLD_STATE => "world",
+            c if c == channels::HEARTBEAT => return HeartbeatT::decode(data).ok().map(|h| h.node),
+            _ => return None,
+        }
+        .to_owned(),
+    )
+}
+
+fn unhex(h: &str) -> Vec<u8> {
+    (0..h.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&h[i..i + 2], 16).unwrap())
+        .collect()
+}
+
+#[test]
+fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
+    multicast_test!(|net| {
+        let dir = tempfile::tempdir().unwrap();
+        let protocol = small_protocol(dir.path(), |p| {
+            p.design.blocks = vec![Controller::Knitro];
+        });
+        let db = study(dir.path(), &protocol);
+        let out = telestudy(&[
+            "session",
+            "run",
+            "--db",
+            s(&db),
+            "--participant",
+            "P01",
+            "--sim",
+            "--auto",
+            "--time-scale",
+            "4",
+            "--lcm-url",
+            &net.url,
+        ])
+        .output()
+        .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{stdout}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(stdout.contains("session complete"), "{stdout}");
+        // Three trials, each with its eight answers on the scale.
+        assert_eq!(count(&db, "SELECT count(*) FROM trial_results"), 3);
+        assert_eq!(
+            count(
+                &db,
+                "SELECT count(*) FROM likert_answers WHERE value BETWEEN 1 AND 7"
+            ),
+            24
+        );
+        assert_eq!(
+            count(&db, "SELECT count(*) FROM log_stats WHERE dropped = 0"),
+            1
+        );
+        // Every message a node reported in its last heartbeat (its farewell) is in the log,
+        // before that heartbeat: its data messages and its earlier heartbeats.
+        let mut seen: BTreeMap<String, i64> = BTreeMap::new();
+        let mut last: BTreeMap<String, (i64, HeartbeatT)> = BTreeMap::new();
+        // In the order they were received (message ids are assigned in that order).
+        for row in sql(
+            &db,
+            "SELECT channel, hex(payload) FROM messages ORDER BY id",
+        ) {
+            let (channel, hex) = row.split_once(',').unwrap();
+            let data = unhex(hex);
+            let Some(node) = publisher(channel, &data) else {
+                continue;
+            };
+            if channel == channels::HEARTBEAT {
+                let h = HeartbeatT::decode(&data).unwrap();
+                // What this heartbeat counts was published before it.
+                last.insert(node.clone(), (*seen.get(&node).unwrap_or(&0), h));
+            }
+            *seen.entry(node).or_default() += 1;
+        }
+        for node in ["tracker", "planner", "mico", "world"] {
+            let (logged_before, h) = last
+                .get(node)
+                .unwrap_or_else(|| panic!("no heartbeat of {node} in the log"));
+            assert_eq!(
+                h.state,
+                HeartbeatT::STATE_STOPPING,
+                "{node}: its farewell is logged"
+            );
+            assert!(h.messages_out > 0, "{node}");
+            assert_eq!(
+                *logged_before, h.messages_out,
+                "{node}: published {} before its farewell, {} of them logged",
+                h.messages_out, logged_before
+            );
+        }
+    });
+}
+
+/// Reads progress lines of a session until `n` have been read (or the session ended).
+fn read_lines(out: &mut BufReader<ChildStdout>, n: usize, lines: &mut Vec<String>) -> bool {
+    for _ in 0..n {
+        let mut l = String::new();
+        if out.read_line(&mut l).unwrap() == 0 {
+            return false;
+        }
+        lines.push(l.trim_end().to_owned());
+    }
+    true
+}
+
+fn lockstep_session(db: &Path) -> Child {
+    telestudy(&[
+        "session",
+        "run",
+        "--db",
+        s(db),
+        "--participant",
+        "P01",
+        "--sim",
+        "--lockstep",
+        "--auto",
+    ])
+    .stdout(Stdio::piped())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap()
+}
+
+#[test]
+fn an_orchestrator_killed_at_random_moments_loses_and_doubles_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let protocol = small_protocol(dir.path(), |p| p.design.trials_per_task = 2);
+    let db = study(dir.path(), &protocol);
+    let planned = count(&db, "SELECT count(*) FROM trials");
+    assert_eq!(planned, 18);
+    let mut rng = SplitMix64::new(7);
+    let committed_q =
+        "SELECT trial_id, outcome, attempts, completion_s FROM trial_results ORDER BY trial_id";
+    let answers_q = "SELECT trial_id, item, value FROM likert_answers ORDER BY trial_id, item";
+    let (mut committed, mut answers) = (Vec::new(), Vec::new());
+    let mut kills = 0;
+    let mut killed_questionnaire = false;
+    loop {
+        let mut child = lockstep_session(&db);
+        let mut out = BufReader::new(child.stdout.take().unwrap());
+        let mut lines = Vec::new();
+        // The first kill lands in a questionnaire; later ones anywhere (even before the
+        // first line: while the database opens); the last run finishes.
+        let finished = if kills < 10 {
+            let ended = if killed_questionnaire {
+                read_lines(&mut out, (rng.next_u64() % 7) as usize, &mut lines)
+            } else {
+                let mut more = true;
+                while more && !lines.last().is_some_and(|l| l.contains(" after ")) {
+                    more = read_lines(&mut out, 1, &mut lines);
+                }
+                killed_questionnaire = more;
+                more
+            };
+            if ended {
+                child.kill().unwrap();
+                kills += 1;
+            }
+            child.wait().unwrap();
+            !ended
+        } else {
+            read_lines(&mut out, usize::MAX, &mut lines);
+            assert!(child.wait().unwrap().success(), "{lines:?}");
+            true
+        };
+        // What was committed stays committed, unchanged.
+        let (c, a) = (sql(&db, committed_q), sql(&db, answers_q));
+        assert!(c.starts_with(&committed), "committed trials changed");
+        assert!(a.starts_with(&answers), "committed answers changed");
+        (committed, answers) = (c, a);
+        if finished {
+            break;
+        }
+    }
+    assert!(kills >= 5, "{kills} kills");
+    assert_eq!(sql(&db, "PRAGMA integrity_check"), ["ok"]);
+    assert_eq!(committed.len() as i64, planned, "every trial committed");
+    assert_eq!(
+        count(
+            &db,
+            "SELECT count(DISTINCT trial_id) FROM runs WHERE state = 'committed'"
+        ),
+        planned,
+        "once each"
+    );
+    assert_eq!(answers.len() as i64, planned * 8);
+    let aborted = count(&db, "SELECT count(*) FROM runs WHERE state = 'aborted'");
+    assert!(
+        aborted >= 1,
+        "the interrupted trials are recorded as aborted"
+    );
+    assert!(
+        count(
+            &db,
+            "SELECT count(*) FROM runs r WHERE r.state = 'aborted' \
+             AND EXISTS (SELECT 1 FROM messages m WHERE m.run_id = r.id)"
+        ) >= 1,
+        "with their messages"
+    );
+    let _ = run(&["session", "status", "--db", s(&db)]);
+}
+
+#[test]
+fn a_second_orchestrator_is_refused_and_a_dead_one_is_taken_over() {
+    let dir = tempfile::tempdir().unwrap();
+    let protocol = small_protocol(dir.path(), |_| {});
+    let db = study(dir.path(), &protocol);
+    let mut kids = Children::new();
+    // A console session waits for the experimenter on stdin.
+    let first = kids.spawn(
+        "first",
+        telestudy(&[
+            "session",
+            "run",
+            "--db",
+            s(&db),
+            "--participant",
+            "P01",
+            "--sim",
+            "--lockstep",
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null()),
+    );
+    let mut out = BufReader::new(first.stdout.take().unwrap());
+    // Its first word about the rig: it holds the database.
+    let mut line = String::new();
+    while !line.starts_with("rig: ") {
+        line.clear();
+        assert!(
+            out.read_line(&mut line).unwrap() > 0,
+            "the first session ended"
+        );
+    }
+    let err = refused(&[
+        "session",
+        "run",
+        "--db",
+        s(&db),
+        "--participant",
+        "P01",
+        "--sim",
+        "--lockstep",
+        "--auto",
+    ]);
+    assert!(err.contains("another orchestrator is using"), "{err}");
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let done = ok(&[
+        "session",
+        "run",
+        "--db",
+        s(&db),
+        "--participant",
+        "P01",
+        "--sim",
+        "--lockstep",
+        "--auto",
+    ]);
+    assert!(done.contains("session complete"), "{done}");
+}
+
+#[test]
+fn bad_input_gets_a_clear_error_and_changes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let protocol = small_protocol(dir.path(), |_| {});
+    let db = study(dir.path(), &protocol);
+    let before = dump(&db);
+    // An unknown participant.
+    let err = refused(&[
+        "session",
+        "run",
+        "--db",
+        s(&db),
+        "--participant",
+        "P99",
+        "--sim",
+        "--lockstep",
+        "--auto",
+    ]);
+    assert!(err.contains("no participant P99"), "{err}");
+    // A code that is taken.
+    let err = refused(&[
+        "participant",
+        "add",
+        "--db",
+        s(&db),
+        "--role",
+        "operator",
+        "--code",
+        "P01",
+    ]);
+    assert!(err.contains("P01"), "{err}");
+    // SQL that would write.
+    for q in [
+        "DELETE FROM participants",
+        "DROP TABLE messages",
+        "UPDATE runs SET outcome = 'success'",
+    ] {
+        let err = refused(&["sql", "--db", s(&db), q]);
+        assert!(err.contains("read-only"), "{q}: {err}");
+    }
+    // A malformed protocol names the key and the reason, and nothing is created.
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        std::fs::read_to_string(&protocol)
+            .unwrap()
+            .replace("max_attempts = 4", "max_attempts = -2"),
+    )
+    .unwrap();
+    let other = dir.path().join("other.db");
+    let err = refused(&["init", "--db", s(&other), "--protocol", s(&bad)]);
+    assert!(err.contains("max_attempts"), "{err}");
+    assert!(!other.exists());
+    let err = refused(&["init", "--db", s(&db), "--protocol", s(&bad)]);
+    assert!(err.contains("max_attempts"), "{err}");
+    assert_eq!(dump(&db), before);
+    // A database that is not ours: a file of text, and another program's SQLite database.
+    let text = dir.path().join("notes.db");
+    std::fs::write(&text, "participant notes, not a database\n").unwrap();
+    let foreign = dir.path().join("foreign.db");
+    {
+        let other = dir.path().join("other-study.db");
+        ok(&["init", "--db", s(&other)]);
+        // The same file format with another application id is another program's database.
+        let mut bytes = std::fs::read(&other).unwrap();
+        bytes[68..72].copy_from_slice(&0x1234_5678u32.to_be_bytes());
+        std::fs::write(&foreign, bytes).unwrap();
+    }
+    for f in [&text, &foreign] {
+        let bytes = std::fs::read(f).unwrap();
+        for args in [
+            vec!["participant", "list", "--db", s(f)],
+            vec!["participant", "add", "--db", s(f), "--role", "operator"],
+            vec!["init", "--db", s(f)],
+            vec![
+                "demo",
+                "--db",
+                s(f),
+                "--operators",
+                "1",
+                "--bystanders",
+                "0",
+            ],
+        ] {
+            let err = refused(&args);
+            assert!(err.contains("not a telestudy database"), "{args:?}: {err}");
+        }
+        assert_eq!(
+            std::fs::read(f).unwrap(),
+            bytes,
+            "{} untouched",
+            f.display()
+        );
+    }
+    assert_eq!(dump(&db), before);
+}
+
+#[test]
+fn an_out_of_range_answer_is_refused_and_the_right_one_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let protocol = small_protocol(dir.path(), |p| {
+        p.design.blocks = vec![Controller::Mimic];
+        p.design.tasks.truncate(1);
+    });
+    let db = study(dir.path(), &protocol);
+    let mut kids = Children::new();
+    let child = kids.spawn(
+        "console",
+        telestudy(&[
+            "session",
+            "run",
+            "--db",
+            s(&db),
+            "--participant",
+            "P01",
+            "--sim",
+            "--lockstep",
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null()),
+    );
+    let mut stdin = child.stdin.take().unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut until = |what: &str| {
+        let mut l = String::new();
+        loop {
+            l.clear();
+            assert!(out.read_line(&mut l).unwrap() > 0, "ended before {what}");
+            if l.contains(what) {
+                return l.clone();
+            }
+        }
+    };
+    until("rig: every required node is present");
+    writeln!(stdin, "start").unwrap();
+    until(" after ");
+    writeln!(stdin, "answer 1 2 3 4 5 6 7 8").unwrap();
+    let why = until("refused");
+    assert!(
+        why.contains("1 … 7") || why.contains("1..7") || why.contains("range"),
+        "{why}"
+    );
+    writeln!(stdin, "answer 1 2 3").unwrap();
+    until("refused");
+    writeln!(stdin, "answer 7 6 5 4 3 2 1 1").unwrap();
+    until("committed");
+    drop(stdin);
+    let output = kids.wait("console");
+    assert!(output.status.success());
+    assert_eq!(
+        sql(
+            &db,
+            "SELECT group_concat(value, ' ') FROM (SELECT value FROM likert_answers ORDER BY item)"
+        ),
+        ["7 6 5 4 3 2 1 1"]
+    );
+}
+
+#[test]
+fn the_same_seed_gives_the_same_study() {
+    let dir = tempfile::tempdir().unwrap();
+    let protocol = small_protocol(dir.path(), |_| {});
+    let export = |name: &str, seed: &str| -> BTreeMap<String, Vec<u8>> {
+        let db = dir.path().join(format!("{name}.db"));
+        ok(&[
+            "demo",
+            "--db",
+            s(&db),
+            "--operators",
+            "1",
+            "--bystanders",
+            "2",
+            "--seed",
+            seed,
+            "--protocol",
+            s(&protocol),
+        ]);
+        let csv = dir.path().join(name);
+        ok(&["export", "--db", s(&db), "--csv", s(&csv)]);
+        std::fs::read_dir(&csv)
+            .unwrap()
+            .map(|e| {
+                let e = e.unwrap();
+                (
+                    e.file_name().to_string_lossy().into_owned(),
+                    std::fs::read(e.path()).unwrap(),
+                )
+            })
+            .collect()
+    };
+    let a = export("a", "3");
+    let b = export("b", "3");
+    for view in [
+        "trial_results",
+        "likert_answers",
+        "rankings_long",
+        "hand_samples",
+        "plans",
+    ] {
+        let f = format!("{view}.csv");
+        let rows = a.get(&f).map(|v| v.split(|c| *c == b'\n').count());
+        assert!(rows.is_some_and(|n| n > 2), "{f}: {rows:?}");
+    }
+    assert_eq!(a, b, "the same seed, the same views");
+    assert_ne!(a, export("c", "4"), "another seed, another study");
+}
