@@ -84,6 +84,31 @@ impl Url {
     pub fn as_str(&self) -> &str {
         &self.0
     }
+
+    /// liblcm's default URL.
+    pub const LIBLCM_DEFAULT: &'static str = "udpm://239.255.76.67:7667?ttl=0";
+
+    /// The URL an instance made with `url` uses: `url`, else `$LCM_DEFAULT_URL`, else liblcm's
+    /// default.
+    pub fn effective(url: Option<&Url>) -> Result<Url, UrlError> {
+        match url {
+            Some(u) => Ok(u.clone()),
+            None => Url::parse(
+                &std::env::var("LCM_DEFAULT_URL").unwrap_or_else(|_| Self::LIBLCM_DEFAULT.into()),
+            ),
+        }
+    }
+
+    /// This URL with `key=value` among its options, unless it sets `key` already (the
+    /// caller's choice wins).
+    pub fn with_default_option(&self, key: &str, value: &str) -> Url {
+        let query = self.0.split_once('?').map_or("", |(_, q)| q);
+        if query.split('&').any(|kv| kv.split('=').next() == Some(key)) {
+            return self.clone();
+        }
+        let sep = if self.0.contains('?') { '&' } else { '?' };
+        Url(format!("{}{sep}{key}={value}", self.0))
+    }
 }
 
 impl std::str::FromStr for Url {
@@ -116,6 +141,22 @@ mod url_tests {
             Err(UrlError::UnknownProvider { .. })
         ));
         assert!(matches!(Url::parse("udpm://\0"), Err(UrlError::Nul(_))));
+    }
+
+    #[test]
+    fn default_options_are_added_unless_set() {
+        let u = Url::parse("udpm://239.255.76.67:7667?ttl=0").unwrap();
+        assert_eq!(
+            u.with_default_option("recv_buf_size", "4194304").as_str(),
+            "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=4194304"
+        );
+        let set = Url::parse("udpm://239.255.76.67:7667?recv_buf_size=1024").unwrap();
+        assert_eq!(set.with_default_option("recv_buf_size", "4194304"), set);
+        let bare = Url::parse("udpm://239.255.76.67:7667").unwrap();
+        assert_eq!(
+            bare.with_default_option("ttl", "0").as_str(),
+            "udpm://239.255.76.67:7667?ttl=0"
+        );
     }
 }
 

@@ -102,6 +102,11 @@ pub enum Command {
         #[arg(long)]
         csv: PathBuf,
     },
+    /// The message log: export it as an LCM log, or benchmark the writer.
+    Log {
+        #[command(subcommand)]
+        command: LogCommand,
+    },
     /// The whole simulated study: operators, their questionnaires, bystanders' rankings.
     Demo {
         #[command(flatten)]
@@ -122,6 +127,49 @@ pub enum Command {
         /// override its seed and number of evaluators.
         #[arg(long)]
         protocol: Option<PathBuf>,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum LogCommand {
+    /// Write stored messages to a new LCM log (lcm-logger's format: lcm-logplayer replays it),
+    /// byte for byte, in the order received, stamped with their receive time.
+    Export {
+        #[command(flatten)]
+        db: DbArg,
+        /// The log to create (an existing file is never overwritten).
+        #[arg(long)]
+        out: PathBuf,
+        /// Only this session's messages (see `telestudy sql "SELECT * FROM sessions"`).
+        #[arg(long, conflicts_with = "run")]
+        session: Option<i64>,
+        /// Only this run's messages (a trial's execution; `runs.id`).
+        #[arg(long)]
+        run: Option<i64>,
+    },
+    /// The sustained zero-loss rate of the session's message writer into SQLite, beside
+    /// lcm-logger on the same stream in the same run (100–300 B messages).
+    Bench {
+        /// Messages per second to try, in turn.
+        #[arg(long, value_delimiter = ',', default_value = "25000,50000,100000,200000",
+              value_parser = clap::value_parser!(u32).range(1..))]
+        rates: Vec<u32>,
+        /// Seconds of stream per rate.
+        #[arg(long, default_value_t = 10.0, value_parser = positive_seconds)]
+        seconds: f64,
+        /// LCM URL; default: $LCM_DEFAULT_URL, else liblcm's default (udpm, ttl=0).
+        #[arg(long, value_parser = lcm::Url::parse)]
+        lcm_url: Option<lcm::Url>,
+        /// Socket receive buffer (bytes) for both loggers' subscriptions, as the URL option
+        /// `recv_buf_size` (unless the URL sets it); the kernel caps it at net.core.rmem_max.
+        #[arg(long, default_value_t = orchestrator::session::RECV_BUF_SIZE)]
+        recv_buf_size: u32,
+        /// The lcm-logger to compare with.
+        #[arg(long, default_value = "lcm-logger")]
+        lcm_logger: PathBuf,
+        /// Where the scratch database and log go (removed afterwards; default: $TMPDIR or /tmp).
+        #[arg(long)]
+        dir: Option<PathBuf>,
     },
 }
 

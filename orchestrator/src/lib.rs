@@ -1,16 +1,20 @@
 //! `orchestrator`: the study's brain and the `telestudy` binary.
 //!
-//! Owns (filled by later issues): the counterbalanced within-subject study protocol, the
-//! SQLite store (`study.db`), crash recovery, replay, the bystander ranking sessions, and the
-//! paper's statistics and plots. Today: the catalogue smoke run ([`smoke`]), the grasp
-//! models ([`models`]) and their reports ([`reports`]) behind `telestudy model`, and the
-//! batch planner behind `telestudy plan` ([`batch`]).
+//! The study: its [`protocol`], the counterbalanced [`schedule`], the session [`engine`] (a
+//! closed state machine behind one command API) and the [`session`] that runs it as a rig node
+//! (lockstep, simulated processes, or live nodes), the message writer ([`logger`]) and the LCM
+//! log export and bench ([`lcmlog`]), the single-orchestrator [`lock`], the simulated
+//! [`participants`], [`bystander`] sessions, the [`demo`], and the views as tables
+//! ([`tables`]). Around it: the catalogue smoke run ([`smoke`]), the grasp models ([`models`])
+//! and their reports ([`reports`]), and the batch planner ([`batch`]). Every SQL statement is
+//! in the `store` crate. Replay, the statistics and the plots come with the report issue.
 #![forbid(unsafe_code)]
 
 pub mod batch;
 pub mod bystander;
 pub mod demo;
 pub mod engine;
+pub mod lcmlog;
 pub mod lock;
 pub mod logger;
 pub mod models;

@@ -452,7 +452,27 @@ pub enum SessionError {
     Lcm(#[from] lcm::Error),
     #[error("the message log: {0}")]
     Log(String),
+    #[error(transparent)]
+    Url(#[from] lcm::UrlError),
 }
+
+/// The orchestrator hears every channel: on UDP multicast its socket gets a receive buffer of
+/// `recv_buf_size` bytes ([`RECV_BUF_SIZE`] in sessions) unless the URL says otherwise (the
+/// kernel caps it at net.core.rmem_max), so bursts wait in the socket instead of being lost.
+pub fn listening_url(
+    url: Option<&lcm::Url>,
+    recv_buf_size: u32,
+) -> Result<lcm::Url, lcm::UrlError> {
+    let u = lcm::Url::effective(url)?;
+    Ok(if u.as_str().starts_with("udpm://") {
+        u.with_default_option("recv_buf_size", &recv_buf_size.to_string())
+    } else {
+        u
+    })
+}
+
+/// Bytes; see [`listening_url`].
+pub const RECV_BUF_SIZE: u32 = 4 << 20;
 
 /// The study's protocol as frozen in `store`.
 pub fn frozen_protocol(store: &Store) -> Result<Protocol, SessionError> {
@@ -655,7 +675,7 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
             Ok(())
         }
         Rig::Sim { url, time_scale } => {
-            let lcm = lcm::Lcm::new(url.as_ref().map(lcm::Url::as_str))?;
+            let lcm = lcm::Lcm::new(Some(listening_url(url.as_ref(), RECV_BUF_SIZE)?.as_str()))?;
             let stop = rig::supervisor::stop_on_signals()?;
             let mut shared = Vec::new();
             if let Some(u) = &url {
@@ -710,7 +730,7 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
             result.map_err(SessionError::from)
         }
         Rig::Live { url } => {
-            let lcm = lcm::Lcm::new(url.as_ref().map(lcm::Url::as_str))?;
+            let lcm = lcm::Lcm::new(Some(listening_url(url.as_ref(), RECV_BUF_SIZE)?.as_str()))?;
             let stop_when = rig::bus::StopWhen {
                 flag: Some(rig::supervisor::stop_on_signals()?),
                 parent_exits: false,

@@ -279,17 +279,22 @@ fn report(
     Ok(())
 }
 
-/// SIGTERM to every child (through kill(1): std sends only SIGKILL), then waits up to 3 s for
-/// each before SIGKILL.
+/// Sends `SIG<name>` (e.g. "TERM", "INT") to `child` through kill(1): std sends only SIGKILL,
+/// and this crate has no `unsafe`. A child that is gone already is no error.
+pub fn signal(child: &Child, name: &str) {
+    let _ = Command::new("kill")
+        .args([format!("-{name}"), child.id().to_string()])
+        .stderr(Stdio::null())
+        .status();
+}
+
+/// SIGTERM to every child, then waits up to 3 s for each before SIGKILL.
 fn stop_children(
     running: &mut Vec<(ChildSpec, Child)>,
     out: &mut dyn Write,
 ) -> Result<Vec<ChildEnd>, SupervisorError> {
     for (_, child) in running.iter() {
-        let _ = Command::new("kill")
-            .args(["-TERM", &child.id().to_string()])
-            .stderr(Stdio::null())
-            .status();
+        signal(child, "TERM");
     }
     let mut ends = Vec::new();
     for (spec, mut child) in running.drain(..) {

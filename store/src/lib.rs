@@ -32,7 +32,7 @@ use sqlx::sqlite::{
 pub use bystanders::{
     EvaluatorProgress, NewSet, Presentation, RankingRow, SetCandidate, SetMember,
 };
-pub use log::{Decoded, HandRow, LoggedMessage, PlanRow};
+pub use log::{Decoded, HandRow, LoggedMessage, MessageScope, PlanRow, StoredMessage};
 pub use query::{QueryResult, Value};
 pub use runs::{
     Attempt, AttemptResult, ChannelStat, Decider, EventKind, Grasp, NodeHealth, Outcome, RunCommit,

@@ -23,6 +23,25 @@ pub struct LoggedMessage {
     pub decoded: Option<Decoded>,
 }
 
+/// Which messages: every one, a session's, or a run's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MessageScope {
+    All,
+    Session(i64),
+    Run(i64),
+}
+
+/// A message as stored.
+#[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
+pub struct StoredMessage {
+    pub id: i64,
+    pub session_id: i64,
+    pub run_id: Option<i64>,
+    pub recv_utime: i64,
+    pub channel: String,
+    pub payload: Vec<u8>,
+}
+
 /// The decoded columns of a message during a run.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Decoded {
@@ -199,6 +218,38 @@ impl Store {
         Ok(())
     }
 
+    /// Up to `limit` messages with ids above `after` (in id order: the order received),
+    /// restricted to one session or one run: for exporting a log of any size page by page.
+    pub fn messages_after(
+        &self,
+        scope: MessageScope,
+        after: i64,
+        limit: u32,
+    ) -> Result<Vec<StoredMessage>> {
+        let (sql, value) = match scope {
+            MessageScope::All => (
+                "SELECT id, session_id, run_id, recv_utime, channel, payload FROM messages \
+                 WHERE id > ? ORDER BY id LIMIT ?",
+                None,
+            ),
+            MessageScope::Session(s) => (
+                "SELECT id, session_id, run_id, recv_utime, channel, payload FROM messages \
+                 WHERE id > ? AND session_id = ? ORDER BY id LIMIT ?",
+                Some(s),
+            ),
+            MessageScope::Run(r) => (
+                "SELECT id, session_id, run_id, recv_utime, channel, payload FROM messages \
+                 WHERE id > ? AND run_id = ? ORDER BY id LIMIT ?",
+                Some(r),
+            ),
+        };
+        let mut q = sqlx::query_as::<_, StoredMessage>(sql).bind(after);
+        if let Some(v) = value {
+            q = q.bind(v);
+        }
+        Ok(self.block_on(q.bind(i64::from(limit)).fetch_all(&self.pool))?)
+    }
+
     /// The raw messages of a run (or of a session between runs when `run_id` is `None`), in the
     /// order received: (recv_utime, channel, payload).
     pub fn messages(
@@ -262,6 +313,31 @@ mod tests {
         for (m, (t, ch, payload)) in batch.iter().zip(&back) {
             assert_eq!((m.recv_utime, &m.channel, &m.payload), (*t, ch, payload));
         }
+        // Page by page, for an export: the same messages, none twice, none missed.
+        for scope in [MessageScope::All, MessageScope::Session(sess)] {
+            let (mut after, mut paged) = (0, Vec::new());
+            loop {
+                let page = s.messages_after(scope, after, 333).unwrap();
+                let Some(last) = page.last() else { break };
+                after = last.id;
+                paged.extend(page);
+            }
+            assert_eq!(paged.len(), 1000);
+            for (m, p) in batch.iter().zip(&paged) {
+                assert_eq!(
+                    (m.recv_utime, &m.channel, &m.payload),
+                    (p.recv_utime, &p.channel, &p.payload)
+                );
+            }
+        }
+        assert!(s
+            .messages_after(MessageScope::Session(sess + 1), 0, 10)
+            .unwrap()
+            .is_empty());
+        assert!(s
+            .messages_after(MessageScope::Run(1), 0, 10)
+            .unwrap()
+            .is_empty());
         s.log_stats(sess, 1000, 0, 2).unwrap();
         s.log_stats(sess, 1001, 3, 3).unwrap();
         let q = s.query_read_only("SELECT dropped FROM log_stats").unwrap();

@@ -183,6 +183,23 @@ impl Children {
         &mut self.children.last_mut().expect("just pushed").1
     }
 
+    /// Sends SIGINT to the child `name` (how lcm-logger is told to finish its file) and waits
+    /// for it to exit.
+    pub fn interrupt(&mut self, name: &str) -> Output {
+        let pid = self
+            .children
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, c)| c.id())
+            .unwrap_or_else(|| panic!("no child {name}"));
+        let sent = Command::new("kill")
+            .args(["-INT", &pid.to_string()])
+            .status()
+            .expect("run kill");
+        assert!(sent.success(), "kill -INT {pid}");
+        self.wait(name)
+    }
+
     /// Waits for the child `name` to exit on its own and returns its output.
     pub fn wait(&mut self, name: &str) -> Output {
         let i = self

@@ -138,6 +138,9 @@ fn publisher(channel: &str, data: &[u8]) -> Option<String> {
     )
 }
 
+/// Not a telestudy channel: the test's own probe of lcm-logger.
+const MARKER: &str = "TEST_MARKER";
+
 fn unhex(h: &str) -> Vec<u8> {
     (0..h.len())
         .step_by(2)
@@ -153,6 +156,31 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
             p.design.blocks = vec![Controller::Knitro];
         });
         let db = study(dir.path(), &protocol);
+        // lcm-logger on the same bus, listening before the session starts: a marker it has
+        // written proves it.
+        let mut kids = Children::new();
+        let reference = dir.path().join("lcm-logger.lcmlog");
+        kids.spawn(
+            "lcm-logger",
+            Command::new("lcm-logger")
+                .arg(format!("--lcm-url={}", net.url))
+                .args(["--quiet", "--flush-interval=10"])
+                .arg(&reference)
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::inherit()),
+        );
+        let bus = lcm::Lcm::new(Some(&net.url)).unwrap();
+        let give_up = std::time::Instant::now() + std::time::Duration::from_secs(60);
+        while !std::fs::metadata(&reference).is_ok_and(|m| m.len() > 0) {
+            assert!(
+                std::time::Instant::now() < give_up,
+                "lcm-logger never wrote"
+            );
+            bus.publish_raw(MARKER, b"listening?").unwrap();
+            bus.handle_timeout(std::time::Duration::from_millis(20))
+                .unwrap();
+        }
         let out = telestudy(&[
             "session",
             "run",
@@ -210,6 +238,53 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
             }
             *seen.entry(node).or_default() += 1;
         }
+        // The log exported from the database is, byte for byte and in order, what lcm-logger
+        // recorded from the same bus.
+        let export = dir.path().join("export.lcmlog");
+        ok(&[
+            "log",
+            "export",
+            "--db",
+            s(&db),
+            "--session",
+            "1",
+            "--out",
+            s(&export),
+        ]);
+        kids.interrupt("lcm-logger");
+        let events = |f: &Path| -> Vec<(String, Vec<u8>)> {
+            lcm::EventLogReader::open(f)
+                .unwrap()
+                // liblcm's start-up probe, which every process sends itself before it can
+                // subscribe: the orchestrator cannot hear its own.
+                .filter(|e| e.channel != MARKER && e.channel != "LCM_SELF_TEST")
+                .map(|e| (e.channel, e.data))
+                .collect()
+        };
+        let (ours, theirs) = (events(&export), events(&reference));
+        assert_eq!(
+            ours.len() as i64,
+            count(
+                &db,
+                "SELECT count(*) FROM messages WHERE channel != 'LCM_SELF_TEST'"
+            )
+        );
+        let first_difference = ours
+            .iter()
+            .zip(&theirs)
+            .position(|(a, b)| a != b)
+            .unwrap_or(ours.len().min(theirs.len()));
+        assert_eq!(
+            ours.len(),
+            theirs.len(),
+            "as many messages as lcm-logger; the first difference at {first_difference}: ours {:?}, theirs {:?}",
+            ours.get(first_difference).map(|m| (&m.0, m.1.len())),
+            theirs.get(first_difference).map(|m| (&m.0, m.1.len())),
+        );
+        assert!(
+            ours == theirs,
+            "the same messages, the same bytes, the same order"
+        );
         for node in ["tracker", "planner", "mico", "world"] {
             let (logged_before, h) = last
                 .get(node)

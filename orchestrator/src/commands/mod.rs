@@ -32,6 +32,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             json,
         } => study::sql(&db, &statement, csv, json),
         Command::Export { db, csv } => study::export(&db, &csv),
+        Command::Log { command } => study::log(command),
         Command::Demo {
             db,
             operators,

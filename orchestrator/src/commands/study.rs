@@ -12,14 +12,14 @@ use orchestrator::engine::Command as EngineCommand;
 use orchestrator::protocol::Protocol;
 use orchestrator::schedule::{preview, schedule};
 use orchestrator::session::{self, Driver, Progress, Rig, SessionSetup};
-use orchestrator::{models, tables as report};
+use orchestrator::{lcmlog, models, tables as report};
 use planner::Hand;
 use rig::clock::{Clock, WallClock};
-use store::{Access, NewParticipant, NewStudy, Role, Store, StudyKind};
+use store::{Access, MessageScope, NewParticipant, NewStudy, Role, Store, StudyKind};
 
 use crate::cli::{
-    BystanderCommand, DbArg, ParticipantCommand, ProtocolCommand, ProtocolFormat, RoleArg,
-    SessionCommand,
+    BystanderCommand, DbArg, LogCommand, ParticipantCommand, ProtocolCommand, ProtocolFormat,
+    RoleArg, SessionCommand,
 };
 
 /// The protocol in `file` (its text and its meaning), or the paper's.
@@ -535,5 +535,66 @@ pub fn demo_run(db: &DbArg, a: DemoArgs) -> anyhow::Result<()> {
     println!("  telestudy export --db {d} --csv results/");
     println!("  telestudy session status --db {d}");
     println!("  telestudy participant list --db {d}");
+    Ok(())
+}
+
+pub fn log(c: LogCommand) -> anyhow::Result<()> {
+    match c {
+        LogCommand::Export {
+            db,
+            out,
+            session,
+            run,
+        } => {
+            let store = Store::open(&db.path, Access::ReadOnly)?;
+            let scope = match (session, run) {
+                (Some(s), _) => MessageScope::Session(s),
+                (None, Some(r)) => MessageScope::Run(r),
+                (None, None) => MessageScope::All,
+            };
+            let n = lcmlog::export(&store, scope, &out)?;
+            println!("wrote {n} messages to {}", out.display());
+        }
+        LogCommand::Bench {
+            rates,
+            seconds,
+            lcm_url,
+            lcm_logger,
+            dir,
+            recv_buf_size,
+        } => {
+            let url = session::listening_url(lcm_url.as_ref(), recv_buf_size)?;
+            let cfg = lcmlog::BenchConfig {
+                rates,
+                seconds,
+                url: Some(url),
+                lcm_logger,
+                dir: dir.unwrap_or_else(std::env::temp_dir),
+                seed: 1,
+            };
+            eprintln!(
+                "log bench: {seconds} s per rate, 100-300 B messages on {}, our writer beside lcm-logger",
+                cfg.url.as_ref().map_or("", |u| u.as_str())
+            );
+            let rows = lcmlog::bench(&cfg, |r| {
+                eprintln!(
+                    "  {} msg/s: {} sent, {} stored, {} by lcm-logger",
+                    r.rate, r.sent, r.stored, r.lcm_logger
+                );
+            })?;
+            print!("{}", lcmlog::render(&rows));
+            match rows.iter().filter(|r| r.zero_loss()).map(|r| r.rate).max() {
+                Some(best) => {
+                    println!("sustained zero-loss rate into SQLite: at least {best} msg/s")
+                }
+                None => println!("no rate was stored without loss"),
+            }
+            let behind = rows.iter().filter(|r| r.stored < r.lcm_logger).count();
+            println!(
+                "rates where lcm-logger captured more than the writer stored: {behind} of {}",
+                rows.len()
+            );
+        }
+    }
     Ok(())
 }
