@@ -5,13 +5,11 @@ CARGO ?= cargo
 
 .PHONY: demo test setup bench lint clean-venv
 
-## Run the main job: for now, the smoke run of the LCM message catalogue, then the simulated
-## rig as processes running trials back to back for 20 s (the study orchestrator comes next).
+## Run the main job: the whole simulated study (`telestudy demo`) into study.db.
 demo:
 	@scripts/setup.sh demo
 	$(CARGO) build --release -p orchestrator --bin telestudy
-	scripts/multicast.sh target/release/telestudy smoke
-	scripts/multicast.sh target/release/telestudy rig up --sim --loop-trials --duration-s 20
+	target/release/telestudy demo
 
 ## Run the whole test suite (unit, property, end-to-end, reference-implementation checks).
 test:
@@ -28,6 +26,7 @@ bench:
 	$(CARGO) bench -p telestudy-tests --bench frames
 	$(CARGO) build --release -p orchestrator --bin telestudy
 	scripts/multicast.sh $(CARGO) bench -p telestudy-tests --bench rig_latency
+	scripts/multicast.sh target/release/telestudy log bench
 
 ## Formatting and lints, as reviewers run them.
 lint:

@@ -1,7 +1,7 @@
 //! The message log outside the database: `telestudy log export` writes stored messages as an
 //! LCM log (lcm-logger's format, so `lcm-logplayer` replays it and every LCM tool reads it),
 //! byte for byte; `telestudy log bench` measures the sustained rate at which the session's
-//! message writer (the same [`LogWriter`] and [`LogSink`]) stores a stream into SQLite with no
+//! message writer (the same [`LogWriter`] and [`LogSink`](crate::logger::LogSink)) stores a stream into SQLite with no
 //! loss, beside `lcm-logger` on the same stream in the same run.
 
 use std::path::{Path, PathBuf};

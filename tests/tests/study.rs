@@ -160,10 +160,16 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
         // written proves it.
         let mut kids = Children::new();
         let reference = dir.path().join("lcm-logger.lcmlog");
+        // The same socket buffer as the orchestrator's, so the reference hears as much.
+        let logger_url = orchestrator::session::listening_url(
+            Some(&lcm::Url::parse(&net.url).unwrap()),
+            orchestrator::session::RECV_BUF_SIZE,
+        )
+        .unwrap();
         kids.spawn(
             "lcm-logger",
             Command::new("lcm-logger")
-                .arg(format!("--lcm-url={}", net.url))
+                .arg(format!("--lcm-url={}", logger_url.as_str()))
                 .args(["--quiet", "--flush-interval=10"])
                 .arg(&reference)
                 .stdin(Stdio::null())
@@ -238,8 +244,9 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
             }
             *seen.entry(node).or_default() += 1;
         }
-        // The log exported from the database is, byte for byte and in order, what lcm-logger
-        // recorded from the same bus.
+        // The log exported from the database is, byte for byte, what lcm-logger recorded from
+        // the same bus, each publisher's messages in the same order (two sockets may interleave
+        // different senders differently).
         let export = dir.path().join("export.lcmlog");
         ok(&[
             "log",
@@ -252,39 +259,39 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
             s(&export),
         ]);
         kids.interrupt("lcm-logger");
-        let events = |f: &Path| -> Vec<(String, Vec<u8>)> {
+        let streams = |f: &Path| -> BTreeMap<String, Vec<Vec<u8>>> {
+            let mut by_sender: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
             lcm::EventLogReader::open(f)
                 .unwrap()
                 // liblcm's start-up probe, which every process sends itself before it can
                 // subscribe: the orchestrator cannot hear its own.
                 .filter(|e| e.channel != MARKER && e.channel != "LCM_SELF_TEST")
-                .map(|e| (e.channel, e.data))
-                .collect()
+                .for_each(|e| {
+                    let sender = publisher(&e.channel, &e.data).unwrap_or_default();
+                    by_sender
+                        .entry(format!("{} {sender}", e.channel))
+                        .or_default()
+                        .push(e.data);
+                });
+            by_sender
         };
-        let (ours, theirs) = (events(&export), events(&reference));
+        let (ours, theirs) = (streams(&export), streams(&reference));
+        let total = |m: &BTreeMap<String, Vec<Vec<u8>>>| m.values().map(Vec::len).sum::<usize>();
         assert_eq!(
-            ours.len() as i64,
+            total(&ours) as i64,
             count(
                 &db,
                 "SELECT count(*) FROM messages WHERE channel != 'LCM_SELF_TEST'"
             )
         );
-        let first_difference = ours
-            .iter()
-            .zip(&theirs)
-            .position(|(a, b)| a != b)
-            .unwrap_or(ours.len().min(theirs.len()));
         assert_eq!(
-            ours.len(),
-            theirs.len(),
-            "as many messages as lcm-logger; the first difference at {first_difference}: ours {:?}, theirs {:?}",
-            ours.get(first_difference).map(|m| (&m.0, m.1.len())),
-            theirs.get(first_difference).map(|m| (&m.0, m.1.len())),
+            ours.keys().collect::<Vec<_>>(),
+            theirs.keys().collect::<Vec<_>>()
         );
-        assert!(
-            ours == theirs,
-            "the same messages, the same bytes, the same order"
-        );
+        for (k, v) in &ours {
+            assert_eq!(v.len(), theirs[k].len(), "{k}: as many as lcm-logger");
+            assert!(v == &theirs[k], "{k}: the same bytes in the same order");
+        }
         for node in ["tracker", "planner", "mico", "world"] {
             let (logged_before, h) = last
                 .get(node)
