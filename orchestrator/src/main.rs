@@ -13,6 +13,8 @@ fn main() -> ExitCode {
     let cli = cli::Cli::parse();
     match commands::run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
+        // `telestudy sql … | head`: the reader has what it wanted.
+        Err(e) if e.chain().any(|c| c.is::<commands::StdoutClosed>()) => ExitCode::SUCCESS,
         Err(e) => {
             // The whole chain: what failed, and why, down to the root cause.
             eprintln!("telestudy: error: {e:#}");

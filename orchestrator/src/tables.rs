@@ -58,7 +58,8 @@ pub fn table(q: &QueryResult) -> String {
     for r in &cells {
         out.push_str(&line(r));
     }
-    out.push_str(&format!("({} rows)\n", q.rows.len()));
+    let n = q.rows.len();
+    out.push_str(&format!("({n} row{})\n", if n == 1 { "" } else { "s" }));
     out
 }
 
@@ -218,7 +219,7 @@ mod tests {
             rows: vec![vec![Value::Real(0.1), Value::Text("say \"hi\"".into())]],
         };
         assert_eq!(csv(&q), "a,\"b,c\"\n0.1,\"say \"\"hi\"\"\"\n");
-        assert!(table(&q).contains("(1 rows)"));
+        assert!(table(&q).contains("(1 row)\n"));
         assert!(json(&q).contains("\"b,c\": \"say \\\"hi\\\"\""));
     }
 }

@@ -482,6 +482,20 @@ fn a_second_orchestrator_is_refused_and_a_dead_one_is_taken_over() {
 }
 
 #[test]
+fn a_reader_that_stops_reading_ends_the_output_quietly() {
+    // `telestudy schedule … | head`: the pipe is closed before the first line is written.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = telestudy(&["schedule", "--participants", "3"])
+        .stdout(writer)
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", out.status);
+    assert_eq!(String::from_utf8_lossy(&out.stderr), "");
+}
+
+#[test]
 fn bad_input_gets_a_clear_error_and_changes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let protocol = small_protocol(dir.path(), |_| {});

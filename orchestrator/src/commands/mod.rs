@@ -1,6 +1,21 @@
 //! One function per subcommand: each turns its parsed arguments into typed configurations and
 //! calls the library (`orchestrator`, `rig`).
 
+// Commands print through these instead of `println!`, which panics when stdout is a closed pipe
+// (`telestudy sql … | head`): the error reaches `main`, which ends quietly (exit 0, as ripgrep does).
+macro_rules! outln {
+    ($($arg:tt)*) => { $crate::commands::write_out(format_args!("{}\n", format_args!($($arg)*)))? };
+}
+macro_rules! out {
+    ($($arg:tt)*) => { $crate::commands::write_out(format_args!($($arg)*))? };
+}
+// A session's progress and prompts: a viewer that went away does not stop the session.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        let _ = $crate::commands::write_out(format_args!("{}\n", format_args!($($arg)*)));
+    }};
+}
+
 mod model;
 mod node;
 mod rig;
@@ -8,9 +23,26 @@ mod study;
 
 use std::time::Duration;
 
+use anyhow::Context as _;
+
 use ::rig::clock::{Clock, WallClock};
 
 use crate::cli::Command;
+
+/// Standard output was closed under us: not a failure of the command.
+#[derive(Debug, thiserror::Error)]
+#[error("standard output was closed")]
+pub struct StdoutClosed;
+
+/// Write to stdout and flush; a closed pipe becomes [`StdoutClosed`].
+pub fn write_out(args: std::fmt::Arguments) -> anyhow::Result<()> {
+    use std::io::Write as _;
+    let mut o = std::io::stdout().lock();
+    match o.write_fmt(args).and_then(|()| o.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Err(StdoutClosed.into()),
+        r => Ok(r.context("writing to standard output")?),
+    }
+}
 
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
@@ -61,7 +93,7 @@ fn smoke(url: Option<lcm::Url>, timeout: f64) -> anyhow::Result<()> {
         timeout: Duration::from_secs_f64(timeout),
     };
     let report = orchestrator::smoke::run(&cfg, WallClock.now_utime())?;
-    print!("{}", report.render());
+    out!("{}", report.render());
     anyhow::ensure!(
         report.decode_errors() == 0,
         "{} catalogue messages did not decode",

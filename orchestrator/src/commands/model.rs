@@ -44,17 +44,17 @@ pub fn run(command: ModelCommand) -> anyhow::Result<()> {
             let human = models::load_model(Hand::Human, planner.human_model.as_deref())?;
             let r = reports::model_report(&p, &human)?;
             if format == Format::Json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
-                print!("{}", r.render());
+                out!("{}", r.render());
             }
         }
         ModelCommand::Divergence { format } => {
             let m = reports::divergence_matrix()?;
             if format == Format::Json {
-                println!("{}", serde_json::to_string_pretty(&m)?);
+                outln!("{}", serde_json::to_string_pretty(&m)?);
             } else {
-                print!("{}", m.render());
+                out!("{}", m.render());
             }
         }
     }

@@ -91,7 +91,7 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
                 common.exit_with_parent,
             )?;
             for o in runner.outcomes() {
-                println!("{}", serde_json::to_string(&o)?);
+                outln!("{}", serde_json::to_string(&o)?);
             }
         }
         RigCommand::Lockstep {
@@ -121,7 +121,7 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
             let wall = t0.elapsed().as_secs_f64();
             let outcomes = outcomes.lock().unwrap_or_else(|e| e.into_inner()).clone();
             for o in &outcomes {
-                println!("{}", serde_json::to_string(o)?);
+                outln!("{}", serde_json::to_string(o)?);
             }
             eprintln!(
                 "{} trials, {} successes, in {wall:.1} s of wall time",

@@ -1,7 +1,7 @@
 //! The study's commands: init, protocol, participants, schedule, sessions, bystanders, SQL,
 //! export and the demo.
 
-use std::io::{BufRead, Write};
+use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 
@@ -51,7 +51,7 @@ pub fn init(db: &DbArg, protocol: Option<&Path>) -> anyhow::Result<()> {
         created_utime: WallClock.now_utime(),
     })?;
     if created {
-        println!(
+        outln!(
             "initialised {}: \"{}\", {} blocks × {} tasks × {} trials per operator, {} questionnaire items",
             db.path.display(),
             p.study.name,
@@ -60,12 +60,12 @@ pub fn init(db: &DbArg, protocol: Option<&Path>) -> anyhow::Result<()> {
             p.design.trials_per_task,
             p.questionnaire.items.len()
         );
-        println!(
+        outln!(
             "next: telestudy participant add --role operator --db {}",
             db.path.display()
         );
     } else {
-        println!(
+        outln!(
             "{} already holds this study with this protocol: nothing to do",
             db.path.display()
         );
@@ -93,10 +93,10 @@ pub fn protocol(c: ProtocolCommand) -> anyhow::Result<()> {
     };
     match format {
         ProtocolFormat::Toml => {
-            println!("# protocol: {whence}");
-            print!("{}", p.to_toml());
+            outln!("# protocol: {whence}");
+            out!("{}", p.to_toml());
         }
-        ProtocolFormat::Json => println!("{}", p.to_json()),
+        ProtocolFormat::Json => outln!("{}", p.to_json()),
     }
     Ok(())
 }
@@ -148,7 +148,7 @@ pub fn participant(c: ParticipantCommand) -> anyhow::Result<()> {
                 &blocks,
             )?;
             let trials: usize = blocks.iter().map(|b| b.trials.len()).sum();
-            println!(
+            outln!(
                 "enrolled {code} as {} (position {position}{})",
                 role.name(),
                 if role == Role::Operator {
@@ -160,9 +160,13 @@ pub fn participant(c: ParticipantCommand) -> anyhow::Result<()> {
         }
         ParticipantCommand::List { db } => {
             let store = Store::open(&db.path, Access::ReadOnly)?;
-            println!(
+            outln!(
                 "{:<10} {:<10} {:>8} {:>6} {:>10}  enrolled",
-                "code", "role", "position", "gain", "committed"
+                "code",
+                "role",
+                "position",
+                "gain",
+                "committed"
             );
             for p in store.participants()? {
                 let progress = match p.role {
@@ -172,7 +176,7 @@ pub fn participant(c: ParticipantCommand) -> anyhow::Result<()> {
                         format!("{}/{} sets", done.ranked.len(), done.sets)
                     }
                 };
-                println!(
+                outln!(
                     "{:<10} {:<10} {:>8} {:>6} {:>10}  {}",
                     p.code,
                     p.role.name(),
@@ -193,7 +197,7 @@ pub fn schedule_preview(db: &DbArg, participants: u32) -> anyhow::Result<()> {
     } else {
         Protocol::paper()
     };
-    print!("{}", preview(&p, participants));
+    out!("{}", preview(&p, participants));
     Ok(())
 }
 
@@ -206,7 +210,7 @@ fn print_progress(p: &Progress) {
             controller,
             task,
             training,
-        } => println!(
+        } => say!(
             "trial {}: block {} {} {}{}: started",
             ord + 1,
             block + 1,
@@ -218,22 +222,21 @@ fn print_progress(p: &Progress) {
             ord,
             outcome,
             experience,
-        } => println!(
+        } => say!(
             "trial {}: {} after {:.1} s, {} attempts",
             ord + 1,
             outcome.name(),
             experience.duration_s,
             experience.attempts
         ),
-        Progress::Committed { ord } => println!("trial {}: committed", ord + 1),
-        Progress::Refused(why) => println!("refused: {why}"),
+        Progress::Committed { ord } => say!("trial {}: committed", ord + 1),
+        Progress::Refused(why) => say!("refused: {why}"),
         Progress::Rig { missing } if missing.is_empty() => {
-            println!("rig: every required node is present")
+            say!("rig: every required node is present")
         }
-        Progress::Rig { missing } => println!("rig: waiting for {}", missing.join(", ")),
-        Progress::Done => println!("session complete"),
+        Progress::Rig { missing } => say!("rig: waiting for {}", missing.join(", ")),
+        Progress::Done => say!("session complete"),
     }
-    let _ = std::io::stdout().flush();
 }
 
 /// The line console: one command per line on stdin.
@@ -352,7 +355,7 @@ pub fn session(c: SessionCommand) -> anyhow::Result<()> {
             });
             let _ = printer.join();
             let s = r?;
-            println!(
+            outln!(
                 "{participant}: {} trials committed, {} to go; {} messages logged ({} dropped){}",
                 s.committed,
                 s.remaining,
@@ -387,7 +390,7 @@ pub fn session(c: SessionCommand) -> anyhow::Result<()> {
                       WHERE s.participant_id = p.id ORDER BY s.id DESC LIMIT 1) AS last \
                  FROM participants p ORDER BY p.role DESC, p.position",
             )?;
-            print!("{}", report::table(&q));
+            out!("{}", report::table(&q));
         }
     }
     Ok(())
@@ -420,10 +423,10 @@ pub fn bystander_run(c: BystanderCommand) -> anyhow::Result<()> {
     };
     let n = bystander::run(&db.path, &evaluator, driver, true, |shown, criteria| {
         if interactive {
-            println!("set {} — task: {}", shown.set_id, shown.task.name());
+            say!("set {} — task: {}", shown.set_id, shown.task.name());
             for (label, m) in &shown.labelled {
                 if let Some(g) = &m.grasp {
-                    println!(
+                    say!(
                         "  {label}: robot {:?}\n     hand  {:?}",
                         g.robot_features
                             .iter()
@@ -437,11 +440,11 @@ pub fn bystander_run(c: BystanderCommand) -> anyhow::Result<()> {
                 }
             }
             for c in criteria {
-                println!("  rank on {}: the labels best first (e.g. B A C)", c.name());
+                say!("  rank on {}: the labels best first (e.g. B A C)", c.name());
             }
         }
     })?;
-    println!("{evaluator}: {n} sets ranked");
+    outln!("{evaluator}: {n} sets ranked");
     Ok(())
 }
 
@@ -455,7 +458,7 @@ pub fn sql(db: &DbArg, statement: &str, csv: bool, json: bool) -> anyhow::Result
     } else {
         report::table(&q)
     };
-    print!("{out}");
+    out!("{out}");
     Ok(())
 }
 
@@ -471,7 +474,7 @@ pub fn export(db: &DbArg, dir: &Path) -> anyhow::Result<()> {
         let q = store.query_read_only(&format!("SELECT * FROM {view} ORDER BY 1, 2, 3"))?;
         let path = dir.join(format!("{view}.csv"));
         models::write_new(&path, &report::csv(&q))?;
-        println!("{}: {} rows", path.display(), q.rows.len());
+        outln!("{}: {} rows", path.display(), q.rows.len());
     }
     Ok(())
 }
@@ -512,14 +515,15 @@ pub fn demo_run(db: &DbArg, a: DemoArgs) -> anyhow::Result<()> {
         protocol: base,
     };
     eprintln!(
-        "demo: {operators} simulated operators ({jobs} at a time) and {bystanders} bystanders into {}",
+        "demo: {operators} simulated operators ({} at a time) and {bystanders} bystanders into {}",
+        jobs.min(operators as usize).max(1),
         db.path.display()
     );
     let r = demo::run(&db.path, &cfg, &planner, WallClock.now_utime())?;
     let store = Store::open(&db.path, Access::ReadOnly)?;
-    print!("{}", report::summary(&store)?);
+    out!("{}", report::summary(&store)?);
     let size = std::fs::metadata(&db.path).map(|m| m.len()).unwrap_or(0);
-    println!(
+    outln!(
         "\n{} in {:.1} s: {} messages logged ({} dropped), {} bystander sets; {:.0} MB{}",
         db.path.display(),
         t0.elapsed().as_secs_f64(),
@@ -530,11 +534,11 @@ pub fn demo_run(db: &DbArg, a: DemoArgs) -> anyhow::Result<()> {
         if r.resumed { " (resumed)" } else { "" }
     );
     let d = db.path.display();
-    println!("\nnext:");
-    println!("  telestudy sql --db {d} \"SELECT controller, task, avg(success), count(*) FROM trial_results WHERE training = 0 GROUP BY 1, 2\"");
-    println!("  telestudy export --db {d} --csv results/");
-    println!("  telestudy session status --db {d}");
-    println!("  telestudy participant list --db {d}");
+    outln!("\nnext:");
+    outln!("  telestudy sql --db {d} \"SELECT controller, task, avg(success), count(*) FROM trial_results WHERE training = 0 GROUP BY 1, 2\"");
+    outln!("  telestudy export --db {d} --csv results/");
+    outln!("  telestudy session status --db {d}");
+    outln!("  telestudy participant list --db {d}");
     Ok(())
 }
 
@@ -553,7 +557,7 @@ pub fn log(c: LogCommand) -> anyhow::Result<()> {
                 (None, None) => MessageScope::All,
             };
             let n = lcmlog::export(&store, scope, &out)?;
-            println!("wrote {n} messages to {}", out.display());
+            outln!("wrote {n} messages to {}", out.display());
         }
         LogCommand::Bench {
             rates,
@@ -582,15 +586,15 @@ pub fn log(c: LogCommand) -> anyhow::Result<()> {
                     r.rate, r.sent, r.stored, r.lcm_logger
                 );
             })?;
-            print!("{}", lcmlog::render(&rows));
+            out!("{}", lcmlog::render(&rows));
             match rows.iter().filter(|r| r.zero_loss()).map(|r| r.rate).max() {
                 Some(best) => {
-                    println!("sustained zero-loss rate into SQLite: at least {best} msg/s")
+                    outln!("sustained zero-loss rate into SQLite: at least {best} msg/s")
                 }
-                None => println!("no rate was stored without loss"),
+                None => outln!("no rate was stored without loss"),
             }
             let behind = rows.iter().filter(|r| r.stored < r.lcm_logger).count();
-            println!(
+            outln!(
                 "rates where lcm-logger captured more than the writer stored: {behind} of {}",
                 rows.len()
             );
