@@ -111,22 +111,8 @@ pub enum Command {
     Demo {
         #[command(flatten)]
         db: DbArg,
-        #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=1000))]
-        operators: u32,
-        #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(0..=10_000))]
-        bystanders: u32,
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Operators simulated at once (default: the machine's cores).
-        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=256))]
-        jobs: Option<u32>,
-        /// Add the simulated participants to a database that holds a real study.
-        #[arg(long)]
-        into_study: bool,
-        /// The protocol to rehearse (TOML; default: the paper's). --seed and --bystanders
-        /// override its seed and number of evaluators.
-        #[arg(long)]
-        protocol: Option<PathBuf>,
+        #[command(flatten)]
+        args: DemoArgs,
     },
 }
 
@@ -542,4 +528,28 @@ fn positive_rate(s: &str) -> Result<f64, String> {
         Ok(v) if v.is_finite() && v > 0.0 && v <= 100_000.0 => Ok(v),
         _ => Err(format!("{s:?} is not a rate in (0, 100000] Hz")),
     }
+}
+
+/// `telestudy demo`'s options.
+#[derive(Debug, clap::Args)]
+pub struct DemoArgs {
+    /// Simulated operators (each runs the whole protocol).
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub operators: u32,
+    /// Simulated bystanders (each ranks every set).
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(0..=10_000))]
+    pub bystanders: u32,
+    /// The seed of every random draw: the same seed gives the same study.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Operators simulated at once (default: the machine's cores).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=256))]
+    pub jobs: Option<u32>,
+    /// Add the simulated participants to a database that holds a real study.
+    #[arg(long)]
+    pub into_study: bool,
+    /// The protocol to rehearse (TOML; default: the paper's). --seed and --bystanders
+    /// override its seed and number of evaluators.
+    #[arg(long)]
+    pub protocol: Option<PathBuf>,
 }

@@ -165,25 +165,23 @@ fn write_loop(store: &Store, rx: &Receiver<Item>) -> Result<WriterStats, StoreEr
     let mut open = true;
     while open {
         let mut flushes = Vec::new();
-        match rx.recv_timeout(LINGER) {
-            Ok(Item::Message(m)) => batch.push(m),
-            Ok(Item::Flush {
+        let take = |item, batch: &mut Vec<_>, flushes: &mut Vec<_>| match item {
+            Item::Message(m) => batch.push(m),
+            Item::Flush {
                 session_id,
                 dropped,
                 done,
-            }) => flushes.push((session_id, dropped, done)),
+            } => flushes.push((session_id, dropped, done)),
+        };
+        match rx.recv_timeout(LINGER) {
+            Ok(item) => take(item, &mut batch, &mut flushes),
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => open = false,
         }
         let since = Instant::now();
         while batch.len() < BATCH && flushes.is_empty() && since.elapsed() < LINGER {
             match rx.try_recv() {
-                Ok(Item::Message(m)) => batch.push(m),
-                Ok(Item::Flush {
-                    session_id,
-                    dropped,
-                    done,
-                }) => flushes.push((session_id, dropped, done)),
+                Ok(item) => take(item, &mut batch, &mut flushes),
                 Err(_) => break,
             }
         }

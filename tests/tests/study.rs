@@ -311,6 +311,21 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
     });
 }
 
+/// P01's session on the lockstep rig, headless.
+fn auto_session(db: &Path) -> [&str; 9] {
+    [
+        "session",
+        "run",
+        "--db",
+        s(db),
+        "--participant",
+        "P01",
+        "--sim",
+        "--lockstep",
+        "--auto",
+    ]
+}
+
 /// Reads progress lines of a session until `n` have been read (or the session ended).
 fn read_lines(out: &mut BufReader<ChildStdout>, n: usize, lines: &mut Vec<String>) -> bool {
     for _ in 0..n {
@@ -324,21 +339,11 @@ fn read_lines(out: &mut BufReader<ChildStdout>, n: usize, lines: &mut Vec<String
 }
 
 fn lockstep_session(db: &Path) -> Child {
-    telestudy(&[
-        "session",
-        "run",
-        "--db",
-        s(db),
-        "--participant",
-        "P01",
-        "--sim",
-        "--lockstep",
-        "--auto",
-    ])
-    .stdout(Stdio::piped())
-    .stderr(Stdio::null())
-    .spawn()
-    .unwrap()
+    telestudy(&auto_session(db))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
 }
 
 #[test]
@@ -420,6 +425,24 @@ fn an_orchestrator_killed_at_random_moments_loses_and_doubles_nothing() {
     let _ = run(&["session", "status", "--db", s(&db)]);
 }
 
+/// P01's session on the lockstep rig, driven from its console (stdin), its lines on stdout.
+fn console_session(db: &Path) -> Command {
+    let mut c = telestudy(&[
+        "session",
+        "run",
+        "--db",
+        s(db),
+        "--participant",
+        "P01",
+        "--sim",
+        "--lockstep",
+    ]);
+    c.stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null());
+    c
+}
+
 #[test]
 fn a_second_orchestrator_is_refused_and_a_dead_one_is_taken_over() {
     let dir = tempfile::tempdir().unwrap();
@@ -427,22 +450,7 @@ fn a_second_orchestrator_is_refused_and_a_dead_one_is_taken_over() {
     let db = study(dir.path(), &protocol);
     let mut kids = Children::new();
     // A console session waits for the experimenter on stdin.
-    let first = kids.spawn(
-        "first",
-        telestudy(&[
-            "session",
-            "run",
-            "--db",
-            s(&db),
-            "--participant",
-            "P01",
-            "--sim",
-            "--lockstep",
-        ])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null()),
-    );
+    let first = kids.spawn("first", &mut console_session(&db));
     let mut out = BufReader::new(first.stdout.take().unwrap());
     // Its first word about the rig: it holds the database.
     let mut line = String::new();
@@ -453,31 +461,11 @@ fn a_second_orchestrator_is_refused_and_a_dead_one_is_taken_over() {
             "the first session ended"
         );
     }
-    let err = refused(&[
-        "session",
-        "run",
-        "--db",
-        s(&db),
-        "--participant",
-        "P01",
-        "--sim",
-        "--lockstep",
-        "--auto",
-    ]);
+    let err = refused(&auto_session(&db));
     assert!(err.contains("another orchestrator is using"), "{err}");
     first.kill().unwrap();
     first.wait().unwrap();
-    let done = ok(&[
-        "session",
-        "run",
-        "--db",
-        s(&db),
-        "--participant",
-        "P01",
-        "--sim",
-        "--lockstep",
-        "--auto",
-    ]);
+    let done = ok(&auto_session(&db));
     assert!(done.contains("session complete"), "{done}");
 }
 
@@ -601,22 +589,7 @@ fn an_out_of_range_answer_is_refused_and_the_right_one_recorded() {
     });
     let db = study(dir.path(), &protocol);
     let mut kids = Children::new();
-    let child = kids.spawn(
-        "console",
-        telestudy(&[
-            "session",
-            "run",
-            "--db",
-            s(&db),
-            "--participant",
-            "P01",
-            "--sim",
-            "--lockstep",
-        ])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null()),
-    );
+    let child = kids.spawn("console", &mut console_session(&db));
     let mut stdin = child.stdin.take().unwrap();
     let mut out = BufReader::new(child.stdout.take().unwrap());
     let mut until = |what: &str| {

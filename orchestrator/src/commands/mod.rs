@@ -65,25 +65,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         } => study::sql(&db, &statement, csv, json),
         Command::Export { db, csv } => study::export(&db, &csv),
         Command::Log { command } => study::log(command),
-        Command::Demo {
-            db,
-            operators,
-            bystanders,
-            seed,
-            jobs,
-            into_study,
-            protocol,
-        } => study::demo_run(
-            &db,
-            study::DemoArgs {
-                operators,
-                bystanders,
-                seed,
-                jobs,
-                into_study,
-                protocol,
-            },
-        ),
+        Command::Demo { db, args } => study::demo_run(&db, args),
     }
 }
 

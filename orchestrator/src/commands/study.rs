@@ -2,7 +2,7 @@
 //! export and the demo.
 
 use std::io::BufRead;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::mpsc;
 
 use anyhow::Context;
@@ -18,8 +18,8 @@ use rig::clock::{Clock, WallClock};
 use store::{Access, MessageScope, NewParticipant, NewStudy, Role, Store, StudyKind};
 
 use crate::cli::{
-    BystanderCommand, DbArg, LogCommand, ParticipantCommand, ProtocolCommand, ProtocolFormat,
-    RoleArg, SessionCommand,
+    BystanderCommand, DbArg, DemoArgs, LogCommand, ParticipantCommand, ProtocolCommand,
+    ProtocolFormat, RoleArg, SessionCommand,
 };
 
 /// The protocol in `file` (its text and its meaning), or the paper's.
@@ -477,16 +477,6 @@ pub fn export(db: &DbArg, dir: &Path) -> anyhow::Result<()> {
         outln!("{}: {} rows", path.display(), q.rows.len());
     }
     Ok(())
-}
-
-/// `telestudy demo`'s options.
-pub struct DemoArgs {
-    pub operators: u32,
-    pub bystanders: u32,
-    pub seed: u64,
-    pub jobs: Option<u32>,
-    pub into_study: bool,
-    pub protocol: Option<PathBuf>,
 }
 
 pub fn demo_run(db: &DbArg, a: DemoArgs) -> anyhow::Result<()> {
