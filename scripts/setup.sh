@@ -22,7 +22,8 @@ packages=(liblcm-dev liblcm-bin libglib2.0-dev libclang-dev pkg-config iproute2 
 if [ "$mode" = test ]; then
   # lcm-gen's Java output (what lcm-spy matches) is compiled in the tests; Python's venv holds
   # PyPI's lcm module for the EventLog/UDP interop tests; gcc compiles lcm-gen's C output.
-  packages+=(liblcm-java default-jdk-headless python3 python3-venv gcc)
+  # tmux: the console's end-to-end test drives it as an experimenter's terminal.
+  packages+=(liblcm-java default-jdk-headless python3 python3-venv gcc tmux)
 fi
 
 if command -v dpkg-query >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1; then

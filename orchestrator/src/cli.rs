@@ -238,6 +238,8 @@ pub enum SessionCommand {
         /// LCM URL; default: $LCM_DEFAULT_URL, else liblcm's default (udpm, ttl=0).
         #[arg(long, value_parser = lcm::Url::parse)]
         lcm_url: Option<lcm::Url>,
+        #[command(flatten)]
+        console: ConsoleArgs,
     },
     /// How every operator's session stands.
     Status {
@@ -257,7 +259,22 @@ pub enum BystanderCommand {
         /// The simulated evaluator ranks.
         #[arg(long)]
         auto: bool,
+        #[command(flatten)]
+        console: ConsoleArgs,
     },
+}
+
+/// How a session without --auto is driven: the full-screen console on a terminal, else (or
+/// with --line) one command per line on stdin.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ConsoleArgs {
+    /// The line console even on a terminal (scripts, screen readers).
+    #[arg(long)]
+    pub line: bool,
+    /// Key bindings (TOML: `[keys]` with command = "key" or ["key", …]; `?` in the console
+    /// lists the commands).
+    #[arg(long)]
+    pub keys: Option<PathBuf>,
 }
 
 /// A participant code: 1 to 32 letters, digits, `-` or `_`.

@@ -203,6 +203,8 @@ pub fn run(
                     writer: Some(writer),
                     lock: false,
                     exe: None,
+                    live: None,
+                    rig_log: None,
                 });
                 let _ = watcher.join();
                 bar.finish_with_message("done");

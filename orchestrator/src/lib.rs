@@ -12,6 +12,7 @@
 
 pub mod batch;
 pub mod bystander;
+pub mod console;
 pub mod demo;
 pub mod engine;
 pub mod lcmlog;

@@ -145,6 +145,19 @@ pub struct SessionNode {
     last_state: State,
     last_missing: Option<Vec<String>>,
     done: Arc<AtomicBool>,
+    /// What a console shows, refreshed every [`LIVE_EVERY`] µs.
+    live: Option<LiveFeed>,
+}
+
+/// How often the console's picture of the session is refreshed, µs (10 Hz: a person reads no
+/// faster, and the bus's rates are averaged over it).
+const LIVE_EVERY: i64 = 100_000;
+
+/// The session as a console sees it, shared with the console's thread.
+struct LiveFeed {
+    shared: Arc<std::sync::Mutex<crate::console::Live>>,
+    latest: crate::console::Live,
+    next: i64,
 }
 
 impl SessionNode {
@@ -173,7 +186,41 @@ impl SessionNode {
             last_state: State::Ready,
             last_missing: None,
             done: Arc::default(),
+            live: None,
         }
+    }
+
+    /// Keeps `shared` up to date with the session, for a console.
+    pub fn show_to(&mut self, shared: Arc<std::sync::Mutex<crate::console::Live>>) {
+        self.live = Some(LiveFeed {
+            shared,
+            latest: crate::console::Live::default(),
+            next: 0,
+        });
+    }
+
+    fn refresh_live(&mut self, now: i64) {
+        let missing = self.missing(now);
+        let Some(f) = self.live.as_mut() else {
+            return;
+        };
+        if now < f.next {
+            return;
+        }
+        f.next = now + LIVE_EVERY;
+        let l = &mut f.latest;
+        l.version += 1;
+        l.now = now;
+        l.state = Some(self.engine.state());
+        l.paused = self.engine.paused();
+        l.estop = self.engine.estop_engaged();
+        l.committed = self.engine.committed();
+        l.current = self.engine.current().cloned();
+        l.trial = self.engine.trial_clock();
+        l.missing = missing;
+        l.bus = Some(self.bus.snapshot(now));
+        let copy = l.clone();
+        *f.shared.lock().unwrap_or_else(|e| e.into_inner()) = copy;
     }
 
     /// Set once the session is over.
@@ -345,6 +392,9 @@ impl Node for SessionNode {
         if self.bus.observe(channel, data, now) == rig::monitor::Verdict::DecodeError {
             self.core.decode_error();
         }
+        if let Some(f) = self.live.as_mut() {
+            f.latest.observe(channel, data);
+        }
         // A training trial commits as soon as it ends.
         let mark = self.mark();
         self.engine.observe(channel, data, now, out);
@@ -386,6 +436,7 @@ impl Node for SessionNode {
         }
         self.pilot(now, out);
         self.report(now);
+        self.refresh_live(now);
         self.next_poll = now + self.poll;
         let state = format!("{:?}", self.engine.state()).to_lowercase();
         let remaining = self.engine.remaining();
@@ -524,6 +575,11 @@ pub struct SessionSetup<'a> {
     pub lock: bool,
     /// The `telestudy` binary, for `Rig::Sim`'s children.
     pub exe: Option<PathBuf>,
+    /// A console's picture of the session, kept up to date.
+    pub live: Option<Arc<std::sync::Mutex<crate::console::Live>>>,
+    /// Where `Rig::Sim` writes its children's stderr and its own reports (default: stderr), for
+    /// a console that owns the terminal.
+    pub rig_log: Option<PathBuf>,
 }
 
 /// Runs an operator's session to its end (or until stopped).
@@ -538,6 +594,8 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
         writer,
         lock,
         exe,
+        live,
+        rig_log,
     } = setup;
     let _lock = if lock {
         Some(DbLock::acquire(db, &format!("session {participant}"))?)
@@ -640,6 +698,9 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
         progress,
         now,
     );
+    if let Some(shared) = live {
+        node.show_to(shared);
+    }
     if node.engine().state() == State::Done {
         node.say(Progress::Done);
         node.done.store(true, Ordering::SeqCst);
@@ -696,6 +757,7 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
                 report_every: Duration::from_secs(2),
                 silent_after: Duration::from_secs(3),
                 start_timeout: Duration::from_secs(15),
+                child_stderr: rig_log.clone(),
             };
             // The children's messages before the session node runs (while they start) and
             // after (their farewells) are logged too, outside any trial: every message a node
@@ -710,8 +772,17 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
                     }
                 })?
             };
-            let mut err = std::io::stderr();
-            let children = rig::supervisor::Children::start(&cfg, &lcm, &stop, &mut err)?;
+            let mut err: Box<dyn std::io::Write> = match &rig_log {
+                Some(path) => Box::new(
+                    std::fs::OpenOptions::new()
+                        .create(true)
+                        .append(true)
+                        .open(path)
+                        .map_err(|e| SessionError::Refused(format!("{}: {e}", path.display())))?,
+                ),
+                None => Box::new(std::io::stderr()),
+            };
+            let children = rig::supervisor::Children::start(&cfg, &lcm, &stop, &mut *err)?;
             let stop_when = rig::bus::StopWhen {
                 flag: Some(stop),
                 parent_exits: false,
@@ -720,7 +791,7 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
             let result = rig::bus::run_process(&mut node, &lcm, clock.as_ref(), &stop_when);
             outside.store(true, Ordering::SeqCst);
             drop(node);
-            children.stop(&mut err)?;
+            children.stop(&mut *err)?;
             // The farewells are in the socket by now: take what is there (bounded, should
             // anything else share the bus).
             let drain_until = std::time::Instant::now() + Duration::from_secs(2);

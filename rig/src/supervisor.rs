@@ -3,7 +3,7 @@
 //!
 //! Children are started with `--exit-with-parent`: if the supervisor dies without stopping
 //! them (kill -9), they notice that their parent changed and exit, so no node is orphaned.
-//! SIGINT and SIGTERM become flags (signal-hook), never an abrupt exit: the supervisor sends
+//! SIGINT, SIGTERM and SIGHUP become flags (signal-hook), never an abrupt exit: the supervisor sends
 //! SIGTERM to every child, waits for each, and reports how each one ended.
 
 use std::io::Write;
@@ -36,10 +36,15 @@ pub enum SupervisorError {
     Output(#[source] std::io::Error),
 }
 
-/// A flag set by SIGINT or SIGTERM.
+/// A flag set by SIGINT, SIGTERM or SIGHUP.
 pub fn stop_on_signals() -> Result<Arc<AtomicBool>, SupervisorError> {
     let flag = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+    // SIGHUP: the experimenter's terminal went away; stop as cleanly as on Ctrl-C.
+    for sig in [
+        signal_hook::consts::SIGINT,
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGHUP,
+    ] {
         signal_hook::flag::register(sig, Arc::clone(&flag)).map_err(SupervisorError::Signal)?;
     }
     Ok(flag)
@@ -82,6 +87,9 @@ pub struct SupervisorConfig {
     pub silent_after: Duration,
     /// How long to wait for a node's first heartbeat before starting the next one anyway.
     pub start_timeout: Duration,
+    /// Append the children's stderr to this file instead of sharing ours (a full-screen
+    /// console owns the terminal).
+    pub child_stderr: Option<PathBuf>,
 }
 
 /// How each child ended.
@@ -128,6 +136,17 @@ impl Children {
             cmd.args(&spec.args)
                 .arg("--exit-with-parent")
                 .stdin(Stdio::null());
+            if let Some(path) = &config.child_stderr {
+                let file = std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(path)
+                    .map_err(|source| SupervisorError::Spawn {
+                        name: spec.name.clone(),
+                        source,
+                    })?;
+                cmd.stderr(file);
+            }
             match cmd.spawn() {
                 Ok(child) => {
                     writeln!(out, "rig: started {} (pid {})", spec.name, child.id())

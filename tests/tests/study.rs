@@ -675,3 +675,198 @@ fn the_same_seed_gives_the_same_study() {
     assert_eq!(a, b, "the same seed, the same views");
     assert_ne!(a, export("c", "4"), "another seed, another study");
 }
+
+/// A private tmux server with one pane: the experimenter's terminal.
+struct Tmux {
+    socket: String,
+    dir: PathBuf,
+}
+
+impl Tmux {
+    fn cmd(&self) -> Command {
+        let mut c = Command::new("tmux");
+        c.env("TMUX_TMPDIR", &self.dir)
+            .env("TERM", "xterm-256color")
+            .env_remove("TMUX")
+            .args(["-L", &self.socket, "-f", "/dev/null"]);
+        c
+    }
+
+    /// Starts `shell` (a `sh -c` line) in a `width`×`height` pane.
+    fn start(dir: &Path, width: u16, height: u16, shell: &str) -> Tmux {
+        let t = Tmux {
+            socket: format!("telestudy-{}", std::process::id()),
+            dir: dir.to_owned(),
+        };
+        let st = t
+            .cmd()
+            .args(["new-session", "-d", "-s", "main", "-x"])
+            .arg(width.to_string())
+            .arg("-y")
+            .arg(height.to_string())
+            .args(["sh", "-c", shell])
+            .status()
+            .unwrap();
+        assert!(st.success(), "tmux new-session: {st}");
+        t
+    }
+
+    fn keys(&self, keys: &[&str]) {
+        let st = self
+            .cmd()
+            .args(["send-keys", "-t", "main"])
+            .args(keys)
+            .status()
+            .unwrap();
+        assert!(st.success(), "send-keys {keys:?}");
+    }
+
+    fn screen(&self) -> String {
+        let out = self
+            .cmd()
+            .args(["capture-pane", "-p", "-t", "main"])
+            .output()
+            .unwrap();
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    }
+
+    /// Polls the screen until `ok` holds (a two-minute bound turns a hang into a failure).
+    fn wait_for(&self, what: &str, ok: impl Fn(&str) -> bool) -> String {
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+        loop {
+            let s = self.screen();
+            if ok(&s) {
+                return s;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "waited for {what}; the screen:\n{s}"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+    }
+
+    fn kill(&self) {
+        let _ = self.cmd().arg("kill-server").stderr(Stdio::null()).status();
+    }
+}
+
+impl Drop for Tmux {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// Whether the orchestrator holding `db`'s lock has ended (the lock is free; its pid is of
+/// no use inside a pid namespace whose /proc is the host's).
+fn lock_free(db: &Path) -> bool {
+    let mut lock = db.as_os_str().to_owned();
+    lock.push(".lock");
+    let f = std::fs::File::open(std::path::PathBuf::from(lock)).unwrap();
+    f.try_lock_shared().is_ok()
+}
+
+#[test]
+fn the_console_runs_a_trial_and_its_questionnaire_and_a_hang_up_loses_nothing() {
+    multicast_test!(|net| {
+        let dir = tempfile::tempdir().unwrap();
+        let protocol = small_protocol(dir.path(), |p| {
+            p.design.blocks = vec![Controller::Knitro];
+            p.design.tasks.truncate(1);
+            p.design.trials_per_task = 2;
+        });
+        let db = study(dir.path(), &protocol);
+        let t = Tmux::start(
+            dir.path(),
+            120,
+            40,
+            &format!(
+                "exec '{}' session run --db '{}' --participant P01 --sim --time-scale 4 --lcm-url '{}'",
+                telestudy_bin().display(),
+                db.display(),
+                net.url
+            ),
+        );
+        t.wait_for("the home screen", |s| s.contains("Enter begins"));
+        t.keys(&["Enter"]);
+        t.wait_for("every node", |s| {
+            s.contains("planner ok") && s.contains("tracker ok") && !s.contains("MISSING")
+        });
+        t.keys(&["s"]);
+        t.wait_for("the trial", |s| s.contains("trial running"));
+        // A note, typed in its box.
+        t.keys(&["n"]);
+        t.wait_for("the note box", |s| s.contains("store the note"));
+        t.keys(&["-l", "cup moved"]);
+        t.keys(&["Enter"]);
+        // The e-stop: the arm reports its latch in its next status.
+        t.keys(&["Space"]);
+        t.wait_for("the latched arm", |s| {
+            s.contains("E-STOP ENGAGED") && s.contains("LATCHED")
+        });
+        t.keys(&["R"]);
+        t.wait_for("the reset question", |s| s.contains("Reset the e-stop?"));
+        t.keys(&["y"]);
+        t.wait_for("the released arm", |s| {
+            !s.contains("LATCHED") && !s.contains("E-STOP ENGAGED")
+        });
+        // The experimenter calls it (unless the world already has).
+        t.keys(&["y"]);
+        t.wait_for("the questionnaire", |s| s.contains("questionnaire ("));
+        for _ in 0..7 {
+            t.keys(&["5"]);
+        }
+        t.keys(&["Enter"]);
+        t.wait_for("the refusal", |s| s.contains("item 8 is not answered yet"));
+        t.keys(&["3", "Enter"]);
+        t.wait_for("the commit", |s| s.contains("1/2 committed"));
+        // The second trial, then the terminal goes away.
+        t.keys(&["s"]);
+        t.wait_for("the second trial", |s| s.contains("trial running"));
+        assert!(!lock_free(&db));
+        t.kill();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+        while !lock_free(&db) {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "the console outlived its terminal"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        assert_eq!(
+            sql(
+                &db,
+                "SELECT group_concat(value, '') FROM (SELECT value FROM likert_answers ORDER BY item)"
+            ),
+            vec!["55555553"]
+        );
+        assert_eq!(
+            count(
+                &db,
+                "SELECT count(*) FROM events WHERE kind = 'note' AND detail = 'cup moved'"
+            ),
+            1
+        );
+        assert!(count(&db, "SELECT count(*) FROM messages WHERE channel = 'ESTOP'") >= 2);
+        assert_eq!(
+            count(
+                &db,
+                "SELECT count(*) FROM events WHERE kind IN ('estop', 'estop_reset')"
+            ),
+            2
+        );
+        // The next start resumes at the trial the hang-up interrupted.
+        let done = ok(&auto_session(&db));
+        assert!(done.contains("session complete"), "{done}");
+        assert_eq!(
+            count(
+                &db,
+                "SELECT count(*) FROM trial_results WHERE success IS NOT NULL"
+            ),
+            2
+        );
+        assert_eq!(count(&db, "SELECT count(*) FROM likert_answers"), 16);
+        assert!(count(&db, "SELECT count(*) FROM runs WHERE state = 'aborted'") >= 1);
+        assert_eq!(sql(&db, "PRAGMA integrity_check"), vec!["ok"]);
+    });
+}

@@ -1,18 +1,31 @@
-//! `tui`: the experimenter's terminal UI (ratatui), filled by the TUI issue.
+//! `tui`: the experimenter's terminal console (ratatui): presentation only.
 //!
-//! Owns presentation only: it renders view models that the orchestrator hands it and turns key
-//! presses into commands it hands back. Invariant: it knows nothing of SQLite or LCM (it depends
-//! on neither); the orchestrator depends on it, never the reverse.
+//! It renders view models the orchestrator fills ([`view`]), and turns key presses into
+//! [`keys::Action`]s it hands back ([`keys::Console`]); the orchestrator owns the event loop and
+//! carries the actions out through the session engine's command API. Invariant: it knows
+//! nothing of SQLite or LCM (it depends on neither); the orchestrator depends on it, never the
+//! reverse.
 #![forbid(unsafe_code)]
 
-/// A line of status text as the TUI will show it: what, and how it stands.
+pub mod keys;
+pub mod screens;
+pub mod term;
+pub mod view;
+
+#[cfg(test)]
+mod snapshots;
+
+pub use keys::{Action, Console, Keymap, Screen};
+pub use screens::{ScreenView, Ui};
+
+/// A line of status text: what, and how it stands.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct StatusLine {
     pub label: String,
     pub value: String,
 }
 
-/// Renders status lines as aligned plain text (the TUI's fallback for non-terminals).
+/// Renders status lines as aligned plain text (for output that is not a terminal).
 pub fn render_plain(lines: &[StatusLine]) -> String {
     let width = lines
         .iter()

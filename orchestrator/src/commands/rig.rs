@@ -35,6 +35,7 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
                 report_every: Duration::from_secs(2),
                 silent_after: Duration::from_secs(3),
                 start_timeout: Duration::from_secs(15),
+                child_stderr: None,
             };
             let stdout = std::io::stdout();
             let ends =

@@ -18,8 +18,8 @@ use rig::clock::{Clock, WallClock};
 use store::{Access, MessageScope, NewParticipant, NewStudy, Role, Store, StudyKind};
 
 use crate::cli::{
-    BystanderCommand, DbArg, DemoArgs, LogCommand, ParticipantCommand, ProtocolCommand,
-    ProtocolFormat, RoleArg, SessionCommand,
+    BystanderCommand, ConsoleArgs, DbArg, DemoArgs, LogCommand, ParticipantCommand,
+    ProtocolCommand, ProtocolFormat, RoleArg, SessionCommand,
 };
 
 /// The protocol in `file` (its text and its meaning), or the paper's.
@@ -201,6 +201,41 @@ pub fn schedule_preview(db: &DbArg, participants: u32) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The full-screen console: asked for (no --line) and possible (a terminal both ways).
+fn full_screen(a: &ConsoleArgs) -> bool {
+    use std::io::IsTerminal;
+    !a.line && std::io::stdin().is_terminal() && std::io::stdout().is_terminal()
+}
+
+/// The console's key bindings: the defaults, with a `--keys` file's `[keys]` over them.
+fn keymap(a: &ConsoleArgs) -> anyhow::Result<tui::Keymap> {
+    #[derive(serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct KeyFile {
+        keys: std::collections::BTreeMap<String, OneOrMany>,
+    }
+    #[derive(serde::Deserialize)]
+    #[serde(untagged)]
+    enum OneOrMany {
+        One(String),
+        Many(Vec<String>),
+    }
+    let Some(path) = &a.keys else {
+        return Ok(tui::Keymap::default());
+    };
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
+    let f: KeyFile = toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
+    let overrides = f
+        .keys
+        .into_iter()
+        .map(|(k, v)| match v {
+            OneOrMany::One(s) => (k, vec![s]),
+            OneOrMany::Many(v) => (k, v),
+        })
+        .collect();
+    tui::Keymap::with_overrides(&overrides).with_context(|| format!("{}", path.display()))
+}
+
 /// One line per event; trials are numbered from 1 in the participant's schedule.
 fn print_progress(p: &Progress) {
     match p {
@@ -310,6 +345,7 @@ pub fn session(c: SessionCommand) -> anyhow::Result<()> {
             auto,
             time_scale,
             lcm_url,
+            console: console_args,
         } => {
             anyhow::ensure!(
                 !auto || sim,
@@ -326,15 +362,33 @@ pub fn session(c: SessionCommand) -> anyhow::Result<()> {
                     Rig::Live { url: lcm_url }
                 }
             };
-            let driver = if auto {
-                Driver::Auto
-            } else {
-                Driver::Commands(console())
-            };
             let planner = if rig == Rig::Lockstep {
                 Some(models::load_planner(Hand::Mico3, None, None)?)
             } else {
                 None
+            };
+            if !auto && full_screen(&console_args) {
+                let s = orchestrator::console::run_session(orchestrator::console::ConsoleSetup {
+                    db: db.path.clone(),
+                    participant: participant.clone(),
+                    rig,
+                    planner,
+                    exe: Some(std::env::current_exe()?),
+                    keys: keymap(&console_args)?,
+                })?;
+                outln!(
+                    "{participant}: {} trials committed, {} to go; {} messages logged ({} dropped)",
+                    s.committed,
+                    s.remaining,
+                    s.messages,
+                    s.dropped
+                );
+                return Ok(());
+            }
+            let driver = if auto {
+                Driver::Auto
+            } else {
+                Driver::Commands(console())
             };
             let (tx, rx) = mpsc::channel();
             let printer = std::thread::spawn(move || {
@@ -352,6 +406,8 @@ pub fn session(c: SessionCommand) -> anyhow::Result<()> {
                 writer: None,
                 lock: true,
                 exe: Some(std::env::current_exe()?),
+                live: None,
+                rig_log: None,
             });
             let _ = printer.join();
             let s = r?;
@@ -401,7 +457,13 @@ pub fn bystander_run(c: BystanderCommand) -> anyhow::Result<()> {
         db,
         evaluator,
         auto,
+        console: console_args,
     } = c;
+    if !auto && full_screen(&console_args) {
+        let n = orchestrator::console::run_bystander(&db.path, &evaluator, keymap(&console_args)?)?;
+        outln!("{evaluator}: {n} sets ranked");
+        return Ok(());
+    }
     let (driver, interactive) = if auto {
         (BystanderDriver::Auto, false)
     } else {
