@@ -569,4 +569,7 @@ pub struct DemoArgs {
     /// override its seed and number of evaluators.
     #[arg(long)]
     pub protocol: Option<PathBuf>,
+    /// Watch it: the console's session screen, live, for the operator being simulated.
+    #[arg(long)]
+    pub tui: bool,
 }

@@ -10,7 +10,7 @@ use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, Receiver, Sender};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use lcm::Message;
 use lcmtypes::channels;
@@ -689,18 +689,18 @@ fn apply_progress(
 
 /// The ranking screen's view of one set.
 fn ranking_view(evaluator: &str, n: u32, shown: &Shown, criteria: &[String]) -> RankingView {
-    let scene = planner::Scene::default();
-    // A side view: horizontal is the distance from the cup toward the robot's far side, up is
-    // up; pitch from the rotation vector's x component; closure the mean finger feature.
+    // A side view in the x-z plane: the features' palm position is relative to the cup's base
+    // centre; the tilt is the rotation about y (the axis the viewer looks along); closure is
+    // the mean finger feature.
     let side = |f: &[f64]| -> Option<SideView> {
         if f.len() < 7 {
             return None;
         }
         let fingers = &f[6..];
         Some(SideView {
-            x: f[1] - scene.object[1],
-            z: f[2] - scene.object[2],
-            pitch: f[3],
+            x: f[0],
+            z: f[2],
+            pitch: f[4],
             closure: fingers.iter().sum::<f64>() / fingers.len() as f64,
         })
     };
@@ -814,4 +814,88 @@ pub fn run_bystander(db: &Path, evaluator: &str, keys: Keymap) -> Result<u32, Co
         .join()
         .map_err(|_| ConsoleError::Panicked)?
         .map_err(ConsoleError::from)
+}
+
+/// `telestudy demo --tui`: the session screen of the operator the demo's first job simulates,
+/// live (in the demo's virtual time), while `demo` runs on its own thread. Keys: help, and quit
+/// (which stops watching; the demo goes on to its end).
+pub fn watch_demo<T: Send>(
+    db: &Path,
+    watch: crate::demo::Watch,
+    keys: Keymap,
+    demo: impl FnOnce() -> T + Send,
+) -> Result<T, ConsoleError> {
+    std::thread::scope(|scope| {
+        let worker = scope.spawn(demo);
+        let mut term = Term::open().map_err(ConsoleError::Terminal)?;
+        let input = tui::term::input();
+        let mut console = Console::new(keys);
+        let mut grid: Option<(String, Grid, Instant)> = None;
+        let mut drawn: Option<(SessionView, Console)> = None;
+        let log = VecDeque::from(["the demo: simulated operators in virtual time".to_string()]);
+        while !worker.is_finished() {
+            let who = watch.who.lock().unwrap_or_else(|e| e.into_inner()).clone();
+            let live = watch.live.lock().unwrap_or_else(|e| e.into_inner()).clone();
+            // The watched operator's schedule, re-read each second (the store is shared, WAL).
+            if let Some(code) = &who {
+                let stale = grid
+                    .as_ref()
+                    .is_none_or(|(c, _, at)| c != code || at.elapsed() > Duration::from_secs(1));
+                if stale {
+                    if let Ok(store) = Store::open(db, Access::Existing) {
+                        let found = session::frozen_protocol(&store)
+                            .ok()
+                            .zip(store.participant(code).ok().flatten());
+                        if let Some((protocol, p)) = found {
+                            if let Ok(g) = Grid::load(&store, protocol, p.id) {
+                                grid = Some((code.clone(), g, Instant::now()));
+                            }
+                        }
+                    }
+                }
+            }
+            if let Some((code, g, _)) = grid.as_mut() {
+                // Re-read while a trial ran, its run is not committed yet: it is not aborted.
+                if let Some(c) = &live.current {
+                    for (ord, cell) in g.cells.iter_mut() {
+                        if *cell == Cell::Aborted && *ord >= c.ord {
+                            *cell = Cell::ToDo;
+                        }
+                    }
+                }
+                let total = g.trials.len() as u32;
+                let sv = session_view(code, g, &live, &log, total);
+                let state = (sv.clone(), console.clone());
+                if drawn.as_ref() != Some(&state) {
+                    term.draw(&Ui {
+                        view: ScreenView::Session(&sv),
+                        console: &console,
+                    })
+                    .map_err(ConsoleError::Terminal)?;
+                    drawn = Some(state);
+                }
+            }
+            match next(&input).map_err(ConsoleError::Terminal)? {
+                Some(Input::Key(k)) => {
+                    let cx = Context {
+                        phase: phase(live.state.as_ref()),
+                        paused: false,
+                        missing: &[],
+                    };
+                    match console.on_key(Screen::Session, k, cx) {
+                        Some(Action::Quit) => break,
+                        Some(_) => {
+                            console.hint =
+                                Some("the demo runs by itself: only ? and q act here".into())
+                        }
+                        None => {}
+                    }
+                }
+                Some(Input::Redraw) => drawn = None,
+                None => {}
+            }
+        }
+        drop(term);
+        worker.join().map_err(|_| ConsoleError::Panicked)
+    })
 }

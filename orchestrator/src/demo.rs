@@ -30,6 +30,15 @@ pub struct DemoConfig {
     pub progress: bool,
     /// The protocol rehearsed (the paper's by default); the demo sets its seed and evaluators.
     pub protocol: Protocol,
+    /// A console watching: the first job's sessions keep it up to date, and say whose.
+    pub watch: Option<Watch>,
+}
+
+/// What a console watching the demo sees: the session of the operator in `who`.
+#[derive(Debug, Clone, Default)]
+pub struct Watch {
+    pub live: Arc<Mutex<crate::console::Live>>,
+    pub who: Arc<Mutex<Option<String>>>,
 }
 
 /// What the demo did.
@@ -167,7 +176,8 @@ pub fn run(
     let totals = Arc::new(Mutex::new((0u64, 0u64)));
     let errors: Arc<Mutex<Vec<SessionError>>> = Arc::default();
     std::thread::scope(|scope| {
-        for _ in 0..c.jobs.max(1) {
+        for job in 0..c.jobs.max(1) {
+            let watch = c.watch.as_ref().filter(|_| job == 0);
             let (queue, totals, errors, writer, multi, style) = (
                 Arc::clone(&queue),
                 Arc::clone(&totals),
@@ -193,6 +203,9 @@ pub fn run(
                         }
                     }
                 });
+                if let Some(w) = watch {
+                    *w.who.lock().unwrap_or_else(|e| e.into_inner()) = Some(op.code.clone());
+                }
                 let r = session::run(SessionSetup {
                     db,
                     participant: &op.code,
@@ -203,7 +216,7 @@ pub fn run(
                     writer: Some(writer),
                     lock: false,
                     exe: None,
-                    live: None,
+                    live: watch.map(|w| Arc::clone(&w.live)),
                     rig_log: None,
                 });
                 let _ = watcher.join();

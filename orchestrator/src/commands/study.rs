@@ -549,7 +549,15 @@ pub fn demo_run(db: &DbArg, a: DemoArgs) -> anyhow::Result<()> {
         jobs,
         into_study,
         protocol,
+        tui,
     } = a;
+    if tui {
+        use std::io::IsTerminal;
+        anyhow::ensure!(
+            std::io::stdin().is_terminal() && std::io::stdout().is_terminal(),
+            "--tui needs a terminal"
+        );
+    }
     let (_, base) = read_protocol(protocol.as_deref())?;
     let jobs = jobs.map_or_else(
         || std::thread::available_parallelism().map_or(2, |n| n.get()),
@@ -563,15 +571,23 @@ pub fn demo_run(db: &DbArg, a: DemoArgs) -> anyhow::Result<()> {
         seed,
         jobs,
         into_study,
-        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        // Progress bars, unless the console owns the terminal.
+        progress: !tui && std::io::IsTerminal::is_terminal(&std::io::stderr()),
         protocol: base,
+        watch: tui.then(demo::Watch::default),
     };
     eprintln!(
         "demo: {operators} simulated operators ({} at a time) and {bystanders} bystanders into {}",
         jobs.min(operators as usize).max(1),
         db.path.display()
     );
-    let r = demo::run(&db.path, &cfg, &planner, WallClock.now_utime())?;
+    let now = WallClock.now_utime();
+    let r = match cfg.watch.clone() {
+        Some(w) => orchestrator::console::watch_demo(&db.path, w, tui::Keymap::default(), || {
+            demo::run(&db.path, &cfg, &planner, now)
+        })??,
+        None => demo::run(&db.path, &cfg, &planner, now)?,
+    };
     let store = Store::open(&db.path, Access::ReadOnly)?;
     out!("{}", report::summary(&store)?);
     let size = std::fs::metadata(&db.path).map(|m| m.len()).unwrap_or(0);
