@@ -539,6 +539,28 @@ fn bad_input_gets_a_clear_error_and_changes_nothing() {
     let err = refused(&["init", "--db", s(&db), "--protocol", s(&bad)]);
     assert!(err.contains("max_attempts"), "{err}");
     assert_eq!(dump(&db), before);
+    // A key file that binds an unknown command, or one key twice.
+    for (text, says) in [
+        ("[keys]\nlaunch = \"l\"\n", "no such command"),
+        ("[keys]\nstart = \"q\"\n", "bound to both"),
+    ] {
+        let keys = dir.path().join("keys.toml");
+        std::fs::write(&keys, text).unwrap();
+        let err = refused(&[
+            "session",
+            "run",
+            "--db",
+            s(&db),
+            "--participant",
+            "P01",
+            "--sim",
+            "--lockstep",
+            "--keys",
+            s(&keys),
+        ]);
+        assert!(err.contains(says), "{text}: {err}");
+    }
+    assert_eq!(dump(&db), before);
     // A database that is not ours: a file of text, and another program's SQLite database.
     let text = dir.path().join("notes.db");
     std::fs::write(&text, "participant notes, not a database\n").unwrap();

@@ -367,6 +367,8 @@ pub fn session(c: SessionCommand) -> anyhow::Result<()> {
             } else {
                 None
             };
+            // A bad key file is an error on a terminal or not.
+            let keys = keymap(&console_args)?;
             if !auto && full_screen(&console_args) {
                 let s = orchestrator::console::run_session(orchestrator::console::ConsoleSetup {
                     db: db.path.clone(),
@@ -374,7 +376,7 @@ pub fn session(c: SessionCommand) -> anyhow::Result<()> {
                     rig,
                     planner,
                     exe: Some(std::env::current_exe()?),
-                    keys: keymap(&console_args)?,
+                    keys,
                 })?;
                 outln!(
                     "{participant}: {} trials committed, {} to go; {} messages logged ({} dropped)",
@@ -459,8 +461,9 @@ pub fn bystander_run(c: BystanderCommand) -> anyhow::Result<()> {
         auto,
         console: console_args,
     } = c;
+    let keys = keymap(&console_args)?;
     if !auto && full_screen(&console_args) {
-        let n = orchestrator::console::run_bystander(&db.path, &evaluator, keymap(&console_args)?)?;
+        let n = orchestrator::console::run_bystander(&db.path, &evaluator, keys)?;
         outln!("{evaluator}: {n} sets ranked");
         return Ok(());
     }
