@@ -546,18 +546,10 @@ fn bad_input_gets_a_clear_error_and_changes_nothing() {
     ] {
         let keys = dir.path().join("keys.toml");
         std::fs::write(&keys, text).unwrap();
-        let err = refused(&[
-            "session",
-            "run",
-            "--db",
-            s(&db),
-            "--participant",
-            "P01",
-            "--sim",
-            "--lockstep",
-            "--keys",
-            s(&keys),
-        ]);
+        // The console's session (no --auto), with the key file.
+        let mut args = auto_session(&db)[..8].to_vec();
+        args.extend(["--keys", s(&keys)]);
+        let err = refused(&args);
         assert!(err.contains(says), "{text}: {err}");
     }
     assert_eq!(dump(&db), before);
