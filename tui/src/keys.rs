@@ -263,7 +263,7 @@ pub enum Confirm {
     StartWithout(Vec<String>),
     Abort,
     ResetEStop,
-    /// Quit; mid-trial this aborts the trial.
+    /// Quit; mid-trial (running, or its questionnaire open) the trial runs again next time.
     Quit {
         mid_trial: bool,
     },
@@ -278,7 +278,8 @@ impl Confirm {
             Confirm::Abort => "Abort this trial? It is kept as aborted and runs again.".into(),
             Confirm::ResetEStop => "Reset the e-stop? The arm may move again.".into(),
             Confirm::Quit { mid_trial: true } => {
-                "Quit? The running trial is aborted (kept, run again next time).".into()
+                "Quit? This trial is not committed: it is kept as aborted and runs again next time."
+                    .into()
             }
             Confirm::Quit { mid_trial: false } => "Quit the console?".into(),
         }
@@ -433,7 +434,7 @@ impl Console {
             }
             Some(Bind::Quit) => {
                 self.overlay = Overlay::Confirm(Confirm::Quit {
-                    mid_trial: cx.phase == Phase::Running,
+                    mid_trial: matches!(cx.phase, Phase::Running | Phase::Questionnaire),
                 });
                 return None;
             }

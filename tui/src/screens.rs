@@ -350,15 +350,22 @@ fn intent_panel(s: &SessionView, area: Rect, buf: &mut Buffer) {
             } else {
                 p.weights.iter().sum::<f64>() / p.weights.len() as f64
             };
-            lines.push(Line::raw(format!(
-                "weights mean {mean_w:.2} min {:.2}  γ {:.2}",
-                p.weights
-                    .iter()
-                    .copied()
-                    .fold(f64::INFINITY, f64::min)
-                    .min(1.0),
-                p.gamma
-            )));
+            let all: Vec<String> = p.weights.iter().map(|w| format!("{w:.2}")).collect();
+            let all = format!("w {}  γ {:.2}", all.join(" "), p.gamma);
+            // Every weight when they fit, else their mean and least.
+            if all.chars().count() + 2 <= area.width as usize {
+                lines.push(Line::raw(all));
+            } else {
+                lines.push(Line::raw(format!(
+                    "weights mean {mean_w:.2} min {:.2}  γ {:.2}",
+                    p.weights
+                        .iter()
+                        .copied()
+                        .fold(f64::INFINITY, f64::min)
+                        .min(1.0),
+                    p.gamma
+                )));
+            }
             lines.push(Line::raw(format!(
                 "solve {:.1} ms · {}",
                 p.solve_ms, p.status
