@@ -3,15 +3,6 @@
 
 use store::{QueryResult, Store, StoreError, Value};
 
-/// The views that are a contract for analysis tools (ARCHITECTURE.md).
-pub const VIEWS: [&str; 5] = [
-    "trial_results",
-    "likert_answers",
-    "rankings_long",
-    "hand_samples",
-    "plans",
-];
-
 fn text(v: &Value) -> String {
     match v {
         Value::Null => String::new(),
@@ -129,9 +120,7 @@ fn geometric_mean(v: &[f64]) -> Option<f64> {
 /// The demo's summary: success and geometric mean completion time of successful trials per
 /// controller and task, mean Likert answer (negative items reversed), mean rank per criterion.
 pub fn summary(store: &Store) -> Result<String, StoreError> {
-    let q = store.query_read_only(
-        "SELECT controller, task, success, completion_s FROM trial_results WHERE training = 0",
-    )?;
+    let q = store.analysed_trials()?;
     let mut cells: std::collections::BTreeMap<(String, String), (u32, u32, Vec<f64>)> =
         Default::default();
     for r in &q.rows {
@@ -159,11 +148,9 @@ pub fn summary(store: &Store) -> Result<String, StoreError> {
             geometric_mean(times).map_or("-".into(), |g| format!("{g:.1} s"))
         ));
     }
-    let likert = store.query_read_only(
-        "SELECT controller, avg(CASE polarity WHEN 'negative' THEN 8 - value ELSE value END), count(*) \
-         FROM likert_answers GROUP BY controller ORDER BY controller",
-    )?;
-    out.push_str("\nLikert (1-7, negative items reversed): ");
+    let points = crate::session::frozen_protocol(store).map_or(7, |p| p.questionnaire.points);
+    let likert = store.likert_means(points)?;
+    out.push_str(&format!("\nLikert (1-{points}, negative items reversed): "));
     out.push_str(
         &likert
             .rows
@@ -182,9 +169,7 @@ pub fn summary(store: &Store) -> Result<String, StoreError> {
             .collect::<Vec<_>>()
             .join(", "),
     );
-    let ranks = store.query_read_only(
-        "SELECT criterion, controller, avg(rank), count(*) FROM rankings_long GROUP BY 1, 2 ORDER BY 1, 2",
-    )?;
+    let ranks = store.mean_ranks()?;
     if !ranks.rows.is_empty() {
         out.push_str("\nmean bystander rank (1 best):");
         let mut last = String::new();

@@ -33,7 +33,7 @@ pub use bystanders::{
     EvaluatorProgress, NewSet, Presentation, RankingRow, SetCandidate, SetMember,
 };
 pub use log::{Decoded, HandRow, LoggedMessage, MessageScope, PlanRow, StoredMessage};
-pub use query::{QueryResult, Value};
+pub use query::{QueryResult, Value, VIEWS};
 pub use runs::{
     Attempt, AttemptResult, ChannelStat, Decider, EventKind, Grasp, NodeHealth, Outcome, RunCommit,
     RunRow, RunState, SessionMode,

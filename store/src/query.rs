@@ -22,7 +22,66 @@ pub struct QueryResult {
     pub rows: Vec<Vec<Value>>,
 }
 
+/// The views that are a contract for analysis tools (ARCHITECTURE.md, "The store").
+pub const VIEWS: [&str; 5] = [
+    "trial_results",
+    "likert_answers",
+    "rankings_long",
+    "hand_samples",
+    "plans",
+];
+
 impl Store {
+    /// A contract view (one of [`VIEWS`]), ordered by its first three columns.
+    pub fn view_rows(&self, view: &str) -> Result<QueryResult> {
+        if !VIEWS.contains(&view) {
+            return Err(StoreError::refused(format!(
+                "{view} is not one of the views ({})",
+                VIEWS.join(", ")
+            )));
+        }
+        self.query_read_only(&format!("SELECT * FROM {view} ORDER BY 1, 2, 3"))
+    }
+
+    /// How every participant's sessions stand (`telestudy session status`).
+    pub fn session_status(&self) -> Result<QueryResult> {
+        self.query_read_only(
+            "SELECT p.code, p.role, \
+               (SELECT count(*) FROM trials t WHERE t.participant_id = p.id) AS planned, \
+               (SELECT count(*) FROM trials t JOIN runs r ON r.trial_id = t.id \
+                  WHERE t.participant_id = p.id AND r.state = 'committed') AS committed, \
+               (SELECT count(*) FROM trials t JOIN runs r ON r.trial_id = t.id \
+                  WHERE t.participant_id = p.id AND r.state = 'aborted') AS aborted, \
+               (SELECT count(*) FROM sessions s WHERE s.participant_id = p.id) AS sessions, \
+               (SELECT coalesce(s.end_reason, 'running') FROM sessions s \
+                  WHERE s.participant_id = p.id ORDER BY s.id DESC LIMIT 1) AS last \
+             FROM participants p ORDER BY p.role DESC, p.position",
+        )
+    }
+
+    /// The analysed trials: controller, task, success, completion_s.
+    pub fn analysed_trials(&self) -> Result<QueryResult> {
+        self.query_read_only(
+            "SELECT controller, task, success, completion_s FROM trial_results WHERE training = 0",
+        )
+    }
+
+    /// Per controller: the mean answer (negative items reversed on the scale) and the count.
+    pub fn likert_means(&self, points: u8) -> Result<QueryResult> {
+        self.query_read_only(&format!(
+            "SELECT controller, avg(CASE polarity WHEN 'negative' THEN {} - value ELSE value END), count(*) \
+             FROM likert_answers GROUP BY controller ORDER BY controller",
+            u32::from(points) + 1
+        ))
+    }
+
+    /// Per criterion and controller: the mean bystander rank and the count.
+    pub fn mean_ranks(&self) -> Result<QueryResult> {
+        self.query_read_only(
+            "SELECT criterion, controller, avg(rank), count(*) FROM rankings_long GROUP BY 1, 2 ORDER BY 1, 2",
+        )
+    }
+
     /// Runs one statement with writes forbidden, whatever it says.
     pub fn query_read_only(&self, sql: &str) -> Result<QueryResult> {
         self.block_on(async {
@@ -82,5 +141,23 @@ impl Store {
             }
             e => StoreError::Sql(e),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::tests::{fresh, study};
+
+    #[test]
+    fn only_the_contract_views_are_exported_by_name() {
+        let (_d, s) = fresh();
+        s.init_study(&study()).unwrap();
+        for v in super::VIEWS {
+            let q = s.view_rows(v).unwrap();
+            assert!(q.rows.is_empty() && !q.columns.is_empty(), "{v}");
+        }
+        let e = s.view_rows("participants; DROP TABLE runs").unwrap_err();
+        assert!(e.to_string().contains("is not one of the views"), "{e}");
+        assert!(s.view_rows("runs").is_err());
     }
 }

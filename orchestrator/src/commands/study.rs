@@ -436,18 +436,7 @@ pub fn session(c: SessionCommand) -> anyhow::Result<()> {
         }
         SessionCommand::Status { db } => {
             let store = Store::open(&db.path, Access::ReadOnly)?;
-            let q = store.query_read_only(
-                "SELECT p.code, p.role, \
-                   (SELECT count(*) FROM trials t WHERE t.participant_id = p.id) AS planned, \
-                   (SELECT count(*) FROM trials t JOIN runs r ON r.trial_id = t.id \
-                      WHERE t.participant_id = p.id AND r.state = 'committed') AS committed, \
-                   (SELECT count(*) FROM trials t JOIN runs r ON r.trial_id = t.id \
-                      WHERE t.participant_id = p.id AND r.state = 'aborted') AS aborted, \
-                   (SELECT count(*) FROM sessions s WHERE s.participant_id = p.id) AS sessions, \
-                   (SELECT coalesce(s.end_reason, 'running') FROM sessions s \
-                      WHERE s.participant_id = p.id ORDER BY s.id DESC LIMIT 1) AS last \
-                 FROM participants p ORDER BY p.role DESC, p.position",
-            )?;
+            let q = store.session_status()?;
             out!("{}", report::table(&q));
         }
     }
@@ -535,8 +524,8 @@ pub fn export(db: &DbArg, dir: &Path) -> anyhow::Result<()> {
             dir.display()
         )
     })?;
-    for view in report::VIEWS {
-        let q = store.query_read_only(&format!("SELECT * FROM {view} ORDER BY 1, 2, 3"))?;
+    for view in store::VIEWS {
+        let q = store.view_rows(view)?;
         let path = dir.join(format!("{view}.csv"));
         models::write_new(&path, &report::csv(&q))?;
         outln!("{}: {} rows", path.display(), q.rows.len());
