@@ -94,6 +94,11 @@ fn t_quantile(df: f64) -> Option<f64> {
         .map(|t| t.inverse_cdf(0.975))
 }
 
+/// A time a logarithm can take (finite and above zero; NaN is not).
+fn positive(t: &f64) -> bool {
+    t.is_finite() && *t > 0.0
+}
+
 /// A mean with its 95 % interval from the t distribution.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Mean {
@@ -118,7 +123,7 @@ pub fn mean_ci(v: &[f64]) -> Option<Mean> {
 /// The geometric mean of positive times and its 95 % interval: the t interval of the log
 /// times, exponentiated (Sauro & Lewis). `None` below two values or for a time ≤ 0.
 pub fn geometric_mean_ci(times: &[f64]) -> Option<Mean> {
-    if times.iter().any(|t| !(*t > 0.0) || !t.is_finite()) {
+    if !times.iter().all(positive) {
         return None;
     }
     let logs: Vec<f64> = times.iter().map(|t| t.ln()).collect();
@@ -160,7 +165,7 @@ pub fn welch_t(a: &[f64], b: &[f64]) -> Option<Test> {
 
 /// Welch's t-test on the log times (the paper's time comparison).
 pub fn log_time_t(a: &[f64], b: &[f64]) -> Option<Test> {
-    if a.iter().chain(b).any(|t| !(*t > 0.0) || !t.is_finite()) {
+    if !a.iter().chain(b).all(positive) {
         return None;
     }
     let la: Vec<f64> = a.iter().map(|t| t.ln()).collect();
