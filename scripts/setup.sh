@@ -74,4 +74,13 @@ if [ "$mode" = test ]; then
   else
     say ".venv has Python lcm"
   fi
+  # SciPy in a virtualenv of its own (the planner's benchmark peer uses the same): the report's
+  # statistics are recomputed with it.
+  if ! bench/.venv/bin/python -c 'import numpy, scipy' >/dev/null 2>&1; then
+    say "creating bench/.venv with numpy and scipy (report check, planner benchmark)"
+    python3 -m venv bench/.venv
+    bench/.venv/bin/pip install --quiet --disable-pip-version-check numpy scipy
+  else
+    say "bench/.venv has numpy and scipy"
+  fi
 fi

@@ -107,6 +107,16 @@ pub enum Command {
         #[command(subcommand)]
         command: LogCommand,
     },
+    /// The paper's tables from the analysed trials, answers and rankings.
+    Report {
+        #[command(flatten)]
+        db: DbArg,
+        #[arg(long, value_enum, default_value_t = ReportFormat::Text)]
+        format: ReportFormat,
+        /// One-sided p-values (the paper's convention in Table II); default two-sided.
+        #[arg(long)]
+        one_sided: bool,
+    },
     /// The whole simulated study: operators, their questionnaires, bystanders' rankings.
     Demo {
         #[command(flatten)]
@@ -572,4 +582,10 @@ pub struct DemoArgs {
     /// Watch it: the console's session screen, live, for the operator being simulated.
     #[arg(long)]
     pub tui: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ReportFormat {
+    Text,
+    Json,
 }

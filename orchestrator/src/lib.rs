@@ -10,6 +10,7 @@
 //! in the `store` crate. Replay, the statistics and the plots come with the report issue.
 #![forbid(unsafe_code)]
 
+pub mod analysis;
 pub mod batch;
 pub mod bystander;
 pub mod console;

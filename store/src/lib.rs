@@ -15,6 +15,7 @@
 //! a contract for analysis tools; ARCHITECTURE.md documents them.
 #![forbid(unsafe_code)]
 
+mod analysis;
 mod bystanders;
 mod log;
 mod query;
@@ -29,6 +30,7 @@ use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
 };
 
+pub use analysis::{AnalysedTrial, LikertRow, RankRow};
 pub use bystanders::{
     EvaluatorProgress, NewSet, Presentation, RankingRow, SetCandidate, SetMember,
 };

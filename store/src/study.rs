@@ -37,7 +37,7 @@ impl Polarity {
         }
     }
 
-    fn parse(s: &str) -> Option<Polarity> {
+    pub fn parse(s: &str) -> Option<Polarity> {
         match s {
             "positive" => Some(Polarity::Positive),
             "negative" => Some(Polarity::Negative),

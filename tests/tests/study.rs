@@ -884,3 +884,75 @@ fn the_console_runs_a_trial_and_its_questionnaire_and_a_hang_up_loses_nothing() 
         assert_eq!(sql(&db, "PRAGMA integrity_check"), vec!["ok"]);
     });
 }
+
+#[test]
+fn every_number_of_the_report_is_scipys_from_the_views_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let protocol = small_protocol(dir.path(), |p| {
+        p.design.trials_per_task = 3;
+        p.bystanders.sets_per_task = 3;
+    });
+    let db = dir.path().join("study.db");
+    ok(&[
+        "demo",
+        "--db",
+        s(&db),
+        "--operators",
+        "3",
+        "--bystanders",
+        "4",
+        "--protocol",
+        s(&protocol),
+    ]);
+    let python = telestudy_tests::harness::workspace_root().join("bench/.venv/bin/python");
+    assert!(
+        python.exists(),
+        "{} is missing: scripts/setup.sh test creates it",
+        python.display()
+    );
+    let check = telestudy_tests::harness::workspace_root().join("tests/py/report_check.py");
+    for (flag, sided) in [(None, "two"), (Some("--one-sided"), "one")] {
+        let mut args = vec!["report", "--db", s(&db), "--format", "json"];
+        args.extend(flag);
+        let json = dir.path().join(format!("report-{sided}.json"));
+        std::fs::write(&json, ok(&args)).unwrap();
+        let out = Command::new(&python)
+            .arg(&check)
+            .arg(&db)
+            .arg(&json)
+            .arg(sided)
+            .output()
+            .unwrap();
+        let said = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{said}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        // The check really compared numbers (and the small study leaves some cells without).
+        let n: usize = said
+            .split_whitespace()
+            .nth(1)
+            .and_then(|n| n.parse().ok())
+            .unwrap_or(0);
+        assert!(n > 100, "{said}");
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        for key in [
+            "success",
+            "success_tests",
+            "time",
+            "time_tests",
+            "likert",
+            "likert_tests",
+            "rankings",
+            "ranking_tests",
+            "divergence",
+        ] {
+            assert!(
+                report[key].as_array().is_some_and(|a| !a.is_empty()),
+                "{key}"
+            );
+        }
+    }
+}

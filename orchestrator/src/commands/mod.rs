@@ -64,6 +64,11 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             json,
         } => study::sql(&db, &statement, csv, json),
         Command::Export { db, csv } => study::export(&db, &csv),
+        Command::Report {
+            db,
+            format,
+            one_sided,
+        } => study::report(&db, format, one_sided),
         Command::Log { command } => study::log(command),
         Command::Demo { db, args } => study::demo_run(&db, args),
     }

@@ -19,7 +19,7 @@ use store::{Access, MessageScope, NewParticipant, NewStudy, Role, Store, StudyKi
 
 use crate::cli::{
     BystanderCommand, ConsoleArgs, DbArg, DemoArgs, LogCommand, ParticipantCommand,
-    ProtocolCommand, ProtocolFormat, RoleArg, SessionCommand,
+    ProtocolCommand, ProtocolFormat, ReportFormat, RoleArg, SessionCommand,
 };
 
 /// The protocol in `file` (its text and its meaning), or the paper's.
@@ -513,6 +513,21 @@ pub fn sql(db: &DbArg, statement: &str, csv: bool, json: bool) -> anyhow::Result
         report::table(&q)
     };
     out!("{out}");
+    Ok(())
+}
+
+pub fn report(db: &DbArg, format: ReportFormat, one_sided: bool) -> anyhow::Result<()> {
+    let store = Store::open(&db.path, Access::ReadOnly)?;
+    let sided = if one_sided {
+        orchestrator::analysis::Sided::One
+    } else {
+        orchestrator::analysis::Sided::Two
+    };
+    let r = orchestrator::analysis::report(&store, sided)?;
+    match format {
+        ReportFormat::Text => out!("{}", r.render(sided)),
+        ReportFormat::Json => outln!("{}", serde_json::to_string_pretty(&r)?),
+    }
     Ok(())
 }
 
