@@ -183,6 +183,15 @@ fn combination_names(n: usize) -> Vec<String> {
         .collect()
 }
 
+/// The required nodes not heard from: all of them until the session's first picture.
+fn missing(live: &Live, required: &[String]) -> Vec<String> {
+    if live.state.is_none() {
+        required.to_vec()
+    } else {
+        live.missing.clone()
+    }
+}
+
 /// The first three values (decoded messages have exactly three).
 fn triple(v: &[f64]) -> [f64; 3] {
     std::array::from_fn(|i| v.get(i).copied().unwrap_or(f64::NAN))
@@ -208,6 +217,7 @@ fn session_view(
     let p = &grid.protocol;
     let ph = phase(live.state.as_ref());
     let current = live.current.as_ref().filter(|_| ph != Phase::Done);
+    let missing = missing(live, &p.rig.required_nodes);
     let rate = |ch: &str| {
         live.bus
             .as_ref()
@@ -220,7 +230,7 @@ fn session_view(
         .map(|n| NodeRow {
             name: n.clone(),
             required: true,
-            present: !live.missing.contains(n),
+            present: !missing.contains(n),
             detail: String::new(),
         })
         .collect();
@@ -317,7 +327,7 @@ fn session_view(
                 .collect()
         }),
         nodes,
-        missing: live.missing.clone(),
+        missing,
         log: log.iter().cloned().collect(),
     }
 }
@@ -429,6 +439,7 @@ fn home_view(
         ],
         participants,
         next,
+        estop: false,
     })
 }
 
@@ -512,7 +523,24 @@ pub fn run_session(setup: ConsoleSetup) -> Result<SessionSummary, ConsoleError> 
             })
         })
     });
-    let mut term = Term::open().map_err(ConsoleError::Terminal)?;
+    // Every way out but the session's own end goes through here: the session is asked to
+    // quit (a running trial is aborted and runs again) and waited for.
+    let shut_down = |session: &mut Option<std::thread::JoinHandle<_>>, e: ConsoleError| {
+        let _ = cmd_tx.send(Command::Quit);
+        if let Some(h) = session.take() {
+            let _ = h.join();
+        }
+        Err(e)
+    };
+    // SIGTERM or SIGHUP (the terminal went away) on any rig: quit as the experimenter would.
+    let signalled = match rig::supervisor::stop_on_signals() {
+        Ok(f) => f,
+        Err(e) => return shut_down(&mut session, SessionError::from(e).into()),
+    };
+    let mut term = match Term::open() {
+        Ok(t) => t,
+        Err(e) => return shut_down(&mut session, ConsoleError::Terminal(e)),
+    };
     let input = tui::term::input();
     let mut console = Console::new(keys);
     let mut log: VecDeque<String> = VecDeque::new();
@@ -525,10 +553,13 @@ pub fn run_session(setup: ConsoleSetup) -> Result<SessionSummary, ConsoleError> 
     let mut last_phase = Phase::Ready;
     let mut started: Option<u32> = None;
     let mut drawn: Option<(SessionView, Console, bool)> = None;
+    let mut last_draw: Option<Instant> = None;
     let mut outcome: Option<Result<SessionSummary, SessionError>> = None;
     let mut quitting = false;
+    let mut complete = false;
     let result = loop {
         for ev in prx.try_iter() {
+            complete |= ev == Progress::Done;
             apply_progress(
                 &ev,
                 &mut grid,
@@ -538,6 +569,10 @@ pub fn run_session(setup: ConsoleSetup) -> Result<SessionSummary, ConsoleError> 
                 &mut console,
             );
         }
+        if signalled.load(std::sync::atomic::Ordering::SeqCst) && !quitting {
+            quitting = true;
+            let _ = cmd_tx.send(Command::Quit);
+        }
         if session.as_ref().is_some_and(|h| h.is_finished()) {
             let joined = session.take().expect("checked").join();
             let r = joined.map_err(|_| ConsoleError::Panicked)?;
@@ -546,6 +581,7 @@ pub fn run_session(setup: ConsoleSetup) -> Result<SessionSummary, ConsoleError> 
             if quitting || r.as_ref().map_or(true, |s| s.remaining > 0) {
                 break r.map_err(ConsoleError::from);
             }
+            complete = true;
             outcome = Some(r);
             log.push_back("session over: every trial is committed; q leaves".into());
         }
@@ -554,6 +590,10 @@ pub fn run_session(setup: ConsoleSetup) -> Result<SessionSummary, ConsoleError> 
             if l.version != shown.version {
                 shown = l.clone();
             }
+        }
+        // The session's last picture may not have been taken: its end is known anyway.
+        if complete {
+            shown.state = Some(State::Done);
         }
         let ph = phase(shown.state.as_ref());
         if ph != last_phase {
@@ -587,25 +627,32 @@ pub fn run_session(setup: ConsoleSetup) -> Result<SessionSummary, ConsoleError> 
         };
         let qv = questionnaire_view(&protocol, shown.current.as_ref(), ended.as_deref());
         let state = (sv.clone(), console.clone(), begun);
-        if drawn.as_ref() != Some(&state) {
+        // At most one frame per FRAME: a change within it is drawn on the next turn.
+        let due = last_draw.is_none_or(|t| t.elapsed() >= FRAME);
+        if drawn.as_ref() != Some(&state) && due {
+            let mut home = home.clone();
+            home.estop = sv.estop;
             let view = match screen {
                 Screen::Home => ScreenView::Home(&home),
                 Screen::Questionnaire => ScreenView::Questionnaire(&sv, &qv),
                 _ => ScreenView::Session(&sv),
             };
-            term.draw(&Ui {
+            if let Err(e) = term.draw(&Ui {
                 view,
                 console: &console,
-            })
-            .map_err(ConsoleError::Terminal)?;
+            }) {
+                drop(term);
+                return shut_down(&mut session, ConsoleError::Terminal(e));
+            }
             drawn = Some(state);
+            last_draw = Some(Instant::now());
         }
         match next(&input) {
             Ok(Some(Input::Key(k))) => {
                 let cx = Context {
                     phase: ph,
                     paused: shown.paused,
-                    missing: &shown.missing,
+                    missing: &sv.missing,
                 };
                 match console.on_key(screen, k, cx) {
                     Some(Action::Begin) => begun = true,
@@ -628,12 +675,8 @@ pub fn run_session(setup: ConsoleSetup) -> Result<SessionSummary, ConsoleError> 
             Ok(None) => {}
             // The terminal is gone (hang-up): stop the session cleanly, as quitting does.
             Err(e) => {
-                let _ = cmd_tx.send(Command::Quit);
                 drop(term);
-                if let Some(h) = session.take() {
-                    let _ = h.join();
-                }
-                return Err(ConsoleError::Terminal(e));
+                return shut_down(&mut session, ConsoleError::Terminal(e));
             }
         }
     };

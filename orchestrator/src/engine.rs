@@ -314,13 +314,6 @@ impl<R: Recorder> Engine<R> {
     }
 
     /// The finished trial's outcome while its questionnaire is open.
-    /// The running trial's start (µs) and the failed attempts counted so far.
-    pub fn trial_clock(&self) -> Option<(i64, u32)> {
-        self.running
-            .as_ref()
-            .map(|r| (r.started, r.attempts.len() as u32))
-    }
-
     pub fn pending(&self) -> Option<(Outcome, &Experience)> {
         Some((self.finished.as_ref()?.outcome, self.experience.as_ref()?))
     }

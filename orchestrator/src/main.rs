@@ -16,8 +16,10 @@ fn main() -> ExitCode {
         // `telestudy sql … | head`: the reader has what it wanted.
         Err(e) if e.chain().any(|c| c.is::<commands::StdoutClosed>()) => ExitCode::SUCCESS,
         Err(e) => {
-            // The whole chain: what failed, and why, down to the root cause.
-            eprintln!("telestudy: error: {e:#}");
+            // The whole chain: what failed, and why, down to the root cause (not eprintln!,
+            // which panics when stderr is a terminal that hung up).
+            use std::io::Write as _;
+            let _ = writeln!(std::io::stderr(), "telestudy: error: {e:#}");
             ExitCode::FAILURE
         }
     }

@@ -199,12 +199,14 @@ impl SessionNode {
         });
     }
 
-    fn refresh_live(&mut self, now: i64) {
+    /// Refreshes the console's picture when due, or now with `force` (a state change: the
+    /// session may end before the next wake).
+    fn refresh_live(&mut self, now: i64, force: bool) {
         let missing = self.missing(now);
         let Some(f) = self.live.as_mut() else {
             return;
         };
-        if now < f.next {
+        if now < f.next && !force {
             return;
         }
         f.next = now + LIVE_EVERY;
@@ -216,7 +218,7 @@ impl SessionNode {
         l.estop = self.engine.estop_engaged();
         l.committed = self.engine.committed();
         l.current = self.engine.current().cloned();
-        l.trial = self.engine.trial_clock();
+        l.trial = self.engine.progress().map(|(t, a)| (t, a as u32));
         l.missing = missing;
         l.bus = Some(self.bus.snapshot(now));
         let copy = l.clone();
@@ -293,6 +295,7 @@ impl SessionNode {
             return;
         }
         let prev = std::mem::replace(&mut self.last_state, state.clone());
+        self.refresh_live(now, true);
         if state == State::Running {
             if let Some(i) = self.engine.current() {
                 let p = Progress::Started {
@@ -436,7 +439,7 @@ impl Node for SessionNode {
         }
         self.pilot(now, out);
         self.report(now);
-        self.refresh_live(now);
+        self.refresh_live(now, false);
         self.next_poll = now + self.poll;
         let state = format!("{:?}", self.engine.state()).to_lowercase();
         let remaining = self.engine.remaining();
@@ -457,6 +460,7 @@ impl Node for SessionNode {
             let missing = self.missing(now);
             let _ = self.engine.command(Command::Quit, &missing, now, out);
         }
+        self.refresh_live(now, true);
         self.core.farewell(now, out);
     }
 }

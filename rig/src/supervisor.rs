@@ -50,7 +50,7 @@ pub fn stop_on_signals() -> Result<Arc<AtomicBool>, SupervisorError> {
     Ok(flag)
 }
 
-/// Runs one node as this process until SIGINT/SIGTERM, its own end, or (with
+/// Runs one node as this process until SIGINT/SIGTERM/SIGHUP, its own end, or (with
 /// `exit_with_parent`) its parent's death.
 pub fn run_node(
     node: &mut dyn Node,

@@ -803,8 +803,9 @@ fn the_console_runs_a_trial_and_its_questionnaire_and_a_hang_up_loses_nothing() 
         );
         t.wait_for("the home screen", |s| s.contains("Enter begins"));
         t.keys(&["Enter"]);
+        // The session's first picture lists the bus (until then every node shows MISSING).
         t.wait_for("every node", |s| {
-            s.contains("planner ok") && s.contains("tracker ok") && !s.contains("MISSING")
+            s.contains("HEARTBEAT") && s.contains("planner ok") && !s.contains("MISSING")
         });
         t.keys(&["s"]);
         t.wait_for("the trial", |s| s.contains("trial running"));
@@ -868,6 +869,17 @@ fn the_console_runs_a_trial_and_its_questionnaire_and_a_hang_up_loses_nothing() 
                 "SELECT count(*) FROM events WHERE kind IN ('estop', 'estop_reset')"
             ),
             2
+        );
+        // The hang-up stopped the session cleanly (a killed one would end as a takeover).
+        assert_eq!(
+            sql(&db, "SELECT end_reason FROM sessions ORDER BY id LIMIT 1"),
+            vec!["quit"],
+            "{:?}\n{}",
+            sql(
+                &db,
+                "SELECT id || ' ' || mode || ' ' || coalesce(end_reason, '-') FROM sessions"
+            ),
+            std::fs::read_to_string(dir.path().join("study.db-rig.log")).unwrap_or_default()
         );
         // The next start resumes at the trial the hang-up interrupted.
         let done = ok(&auto_session(&db));

@@ -89,7 +89,7 @@ impl Bind {
             Bind::Note => "write a note (stored, timestamped)",
             Bind::EStop => "EMERGENCY STOP the arm (any screen)",
             Bind::ResetEStop => "reset the e-stop (asks first)",
-            Bind::Quit => "quit (asks first mid-trial)",
+            Bind::Quit => "quit (asks first)",
             Bind::Help => "this help",
         }
     }
@@ -110,23 +110,54 @@ impl Key {
         }
     }
 
-    /// `"s"`, `"R"`, `"space"`, `"ctrl-e"`, `"f5"`, `"enter"`.
+    /// `"s"`, `"R"`, `"space"`, `"ctrl-e"`, `"F5"`, `"enter"`: names in any case (as the help
+    /// shows them), a single character as it is typed.
     pub fn parse(s: &str) -> Option<Key> {
-        let (ctrl, rest) = match s.strip_prefix("ctrl-") {
-            Some(r) => (true, r),
+        let lower = s.to_ascii_lowercase();
+        let (ctrl, rest) = match lower.strip_prefix("ctrl-") {
+            Some(_) => (true, &s[5..]),
             None => (false, s),
         };
-        let code = match rest {
+        let name = rest.to_ascii_lowercase();
+        let code = match name.as_str() {
             "space" => KeyCode::Char(' '),
             "enter" => KeyCode::Enter,
             "tab" => KeyCode::Tab,
             "backspace" => KeyCode::Backspace,
             "delete" => KeyCode::Delete,
-            f if f.len() > 1 && f.starts_with('f') => KeyCode::F(f[1..].parse().ok()?),
-            c if c.chars().count() == 1 => KeyCode::Char(c.chars().next()?),
+            f if f.len() > 1 && f.starts_with('f') => match f[1..].parse() {
+                Ok(n @ 1..=24) => KeyCode::F(n),
+                _ => return None,
+            },
+            _ if rest.chars().count() == 1 => {
+                let c = rest.chars().next()?;
+                // Terminals report Ctrl with a letter in lower case.
+                KeyCode::Char(if ctrl { c.to_ascii_lowercase() } else { c })
+            }
             _ => return None,
         };
         Some(Key { code, ctrl })
+    }
+
+    /// Text in a note: a character typed without Ctrl.
+    fn is_text(self) -> bool {
+        matches!(self.code, KeyCode::Char(_)) && !self.ctrl
+    }
+
+    /// Keys the screens use themselves (confirm, submit, answer, move, rank), which a
+    /// command acting on every screen must not take.
+    fn reserved(self) -> bool {
+        if self.ctrl {
+            return false;
+        }
+        match self.code {
+            KeyCode::Enter | KeyCode::Esc | KeyCode::Tab | KeyCode::BackTab => true,
+            KeyCode::Backspace | KeyCode::Up | KeyCode::Down | KeyCode::Left | KeyCode::Right => {
+                true
+            }
+            KeyCode::Char(c) => c.is_ascii_digit() || "yYhjklaAbBcC".contains(c),
+            _ => false,
+        }
     }
 
     pub fn label(self) -> String {
@@ -160,6 +191,14 @@ pub enum KeyError {
         first: String,
         second: String,
     },
+    #[error("keys.{command}: needs at least one key")]
+    Unbound { command: String },
+    #[error(
+        "keys.estop: needs a key that works while a note is typed (Ctrl-<key> or a function key)"
+    )]
+    EStopInNotes,
+    #[error("keys.{command}: {key} is the screens' own (Enter, Esc, Tab, arrows, Backspace, digits, y, h j k l, a b c)")]
+    Reserved { command: String, key: String },
 }
 
 /// The bindings. E-stop has two keys by default: Space, and Ctrl-E, which also works while a
@@ -209,6 +248,24 @@ impl Keymap {
                 })
                 .collect::<Result<Vec<_>, _>>()?;
             map.keys.insert(bind, parsed);
+        }
+        for b in [Bind::EStop, Bind::Quit, Bind::Help, Bind::ResetEStop] {
+            let keys = map.keys(b);
+            if keys.is_empty() {
+                return Err(KeyError::Unbound {
+                    command: b.name().into(),
+                });
+            }
+            // These act on every screen, before the screen's own keys.
+            if let Some(k) = keys.iter().find(|k| k.reserved()) {
+                return Err(KeyError::Reserved {
+                    command: b.name().into(),
+                    key: k.label(),
+                });
+            }
+        }
+        if map.keys(Bind::EStop).iter().all(|k| k.is_text()) {
+            return Err(KeyError::EStopInNotes);
         }
         let mut seen: Vec<(Key, Bind)> = Vec::new();
         for (b, ks) in &map.keys {
@@ -388,7 +445,9 @@ impl Console {
         let bound = self.keys.bound(key);
         // The e-stop first, always: over every overlay, on every screen. While a note is
         // typed only its Ctrl binding counts, so that text can hold every character.
-        if bound == Some(Bind::EStop) && (key.ctrl || !matches!(self.overlay, Overlay::Note(_))) {
+        if bound == Some(Bind::EStop)
+            && !(key.is_text() && matches!(self.overlay, Overlay::Note(_)))
+        {
             self.hint = None;
             return Some(Action::EStop);
         }
@@ -859,6 +918,44 @@ mod tests {
             Keymap::with_overrides(&nokey),
             Err(KeyError::BadKey { .. })
         ));
+        let o = |k: &str, v: &[&str]| {
+            BTreeMap::from([(k.to_string(), v.iter().map(|s| s.to_string()).collect())])
+        };
+        assert!(matches!(
+            Keymap::with_overrides(&o("estop", &[])),
+            Err(KeyError::Unbound { .. })
+        ));
+        assert!(matches!(
+            Keymap::with_overrides(&o("estop", &["space"])),
+            Err(KeyError::EStopInNotes)
+        ));
+        assert!(matches!(
+            Keymap::with_overrides(&o("quit", &["a"])),
+            Err(KeyError::Reserved { .. })
+        ));
+        assert!(matches!(
+            Keymap::with_overrides(&o("estop", &["enter", "ctrl-x"])),
+            Err(KeyError::Reserved { .. })
+        ));
+        // Names in the case the help shows them; Ctrl with a capital letter fires.
+        let k = Keymap::with_overrides(&o("estop", &["F12", "Ctrl-X"])).unwrap();
+        assert_eq!(k.label(Bind::EStop), "F12/Ctrl-X");
+        let mut c = Console {
+            keys: k,
+            overlay: Overlay::Note("typing".into()),
+            ..Console::default()
+        };
+        let ctrl_x = KeyEvent::new(KeyCode::Char('x'), KeyModifiers::CONTROL);
+        assert_eq!(
+            c.on_key(Screen::Session, ctrl_x, READY),
+            Some(Action::EStop)
+        );
+        c.overlay = Overlay::Note("typing".into());
+        // A function key is the e-stop in a note too.
+        assert_eq!(
+            c.on_key(Screen::Session, code(KeyCode::F(12)), READY),
+            Some(Action::EStop)
+        );
     }
 
     #[test]

@@ -85,7 +85,7 @@ impl Widget for &Ui<'_> {
 
 fn header(view: &ScreenView<'_>, area: Rect, buf: &mut Buffer) {
     let (title, estop) = match view {
-        ScreenView::Home(h) => (format!("telestudy · {}", h.study), None),
+        ScreenView::Home(h) => (format!("telestudy · {}", h.study), Some(h.estop)),
         ScreenView::Session(s) | ScreenView::Questionnaire(s, _) => (
             format!(
                 "telestudy · {} · {} · {}/{} committed{}",
@@ -102,25 +102,39 @@ fn header(view: &ScreenView<'_>, area: Rect, buf: &mut Buffer) {
             None,
         ),
     };
-    let mut spans = vec![Span::styled(
+    // What must be seen first: the e-stop, then required nodes not heard from; the title
+    // after them, where a narrow terminal may cut it.
+    let mut spans = Vec::new();
+    if estop == Some(true) {
+        spans.push(Span::styled(" E-STOP ENGAGED ", ALARM));
+        spans.push(Span::raw(" "));
+    }
+    if let ScreenView::Session(s) | ScreenView::Questionnaire(s, _) = view {
+        if !s.missing.is_empty() {
+            spans.push(Span::styled(
+                format!("MISSING: {} ", s.missing.join(", ")),
+                BAD,
+            ));
+        }
+    }
+    spans.push(Span::styled(
         title,
         Style::new().add_modifier(Modifier::BOLD),
-    )];
-    if estop == Some(true) {
-        spans.push(Span::raw("  "));
-        spans.push(Span::styled(" E-STOP ENGAGED ", ALARM));
-    }
+    ));
     Paragraph::new(Line::from(spans)).render(area, buf);
 }
 
 fn status_bar(console: &Console, screen: Screen, area: Rect, buf: &mut Buffer) {
     let mut spans = Vec::new();
-    if let Some(h) = &console.hint {
-        spans.push(Span::styled(format!("{h} "), BAD));
-    }
-    for (k, what) in console.hints(screen) {
+    for (i, (k, what)) in console.hints(screen).into_iter().enumerate() {
         spans.push(Span::styled(format!(" {k} "), KEY));
         spans.push(Span::raw(format!(" {what} ")));
+        // The e-stop's key first, always; then what went wrong, then the other keys.
+        if i == 0 {
+            if let Some(h) = &console.hint {
+                spans.push(Span::styled(format!("{h} "), BAD));
+            }
+        }
     }
     Paragraph::new(Line::from(spans)).render(area, buf);
 }
@@ -725,7 +739,11 @@ fn overlay(console: &Console, screen: Screen, area: Rect, buf: &mut Buffer) {
                 .render(r, buf);
         }
         Overlay::Confirm(c) => {
-            let r = centered(area, 64, 5);
+            // As many rows as the question needs, wrapped, with the answer line below it.
+            let w = 64.min(area.width);
+            let inner = usize::from(w.saturating_sub(2)).max(1);
+            let rows = c.question().chars().count().div_ceil(inner) as u16;
+            let r = centered(area, w, rows + 4);
             Clear.render(r, buf);
             Paragraph::new(vec![
                 Line::raw(c.question()),

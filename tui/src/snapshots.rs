@@ -243,6 +243,7 @@ fn home_view() -> HomeView {
             },
         ],
         next: vec!["P01: 80 trials to go, from block 1 mimic, use trial 4".into()],
+        estop: false,
     }
 }
 

@@ -8,19 +8,23 @@ use ratatui::DefaultTerminal;
 
 /// The terminal in the console's hands.
 pub struct Term {
-    pub terminal: DefaultTerminal,
+    // Never dropped: ratatui's `Terminal` prints to stderr from its drop when the cursor cannot
+    // be shown, and printing to a terminal that hung up panics. What it holds (a stdout
+    // handle, two buffers) goes with the process.
+    terminal: std::mem::ManuallyDrop<DefaultTerminal>,
 }
 
 impl Term {
     pub fn open() -> io::Result<Term> {
         Ok(Term {
-            terminal: ratatui::try_init()?,
+            terminal: std::mem::ManuallyDrop::new(ratatui::try_init()?),
         })
     }
 }
 
 impl Drop for Term {
     fn drop(&mut self) {
+        let _ = self.terminal.show_cursor();
         restore();
     }
 }

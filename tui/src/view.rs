@@ -10,6 +10,8 @@ pub struct HomeView {
     pub participants: Vec<ParticipantLine>,
     /// Who this console is for, and what it will run.
     pub next: Vec<String>,
+    /// The experimenter's e-stop is engaged (the session already runs behind this screen).
+    pub estop: bool,
 }
 
 #[derive(Debug, Clone, Default, PartialEq)]
