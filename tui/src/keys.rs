@@ -659,7 +659,10 @@ impl Console {
                 }
             }
             Screen::Questionnaire => {
-                v.push(("1-7/←→".into(), "answer"));
+                v.push((
+                    format!("1-{}/←→", self.form.points.clamp(1, 9)),
+                    "answer",
+                ));
                 v.push(("↑↓".into(), "item"));
                 v.push(("Enter".into(), "submit"));
             }
