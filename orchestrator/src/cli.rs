@@ -107,6 +107,32 @@ pub enum Command {
         #[command(subcommand)]
         command: LogCommand,
     },
+    /// Publish a logged trial's messages again over LCM, with their recorded timing.
+    Replay {
+        #[command(flatten)]
+        db: DbArg,
+        /// The trial (`trial_results.trial_id`); its committed run is replayed.
+        #[arg(long)]
+        trial: i64,
+        /// Times the recorded speed.
+        #[arg(long, default_value_t = 1.0, value_parser = positive_scale, conflicts_with = "max")]
+        speed: f64,
+        /// As fast as possible.
+        #[arg(long)]
+        max: bool,
+        /// Seconds into the trial to start from.
+        #[arg(long, default_value_t = 0.0, value_parser = seconds)]
+        start_offset: f64,
+        /// Only the channels this regular expression matches (whole names, as lcm-logplayer).
+        #[arg(long, value_parser = channel_regex)]
+        channels: Option<regex::Regex>,
+        /// LCM URL; default: $LCM_DEFAULT_URL, else liblcm's default (udpm, ttl=0).
+        #[arg(long, value_parser = lcm::Url::parse)]
+        lcm_url: Option<lcm::Url>,
+        /// Again from the start, until interrupted.
+        #[arg(long = "loop")]
+        repeat: bool,
+    },
     /// The paper's tables from the analysed trials, answers and rankings.
     Report {
         #[command(flatten)]
@@ -548,6 +574,18 @@ fn positive_scale(s: &str) -> Result<f64, String> {
         Ok(v) if v.is_finite() && v > 0.0 && v <= 1000.0 => Ok(v),
         _ => Err(format!("{s:?} is not a time scale in (0, 1000]")),
     }
+}
+
+fn seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 && v <= 86_400.0 => Ok(v),
+        _ => Err(format!("{s:?} is not a number of seconds in [0, 86400]")),
+    }
+}
+
+/// Anchored: a pattern names whole channels, as liblcm's subscriptions do.
+fn channel_regex(s: &str) -> Result<regex::Regex, String> {
+    regex::Regex::new(&format!("^(?:{s})$")).map_err(|e| format!("{s:?}: {e}"))
 }
 
 fn positive_rate(s: &str) -> Result<f64, String> {

@@ -220,6 +220,17 @@ impl Store {
 
     /// Up to `limit` messages with ids above `after` (in id order: the order received),
     /// restricted to one session or one run: for exporting a log of any size page by page.
+    /// The committed run of a trial (`trial_results.trial_id`), if it has one.
+    pub fn committed_run(&self, trial_id: i64) -> Result<Option<i64>> {
+        Ok(self.block_on(
+            sqlx::query_scalar::<_, i64>(
+                "SELECT id FROM runs WHERE trial_id = ? AND state = 'committed'",
+            )
+            .bind(trial_id)
+            .fetch_optional(&self.pool),
+        )?)
+    }
+
     pub fn messages_after(
         &self,
         scope: MessageScope,

@@ -968,3 +968,109 @@ fn every_number_of_the_report_is_scipys_from_the_views_alone() {
         }
     }
 }
+
+#[test]
+fn a_replayed_trial_is_the_logged_trial_byte_for_byte() {
+    multicast_test!(|net| {
+        let dir = tempfile::tempdir().unwrap();
+        let protocol = small_protocol(dir.path(), |p| {
+            p.design.blocks = vec![Controller::Knitro];
+            p.design.tasks.truncate(1);
+        });
+        let db = study(dir.path(), &protocol);
+        ok(&auto_session(&db));
+        let trial = sql(&db, "SELECT trial_id FROM trial_results LIMIT 1")[0].clone();
+        let run = sql(
+            &db,
+            &format!("SELECT id FROM runs WHERE trial_id = {trial} AND state = 'committed'"),
+        )[0]
+        .clone();
+        let export = dir.path().join("run.lcmlog");
+        ok(&[
+            "log",
+            "export",
+            "--db",
+            s(&db),
+            "--out",
+            s(&export),
+            "--run",
+            &run,
+        ]);
+        let logged: Vec<(String, Vec<u8>)> = lcm::EventLogReader::open(&export)
+            .unwrap()
+            .map(|e| (e.channel, e.data))
+            .collect();
+        assert!(logged.len() > 100, "{}", logged.len());
+        let heard = |extra: &[&str]| -> Vec<(String, Vec<u8>)> {
+            // A socket buffer that holds a whole trial replayed at full speed.
+            let url = orchestrator::session::listening_url(
+                Some(&lcm::Url::parse(&net.url).unwrap()),
+                orchestrator::session::RECV_BUF_SIZE,
+            )
+            .unwrap();
+            let bus = lcm::Lcm::new(Some(url.as_str())).unwrap();
+            let got = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+            let g = std::sync::Arc::clone(&got);
+            let _sub = bus
+                .subscribe_raw(".*", move |m| {
+                    // liblcm's start-up probe of the replaying process is not the trial's.
+                    if m.channel != "LCM_SELF_TEST" {
+                        g.lock().unwrap().push((m.channel.clone(), m.data.clone()))
+                    }
+                })
+                .unwrap();
+            let mut args = vec![
+                "replay",
+                "--db",
+                s(&db),
+                "--trial",
+                &trial,
+                "--lcm-url",
+                &net.url,
+            ];
+            args.extend(extra);
+            let mut child = telestudy(&args).stdout(Stdio::null()).spawn().unwrap();
+            // Everything is in our socket once the replay has exited; then drain it.
+            while child.try_wait().unwrap().is_none() {
+                bus.handle_timeout(std::time::Duration::from_millis(20))
+                    .unwrap();
+            }
+            assert!(child.wait().unwrap().success());
+            while bus
+                .handle_timeout(std::time::Duration::from_millis(300))
+                .unwrap()
+            {}
+            let v = got.lock().unwrap().clone();
+            v
+        };
+        // Every message in the stored order, the stored bytes (at 50 times the recorded speed:
+        // `--max` outruns a test that reads one message a call).
+        let all = heard(&["--speed", "50"]);
+        let first = all.iter().zip(&logged).position(|(a, b)| a != b);
+        assert!(
+            all == logged,
+            "the replay differs from the log: {} heard, {} logged, first difference at {first:?}",
+            all.len(),
+            logged.len()
+        );
+        // One channel, at 20 times the recorded speed.
+        let hands: Vec<_> = logged
+            .iter()
+            .filter(|(c, _)| c == channels::HAND_POSE)
+            .cloned()
+            .collect();
+        assert!(heard(&["--speed", "20", "--channels", "HAND_POSE"]) == hands);
+        // No prefix match: a pattern names whole channels.
+        assert!(heard(&["--max", "--channels", "HAND"]).is_empty());
+        let err = refused(&[
+            "replay",
+            "--db",
+            s(&db),
+            "--trial",
+            "999999",
+            "--lcm-url",
+            &net.url,
+        ]);
+        assert!(err.contains("no committed run"), "{err}");
+    });
+}

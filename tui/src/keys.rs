@@ -659,10 +659,7 @@ impl Console {
                 }
             }
             Screen::Questionnaire => {
-                v.push((
-                    format!("1-{}/←→", self.form.points.clamp(1, 9)),
-                    "answer",
-                ));
+                v.push((format!("1-{}/←→", self.form.points.clamp(1, 9)), "answer"));
                 v.push(("↑↓".into(), "item"));
                 v.push(("Enter".into(), "submit"));
             }

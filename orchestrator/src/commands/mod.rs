@@ -64,6 +64,30 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             json,
         } => study::sql(&db, &statement, csv, json),
         Command::Export { db, csv } => study::export(&db, &csv),
+        Command::Replay {
+            db,
+            trial,
+            speed,
+            max,
+            start_offset,
+            channels,
+            lcm_url,
+            repeat,
+        } => study::replay(
+            &db,
+            orchestrator::replay::ReplayConfig {
+                trial,
+                pace: if max {
+                    orchestrator::replay::Pace::Max
+                } else {
+                    orchestrator::replay::Pace::Speed(speed)
+                },
+                start_offset: Duration::from_secs_f64(start_offset),
+                channels,
+                url: lcm_url,
+                repeat,
+            },
+        ),
         Command::Report {
             db,
             format,

@@ -516,6 +516,21 @@ pub fn sql(db: &DbArg, statement: &str, csv: bool, json: bool) -> anyhow::Result
     Ok(())
 }
 
+pub fn replay(db: &DbArg, c: orchestrator::replay::ReplayConfig) -> anyhow::Result<()> {
+    let store = Store::open(&db.path, Access::ReadOnly)?;
+    let stop = ::rig::supervisor::stop_on_signals()?;
+    let r = orchestrator::replay::replay(&store, &c, &stop)?;
+    outln!(
+        "trial {} (run {}): {} messages published in {} pass{}",
+        c.trial,
+        r.run,
+        r.published,
+        r.passes,
+        if r.passes == 1 { "" } else { "es" }
+    );
+    Ok(())
+}
+
 pub fn report(db: &DbArg, format: ReportFormat, one_sided: bool) -> anyhow::Result<()> {
     let store = Store::open(&db.path, Access::ReadOnly)?;
     let sided = if one_sided {
