@@ -132,6 +132,19 @@ pub enum Command {
         /// Again from the start, until interrupted.
         #[arg(long = "loop")]
         repeat: bool,
+        /// Re-plan instead of publishing: run the planner again on the logged HAND_POSE
+        /// stream with the recorded controller and gain (record == re-plan) …
+        #[arg(long)]
+        replan: bool,
+        /// … or with this controller (what it would have done).
+        #[arg(long, value_parser = parse_controller)]
+        controller: Option<Controller>,
+        /// … and this arbitration gain (default: the recorded one, or 1 with --controller).
+        #[arg(long)]
+        gain: Option<Gain>,
+        /// Re-planning: one line per frame.
+        #[arg(long)]
+        frames: bool,
     },
     /// The paper's tables from the analysed trials, answers and rankings.
     Report {

@@ -22,6 +22,7 @@ pub mod logger;
 pub mod models;
 pub mod participants;
 pub mod protocol;
+pub mod replan;
 pub mod replay;
 pub mod reports;
 pub mod schedule;

@@ -132,6 +132,12 @@ impl PlannerNode {
         self
     }
 
+    /// Plan with `controller` and `gain` from now on (re-planning a logged trial otherwise).
+    pub fn set_controller(&mut self, controller: Controller, gain: Gain) {
+        self.controller = controller;
+        self.gain = gain;
+    }
+
     pub fn controller(&self) -> Controller {
         self.controller
     }

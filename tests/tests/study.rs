@@ -967,6 +967,37 @@ fn every_number_of_the_report_is_scipys_from_the_views_alone() {
             );
         }
     }
+    // record == re-plan: every committed trial's HAND_POSE stream, planned again with its
+    // recorded controller and gain, gives every recorded plan (all but time, seq, solve time).
+    let trials = sql(&db, "SELECT trial_id FROM trial_results ORDER BY trial_id");
+    assert_eq!(trials.len(), 3 * 27);
+    for t in &trials {
+        let out = ok(&["replay", "--db", s(&db), "--trial", t, "--replan"]);
+        let line = out
+            .lines()
+            .find(|l| l.contains("frames re-planned"))
+            .unwrap_or("");
+        let n: Vec<usize> = line
+            .split(|c: char| !c.is_ascii_digit())
+            .filter_map(|w| w.parse().ok())
+            .collect();
+        // run R: N frames re-planned, N with a recorded plan, N identical to it
+        assert!(
+            n.len() == 4 && n[1] > 0 && n[1] == n[2] && n[2] == n[3],
+            "trial {t}: {out}"
+        );
+    }
+    // Another controller gives other plans.
+    let other = ok(&[
+        "replay",
+        "--db",
+        s(&db),
+        "--trial",
+        &trials[0],
+        "--controller",
+        "intent",
+    ]);
+    assert!(other.contains("frames re-planned"), "{other}");
 }
 
 #[test]

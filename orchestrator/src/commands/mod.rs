@@ -67,12 +67,24 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Replay {
             db,
             trial,
+            replan,
+            controller,
+            gain,
+            frames,
+            ..
+        } if replan || controller.is_some() || gain.is_some() || frames => {
+            study::replan(&db, trial, controller, gain, frames)
+        }
+        Command::Replay {
+            db,
+            trial,
             speed,
             max,
             start_offset,
             channels,
             lcm_url,
             repeat,
+            ..
         } => study::replay(
             &db,
             orchestrator::replay::ReplayConfig {

@@ -531,6 +531,31 @@ pub fn replay(db: &DbArg, c: orchestrator::replay::ReplayConfig) -> anyhow::Resu
     Ok(())
 }
 
+pub fn replan(
+    db: &DbArg,
+    trial: i64,
+    controller: Option<planner::Controller>,
+    gain: Option<planner::Gain>,
+    frames: bool,
+) -> anyhow::Result<()> {
+    let store = Store::open(&db.path, Access::ReadOnly)?;
+    let planner = models::load_planner(Hand::Mico3, None, None)?;
+    // A gain alone re-plans with the recorded controller: the first TRIAL_CONTROL says which.
+    let with = match (controller, gain) {
+        (None, None) => None,
+        (c, g) => {
+            let recorded = orchestrator::replan::replan(&store, planner.clone(), trial, None)?;
+            let c = c
+                .or(recorded.recorded_controller)
+                .unwrap_or(planner::Controller::Knitro);
+            Some((c, g.unwrap_or(planner::Gain::ONE)))
+        }
+    };
+    let r = orchestrator::replan::replan(&store, planner, trial, with)?;
+    out!("{}", r.render(frames));
+    Ok(())
+}
+
 pub fn report(db: &DbArg, format: ReportFormat, one_sided: bool) -> anyhow::Result<()> {
     let store = Store::open(&db.path, Access::ReadOnly)?;
     let sided = if one_sided {
