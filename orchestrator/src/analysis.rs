@@ -31,6 +31,8 @@ pub struct SuccessRow {
     pub laplace: Option<f64>,
     pub ci_low: Option<f64>,
     pub ci_high: Option<f64>,
+    /// With `--paper`: the published Table I row (Laplace, CI low, CI high).
+    pub paper: Option<[f64; 3]>,
 }
 
 /// One pairwise test.
@@ -48,6 +50,8 @@ pub struct TestRow {
     pub p: Option<f64>,
     pub sided: Sided,
     pub note: Option<String>,
+    /// With `--paper`: the published p (Tables II and IV, as printed there).
+    pub paper_p: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -61,6 +65,8 @@ pub struct MeanRow {
     pub ci_high: Option<f64>,
     /// Likert: the item's polarity; times: "seconds (geometric mean of successes)".
     pub kind: String,
+    /// With `--paper`: the published Table III row (mean, CI low, CI high).
+    pub paper: Option<[f64; 3]>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -147,6 +153,7 @@ fn test_row(
         note: t
             .is_none()
             .then(|| "too little data (or no variation) for this test".to_string()),
+        paper_p: None,
     }
 }
 
@@ -185,6 +192,7 @@ pub fn report(store: &Store, sided: Sided) -> Result<Report, ReportError> {
                 laplace: p.map(|p| p.laplace),
                 ci_low: p.map(|p| p.ci_low),
                 ci_high: p.map(|p| p.ci_high),
+                paper: None,
             });
             let t = times(c);
             let g = stats::geometric_mean_ci(&t);
@@ -196,6 +204,7 @@ pub fn report(store: &Store, sided: Sided) -> Result<Report, ReportError> {
                 ci_low: g.map(|g| g.ci_low),
                 ci_high: g.map(|g| g.ci_high),
                 kind: "seconds (geometric mean of successes)".into(),
+                paper: None,
             });
         }
         for (a, b) in pairs() {
@@ -247,6 +256,7 @@ pub fn report(store: &Store, sided: Sided) -> Result<Report, ReportError> {
                 ci_low: m.map(|m| m.ci_low),
                 ci_high: m.map(|m| m.ci_high),
                 kind: pol.name().to_string(),
+                paper: None,
             });
         }
         for pair in pairs() {
@@ -315,6 +325,7 @@ pub fn report(store: &Store, sided: Sided) -> Result<Report, ReportError> {
                 note: f
                     .is_none()
                     .then(|| "too little data for a Friedman test".into()),
+                paper_p: None,
             });
             for pair in pairs().iter() {
                 let (i, j) = (
@@ -368,6 +379,121 @@ pub fn report(store: &Store, sided: Sided) -> Result<Report, ReportError> {
     })
 }
 
+/// The paper's Tables I–IV (`../shared/paper.md`): per scope, per controller (mimic, knitro,
+/// intent) the Laplace estimate and CI, or the geometric mean and CI; per scope the p-values
+/// of (mimic, knitro), (mimic, intent), (knitro, intent). Table II's are one-sided (they are
+/// reproduced from the counts that way); Table IV's as printed.
+const PAPER_I: [(&str, [[f64; 3]; 3]); 4] = [
+    (
+        "all",
+        [
+            [0.588, 0.516, 0.658],
+            [0.761, 0.669, 0.843],
+            [0.630, 0.530, 0.726],
+        ],
+    ),
+    (
+        "transfer",
+        [
+            [0.838, 0.737, 0.921],
+            [0.843, 0.697, 0.953],
+            [0.75, 0.588, 0.885],
+        ],
+    ),
+    (
+        "use",
+        [
+            [0.468, 0.346, 0.591],
+            [0.625, 0.455, 0.782],
+            [0.563, 0.392, 0.726],
+        ],
+    ),
+    (
+        "handover",
+        [
+            [0.452, 0.331, 0.575],
+            [0.781, 0.623, 0.909],
+            [0.563, 0.392, 0.726],
+        ],
+    ),
+];
+const PAPER_II: [(&str, [f64; 3]); 4] = [
+    ("all", [0.002, 0.241, 0.026]),
+    ("transfer", [0.417, 0.166, 0.160]),
+    ("use", [0.069, 0.187, 0.300]),
+    ("handover", [0.0013, 0.189, 0.027]),
+];
+const PAPER_III: [(&str, [[f64; 3]; 3]); 4] = [
+    (
+        "all",
+        [
+            [27.34, 25.26, 29.67],
+            [23.62, 21.24, 26.26],
+            [21.25, 19.26, 23.45],
+        ],
+    ),
+    (
+        "transfer",
+        [
+            [27.65, 24.22, 31.57],
+            [26.66, 22.42, 31.70],
+            [23.42, 19.40, 28.27],
+        ],
+    ),
+    (
+        "use",
+        [
+            [24.31, 21.06, 28.06],
+            [20.34, 16.78, 24.67],
+            [19.79, 16.87, 23.22],
+        ],
+    ),
+    (
+        "handover",
+        [
+            [30.39, 26.69, 34.59],
+            [23.31, 19.16, 28.37],
+            [20.01, 17.00, 23.55],
+        ],
+    ),
+];
+const PAPER_IV: [(&str, [f64; 3]); 4] = [
+    ("all", [0.0284, 0.0002, 0.1452]),
+    ("transfer", [0.7306, 0.1460, 0.3028]),
+    ("use", [0.1314, 0.0522, 0.8150]),
+    ("handover", [0.0252, 0.0002, 0.2178]),
+];
+
+impl Report {
+    /// The published values of Tables I–IV beside ours (`--paper`).
+    pub fn with_paper(mut self) -> Report {
+        let ci = |c: &str| CONTROLLERS.iter().position(|x| x.name() == c);
+        let pair = |a: &str, b: &str| {
+            pairs()
+                .iter()
+                .position(|(x, y)| x.name() == a && y.name() == b)
+        };
+        for r in &mut self.success {
+            let row = PAPER_I.iter().find(|(t, _)| *t == r.task);
+            r.paper = row.zip(ci(&r.controller)).map(|((_, v), i)| v[i]);
+        }
+        for r in &mut self.time {
+            let row = PAPER_III.iter().find(|(t, _)| *t == r.subject);
+            r.paper = row.zip(ci(&r.controller)).map(|((_, v), i)| v[i]);
+        }
+        for (rows, table) in [
+            (&mut self.success_tests, &PAPER_II),
+            (&mut self.time_tests, &PAPER_IV),
+        ] {
+            for r in rows.iter_mut() {
+                let row = table.iter().find(|(t, _)| *t == r.task);
+                r.paper_p = row.zip(pair(&r.a, &r.b)).map(|((_, v), i)| v[i]);
+            }
+        }
+        self
+    }
+}
+
 fn num(v: Option<f64>, digits: usize) -> String {
     v.map_or_else(|| "-".to_string(), |v| format!("{v:.digits$}"))
 }
@@ -380,7 +506,7 @@ fn tests_text(out: &mut String, title: &str, rows: &[TestRow]) {
     ));
     for r in rows {
         out.push_str(&format!(
-            "{:<22} {:<9} {:<8} {:<8} {:>10} {:>8} {:>9}{}\n",
+            "{:<22} {:<9} {:<8} {:<8} {:>10} {:>8} {:>9}{}{}\n",
             r.subject,
             r.task,
             r.a,
@@ -388,6 +514,7 @@ fn tests_text(out: &mut String, title: &str, rows: &[TestRow]) {
             num(r.statistic, 3),
             num(r.df, 1),
             num(r.p, 4),
+            r.paper_p.map_or(String::new(), |p| format!("  paper {p}")),
             r.note
                 .as_ref()
                 .map_or(String::new(), |n| format!("  ({n})"))
@@ -408,14 +535,17 @@ impl Report {
         );
         for r in &self.success {
             out.push_str(&format!(
-                "{:<9} {:<10} {:>5} {:>6}  {:>7}  [{}, {}]\n",
+                "{:<9} {:<10} {:>5} {:>6}  {:>7}  [{}, {}]{}\n",
                 r.task,
                 r.controller,
                 r.n,
                 r.successes,
                 num(r.laplace, 3),
                 num(r.ci_low, 3),
-                num(r.ci_high, 3)
+                num(r.ci_high, 3),
+                r.paper.map_or(String::new(), |[l, a, b]| format!(
+                    "   paper {l:.3} [{a:.3}, {b:.3}]"
+                ))
             ));
         }
         tests_text(
@@ -429,13 +559,16 @@ impl Report {
         );
         for r in &self.time {
             out.push_str(&format!(
-                "{:<9} {:<10} {:>5} {:>8}  [{}, {}]\n",
+                "{:<9} {:<10} {:>5} {:>8}  [{}, {}]{}\n",
                 r.subject,
                 r.controller,
                 r.n,
                 num(r.mean, 2),
                 num(r.ci_low, 2),
-                num(r.ci_high, 2)
+                num(r.ci_high, 2),
+                r.paper.map_or(String::new(), |[m, a, b]| format!(
+                    "   paper {m:.2} [{a:.2}, {b:.2}]"
+                ))
             ));
         }
         tests_text(

@@ -155,6 +155,9 @@ pub enum Command {
         /// One-sided p-values (the paper's convention in Table II); default two-sided.
         #[arg(long)]
         one_sided: bool,
+        /// The published values of Tables I-IV beside ours, for a replication.
+        #[arg(long)]
+        paper: bool,
     },
     /// The whole simulated study: operators, their questionnaires, bystanders' rankings.
     Demo {

@@ -967,6 +967,40 @@ fn every_number_of_the_report_is_scipys_from_the_views_alone() {
             );
         }
     }
+    // --paper: the published values beside ours, in the right rows.
+    let with_paper: serde_json::Value = serde_json::from_str(&ok(&[
+        "report",
+        "--db",
+        s(&db),
+        "--format",
+        "json",
+        "--paper",
+    ]))
+    .unwrap();
+    let row = |key: &str, f: &dyn Fn(&serde_json::Value) -> bool| {
+        with_paper[key]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| f(r))
+            .cloned()
+            .unwrap()
+    };
+    let all_mimic = row("success", &|r| {
+        r["task"] == "all" && r["controller"] == "mimic"
+    });
+    assert_eq!(all_mimic["paper"], serde_json::json!([0.588, 0.516, 0.658]));
+    let mk = row("success_tests", &|r| {
+        r["task"] == "all" && r["a"] == "mimic" && r["b"] == "knitro"
+    });
+    assert_eq!(mk["paper_p"], serde_json::json!(0.002));
+    let intent_handover = row("time", &|r| {
+        r["subject"] == "handover" && r["controller"] == "intent"
+    });
+    assert_eq!(
+        intent_handover["paper"],
+        serde_json::json!([20.01, 17.0, 23.55])
+    );
     // record == re-plan: every committed trial's HAND_POSE stream, planned again with its
     // recorded controller and gain, gives every recorded plan (all but time, seq, solve time).
     let trials = sql(&db, "SELECT trial_id FROM trial_results ORDER BY trial_id");

@@ -104,7 +104,8 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             db,
             format,
             one_sided,
-        } => study::report(&db, format, one_sided),
+            paper,
+        } => study::report(&db, format, one_sided, paper),
         Command::Log { command } => study::log(command),
         Command::Demo { db, args } => study::demo_run(&db, args),
     }

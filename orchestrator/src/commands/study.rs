@@ -556,14 +556,22 @@ pub fn replan(
     Ok(())
 }
 
-pub fn report(db: &DbArg, format: ReportFormat, one_sided: bool) -> anyhow::Result<()> {
+pub fn report(
+    db: &DbArg,
+    format: ReportFormat,
+    one_sided: bool,
+    paper: bool,
+) -> anyhow::Result<()> {
     let store = Store::open(&db.path, Access::ReadOnly)?;
     let sided = if one_sided {
         orchestrator::analysis::Sided::One
     } else {
         orchestrator::analysis::Sided::Two
     };
-    let r = orchestrator::analysis::report(&store, sided)?;
+    let mut r = orchestrator::analysis::report(&store, sided)?;
+    if paper {
+        r = r.with_paper();
+    }
     match format {
         ReportFormat::Text => out!("{}", r.render(sided)),
         ReportFormat::Json => outln!("{}", serde_json::to_string_pretty(&r)?),
