@@ -18,7 +18,8 @@ fi
 
 # Debian packages. liblcm-dev's lcm.pc requires glib-2.0, which liblcm-dev does not pull in.
 # procps: kill(1), with which the supervisor sends SIGTERM to its children.
-packages=(liblcm-dev liblcm-bin libglib2.0-dev libclang-dev pkg-config iproute2 util-linux procps)
+# fonts-dejavu-core: the text of `telestudy report --plots`.
+packages=(liblcm-dev liblcm-bin libglib2.0-dev libclang-dev pkg-config iproute2 util-linux procps fonts-dejavu-core)
 if [ "$mode" = test ]; then
   # lcm-gen's Java output (what lcm-spy matches) is compiled in the tests; Python's venv holds
   # PyPI's lcm module for the EventLog/UDP interop tests; gcc compiles lcm-gen's C output.

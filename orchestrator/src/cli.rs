@@ -158,6 +158,9 @@ pub enum Command {
         /// The published values of Tables I-IV beside ours, for a replication.
         #[arg(long)]
         paper: bool,
+        /// Also draw the figures (PNG) into this new directory.
+        #[arg(long)]
+        plots: Option<PathBuf>,
     },
     /// The whole simulated study: operators, their questionnaires, bystanders' rankings.
     Demo {

@@ -21,6 +21,7 @@ pub mod lock;
 pub mod logger;
 pub mod models;
 pub mod participants;
+pub mod plots;
 pub mod protocol;
 pub mod replan;
 pub mod replay;

@@ -1001,6 +1001,24 @@ fn every_number_of_the_report_is_scipys_from_the_views_alone() {
         intent_handover["paper"],
         serde_json::json!([20.01, 17.0, 23.55])
     );
+    // The figures: every one a PNG, into a new directory only.
+    let plots = dir.path().join("plots");
+    ok(&["report", "--db", s(&db), "--plots", s(&plots)]);
+    let mut pngs: Vec<String> = std::fs::read_dir(&plots)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    pngs.sort();
+    assert_eq!(pngs.len(), 3 + 3 * 4, "{pngs:?}");
+    for f in &pngs {
+        let bytes = std::fs::read(plots.join(f)).unwrap();
+        assert!(
+            bytes.starts_with(b"\x89PNG\r\n\x1a\n") && bytes.len() > 5_000,
+            "{f}"
+        );
+    }
+    let err = refused(&["report", "--db", s(&db), "--plots", s(&plots)]);
+    assert!(err.contains("must not exist"), "{err}");
     // record == re-plan: every committed trial's HAND_POSE stream, planned again with its
     // recorded controller and gain, gives every recorded plan (all but time, seq, solve time).
     let trials = sql(&db, "SELECT trial_id FROM trial_results ORDER BY trial_id");

@@ -105,7 +105,8 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             format,
             one_sided,
             paper,
-        } => study::report(&db, format, one_sided, paper),
+            plots,
+        } => study::report(&db, format, one_sided, paper, plots.as_deref()),
         Command::Log { command } => study::log(command),
         Command::Demo { db, args } => study::demo_run(&db, args),
     }

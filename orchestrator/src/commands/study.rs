@@ -561,6 +561,7 @@ pub fn report(
     format: ReportFormat,
     one_sided: bool,
     paper: bool,
+    plots: Option<&Path>,
 ) -> anyhow::Result<()> {
     let store = Store::open(&db.path, Access::ReadOnly)?;
     let sided = if one_sided {
@@ -572,9 +573,17 @@ pub fn report(
     if paper {
         r = r.with_paper();
     }
+    // The figures first: a directory that exists is refused before anything is printed.
+    let drawn = match plots {
+        Some(dir) => orchestrator::plots::write(&r, dir)?,
+        None => Vec::new(),
+    };
     match format {
         ReportFormat::Text => out!("{}", r.render(sided)),
         ReportFormat::Json => outln!("{}", serde_json::to_string_pretty(&r)?),
+    }
+    for p in drawn {
+        eprintln!("plot: {}", p.display());
     }
     Ok(())
 }
