@@ -147,29 +147,30 @@ fn scopes() -> [&'static str; 4] {
 }
 
 fn success_chart(rows: &[SuccessRow]) -> Intervals<'static> {
-    let cats: Vec<String> = scopes().iter().map(|s| s.to_string()).collect();
-    Intervals {
-        title: "Fig. 7: success rate, Laplace estimate and adjusted-Wald 95% CI (trial_results)"
-            .into(),
-        y_desc: "success rate",
-        points: rows
-            .iter()
-            .filter_map(|r| {
-                let i = cats.iter().position(|c| *c == r.task)?;
-                Some((
-                    i,
-                    ci_of(&r.controller)?,
-                    r.laplace?,
-                    r.ci_low?,
-                    r.ci_high?,
-                    r.n as usize,
-                ))
-            })
-            .collect(),
-        categories: cats,
-        y_range: Some((0.0, 1.0)),
-        legend: SeriesLabelPosition::LowerLeft,
-    }
+    // The Laplace estimate and its interval, drawn as any other interval.
+    let as_means: Vec<MeanRow> = rows
+        .iter()
+        .map(|r| MeanRow {
+            subject: r.task.clone(),
+            controller: r.controller.clone(),
+            n: r.n as usize,
+            mean: r.laplace,
+            ci_low: r.ci_low,
+            ci_high: r.ci_high,
+            kind: "success rate".into(),
+            paper: None,
+        })
+        .collect();
+    let mut c = mean_chart(
+        &as_means,
+        scopes().iter().map(|s| s.to_string()).collect(),
+        "Fig. 7: success rate, Laplace estimate and adjusted-Wald 95% CI (trial_results)".into(),
+        "success rate",
+        Some((0.0, 1.0)),
+    );
+    // The rates sit high: the legend goes below them.
+    c.legend = SeriesLabelPosition::LowerLeft;
+    c
 }
 
 fn mean_chart(

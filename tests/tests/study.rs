@@ -898,7 +898,7 @@ fn the_console_runs_a_trial_and_its_questionnaire_and_a_hang_up_loses_nothing() 
 }
 
 #[test]
-fn every_number_of_the_report_is_scipys_from_the_views_alone() {
+fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded() {
     let dir = tempfile::tempdir().unwrap();
     let protocol = small_protocol(dir.path(), |p| {
         p.design.trials_per_task = 3;
