@@ -173,6 +173,17 @@ pub enum Command {
 
 #[derive(Debug, Subcommand)]
 pub enum LogCommand {
+    /// Append an LCM log's events to a session's message log (each in the run whose time span
+    /// holds it); nothing already stored is touched, and a log imported already is refused.
+    Import {
+        #[command(flatten)]
+        db: DbArg,
+        /// The LCM log (lcm-logger's format).
+        file: PathBuf,
+        /// The session (see `telestudy sql "SELECT * FROM sessions"`).
+        #[arg(long)]
+        session: i64,
+    },
     /// Write stored messages to a new LCM log (lcm-logger's format: lcm-logplayer replays it),
     /// byte for byte, in the order received, stamped with their receive time.
     Export {

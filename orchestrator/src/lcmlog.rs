@@ -64,6 +64,43 @@ pub fn export(store: &Store, scope: MessageScope, out: &Path) -> Result<u64, Log
     Ok(n)
 }
 
+/// `telestudy log import`: an LCM log's events appended to session `session`'s message log
+/// (through the session's own writer, so the decoded views fill too), each in the run whose
+/// time span holds its timestamp, else between trials. Nothing already there is touched; a
+/// log whose first event the session already holds is refused as imported already.
+pub fn import(db: &Path, session: i64, file: &Path) -> Result<u64, LogError> {
+    let _lock = crate::lock::DbLock::acquire(db, "telestudy log import")
+        .map_err(|e| LogError::Refused(e.to_string()))?;
+    let store = Store::open(db, store::Access::Existing)?;
+    let runs = store
+        .session_runs(session)?
+        .ok_or_else(|| LogError::Refused(format!("no session {session} in {}", db.display())))?;
+    let mut events = lcm::EventLogReader::open(file)?.peekable();
+    if let Some(first) = events.peek() {
+        if store.holds_message(session, first.timestamp, &first.channel, &first.data)? {
+            return Err(LogError::Refused(format!(
+                "{}: session {session} already holds this log's first message: imported already?",
+                file.display()
+            )));
+        }
+    }
+    let writer = crate::logger::LogWriter::start(db, 1 << 16)?;
+    let sink = writer.sink(session, crate::logger::Backpressure::Block);
+    for e in events {
+        let run = runs
+            .iter()
+            .find(|(_, start, end)| {
+                e.timestamp >= *start && end.is_none_or(|end| e.timestamp <= end)
+            })
+            .map(|(id, _, _)| *id);
+        sink.log(&e.channel, &e.data, e.timestamp, run);
+    }
+    let n = sink.flush().map_err(LogError::Refused)?;
+    drop(sink);
+    writer.finish()?;
+    Ok(n)
+}
+
 /// What `log bench` runs.
 #[derive(Debug, Clone)]
 pub struct BenchConfig {

@@ -31,6 +31,9 @@ pub enum MessageScope {
     Run(i64),
 }
 
+/// A run's time span: (run id, start µs, end µs if it ended).
+pub type RunSpan = (i64, i64, Option<i64>);
+
 /// A message as stored.
 #[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
 pub struct StoredMessage {
@@ -220,6 +223,48 @@ impl Store {
 
     /// Up to `limit` messages with ids above `after` (in id order: the order received),
     /// restricted to one session or one run: for exporting a log of any size page by page.
+    /// A session's runs, by start; `None` for no such session.
+    pub fn session_runs(&self, session_id: i64) -> Result<Option<Vec<RunSpan>>> {
+        let exists: Option<i64> = self.block_on(
+            sqlx::query_scalar("SELECT id FROM sessions WHERE id = ?")
+                .bind(session_id)
+                .fetch_optional(&self.pool),
+        )?;
+        if exists.is_none() {
+            return Ok(None);
+        }
+        let rows: Vec<RunSpan> = self.block_on(
+            sqlx::query_as(
+                "SELECT id, start_utime, end_utime FROM runs WHERE session_id = ? ORDER BY start_utime",
+            )
+            .bind(session_id)
+            .fetch_all(&self.pool),
+        )?;
+        Ok(Some(rows))
+    }
+
+    /// Whether `session_id` holds a message of `channel` received at `recv_utime` with these
+    /// bytes (an import that is already there).
+    pub fn holds_message(
+        &self,
+        session_id: i64,
+        recv_utime: i64,
+        channel: &str,
+        payload: &[u8],
+    ) -> Result<bool> {
+        let n: i64 = self.block_on(
+            sqlx::query_scalar(
+                "SELECT count(*) FROM messages WHERE session_id = ? AND recv_utime = ? AND channel = ? AND payload = ?",
+            )
+            .bind(session_id)
+            .bind(recv_utime)
+            .bind(channel)
+            .bind(payload)
+            .fetch_one(&self.pool),
+        )?;
+        Ok(n > 0)
+    }
+
     /// The committed run of a trial (`trial_results.trial_id`), if it has one.
     pub fn committed_run(&self, trial_id: i64) -> Result<Option<i64>> {
         Ok(self.block_on(

@@ -676,6 +676,10 @@ pub fn demo_run(db: &DbArg, a: DemoArgs) -> anyhow::Result<()> {
 
 pub fn log(c: LogCommand) -> anyhow::Result<()> {
     match c {
+        LogCommand::Import { db, file, session } => {
+            let n = lcmlog::import(&db.path, session, &file)?;
+            outln!("imported {n} messages into session {session}");
+        }
         LogCommand::Export {
             db,
             out,
