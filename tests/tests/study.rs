@@ -1052,8 +1052,24 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
     assert!(other.contains("frames re-planned"), "{other}");
 }
 
+/// Reads an LCM log with Python's lcm and decodes each event with lcm-gen's class for its
+/// channel (arguments: the log, then CHANNEL=package.type_t); prints how many.
+const PY_DECODE: &str = r#"
+import importlib, sys, lcm
+types = {}
+for arg in sys.argv[2:]:
+    channel, name = arg.split("=")
+    package, cls = name.rsplit(".", 1)
+    types[channel] = getattr(importlib.import_module(package), cls)
+n = 0
+for e in lcm.EventLog(sys.argv[1], "r"):
+    types[e.channel].decode(e.data)
+    n += 1
+print(n)
+"#;
+
 #[test]
-fn a_replayed_trial_is_the_logged_trial_byte_for_byte() {
+fn a_replayed_trial_is_its_log_byte_for_byte_and_the_exported_log_plays_in_lcm_tools() {
     multicast_test!(|net| {
         let dir = tempfile::tempdir().unwrap();
         let protocol = small_protocol(dir.path(), |p| {
@@ -1145,6 +1161,64 @@ fn a_replayed_trial_is_the_logged_trial_byte_for_byte() {
         assert!(heard(&["--speed", "20", "--channels", "HAND_POSE"]) == hands);
         // No prefix match: a pattern names whole channels.
         assert!(heard(&["--max", "--channels", "HAND"]).is_empty());
+        // The exported log is a standard one: Python's lcm.EventLog reads it and lcm-gen's
+        // Python types decode every event ...
+        let py = telestudy_tests::reference::PyTypes::generate(
+            &telestudy_tests::reference::catalogue_files(),
+        );
+        let mut decode = Command::new(telestudy_tests::reference::venv_python());
+        decode
+            .args(["-c", PY_DECODE])
+            .arg(&export)
+            .args(channels::CATALOGUE.iter().map(|(c, t)| format!("{c}={t}")))
+            .env("PYTHONPATH", py.path());
+        let decoded = telestudy_tests::reference::run(&mut decode, "");
+        assert_eq!(decoded.trim(), logged.len().to_string());
+        // ... and lcm-logplayer plays it: every message, the stored bytes.
+        let played = {
+            let bus = lcm::Lcm::new(Some(
+                orchestrator::session::listening_url(
+                    Some(&lcm::Url::parse(&net.url).unwrap()),
+                    orchestrator::session::RECV_BUF_SIZE,
+                )
+                .unwrap()
+                .as_str(),
+            ))
+            .unwrap();
+            let got = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+            let g = std::sync::Arc::clone(&got);
+            let _sub = bus
+                .subscribe_raw(".*", move |m| {
+                    if m.channel != "LCM_SELF_TEST" {
+                        g.lock().unwrap().push((m.channel.clone(), m.data.clone()))
+                    }
+                })
+                .unwrap();
+            let mut player = Command::new("lcm-logplayer")
+                .arg(format!("--lcm-url={}", net.url))
+                .arg("--speed=20")
+                .arg(&export)
+                .stdout(Stdio::null())
+                .spawn()
+                .unwrap();
+            while player.try_wait().unwrap().is_none() {
+                bus.handle_timeout(std::time::Duration::from_millis(20))
+                    .unwrap();
+            }
+            assert!(player.wait().unwrap().success());
+            while bus
+                .handle_timeout(std::time::Duration::from_millis(300))
+                .unwrap()
+            {}
+            let v = got.lock().unwrap().clone();
+            v
+        };
+        assert!(
+            played == logged,
+            "{} played, {} logged",
+            played.len(),
+            logged.len()
+        );
         let err = refused(&[
             "replay",
             "--db",
