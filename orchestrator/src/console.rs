@@ -573,9 +573,8 @@ pub fn run_session(setup: ConsoleSetup) -> Result<SessionSummary, ConsoleError> 
             quitting = true;
             let _ = cmd_tx.send(Command::Quit);
         }
-        if session.as_ref().is_some_and(|h| h.is_finished()) {
-            let joined = session.take().expect("checked").join();
-            let r = joined.map_err(|_| ConsoleError::Panicked)?;
+        if let Some(h) = session.take_if(|h| h.is_finished()) {
+            let r = h.join().map_err(|_| ConsoleError::Panicked)?;
             // The session ended with an error, because we quit, or was stopped from outside
             // (a signal, the terminal hung up): leave. Only a completed one stays on screen.
             if quitting || r.as_ref().map_or(true, |s| s.remaining > 0) {
@@ -656,8 +655,11 @@ pub fn run_session(setup: ConsoleSetup) -> Result<SessionSummary, ConsoleError> 
                 };
                 match console.on_key(screen, k, cx) {
                     Some(Action::Begin) => begun = true,
+                    // The session is over already: nothing to stop, leave with its summary.
                     Some(Action::Quit) if outcome.is_some() => {
-                        break outcome.take().expect("checked").map_err(ConsoleError::from)
+                        if let Some(o) = outcome.take() {
+                            break o.map_err(ConsoleError::from);
+                        }
                     }
                     Some(a) => {
                         if a == Action::Quit {

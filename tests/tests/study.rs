@@ -1052,6 +1052,40 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
     assert!(other.contains("frames re-planned"), "{other}");
 }
 
+/// What is heard on `url` while `publisher` runs, in arrival order (liblcm's start-up probe of
+/// the publishing process left out): the socket holds what was sent once the publisher has
+/// exited, and is drained then.
+fn hear(url: &str, publisher: &mut Command) -> Vec<(String, Vec<u8>)> {
+    // A socket buffer that holds a whole trial published at many times its speed.
+    let url = orchestrator::session::listening_url(
+        Some(&lcm::Url::parse(url).unwrap()),
+        orchestrator::session::RECV_BUF_SIZE,
+    )
+    .unwrap();
+    let bus = lcm::Lcm::new(Some(url.as_str())).unwrap();
+    let got = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let g = std::sync::Arc::clone(&got);
+    let _sub = bus
+        .subscribe_raw(".*", move |m| {
+            if m.channel != "LCM_SELF_TEST" {
+                g.lock().unwrap().push((m.channel.clone(), m.data.clone()))
+            }
+        })
+        .unwrap();
+    let mut child = publisher.spawn().unwrap();
+    while child.try_wait().unwrap().is_none() {
+        bus.handle_timeout(std::time::Duration::from_millis(20))
+            .unwrap();
+    }
+    assert!(child.wait().unwrap().success(), "{publisher:?}");
+    while bus
+        .handle_timeout(std::time::Duration::from_millis(300))
+        .unwrap()
+    {}
+    let v = got.lock().unwrap().clone();
+    v
+}
+
 /// Reads an LCM log with Python's lcm and decodes each event with lcm-gen's class for its
 /// channel (arguments: the log, then CHANNEL=package.type_t); prints how many.
 const PY_DECODE: &str = r#"
@@ -1101,23 +1135,6 @@ fn a_replayed_trial_is_its_log_byte_for_byte_and_the_exported_log_plays_in_lcm_t
             .collect();
         assert!(logged.len() > 100, "{}", logged.len());
         let heard = |extra: &[&str]| -> Vec<(String, Vec<u8>)> {
-            // A socket buffer that holds a whole trial replayed at full speed.
-            let url = orchestrator::session::listening_url(
-                Some(&lcm::Url::parse(&net.url).unwrap()),
-                orchestrator::session::RECV_BUF_SIZE,
-            )
-            .unwrap();
-            let bus = lcm::Lcm::new(Some(url.as_str())).unwrap();
-            let got = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-            let g = std::sync::Arc::clone(&got);
-            let _sub = bus
-                .subscribe_raw(".*", move |m| {
-                    // liblcm's start-up probe of the replaying process is not the trial's.
-                    if m.channel != "LCM_SELF_TEST" {
-                        g.lock().unwrap().push((m.channel.clone(), m.data.clone()))
-                    }
-                })
-                .unwrap();
             let mut args = vec![
                 "replay",
                 "--db",
@@ -1128,19 +1145,7 @@ fn a_replayed_trial_is_its_log_byte_for_byte_and_the_exported_log_plays_in_lcm_t
                 &net.url,
             ];
             args.extend(extra);
-            let mut child = telestudy(&args).stdout(Stdio::null()).spawn().unwrap();
-            // Everything is in our socket once the replay has exited; then drain it.
-            while child.try_wait().unwrap().is_none() {
-                bus.handle_timeout(std::time::Duration::from_millis(20))
-                    .unwrap();
-            }
-            assert!(child.wait().unwrap().success());
-            while bus
-                .handle_timeout(std::time::Duration::from_millis(300))
-                .unwrap()
-            {}
-            let v = got.lock().unwrap().clone();
-            v
+            hear(&net.url, telestudy(&args).stdout(Stdio::null()))
         };
         // Every message in the stored order, the stored bytes (at 50 times the recorded speed:
         // `--max` outruns a test that reads one message a call).
@@ -1175,44 +1180,14 @@ fn a_replayed_trial_is_its_log_byte_for_byte_and_the_exported_log_plays_in_lcm_t
         let decoded = telestudy_tests::reference::run(&mut decode, "");
         assert_eq!(decoded.trim(), logged.len().to_string());
         // ... and lcm-logplayer plays it: every message, the stored bytes.
-        let played = {
-            let bus = lcm::Lcm::new(Some(
-                orchestrator::session::listening_url(
-                    Some(&lcm::Url::parse(&net.url).unwrap()),
-                    orchestrator::session::RECV_BUF_SIZE,
-                )
-                .unwrap()
-                .as_str(),
-            ))
-            .unwrap();
-            let got = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-            let g = std::sync::Arc::clone(&got);
-            let _sub = bus
-                .subscribe_raw(".*", move |m| {
-                    if m.channel != "LCM_SELF_TEST" {
-                        g.lock().unwrap().push((m.channel.clone(), m.data.clone()))
-                    }
-                })
-                .unwrap();
-            let mut player = Command::new("lcm-logplayer")
+        let played = hear(
+            &net.url,
+            Command::new("lcm-logplayer")
                 .arg(format!("--lcm-url={}", net.url))
                 .arg("--speed=20")
                 .arg(&export)
-                .stdout(Stdio::null())
-                .spawn()
-                .unwrap();
-            while player.try_wait().unwrap().is_none() {
-                bus.handle_timeout(std::time::Duration::from_millis(20))
-                    .unwrap();
-            }
-            assert!(player.wait().unwrap().success());
-            while bus
-                .handle_timeout(std::time::Duration::from_millis(300))
-                .unwrap()
-            {}
-            let v = got.lock().unwrap().clone();
-            v
-        };
+                .stdout(Stdio::null()),
+        );
         assert!(
             played == logged,
             "{} played, {} logged",
