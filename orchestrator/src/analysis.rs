@@ -31,8 +31,10 @@ pub struct SuccessRow {
     pub laplace: Option<f64>,
     pub ci_low: Option<f64>,
     pub ci_high: Option<f64>,
-    /// With `--paper`: the published Table I row (Laplace, CI low, CI high).
-    pub paper: Option<[f64; 3]>,
+    /// With `--paper`: the published Table I row.
+    pub paper_laplace: Option<f64>,
+    pub paper_ci_low: Option<f64>,
+    pub paper_ci_high: Option<f64>,
 }
 
 /// One pairwise test.
@@ -65,8 +67,10 @@ pub struct MeanRow {
     pub ci_high: Option<f64>,
     /// Likert: the item's polarity; times: "seconds (geometric mean of successes)".
     pub kind: String,
-    /// With `--paper`: the published Table III row (mean, CI low, CI high).
-    pub paper: Option<[f64; 3]>,
+    /// With `--paper`: the published Table III row.
+    pub paper_mean: Option<f64>,
+    pub paper_ci_low: Option<f64>,
+    pub paper_ci_high: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -192,7 +196,9 @@ pub fn report(store: &Store, sided: Sided) -> Result<Report, ReportError> {
                 laplace: p.map(|p| p.laplace),
                 ci_low: p.map(|p| p.ci_low),
                 ci_high: p.map(|p| p.ci_high),
-                paper: None,
+                paper_laplace: None,
+                paper_ci_low: None,
+                paper_ci_high: None,
             });
             let t = times(c);
             let g = stats::geometric_mean_ci(&t);
@@ -204,7 +210,9 @@ pub fn report(store: &Store, sided: Sided) -> Result<Report, ReportError> {
                 ci_low: g.map(|g| g.ci_low),
                 ci_high: g.map(|g| g.ci_high),
                 kind: "seconds (geometric mean of successes)".into(),
-                paper: None,
+                paper_mean: None,
+                paper_ci_low: None,
+                paper_ci_high: None,
             });
         }
         for (a, b) in pairs() {
@@ -256,7 +264,9 @@ pub fn report(store: &Store, sided: Sided) -> Result<Report, ReportError> {
                 ci_low: m.map(|m| m.ci_low),
                 ci_high: m.map(|m| m.ci_high),
                 kind: pol.name().to_string(),
-                paper: None,
+                paper_mean: None,
+                paper_ci_low: None,
+                paper_ci_high: None,
             });
         }
         for pair in pairs() {
@@ -475,11 +485,14 @@ impl Report {
         };
         for r in &mut self.success {
             let row = PAPER_I.iter().find(|(t, _)| *t == r.task);
-            r.paper = row.zip(ci(&r.controller)).map(|((_, v), i)| v[i]);
+            let v = row.zip(ci(&r.controller)).map(|((_, v), i)| v[i]);
+            [r.paper_laplace, r.paper_ci_low, r.paper_ci_high] =
+                v.map_or([None; 3], |v| v.map(Some));
         }
         for r in &mut self.time {
             let row = PAPER_III.iter().find(|(t, _)| *t == r.subject);
-            r.paper = row.zip(ci(&r.controller)).map(|((_, v), i)| v[i]);
+            let v = row.zip(ci(&r.controller)).map(|((_, v), i)| v[i]);
+            [r.paper_mean, r.paper_ci_low, r.paper_ci_high] = v.map_or([None; 3], |v| v.map(Some));
         }
         for (rows, table) in [
             (&mut self.success_tests, &PAPER_II),
@@ -496,6 +509,14 @@ impl Report {
 
 fn num(v: Option<f64>, digits: usize) -> String {
     v.map_or_else(|| "-".to_string(), |v| format!("{v:.digits$}"))
+}
+
+/// "   paper 0.588 [0.516, 0.658]" where the published row is known.
+fn paper_text(v: Option<f64>, low: Option<f64>, high: Option<f64>, d: usize) -> String {
+    match (v, low, high) {
+        (Some(v), Some(a), Some(b)) => format!("   paper {v:.d$} [{a:.d$}, {b:.d$}]"),
+        _ => String::new(),
+    }
 }
 
 fn tests_text(out: &mut String, title: &str, rows: &[TestRow]) {
@@ -543,9 +564,7 @@ impl Report {
                 num(r.laplace, 3),
                 num(r.ci_low, 3),
                 num(r.ci_high, 3),
-                r.paper.map_or(String::new(), |[l, a, b]| format!(
-                    "   paper {l:.3} [{a:.3}, {b:.3}]"
-                ))
+                paper_text(r.paper_laplace, r.paper_ci_low, r.paper_ci_high, 3)
             ));
         }
         tests_text(
@@ -566,9 +585,7 @@ impl Report {
                 num(r.mean, 2),
                 num(r.ci_low, 2),
                 num(r.ci_high, 2),
-                r.paper.map_or(String::new(), |[m, a, b]| format!(
-                    "   paper {m:.2} [{a:.2}, {b:.2}]"
-                ))
+                paper_text(r.paper_mean, r.paper_ci_low, r.paper_ci_high, 2)
             ));
         }
         tests_text(
@@ -618,5 +635,225 @@ impl Report {
             out.push_str(&format!("  {:<9} {:<9} {:>9.3}\n", d.p, d.q, d.kl));
         }
         out
+    }
+}
+
+/// The report's tables in the JSON contract's order: key, title, and the records as rows.
+pub struct Table {
+    pub key: &'static str,
+    pub title: String,
+    pub rows: store::QueryResult,
+}
+
+/// Flat records (the contract's) as columns and rows.
+fn records<T: Serialize>(rows: &[T]) -> store::QueryResult {
+    use serde_json::Value as J;
+    use store::Value as V;
+    let mut columns: Vec<String> = Vec::new();
+    let mut out = Vec::new();
+    for r in rows {
+        let J::Object(m) = serde_json::to_value(r).unwrap_or(J::Null) else {
+            continue;
+        };
+        if columns.is_empty() {
+            columns = m.keys().cloned().collect();
+        }
+        out.push(
+            columns
+                .iter()
+                .map(|c| match m.get(c) {
+                    None | Some(J::Null) => V::Null,
+                    Some(J::Number(n)) => n
+                        .as_i64()
+                        .map_or_else(|| V::Real(n.as_f64().unwrap_or(f64::NAN)), V::Integer),
+                    Some(J::String(s)) => V::Text(s.clone()),
+                    Some(J::Bool(b)) => V::Integer(i64::from(*b)),
+                    Some(other) => V::Text(other.to_string()),
+                })
+                .collect(),
+        );
+    }
+    store::QueryResult { columns, rows: out }
+}
+
+/// The items of `v` where `keep` says so.
+fn kept<T>(v: Vec<T>, keep: &[bool]) -> Vec<T> {
+    v.into_iter()
+        .zip(keep)
+        .filter(|(_, k)| **k)
+        .map(|(x, _)| x)
+        .collect()
+}
+
+impl Report {
+    /// Every table, titled, in the contract's order.
+    pub fn tables(&self, sided: Sided) -> Vec<Table> {
+        let side = match sided {
+            Sided::Two => "two-sided p",
+            Sided::One => "one-sided p, the paper's convention",
+        };
+        let t = |key, title: String, rows| Table { key, title, rows };
+        vec![
+            t(
+                "success",
+                "Table I: success of analysed trials (Laplace estimate, adjusted-Wald 95 % CI; both Mimic blocks pooled)".into(),
+                records(&self.success),
+            ),
+            t(
+                "success_tests",
+                format!("Table II: N-1 chi-squared tests of success ({side})"),
+                records(&self.success_tests),
+            ),
+            t(
+                "time",
+                "Table III: geometric mean completion time of successful trials, s (95 % CI, t on log times)".into(),
+                records(&self.time),
+            ),
+            t(
+                "time_tests",
+                format!("Table IV: Welch t-tests on log completion times (unequal variances; {side})"),
+                records(&self.time_tests),
+            ),
+            t(
+                "likert",
+                "Likert: mean answer per item and controller (1-7; negative items as answered), 95 % t CI".into(),
+                records(&self.likert),
+            ),
+            t(
+                "likert_tests",
+                format!("Likert: Welch t-tests per item ({side})"),
+                records(&self.likert_tests),
+            ),
+            t(
+                "rankings",
+                "Tables V-VII: bystanders' first, second and third choices".into(),
+                records(&self.rankings),
+            ),
+            t(
+                "ranking_tests",
+                "Tables V-VII: Friedman tests and Fisher's LSD on rank sums (two-sided p)".into(),
+                records(&self.ranking_tests),
+            ),
+            t(
+                "divergence",
+                "Table VIII: KL(P || Q) over the hand structures".into(),
+                records(&self.divergence),
+            ),
+        ]
+    }
+
+    /// The tables as Markdown: a heading and a pipe table each, without the columns that are
+    /// empty throughout (the published values without `--paper`, notes where none is needed).
+    pub fn markdown(&self, sided: Sided) -> String {
+        let mut out = String::from("# telestudy report\n");
+        for mut t in self.tables(sided) {
+            let keep: Vec<bool> = (0..t.rows.columns.len())
+                .map(|i| t.rows.rows.iter().any(|r| r[i] != store::Value::Null))
+                .collect();
+            t.rows.columns = kept(std::mem::take(&mut t.rows.columns), &keep);
+            t.rows.rows = std::mem::take(&mut t.rows.rows)
+                .into_iter()
+                .map(|r| kept(r, &keep))
+                .collect();
+            out.push_str(&format!(
+                "\n## {}\n\n`{}`\n\n{}",
+                t.title,
+                t.key,
+                crate::tables::markdown(&t.rows)
+            ));
+        }
+        out
+    }
+
+    /// One CSV of every table: a leading `table` column (the JSON key), then the union of the
+    /// tables' fields, empty where a table has no such field: one file, one read in R or pandas.
+    pub fn csv(&self, sided: Sided) -> String {
+        let tables = self.tables(sided);
+        let mut columns = vec!["table".to_string()];
+        for t in &tables {
+            for c in &t.rows.columns {
+                if !columns.contains(c) {
+                    columns.push(c.clone());
+                }
+            }
+        }
+        let mut rows = Vec::new();
+        for t in &tables {
+            for r in &t.rows.rows {
+                let mut row = vec![store::Value::Null; columns.len()];
+                row[0] = store::Value::Text(t.key.into());
+                for (c, v) in t.rows.columns.iter().zip(r) {
+                    if let Some(i) = columns.iter().position(|x| x == c) {
+                        row[i] = v.clone();
+                    }
+                }
+                rows.push(row);
+            }
+        }
+        crate::tables::csv(&store::QueryResult { columns, rows })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn report() -> Report {
+        let success = |task: &str, laplace| SuccessRow {
+            task: task.into(),
+            controller: "mimic".into(),
+            n: 10,
+            successes: 5,
+            laplace,
+            ci_low: laplace.map(|l| l - 0.1),
+            ci_high: laplace.map(|l| l + 0.1),
+            paper_laplace: None,
+            paper_ci_low: None,
+            paper_ci_high: None,
+        };
+        Report {
+            success: vec![success("use", Some(0.5)), success("all", None)],
+            success_tests: Vec::new(),
+            time: Vec::new(),
+            time_tests: Vec::new(),
+            likert: Vec::new(),
+            likert_tests: Vec::new(),
+            rankings: Vec::new(),
+            ranking_tests: Vec::new(),
+            divergence: vec![DivergenceRow {
+                scope: "overall".into(),
+                p: "human, a".into(),
+                q: "mico".into(),
+                kl: 0.25,
+            }],
+        }
+    }
+
+    #[test]
+    fn one_csv_holds_every_table_under_the_union_of_their_fields() {
+        let csv = report().csv(Sided::Two);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(
+            lines[0],
+            "table,task,controller,n,successes,laplace,ci_low,ci_high,paper_laplace,\
+             paper_ci_low,paper_ci_high,scope,p,q,kl"
+        );
+        assert_eq!(lines[1], "success,use,mimic,10,5,0.5,0.4,0.6,,,,,,,");
+        assert_eq!(lines[2], "success,all,mimic,10,5,,,,,,,,,,");
+        assert_eq!(
+            lines[3],
+            "divergence,,,,,,,,,,,overall,\"human, a\",mico,0.25"
+        );
+        assert_eq!(lines.len(), 4);
+    }
+
+    #[test]
+    fn markdown_heads_every_table_and_drops_columns_empty_throughout() {
+        let md = report().markdown(Sided::One);
+        assert!(md.contains("## Table II: N-1 chi-squared tests of success (one-sided p"));
+        assert!(md.contains("| task | controller | n | successes | laplace | ci_low | ci_high |\n"));
+        assert!(md.contains("| all | mimic | 10 | 5 | – | – | – |\n"));
+        assert!(!md.contains("paper_"));
+        assert_eq!(md.matches("\n## ").count(), 9);
     }
 }

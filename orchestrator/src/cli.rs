@@ -132,6 +132,18 @@ pub enum Command {
         /// Again from the start, until interrupted.
         #[arg(long = "loop")]
         repeat: bool,
+        /// Start paused, and take commands: the console's keys with --tui, else one per line
+        /// on stdin (p, play, pause, s [N], b [N], +S, -S, g S, faster, slower, speed X|max,
+        /// q; at the end of input it plays on to the end, or stops if paused).
+        #[arg(long)]
+        paused: bool,
+        /// The console's replay view: the trial's hand, plan, arm and cup as they were at the
+        /// position, with pause, step, seek and speed keys (`?` lists them).
+        #[arg(long, conflicts_with_all = ["replan", "controller", "gain", "frames"])]
+        tui: bool,
+        /// Key bindings for --tui (as `session run --keys`).
+        #[arg(long, requires = "tui")]
+        keys: Option<PathBuf>,
         /// Re-plan instead of publishing: run the planner again on the logged HAND_POSE
         /// stream with the recorded controller and gain (record == re-plan) …
         #[arg(long)]
@@ -654,6 +666,12 @@ pub struct DemoArgs {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ReportFormat {
+    /// Aligned tables, with the paper's values beside ours under --paper.
     Text,
+    /// A heading and a pipe table per table.
+    Markdown,
+    /// The contract (ARCHITECTURE.md): one key per table, flat records.
     Json,
+    /// One CSV of every table: a leading `table` column (the JSON key), then the fields.
+    Csv,
 }

@@ -14,24 +14,26 @@ use std::time::{Duration, Instant};
 
 use lcm::Message;
 use lcmtypes::channels;
-use lcmtypes::telestudy::{ArmStatusT, GraspPlanT, HandPoseT, WorldStateT};
+use lcmtypes::telestudy::{ArmStatusT, EstopT, GraspPlanT, HandPoseT, WorldStateT};
 use planner::{Controller, Planner, Task};
 use rig::monitor::Snapshot;
 use rig::wire::{ArmMode, Code, ObjectState};
 use store::{Access, Store};
-use tui::keys::{Action, Console, Context, Form, Keymap, RankForm, Screen};
+use tui::keys::{Action, Console, Context, Form, Keymap, RankForm, Replay as ReplayKey, Screen};
 use tui::term::{Input, Term};
 use tui::view::{
     ArmView, BlockRow, Cell, ChannelRow, Current, HandView, HomeView, ItemView, NodeRow,
-    ParticipantLine, Phase, PlanView, QuestionnaireView, RankingView, SessionView, SideView,
-    TaskCells, WorldView,
+    ParticipantLine, Phase, PlanView, QuestionnaireView, RankingView, ReplayView, SessionView,
+    SideView, TaskCells, WorldView,
 };
 use tui::{ScreenView, Ui};
 
 use crate::bystander::{self, BystanderDriver, Shown};
 use crate::engine::{Command, PlanItem, State};
 use crate::protocol::{Polarity, Protocol};
+use crate::replay::{Control, Replay, ReplayConfig, ReplayReport};
 use crate::session::{self, Driver, Progress, Rig, SessionError, SessionSetup, SessionSummary};
+use rig::clock::Clock as _;
 
 /// The session as the console sees it (written by the session node, read by the console).
 #[derive(Debug, Clone, Default)]
@@ -80,6 +82,8 @@ pub enum ConsoleError {
     Terminal(#[source] std::io::Error),
     #[error("the session thread panicked")]
     Panicked,
+    #[error(transparent)]
+    Replay(#[from] crate::replay::ReplayError),
 }
 
 /// A participant's session, from the console.
@@ -206,6 +210,57 @@ fn phase(s: Option<&State>) -> Phase {
     }
 }
 
+fn hand_view(h: &HandPoseT, rate_hz: f64) -> HandView {
+    HandView {
+        tracking: h.tracking,
+        confidence: f64::from(h.confidence),
+        position: triple(&h.position),
+        fingers: std::array::from_fn(|i| h.fingers.get(i).map_or(0.0, |f| f64::from(*f))),
+        rate_hz,
+    }
+}
+
+fn plan_view(g: &GraspPlanT) -> PlanView {
+    PlanView {
+        controller: Controller::from_code(g.controller).map_or_else(
+            |_| format!("code {}", g.controller),
+            |c| c.name().to_string(),
+        ),
+        p_task: Task::ALL
+            .iter()
+            .zip(&g.p_task)
+            .map(|(t, v)| (t.name().to_string(), *v))
+            .collect(),
+        combinations: combination_names(g.p_human.len()),
+        p_human: g.p_human.clone(),
+        p_robot: g.p_robot.clone(),
+        weights: g.weights.clone(),
+        gamma: g.gamma,
+        solve_ms: f64::from(g.solve_us) * 1e-3,
+        status: g.status_text.clone(),
+    }
+}
+
+fn arm_view(a: &ArmStatusT) -> ArmView {
+    ArmView {
+        state: ArmMode::from_code(a.state)
+            .map_or_else(|_| format!("code {}", a.state), |m| m.name().to_string()),
+        estop_latched: a.estop_latched,
+        position: triple(&a.position),
+        fault: a.fault.clone(),
+    }
+}
+
+fn world_view(w: &WorldStateT) -> WorldView {
+    WorldView {
+        object: ObjectState::from_code(w.object_state).map_or_else(
+            |_| format!("code {}", w.object_state),
+            |o| format!("{o:?}").to_lowercase(),
+        ),
+        attempts: w.attempts,
+    }
+}
+
 /// The session screen's view model from the session's picture.
 fn session_view(
     participant: &str,
@@ -275,45 +330,13 @@ fn session_view(
             attempts: live.trial.map_or(0, |(_, a)| a),
             max_attempts: p.trial.max_attempts,
         }),
-        hand: live.hand.as_ref().map(|h| HandView {
-            tracking: h.tracking,
-            confidence: f64::from(h.confidence),
-            position: triple(&h.position),
-            fingers: std::array::from_fn(|i| h.fingers.get(i).map_or(0.0, |f| f64::from(*f))),
-            rate_hz: rate(channels::HAND_POSE),
-        }),
-        plan: live.plan.as_ref().map(|g| PlanView {
-            controller: Controller::from_code(g.controller).map_or_else(
-                |_| format!("code {}", g.controller),
-                |c| c.name().to_string(),
-            ),
-            p_task: Task::ALL
-                .iter()
-                .zip(&g.p_task)
-                .map(|(t, v)| (t.name().to_string(), *v))
-                .collect(),
-            combinations: combination_names(g.p_human.len()),
-            p_human: g.p_human.clone(),
-            p_robot: g.p_robot.clone(),
-            weights: g.weights.clone(),
-            gamma: g.gamma,
-            solve_ms: f64::from(g.solve_us) * 1e-3,
-            status: g.status_text.clone(),
-        }),
-        arm: live.arm.as_ref().map(|a| ArmView {
-            state: ArmMode::from_code(a.state)
-                .map_or_else(|_| format!("code {}", a.state), |m| m.name().to_string()),
-            estop_latched: a.estop_latched,
-            position: triple(&a.position),
-            fault: a.fault.clone(),
-        }),
-        world: live.world.as_ref().map(|w| WorldView {
-            object: ObjectState::from_code(w.object_state).map_or_else(
-                |_| format!("code {}", w.object_state),
-                |o| format!("{o:?}").to_lowercase(),
-            ),
-            attempts: w.attempts,
-        }),
+        hand: live
+            .hand
+            .as_ref()
+            .map(|h| hand_view(h, rate(channels::HAND_POSE))),
+        plan: live.plan.as_ref().map(plan_view),
+        arm: live.arm.as_ref().map(arm_view),
+        world: live.world.as_ref().map(world_view),
         channels: live.bus.as_ref().map_or_else(Vec::new, |b| {
             b.channels
                 .iter()
@@ -445,7 +468,7 @@ fn home_view(
 
 fn command_of(a: Action) -> Option<Command> {
     Some(match a {
-        Action::Begin | Action::Rank(_) => return None,
+        Action::Begin | Action::Rank(_) | Action::Replay(_) => return None,
         Action::Start { confirm_missing } => Command::StartTrial { confirm_missing },
         Action::Success => Command::MarkSuccess,
         Action::Fell => Command::MarkFell,
@@ -468,7 +491,14 @@ const FRAME: Duration = Duration::from_millis(33);
 
 /// The next input within a frame, if any; an error once the terminal is gone.
 fn next(input: &Receiver<std::io::Result<Input>>) -> std::io::Result<Option<Input>> {
-    match input.recv_timeout(FRAME) {
+    next_within(input, FRAME)
+}
+
+fn next_within(
+    input: &Receiver<std::io::Result<Input>>,
+    wait: Duration,
+) -> std::io::Result<Option<Input>> {
+    match input.recv_timeout(wait) {
         Ok(r) => r.map(Some),
         Err(mpsc::RecvTimeoutError::Timeout) => Ok(None),
         Err(mpsc::RecvTimeoutError::Disconnected) => Err(std::io::Error::new(
@@ -943,4 +973,193 @@ pub fn watch_demo<T: Send>(
         drop(term);
         worker.join().map_err(|_| ConsoleError::Panicked)
     })
+}
+
+/// The replay view of `r` at `now`: its position, and the streams as they were there.
+fn replay_view(r: &Replay, now: Instant, estop: bool, target: &str) -> ReplayView {
+    let p = &r.player;
+    let title = r.trial.as_ref().map_or_else(
+        || format!("run {}", r.run),
+        |t| {
+            format!(
+                "trial {} · {} · block {} {} · {} {}{} · {}{}",
+                t.trial_id,
+                t.participant,
+                t.block,
+                t.controller.name(),
+                t.task.name(),
+                if t.training { "training " } else { "" },
+                t.trial,
+                t.outcome,
+                t.completion_s
+                    .map_or(String::new(), |s| format!(" in {s:.1} s"))
+            )
+        },
+    );
+    let shown = &r.messages()[..p.pos()];
+    // The latest of each stream before the position, read back from it.
+    let mut live = Live::default();
+    let mut wanted = [
+        channels::HAND_POSE,
+        channels::GRASP_PLAN,
+        channels::MICO_STATUS,
+        channels::WORLD_STATE,
+    ]
+    .to_vec();
+    for m in shown.iter().rev() {
+        if let Some(i) = wanted.iter().position(|c| *c == m.channel) {
+            live.observe(&m.channel, &m.payload);
+            wanted.swap_remove(i);
+            if wanted.is_empty() {
+                break;
+            }
+        }
+    }
+    let at = p.clock(now).min(p.duration());
+    let hands_last_second = shown
+        .iter()
+        .rev()
+        .take_while(|m| m.recv_utime > shown.last().map_or(0, |l| l.recv_utime) - 1_000_000)
+        .filter(|m| m.channel == channels::HAND_POSE)
+        .count();
+    ReplayView {
+        title,
+        state: p.state().name().into(),
+        playing: p.state() == crate::replay::PlayState::Playing,
+        speed: p.pace().label(),
+        position_s: at as f64 * 1e-6,
+        duration_s: p.duration() as f64 * 1e-6,
+        frame: p.frame(),
+        published: r.published,
+        target: target.to_string(),
+        estop,
+        recent: shown
+            .iter()
+            .skip(shown.len().saturating_sub(30))
+            .map(|m| {
+                format!(
+                    "{:>9.3} s  {:<14} {:>5} B",
+                    r.at_s(m),
+                    m.channel,
+                    m.payload.len()
+                )
+            })
+            .collect(),
+        hand: live
+            .hand
+            .as_ref()
+            .map(|h| hand_view(h, hands_last_second as f64)),
+        plan: live.plan.as_ref().map(plan_view),
+        arm: live.arm.as_ref().map(arm_view),
+        world: live.world.as_ref().map(world_view),
+    }
+}
+
+fn replay_control(k: ReplayKey, p: &crate::replay::Player) -> Control {
+    match k {
+        ReplayKey::Toggle => Control::Toggle,
+        ReplayKey::Step(n) => Control::Step(n),
+        ReplayKey::Seek(s) => Control::Seek(f64::from(s)),
+        ReplayKey::Start => Control::SeekTo(0.0),
+        ReplayKey::End => Control::SeekTo(p.duration() as f64 * 1e-6),
+        ReplayKey::Faster => Control::Faster,
+        ReplayKey::Slower => Control::Slower,
+    }
+}
+
+/// `telestudy replay --tui`: the replay view, until the experimenter quits (or a signal). Its
+/// e-stop pauses the replay and publishes ESTOP on the replay's bus, where a live arm driver
+/// would latch (replayed commands must never move a real arm unstopped).
+pub fn run_replay(
+    store: &Store,
+    c: &ReplayConfig,
+    keys: Keymap,
+) -> Result<ReplayReport, ConsoleError> {
+    let stop = rig::supervisor::stop_on_signals().map_err(SessionError::from)?;
+    let mut r = Replay::open(store, c)?;
+    if !c.paused {
+        r.player.play(Instant::now());
+    }
+    let target = format!(
+        "{} → {}",
+        c.channels
+            .as_ref()
+            .map_or("every channel".to_string(), |re| format!("channels /{re}/")),
+        c.url
+            .as_ref()
+            .map(|u| u.as_str().to_string())
+            .or_else(|| std::env::var("LCM_DEFAULT_URL").ok())
+            .unwrap_or_else(|| "liblcm's default URL".into())
+    );
+    let mut term = Term::open().map_err(ConsoleError::Terminal)?;
+    let input = tui::term::input();
+    let mut console = Console::new(keys);
+    let (mut estop, mut estop_seq) = (false, 0);
+    let mut drawn: Option<(ReplayView, Console)> = None;
+    while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+        let now = Instant::now();
+        r.tick(now, &stop)?;
+        let view = replay_view(&r, now, estop, &target);
+        let state = (view, console.clone());
+        if drawn.as_ref() != Some(&state) {
+            term.draw(&Ui {
+                view: ScreenView::Replay(&state.0),
+                console: &console,
+            })
+            .map_err(ConsoleError::Terminal)?;
+            drawn = Some(state);
+        }
+        // Wake for the next message due, a redraw, or a key.
+        let wait = r.player.wake(now).unwrap_or(FRAME).min(FRAME);
+        let key = match next_within(&input, wait).map_err(ConsoleError::Terminal)? {
+            Some(Input::Key(k)) => k,
+            Some(Input::Redraw) => {
+                drawn = None;
+                continue;
+            }
+            None => continue,
+        };
+        let cx = Context {
+            phase: Phase::Ready,
+            paused: r.player.state() != crate::replay::PlayState::Playing,
+            missing: &[],
+        };
+        match console.on_key(Screen::Replay, key, cx) {
+            Some(Action::Replay(k)) => {
+                let c = replay_control(k, &r.player);
+                r.control(c, Instant::now(), &stop)?;
+            }
+            Some(Action::Quit) => break,
+            Some(a @ (Action::EStop | Action::ResetEStop)) => {
+                let engage = a == Action::EStop;
+                if engage {
+                    r.player.pause(Instant::now());
+                }
+                estop_seq += 1;
+                let m = EstopT {
+                    utime: rig::clock::WallClock.now_utime(),
+                    seq: estop_seq,
+                    engage,
+                    source: "replay console".into(),
+                    reason: if engage {
+                        "e-stop from the replay console".into()
+                    } else {
+                        "reset from the replay console".into()
+                    },
+                };
+                if let Ok(bytes) = m.encode() {
+                    r.publish_on_bus(channels::ESTOP, &bytes)?;
+                }
+                estop = engage;
+                console.hint = Some(if engage {
+                    "ESTOP published on the replay's bus; the replay is paused".into()
+                } else {
+                    "e-stop reset published".into()
+                });
+            }
+            _ => {}
+        }
+    }
+    drop(term);
+    Ok(r.report())
 }

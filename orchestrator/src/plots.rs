@@ -158,7 +158,9 @@ fn success_chart(rows: &[SuccessRow]) -> Intervals<'static> {
             ci_low: r.ci_low,
             ci_high: r.ci_high,
             kind: "success rate".into(),
-            paper: None,
+            paper_mean: None,
+            paper_ci_low: None,
+            paper_ci_high: None,
         })
         .collect();
     let mut c = mean_chart(

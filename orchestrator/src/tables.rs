@@ -83,6 +83,27 @@ pub fn csv(q: &QueryResult) -> String {
     out
 }
 
+/// A Markdown (GFM) pipe table; NULL is "–", reals with four decimals (very small ones in
+/// scientific notation, so that a p of 3e-7 does not read as 0).
+pub fn markdown(q: &QueryResult) -> String {
+    let cell = |v: &Value| {
+        let s = match v {
+            Value::Null => "–".to_string(),
+            Value::Real(f) if *f != 0.0 && f.abs() < 1e-3 => format!("{f:.2e}"),
+            Value::Real(f) => format!("{f:.4}"),
+            v => text(v),
+        };
+        s.replace('|', "\\|").replace('\n', " ")
+    };
+    let line = |cells: Vec<String>| format!("| {} |\n", cells.join(" | "));
+    let mut out = line(q.columns.clone());
+    out.push_str(&line(q.columns.iter().map(|_| "---".to_string()).collect()));
+    for r in &q.rows {
+        out.push_str(&line(r.iter().map(cell).collect()));
+    }
+    out
+}
+
 /// A JSON array of objects, one per row.
 pub fn json(q: &QueryResult) -> String {
     let rows: Vec<serde_json::Value> = q
@@ -206,5 +227,34 @@ mod tests {
         assert_eq!(csv(&q), "a,\"b,c\"\n0.1,\"say \"\"hi\"\"\"\n");
         assert!(table(&q).contains("(1 row)\n"));
         assert!(json(&q).contains("\"b,c\": \"say \\\"hi\\\"\""));
+    }
+
+    #[test]
+    fn markdown_escapes_pipes_and_keeps_small_numbers_readable() {
+        let q = QueryResult {
+            columns: vec!["what".into(), "p".into(), "n".into()],
+            rows: vec![
+                vec![
+                    Value::Text("a|b".into()),
+                    Value::Real(3e-7),
+                    Value::Integer(4),
+                ],
+                vec![Value::Null, Value::Real(0.25), Value::Null],
+            ],
+        };
+        assert_eq!(
+            markdown(&q),
+            "| what | p | n |\n| --- | --- | --- |\n| a\\|b | 3.00e-7 | 4 |\n| – | 0.2500 | – |\n"
+        );
+    }
+
+    #[test]
+    fn json_keeps_the_columns_order() {
+        let q = QueryResult {
+            columns: vec!["z".into(), "a".into()],
+            rows: vec![vec![Value::Integer(1), Value::Integer(2)]],
+        };
+        let j = json(&q);
+        assert!(j.find("\"z\"") < j.find("\"a\""), "{j}");
     }
 }

@@ -40,7 +40,49 @@ pub struct RankRow {
     pub rank: u8,
 }
 
+/// A committed trial as `trial_results` shows it, for a replay's title.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialSummary {
+    pub trial_id: i64,
+    pub participant: String,
+    pub block: i64,
+    pub controller: Controller,
+    pub task: Task,
+    pub trial: i64,
+    pub training: bool,
+    pub outcome: String,
+    pub attempts: i64,
+    pub completion_s: Option<f64>,
+}
+
 impl Store {
+    /// One row of `trial_results`.
+    pub fn trial_summary(&self, trial_id: i64) -> Result<Option<TrialSummary>> {
+        let row = self.block_on(
+            sqlx::query(
+                "SELECT trial_id, participant, block, controller, task, trial, training, outcome, \
+                 attempts, completion_s FROM trial_results WHERE trial_id = ?",
+            )
+            .bind(trial_id)
+            .fetch_optional(&self.pool),
+        )?;
+        row.map(|r| {
+            Ok(TrialSummary {
+                trial_id: r.get("trial_id"),
+                participant: r.get("participant"),
+                block: r.get("block"),
+                controller: controller(&r.get::<String, _>("controller"))?,
+                task: task(&r.get::<String, _>("task"))?,
+                trial: r.get("trial"),
+                training: r.get("training"),
+                outcome: r.get::<Option<String>, _>("outcome").unwrap_or_default(),
+                attempts: r.get::<Option<i64>, _>("attempts").unwrap_or(0),
+                completion_s: r.get("completion_s"),
+            })
+        })
+        .transpose()
+    }
+
     /// `trial_results` without the training trials.
     pub fn analysed_trial_rows(&self) -> Result<Vec<AnalysedTrial>> {
         let rows = self.block_on(

@@ -30,7 +30,7 @@ use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
 };
 
-pub use analysis::{AnalysedTrial, LikertRow, RankRow};
+pub use analysis::{AnalysedTrial, LikertRow, RankRow, TrialSummary};
 pub use bystanders::{
     EvaluatorProgress, NewSet, Presentation, RankingRow, SetCandidate, SetMember,
 };

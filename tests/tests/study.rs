@@ -553,6 +553,14 @@ fn bad_input_gets_a_clear_error_and_changes_nothing() {
         assert!(err.contains(says), "{text}: {err}");
     }
     assert_eq!(dump(&db), before);
+    // The replay view without a terminal; replay commands that are not ones (refused by clap).
+    let err = refused(&["replay", "--db", s(&db), "--trial", "1", "--tui"]);
+    assert!(err.contains("needs a terminal"), "{err}");
+    let err = refused(&["replay", "--db", s(&db), "--trial", "1", "--keys", "k.toml"]);
+    assert!(err.contains("--tui"), "{err}");
+    let err = refused(&["report", "--db", s(&db), "--format", "xml"]);
+    assert!(err.contains("markdown") && err.contains("csv"), "{err}");
+    assert_eq!(dump(&db), before);
     // A database that is not ours: a file of text, and another program's SQLite database.
     let text = dir.path().join("notes.db");
     std::fs::write(&text, "participant notes, not a database\n").unwrap();
@@ -989,7 +997,16 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
     let all_mimic = row("success", &|r| {
         r["task"] == "all" && r["controller"] == "mimic"
     });
-    assert_eq!(all_mimic["paper"], serde_json::json!([0.588, 0.516, 0.658]));
+    assert_eq!(
+        [
+            &all_mimic["paper_laplace"],
+            &all_mimic["paper_ci_low"],
+            &all_mimic["paper_ci_high"]
+        ],
+        [0.588, 0.516, 0.658]
+            .map(|v| serde_json::json!(v))
+            .each_ref()
+    );
     let mk = row("success_tests", &|r| {
         r["task"] == "all" && r["a"] == "mimic" && r["b"] == "knitro"
     });
@@ -998,9 +1015,47 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
         r["subject"] == "handover" && r["controller"] == "intent"
     });
     assert_eq!(
-        intent_handover["paper"],
-        serde_json::json!([20.01, 17.0, 23.55])
+        [
+            &intent_handover["paper_mean"],
+            &intent_handover["paper_ci_low"],
+            &intent_handover["paper_ci_high"]
+        ],
+        [20.01, 17.0, 23.55]
+            .map(|v| serde_json::json!(v))
+            .each_ref()
     );
+    // The CSV and Markdown forms carry the same records: every field of every JSON record,
+    // the numbers exactly (Python's csv and float read them back).
+    let json_path = dir.path().join("report-two.json");
+    let csv_path = dir.path().join("report.csv");
+    std::fs::write(
+        &csv_path,
+        ok(&["report", "--db", s(&db), "--format", "csv"]),
+    )
+    .unwrap();
+    let said = telestudy_tests::reference::run(
+        Command::new(&python)
+            .args(["-c", PY_SAME_RECORDS])
+            .arg(&json_path)
+            .arg(&csv_path),
+        "",
+    );
+    assert!(said.starts_with("same "), "{said}");
+    let md = ok(&["report", "--db", s(&db), "--format", "markdown"]);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap();
+    for (key, rows) in json.as_object().unwrap() {
+        let at = md
+            .find(&format!("`{key}`"))
+            .unwrap_or_else(|| panic!("{key}: {md}"));
+        // The heading, the key, a blank line, the header and rule, then one line per record.
+        let table: Vec<&str> = md[at..]
+            .lines()
+            .skip(2)
+            .take_while(|l| l.starts_with('|'))
+            .collect();
+        assert_eq!(table.len(), 2 + rows.as_array().unwrap().len(), "{key}");
+    }
     // The figures: every one a PNG, into a new directory only.
     let plots = dir.path().join("plots");
     ok(&["report", "--db", s(&db), "--plots", s(&plots)]);
@@ -1056,35 +1111,45 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
 /// the publishing process left out): the socket holds what was sent once the publisher has
 /// exited, and is drained then.
 fn hear(url: &str, publisher: &mut Command) -> Vec<(String, Vec<u8>)> {
-    // A socket buffer that holds a whole trial published at many times its speed.
-    let url = orchestrator::session::listening_url(
-        Some(&lcm::Url::parse(url).unwrap()),
-        orchestrator::session::RECV_BUF_SIZE,
-    )
-    .unwrap();
-    let bus = lcm::Lcm::new(Some(url.as_str())).unwrap();
-    let got = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-    let g = std::sync::Arc::clone(&got);
-    let _sub = bus
-        .subscribe_raw(".*", move |m| {
-            if m.channel != "LCM_SELF_TEST" {
-                g.lock().unwrap().push((m.channel.clone(), m.data.clone()))
-            }
-        })
-        .unwrap();
-    let mut child = publisher.spawn().unwrap();
-    while child.try_wait().unwrap().is_none() {
-        bus.handle_timeout(std::time::Duration::from_millis(20))
-            .unwrap();
-    }
-    assert!(child.wait().unwrap().success(), "{publisher:?}");
-    while bus
-        .handle_timeout(std::time::Duration::from_millis(300))
-        .unwrap()
-    {}
-    let v = got.lock().unwrap().clone();
-    v
+    let (ready_tx, ready) = std::sync::mpsc::channel();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let heard = listen(url.to_string(), ready_tx, std::sync::Arc::clone(&stop));
+    ready.recv().unwrap();
+    let st = publisher.status().unwrap();
+    assert!(st.success(), "{publisher:?}");
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    heard.join().unwrap()
 }
+
+/// The first event's time in an LCM log.
+fn logged_t0(log: &Path) -> i64 {
+    lcm::EventLogReader::open(log)
+        .unwrap()
+        .next()
+        .map_or(0, |e| e.timestamp)
+}
+
+/// Compares the report's JSON (argv 1) with its CSV (argv 2): the same records in the same
+/// order, every field equal (null = empty, numbers as floats, exactly); prints "same N".
+const PY_SAME_RECORDS: &str = r#"
+import csv, json, sys
+report = json.load(open(sys.argv[1]))
+rows = list(csv.DictReader(open(sys.argv[2], newline="")))
+expected = [(key, r) for key, records in report.items() for r in records]
+assert len(rows) == len(expected), (len(rows), len(expected))
+for row, (key, record) in zip(rows, expected):
+    assert row.pop("table") == key, (row, key)
+    for field, v in record.items():
+        got = row.pop(field)
+        if v is None:
+            assert got == "", (key, field, got)
+        elif isinstance(v, str):
+            assert got == v, (key, field, got, v)
+        else:
+            assert float(got) == float(v), (key, field, got, v)
+    assert all(v == "" for v in row.values()), (key, row)
+print("same", len(rows))
+"#;
 
 /// Reads an LCM log with Python's lcm and decodes each event with lcm-gen's class for its
 /// channel (arguments: the log, then CHANNEL=package.type_t); prints how many.
@@ -1147,15 +1212,77 @@ fn a_replayed_trial_is_its_log_byte_for_byte_and_the_exported_log_plays_in_lcm_t
             args.extend(extra);
             hear(&net.url, telestudy(&args).stdout(Stdio::null()))
         };
-        // Every message in the stored order, the stored bytes (at 50 times the recorded speed:
-        // `--max` outruns a test that reads one message a call).
-        let all = heard(&["--speed", "50"]);
+        // Every message in the stored order, the stored bytes (at 20 times the recorded speed:
+        // `--max`, or a listener starved of CPU on a loaded machine, overruns the socket's
+        // buffer, which the kernel caps at net.core.rmem_max).
+        let all = heard(&["--speed", "20"]);
         let first = all.iter().zip(&logged).position(|(a, b)| a != b);
         assert!(
             all == logged,
             "the replay differs from the log: {} heard, {} logged, first difference at {first:?}",
             all.len(),
             logged.len()
+        );
+        // Paused, with commands on stdin: two camera frames stepped (each a HAND_POSE and
+        // what follows it), 5 s skipped, then played on to the end (the end of input).
+        let t0 = logged_t0(&export);
+        let times: Vec<i64> = lcm::EventLogReader::open(&export)
+            .unwrap()
+            .map(|e| e.timestamp - t0)
+            .collect();
+        let poses: Vec<usize> = (1..logged.len())
+            .filter(|i| logged[*i].0 == channels::HAND_POSE)
+            .collect();
+        let two_frames = poses[1];
+        let resume_at = times[two_frames - 1] + 5_000_000;
+        let skipped_to = times.partition_point(|t| *t < resume_at);
+        assert!(skipped_to > two_frames && skipped_to < logged.len());
+        let expected: Vec<_> = logged[..two_frames]
+            .iter()
+            .chain(&logged[skipped_to..])
+            .cloned()
+            .collect();
+        let commands = dir.path().join("commands");
+        std::fs::write(&commands, "s\ns\n+5\nbogus\np\n").unwrap();
+        let status = dir.path().join("status");
+        let stepped = hear(
+            &net.url,
+            telestudy(&[
+                "replay",
+                "--db",
+                s(&db),
+                "--trial",
+                &trial,
+                "--lcm-url",
+                &net.url,
+                "--paused",
+                "--speed",
+                "20",
+            ])
+            .stdin(std::fs::File::open(&commands).unwrap())
+            .stdout(std::fs::File::create(&status).unwrap()),
+        );
+        let said = std::fs::read_to_string(&status).unwrap();
+        assert!(
+            stepped == expected,
+            "{} heard, {} expected\n{said}",
+            stepped.len(),
+            expected.len()
+        );
+        let lines: Vec<&str> = said.lines().collect();
+        assert!(
+            lines[0].starts_with("paused at 0.00 s") && lines[0].contains("frame 0 of"),
+            "{said}"
+        );
+        assert!(lines[2].contains("frame 2 of"), "{said}");
+        assert!(lines[4].starts_with("refused: \"bogus\""), "{said}");
+        assert!(lines[5].starts_with("playing"), "{said}");
+        assert!(
+            said.contains(&format!(
+                ": {} messages published in 1 pass",
+                expected.len()
+            )),
+            "{said}"
         );
         // One channel, at 20 times the recorded speed.
         let hands: Vec<_> = logged
@@ -1204,6 +1331,137 @@ fn a_replayed_trial_is_its_log_byte_for_byte_and_the_exported_log_plays_in_lcm_t
             &net.url,
         ]);
         assert!(err.contains("no committed run"), "{err}");
+    });
+}
+
+/// Everything heard on `url` from when `ready` is sent until `stop` is set and the bus has been
+/// quiet for a while after it.
+fn listen(
+    url: String,
+    ready: std::sync::mpsc::Sender<()>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<Vec<(String, Vec<u8>)>> {
+    std::thread::spawn(move || {
+        let url = orchestrator::session::listening_url(
+            Some(&lcm::Url::parse(&url).unwrap()),
+            orchestrator::session::RECV_BUF_SIZE,
+        )
+        .unwrap();
+        let bus = lcm::Lcm::new(Some(url.as_str())).unwrap();
+        let got = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let g = std::sync::Arc::clone(&got);
+        let _sub = bus
+            .subscribe_raw(".*", move |m| {
+                if m.channel != "LCM_SELF_TEST" {
+                    g.lock().unwrap().push((m.channel.clone(), m.data.clone()))
+                }
+            })
+            .unwrap();
+        ready.send(()).unwrap();
+        while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+            bus.handle_timeout(std::time::Duration::from_millis(20))
+                .unwrap();
+        }
+        while bus
+            .handle_timeout(std::time::Duration::from_millis(300))
+            .unwrap()
+        {}
+        let v = got.lock().unwrap().clone();
+        v
+    })
+}
+
+/// "frame 218 of 642" on the replay screen: 218.
+fn frame_shown(screen: &str) -> Option<usize> {
+    let at = screen.find("· frame ")? + "· frame ".len();
+    screen[at..].split(' ').next()?.parse().ok()
+}
+
+#[test]
+fn the_replay_view_steps_and_seeks_and_its_estop_reaches_the_bus() {
+    multicast_test!(|net| {
+        let dir = tempfile::tempdir().unwrap();
+        let protocol = small_protocol(dir.path(), |p| {
+            p.design.blocks = vec![Controller::Knitro];
+            p.design.tasks.truncate(1);
+        });
+        let db = study(dir.path(), &protocol);
+        ok(&auto_session(&db));
+        let trial = sql(&db, "SELECT trial_id FROM trial_results LIMIT 1")[0].clone();
+        let channels_logged = sql(
+            &db,
+            &format!(
+                "SELECT m.channel FROM messages m JOIN runs r ON r.id = m.run_id \
+                 WHERE r.trial_id = {trial} AND r.state = 'committed' ORDER BY m.id"
+            ),
+        );
+        let payloads = sql(
+            &db,
+            &format!(
+                "SELECT hex(m.payload) FROM messages m JOIN runs r ON r.id = m.run_id \
+                 WHERE r.trial_id = {trial} AND r.state = 'committed' ORDER BY m.id"
+            ),
+        );
+        // The first two camera frames: up to the second HAND_POSE after the first message.
+        let second_pose = (1..channels_logged.len())
+            .filter(|i| channels_logged[*i] == channels::HAND_POSE)
+            .nth(1)
+            .unwrap();
+        let (ready_tx, ready) = std::sync::mpsc::channel();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let heard = listen(net.url.clone(), ready_tx, std::sync::Arc::clone(&stop));
+        ready.recv().unwrap();
+        let t = Tmux::start(
+            dir.path(),
+            120,
+            40,
+            &format!(
+                "'{}' replay --db '{}' --trial {trial} --tui --paused --lcm-url '{}'; echo \"EXIT $?\"; sleep 600",
+                telestudy_bin().display(),
+                db.display(),
+                net.url
+            ),
+        );
+        t.wait_for("the paused replay", |s| {
+            s.contains("paused · ×1 · frame 0 of")
+        });
+        t.keys(&["Right", "l"]);
+        t.wait_for("two frames", |s| frame_shown(s) == Some(2));
+        // Seeking publishes nothing: 5 s on at 30 frames a second is well past frame 100.
+        t.keys(&["]"]);
+        t.wait_for("the seek", |s| frame_shown(s).is_some_and(|f| f > 100));
+        t.keys(&["Space"]);
+        t.wait_for("the e-stop", |s| {
+            s.contains("E-STOP ENGAGED") && s.contains("paused")
+        });
+        t.keys(&["q"]);
+        t.wait_for("the question", |s| s.contains("Quit the console?"));
+        t.keys(&["y"]);
+        let end = t.wait_for("the end", |s| s.contains("EXIT "));
+        assert!(end.contains("EXIT 0"), "{end}");
+        stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        let heard = heard.join().unwrap();
+        let expected: Vec<(String, Vec<u8>)> = channels_logged[..second_pose]
+            .iter()
+            .zip(&payloads)
+            .map(|(c, h)| (c.clone(), unhex(h)))
+            .collect();
+        assert_eq!(heard.len(), expected.len() + 1, "{end}");
+        assert!(
+            heard[..expected.len()] == expected[..],
+            "the two frames, as stored"
+        );
+        let (channel, bytes) = &heard[expected.len()];
+        assert_eq!(channel, channels::ESTOP);
+        let e = lcmtypes::telestudy::EstopT::decode(bytes).unwrap();
+        assert!(e.engage && e.source == "replay console", "{e:?}");
+        assert!(
+            end.contains(&format!(
+                ": {} messages published in 1 pass",
+                expected.len()
+            )),
+            "{end}"
+        );
     });
 }
 

@@ -28,7 +28,52 @@ pub enum Action {
     Submit(Vec<u8>),
     /// Per criterion, the labels' indices best first.
     Rank(Vec<Vec<usize>>),
+    /// The replay screen: move the replay.
+    Replay(Replay),
     Quit,
+}
+
+/// What the replay screen's keys ask of the replay.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Replay {
+    /// Play / pause (the pause key).
+    Toggle,
+    /// Camera frames forward (> 0) or back (< 0); it pauses, and publishes the frame.
+    Step(i32),
+    /// Seconds forward or back.
+    Seek(i32),
+    Start,
+    End,
+    Faster,
+    Slower,
+}
+
+/// The replay screen's own keys, as its help lists them (the pause key is the binding's).
+pub const REPLAY_KEYS: [(&str, &str); 5] = [
+    (
+        "→ ← / l h",
+        "next / previous camera frame (pauses; publishes it)",
+    ),
+    ("] [", "seek 5 s forward / back"),
+    ("} {", "seek 30 s forward / back"),
+    ("Home/g End/G", "to the start / to the end"),
+    ("+ -", "faster / slower (×2, ×½)"),
+];
+
+fn replay_key(code: KeyCode) -> Option<Replay> {
+    Some(match code {
+        KeyCode::Right | KeyCode::Char('l') => Replay::Step(1),
+        KeyCode::Left | KeyCode::Char('h') => Replay::Step(-1),
+        KeyCode::Char(']') => Replay::Seek(5),
+        KeyCode::Char('[') => Replay::Seek(-5),
+        KeyCode::Char('}') => Replay::Seek(30),
+        KeyCode::Char('{') => Replay::Seek(-30),
+        KeyCode::Home | KeyCode::Char('g') => Replay::Start,
+        KeyCode::End | KeyCode::Char('G') => Replay::End,
+        KeyCode::Char('+' | '=') => Replay::Faster,
+        KeyCode::Char('-') => Replay::Slower,
+        _ => return None,
+    })
 }
 
 /// The bindable commands, by the names a key file uses.
@@ -155,7 +200,7 @@ impl Key {
             KeyCode::Backspace | KeyCode::Up | KeyCode::Down | KeyCode::Left | KeyCode::Right => {
                 true
             }
-            KeyCode::Char(c) => c.is_ascii_digit() || "yYhjklaAbBcC".contains(c),
+            KeyCode::Char(c) => c.is_ascii_digit() || "yYhjklaAbBcCgG[]{}+=-".contains(c),
             _ => false,
         }
     }
@@ -197,7 +242,7 @@ pub enum KeyError {
         "keys.estop: needs a key that works while a note is typed (Ctrl-<key> or a function key)"
     )]
     EStopInNotes,
-    #[error("keys.{command}: {key} is the screens' own (Enter, Esc, Tab, arrows, Backspace, digits, y, h j k l, a b c)")]
+    #[error("keys.{command}: {key} is the screens' own (Enter, Esc, Tab, arrows, Backspace, digits, y, h j k l, a b c, g G [ ] {{ }} + = -)")]
     Reserved { command: String, key: String },
 }
 
@@ -311,6 +356,7 @@ pub enum Screen {
     Session,
     Questionnaire,
     Ranking,
+    Replay,
 }
 
 /// A question the console asks before acting.
@@ -508,6 +554,8 @@ impl Console {
             Screen::Session => self.session_key(bound, cx),
             Screen::Questionnaire => self.questionnaire_key(e.code, bound),
             Screen::Ranking => self.ranking_key(e.code),
+            Screen::Replay if bound == Some(Bind::Pause) => Some(Action::Replay(Replay::Toggle)),
+            Screen::Replay => replay_key(e.code).map(Action::Replay),
         }
     }
 
@@ -663,6 +711,12 @@ impl Console {
                 v.push(("↑↓".into(), "item"));
                 v.push(("Enter".into(), "submit"));
             }
+            Screen::Replay => {
+                v.push((k(Bind::Pause), "play/pause"));
+                v.push(("→←".into(), "frame"));
+                v.push(("][".into(), "±5 s"));
+                v.push(("+-".into(), "speed"));
+            }
             Screen::Ranking => {
                 v.push(("A B C".into(), "rank best first"));
                 v.push(("Tab".into(), "criterion"));
@@ -705,6 +759,7 @@ mod tests {
             Screen::Session,
             Screen::Questionnaire,
             Screen::Ranking,
+            Screen::Replay,
         ] {
             for overlay in [
                 Overlay::None,
@@ -738,6 +793,39 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn the_replay_screen_plays_steps_seeks_and_quits_after_asking() {
+        let mut c = Console::default();
+        let mut press = |k: KeyEvent| c.on_key(Screen::Replay, k, READY);
+        let r = |x| Some(Action::Replay(x));
+        assert_eq!(press(key('p')), r(Replay::Toggle));
+        assert_eq!(press(code(KeyCode::Right)), r(Replay::Step(1)));
+        assert_eq!(press(key('h')), r(Replay::Step(-1)));
+        assert_eq!(press(key(']')), r(Replay::Seek(5)));
+        assert_eq!(press(key('{')), r(Replay::Seek(-30)));
+        assert_eq!(press(code(KeyCode::Home)), r(Replay::Start));
+        assert_eq!(press(key('G')), r(Replay::End));
+        assert_eq!(press(key('+')), r(Replay::Faster));
+        assert_eq!(press(key('-')), r(Replay::Slower));
+        // The session's keys do nothing here.
+        assert_eq!(press(key('s')), None);
+        assert_eq!(press(key('y')), None);
+        assert_eq!(press(key('q')), None, "asks first");
+        assert_eq!(press(key('y')), Some(Action::Quit));
+        // A rebound pause key plays and pauses the replay too; the seek keys stay the screen's.
+        let over = BTreeMap::from([("pause".to_string(), vec!["F5".to_string()])]);
+        let mut c = Console::new(Keymap::with_overrides(&over).unwrap());
+        assert_eq!(
+            c.on_key(Screen::Replay, code(KeyCode::F(5)), READY),
+            Some(Action::Replay(Replay::Toggle))
+        );
+        let over = BTreeMap::from([("quit".to_string(), vec!["]".to_string()])]);
+        assert!(matches!(
+            Keymap::with_overrides(&over),
+            Err(KeyError::Reserved { .. })
+        ));
     }
 
     #[test]

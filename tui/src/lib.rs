@@ -15,7 +15,7 @@ pub mod view;
 #[cfg(test)]
 mod snapshots;
 
-pub use keys::{Action, Console, Keymap, Screen};
+pub use keys::{Action, Console, Keymap, Replay, Screen};
 pub use screens::{ScreenView, Ui};
 
 /// A line of status text: what, and how it stands.

@@ -10,7 +10,10 @@ use ratatui::widgets::canvas::{Canvas, Line as CLine, Rectangle};
 use ratatui::widgets::{Block, Clear, Paragraph, Widget, Wrap};
 
 use crate::keys::{Bind, Console, Overlay, Screen};
-use crate::view::{Cell, HomeView, Phase, QuestionnaireView, RankingView, SessionView, SideView};
+use crate::view::{
+    ArmView, Cell, HandView, HomeView, Phase, PlanView, QuestionnaireView, RankingView, ReplayView,
+    SessionView, SideView, WorldView,
+};
 
 /// What is on the screen.
 #[derive(Debug, Clone, Copy)]
@@ -19,6 +22,7 @@ pub enum ScreenView<'a> {
     Session(&'a SessionView),
     Questionnaire(&'a SessionView, &'a QuestionnaireView),
     Ranking(&'a RankingView),
+    Replay(&'a ReplayView),
 }
 
 impl ScreenView<'_> {
@@ -28,6 +32,7 @@ impl ScreenView<'_> {
             ScreenView::Session(_) => Screen::Session,
             ScreenView::Questionnaire(..) => Screen::Questionnaire,
             ScreenView::Ranking(_) => Screen::Ranking,
+            ScreenView::Replay(_) => Screen::Replay,
         }
     }
 }
@@ -77,6 +82,7 @@ impl Widget for &Ui<'_> {
             ScreenView::Session(s) => session(s, body, buf),
             ScreenView::Questionnaire(s, q) => questionnaire(s, q, self.console, body, buf),
             ScreenView::Ranking(r) => ranking(r, self.console, body, buf),
+            ScreenView::Replay(r) => replay(r, body, buf),
         }
         status_bar(self.console, self.view.screen(), bottom, buf);
         overlay(self.console, self.view.screen(), area, buf);
@@ -101,6 +107,7 @@ fn header(view: &ScreenView<'_>, area: Rect, buf: &mut Buffer) {
             format!("telestudy · bystander {} · {}", r.evaluator, r.progress),
             None,
         ),
+        ScreenView::Replay(r) => (format!("telestudy · replay · {}", r.title), Some(r.estop)),
     };
     // What must be seen first: the e-stop, then required nodes not heard from; the title
     // after them, where a narrow terminal may cut it.
@@ -196,15 +203,15 @@ fn session(s: &SessionView, area: Rect, buf: &mut Buffer) {
             Constraint::Percentage(33),
         ])
         .areas(live);
-        intent_panel(s, a, buf);
-        robot_panel(s, b, buf);
+        intent_panel(s.plan.as_ref(), a, buf);
+        robot_panel(s.hand.as_ref(), s.arm.as_ref(), s.world.as_ref(), b, buf);
         bus_panel(s, c, buf);
     } else {
         let [a, b] = Layout::horizontal([Constraint::Percentage(50), Constraint::Percentage(50)])
             .areas(live);
         let [b1, b2] = Layout::vertical([Constraint::Length(6), Constraint::Min(0)]).areas(b);
-        intent_panel(s, a, buf);
-        robot_panel(s, b1, buf);
+        intent_panel(s.plan.as_ref(), a, buf);
+        robot_panel(s.hand.as_ref(), s.arm.as_ref(), s.world.as_ref(), b1, buf);
         bus_panel(s, b2, buf);
     }
 }
@@ -302,9 +309,9 @@ fn bar(v: f64, width: usize) -> String {
     format!("{s:<width$}")
 }
 
-fn intent_panel(s: &SessionView, area: Rect, buf: &mut Buffer) {
+fn intent_panel(plan: Option<&PlanView>, area: Rect, buf: &mut Buffer) {
     let mut lines = Vec::new();
-    match &s.plan {
+    match plan {
         None => lines.push(Line::styled("no plan yet", DIM)),
         Some(p) => {
             let inner_h = area.height.saturating_sub(2) as usize;
@@ -391,9 +398,15 @@ fn intent_panel(s: &SessionView, area: Rect, buf: &mut Buffer) {
         .render(area, buf);
 }
 
-fn robot_panel(s: &SessionView, area: Rect, buf: &mut Buffer) {
+fn robot_panel(
+    hand: Option<&HandView>,
+    arm: Option<&ArmView>,
+    world: Option<&WorldView>,
+    area: Rect,
+    buf: &mut Buffer,
+) {
     let mut lines = Vec::new();
-    match &s.hand {
+    match hand {
         Some(h) => {
             let (t, style) = if h.tracking {
                 ("tracking", GOOD)
@@ -418,7 +431,7 @@ fn robot_panel(s: &SessionView, area: Rect, buf: &mut Buffer) {
         }
         None => lines.push(Line::styled("hand: no HAND_POSE yet", BAD)),
     }
-    match &s.arm {
+    match arm {
         Some(a) => {
             let mut spans = vec![Span::raw(format!("arm {}", a.state))];
             if a.estop_latched {
@@ -435,7 +448,7 @@ fn robot_panel(s: &SessionView, area: Rect, buf: &mut Buffer) {
         }
         None => lines.push(Line::styled("arm: no status yet", BAD)),
     }
-    match &s.world {
+    match world {
         Some(w) => lines.push(Line::raw(format!(
             "cup {} · attempts {}",
             w.object, w.attempts
@@ -491,6 +504,61 @@ fn bus_panel(s: &SessionView, area: Rect, buf: &mut Buffer) {
     Paragraph::new(lines)
         .block(Block::bordered().title(" bus "))
         .render(area, buf);
+}
+
+fn replay(r: &ReplayView, area: Rect, buf: &mut Buffer) {
+    // The panels as tall as the plan needs (P(w), the eight combinations, weights, solve);
+    // the messages below get the rest.
+    let [top, live, recent] = Layout::vertical([
+        Constraint::Length(4),
+        Constraint::Max(17),
+        Constraint::Min(3),
+    ])
+    .areas(area);
+    let (mark, style) = if r.playing {
+        ("▶ playing", GOOD)
+    } else {
+        (r.state.as_str(), Style::new().add_modifier(Modifier::BOLD))
+    };
+    let mark = if r.playing {
+        mark.to_string()
+    } else {
+        format!("‖ {mark}")
+    };
+    let inner = usize::from(top.width.saturating_sub(2));
+    let clock = format!(" {:.2} / {:.2} s ", r.position_s, r.duration_s);
+    let width = inner.saturating_sub(clock.chars().count() + 2).max(4);
+    let fraction = if r.duration_s > 0.0 {
+        r.position_s / r.duration_s
+    } else {
+        0.0
+    };
+    Paragraph::new(vec![
+        Line::from(vec![
+            Span::styled(mark, style),
+            Span::raw(format!(
+                " · {} · frame {} of {} · {} published",
+                r.speed, r.frame.0, r.frame.1, r.published
+            )),
+        ]),
+        Line::raw(format!("[{}]{clock}", bar(fraction, width))),
+    ])
+    .block(Block::bordered().title(format!(" replay: {} ", r.target)))
+    .render(top, buf);
+    let [a, b] =
+        Layout::horizontal([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(live);
+    intent_panel(r.plan.as_ref(), a, buf);
+    robot_panel(r.hand.as_ref(), r.arm.as_ref(), r.world.as_ref(), b, buf);
+    let rows = usize::from(recent.height.saturating_sub(2));
+    let lines: Vec<Line> = r
+        .recent
+        .iter()
+        .skip(r.recent.len().saturating_sub(rows))
+        .map(|l| Line::raw(l.clone()))
+        .collect();
+    Paragraph::new(lines)
+        .block(Block::bordered().title(" last messages before the position "))
+        .render(recent, buf);
 }
 
 fn truncate(s: &str, n: usize) -> String {
@@ -702,6 +770,13 @@ fn overlay(console: &Console, screen: Screen, area: Rect, buf: &mut Buffer) {
                     Bind::Quit,
                     Bind::Help,
                 ],
+                Screen::Replay => &[
+                    Bind::EStop,
+                    Bind::ResetEStop,
+                    Bind::Pause,
+                    Bind::Quit,
+                    Bind::Help,
+                ],
                 _ => &[Bind::EStop, Bind::ResetEStop, Bind::Quit, Bind::Help],
             };
             for b in binds {
@@ -719,6 +794,7 @@ fn overlay(console: &Console, screen: Screen, area: Rect, buf: &mut Buffer) {
                     ("↑ ↓ Tab", "previous / next item"),
                     ("Enter", "submit (every item answered): commits the trial"),
                 ],
+                Screen::Replay => &crate::keys::REPLAY_KEYS,
                 Screen::Ranking => &[
                     ("A B C", "rank the grasps on this criterion, best first"),
                     ("Tab ↑ ↓", "next / previous criterion"),

@@ -247,6 +247,32 @@ fn home_view() -> HomeView {
     }
 }
 
+fn replay_view() -> ReplayView {
+    let live = running();
+    ReplayView {
+        title: "trial 17 · P01 · block 2 knitro · handover 3 · success in 21.4 s".into(),
+        state: "paused".into(),
+        playing: false,
+        speed: "×2".into(),
+        position_s: 7.25,
+        duration_s: 21.4,
+        frame: (218, 642),
+        published: 871,
+        target: "every channel → udpm://239.255.76.67:7667?ttl=0".into(),
+        estop: false,
+        recent: vec![
+            "    7.188 s  HAND_POSE        105 B".into(),
+            "    7.188 s  GRASP_PLAN       450 B".into(),
+            "    7.188 s  MICO_COMMAND     128 B".into(),
+            "    7.201 s  MICO_STATUS      119 B".into(),
+        ],
+        hand: live.hand,
+        plan: live.plan,
+        arm: live.arm,
+        world: live.world,
+    }
+}
+
 fn draw(view: ScreenView<'_>, console: &Console, w: u16, h: u16) -> String {
     let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
     t.draw(|f| f.render_widget(&Ui { view, console }, f.area()))
@@ -321,6 +347,22 @@ fn ranking() {
 }
 
 #[test]
+fn replay_paused_and_its_help() {
+    sizes(
+        "replay",
+        ScreenView::Replay(&replay_view()),
+        &Console::default(),
+    );
+    let mut r = replay_view();
+    (r.playing, r.estop) = (true, true);
+    let c = Console {
+        overlay: Overlay::Help,
+        ..Console::default()
+    };
+    insta::assert_snapshot!(draw(ScreenView::Replay(&r), &c, 100, 32));
+}
+
+#[test]
 fn a_note_being_typed() {
     let c = Console {
         overlay: Overlay::Note("participant sneezed".into()),
@@ -335,6 +377,7 @@ fn tiny_terminals_do_not_panic_and_say_so() {
     let q = questionnaire();
     let r = ranking_view();
     let h = home_view();
+    let rv = replay_view();
     let c = Console {
         overlay: Overlay::Help,
         form: Form::new(8, 7),
@@ -355,6 +398,7 @@ fn tiny_terminals_do_not_panic_and_say_so() {
             ScreenView::Session(&s),
             ScreenView::Questionnaire(&s, &q),
             ScreenView::Ranking(&r),
+            ScreenView::Replay(&rv),
         ] {
             let out = draw(v, &c, w, h_);
             if w < crate::screens::MIN_WIDTH || h_ < crate::screens::MIN_HEIGHT {

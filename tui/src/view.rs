@@ -218,3 +218,31 @@ pub struct RankingView {
     pub cup: (f64, f64),
     pub criteria: Vec<String>,
 }
+
+/// A logged trial being replayed, at its position.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ReplayView {
+    /// "trial 17 · SIM-P01 · block 2 knitro · handover 3 · success, 21.4 s, 1 attempt".
+    pub title: String,
+    /// "playing", "paused", "at the end".
+    pub state: String,
+    pub playing: bool,
+    /// "×1", "max".
+    pub speed: String,
+    pub position_s: f64,
+    pub duration_s: f64,
+    /// The frame last published (0 before the first), of how many.
+    pub frame: (usize, usize),
+    pub published: u64,
+    /// The channels replayed and where they go.
+    pub target: String,
+    /// This console sent an e-stop on the replay's bus (and no reset since).
+    pub estop: bool,
+    /// The messages just before the position, oldest first.
+    pub recent: Vec<String>,
+    /// The streams as they were at the position.
+    pub hand: Option<HandView>,
+    pub plan: Option<PlanView>,
+    pub arm: Option<ArmView>,
+    pub world: Option<WorldView>,
+}

@@ -84,9 +84,13 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             channels,
             lcm_url,
             repeat,
+            paused,
+            tui,
+            keys,
             ..
         } => study::replay(
             &db,
+            tui.then_some(keys),
             orchestrator::replay::ReplayConfig {
                 trial,
                 pace: if max {
@@ -98,6 +102,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
                 channels,
                 url: lcm_url,
                 repeat,
+                paused,
             },
         ),
         Command::Report {

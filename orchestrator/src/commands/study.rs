@@ -516,10 +516,53 @@ pub fn sql(db: &DbArg, statement: &str, csv: bool, json: bool) -> anyhow::Result
     Ok(())
 }
 
-pub fn replay(db: &DbArg, c: orchestrator::replay::ReplayConfig) -> anyhow::Result<()> {
+/// `tui`: the console's replay view (with a `--keys` file, if given).
+pub fn replay(
+    db: &DbArg,
+    tui: Option<Option<std::path::PathBuf>>,
+    c: orchestrator::replay::ReplayConfig,
+) -> anyhow::Result<()> {
+    use orchestrator::replay::Control;
     let store = Store::open(&db.path, Access::ReadOnly)?;
-    let stop = ::rig::supervisor::stop_on_signals()?;
-    let r = orchestrator::replay::replay(&store, &c, &stop)?;
+    let r = match tui {
+        Some(keys) => {
+            use std::io::IsTerminal;
+            anyhow::ensure!(
+                std::io::stdin().is_terminal() && std::io::stdout().is_terminal(),
+                "--tui needs a terminal (both ways); without one, --paused takes commands on stdin"
+            );
+            let keys = keymap(&ConsoleArgs { line: false, keys })?;
+            orchestrator::console::run_replay(&store, &c, keys)?
+        }
+        None => {
+            let stop = ::rig::supervisor::stop_on_signals()?;
+            // Paused, it takes commands from stdin, a line each.
+            let controls = c.paused.then(|| {
+                let (tx, rx) = mpsc::channel();
+                std::thread::spawn(move || {
+                    for line in std::io::stdin().lock().lines().map_while(Result::ok) {
+                        if !line.trim().is_empty() && tx.send(Control::parse(&line)).is_err() {
+                            return;
+                        }
+                    }
+                });
+                rx
+            });
+            let mut first = true;
+            orchestrator::replay::replay(&store, &c, &stop, controls, |r, refused| {
+                if std::mem::take(&mut first) {
+                    eprintln!(
+                        "replay: p (pause/play) | s [N] (step N frames) | b [N] (back) | +S | -S \
+                         (seek S s) | g S (go to S s) | faster | slower | speed X|max | q"
+                    );
+                }
+                match refused {
+                    Some(why) => say!("refused: {why}"),
+                    None => say!("{}", r.status(std::time::Instant::now())),
+                }
+            })?
+        }
+    };
     outln!(
         "trial {} (run {}): {} messages published in {} pass{}",
         c.trial,
@@ -580,7 +623,9 @@ pub fn report(
     };
     match format {
         ReportFormat::Text => out!("{}", r.render(sided)),
+        ReportFormat::Markdown => out!("{}", r.markdown(sided)),
         ReportFormat::Json => outln!("{}", serde_json::to_string_pretty(&r)?),
+        ReportFormat::Csv => out!("{}", r.csv(sided)),
     }
     for p in drawn {
         eprintln!("plot: {}", p.display());
