@@ -13,16 +13,17 @@ use store::{Polarity, Store, StoreError};
 use crate::reports::divergence_matrix;
 
 /// Which p-value the pairwise tests report.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum Sided {
     /// The default: two-sided.
+    #[default]
     Two,
     /// The paper's convention for Table II (half the two-sided p).
     One,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct SuccessRow {
     pub task: String,
     pub controller: String,
@@ -38,7 +39,7 @@ pub struct SuccessRow {
 }
 
 /// One pairwise test.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct TestRow {
     /// The task, the Likert item or the criterion the test is for.
     pub subject: String,
@@ -56,7 +57,7 @@ pub struct TestRow {
     pub paper_p: Option<f64>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct MeanRow {
     /// The task (times) or the item (Likert).
     pub subject: String,
@@ -73,7 +74,7 @@ pub struct MeanRow {
     pub paper_ci_high: Option<f64>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct RankCountRow {
     pub criterion: String,
     pub task: String,
@@ -83,12 +84,13 @@ pub struct RankCountRow {
     pub third: u32,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct DivergenceRow {
     /// "overall" or a task.
     pub scope: String,
-    pub p: String,
-    pub q: String,
+    /// KL(hand_p ‖ hand_q).
+    pub hand_p: String,
+    pub hand_q: String,
     pub kl: f64,
 }
 
@@ -369,8 +371,8 @@ pub fn report(store: &Store, sided: Sided) -> Result<Report, ReportError> {
                 let d = &m.cells[i][j];
                 divergence.push(DivergenceRow {
                     scope: name.clone(),
-                    p: p.name().to_string(),
-                    q: q.name().to_string(),
+                    hand_p: p.name().to_string(),
+                    hand_q: q.name().to_string(),
                     kl: block.map_or(d.overall, |t: Task| d.per_task[t.index()]),
                 });
             }
@@ -632,7 +634,10 @@ impl Report {
                 scope = &d.scope;
                 out.push_str(&format!("{scope}:\n"));
             }
-            out.push_str(&format!("  {:<9} {:<9} {:>9.3}\n", d.p, d.q, d.kl));
+            out.push_str(&format!(
+                "  {:<9} {:<9} {:>9.3}\n",
+                d.hand_p, d.hand_q, d.kl
+            ));
         }
         out
     }
@@ -645,19 +650,20 @@ pub struct Table {
     pub rows: store::QueryResult,
 }
 
-/// Flat records (the contract's) as columns and rows.
-fn records<T: Serialize>(rows: &[T]) -> store::QueryResult {
+/// Flat records (the contract's) as columns and rows; the columns are the record's fields
+/// whatever the data (an empty table has them too).
+fn records<T: Serialize + Default>(rows: &[T]) -> store::QueryResult {
     use serde_json::Value as J;
     use store::Value as V;
-    let mut columns: Vec<String> = Vec::new();
+    let columns: Vec<String> = match serde_json::to_value(T::default()) {
+        Ok(J::Object(m)) => m.keys().cloned().collect(),
+        _ => Vec::new(),
+    };
     let mut out = Vec::new();
     for r in rows {
         let J::Object(m) = serde_json::to_value(r).unwrap_or(J::Null) else {
             continue;
         };
-        if columns.is_empty() {
-            columns = m.keys().cloned().collect();
-        }
         out.push(
             columns
                 .iter()
@@ -750,6 +756,10 @@ impl Report {
             let keep: Vec<bool> = (0..t.rows.columns.len())
                 .map(|i| t.rows.rows.iter().any(|r| r[i] != store::Value::Null))
                 .collect();
+            if t.rows.rows.is_empty() {
+                out.push_str(&format!("\n## {}\n\n`{}`\n\nno data\n", t.title, t.key));
+                continue;
+            }
             t.rows.columns = kept(std::mem::take(&mut t.rows.columns), &keep);
             t.rows.rows = std::mem::take(&mut t.rows.rows)
                 .into_iter()
@@ -822,8 +832,8 @@ mod tests {
             ranking_tests: Vec::new(),
             divergence: vec![DivergenceRow {
                 scope: "overall".into(),
-                p: "human, a".into(),
-                q: "mico".into(),
+                hand_p: "human, a".into(),
+                hand_q: "mico".into(),
                 kl: 0.25,
             }],
         }
@@ -833,17 +843,26 @@ mod tests {
     fn one_csv_holds_every_table_under_the_union_of_their_fields() {
         let csv = report().csv(Sided::Two);
         let lines: Vec<&str> = csv.lines().collect();
+        // Every table's fields, the empty tables' too: the same columns whatever the data.
         assert_eq!(
             lines[0],
             "table,task,controller,n,successes,laplace,ci_low,ci_high,paper_laplace,\
-             paper_ci_low,paper_ci_high,scope,p,q,kl"
+             paper_ci_low,paper_ci_high,subject,test,a,b,statistic,df,p,sided,note,paper_p,\
+             mean,kind,paper_mean,criterion,first,second,third,scope,hand_p,hand_q,kl"
         );
-        assert_eq!(lines[1], "success,use,mimic,10,5,0.5,0.4,0.6,,,,,,,");
-        assert_eq!(lines[2], "success,all,mimic,10,5,,,,,,,,,,");
+        let empty = ",".repeat(24);
         assert_eq!(
-            lines[3],
-            "divergence,,,,,,,,,,,overall,\"human, a\",mico,0.25"
+            lines[1],
+            format!("success,use,mimic,10,5,0.5,0.4,0.6{empty}")
         );
+        assert_eq!(lines[2], format!("success,all,mimic,10,5,,,{empty}"));
+        assert!(lines[3].starts_with("divergence,,,,"), "{}", lines[3]);
+        assert!(
+            lines[3].ends_with(",overall,\"human, a\",mico,0.25"),
+            "{}",
+            lines[3]
+        );
+        assert_eq!(lines[3].matches(',').count(), 32, "{}", lines[3]);
         assert_eq!(lines.len(), 4);
     }
 
@@ -855,5 +874,6 @@ mod tests {
         assert!(md.contains("| all | mimic | 10 | 5 | – | – | – |\n"));
         assert!(!md.contains("paper_"));
         assert_eq!(md.matches("\n## ").count(), 9);
+        assert!(md.contains("`time`\n\nno data\n"));
     }
 }

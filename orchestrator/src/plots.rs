@@ -209,6 +209,7 @@ fn mean_chart(
 /// First/second/third choices per controller for one criterion and scope, as grouped bars.
 fn draw_ranks(
     path: &Path,
+    fig: u32,
     criterion: &str,
     task: &str,
     rows: &[&RankCountRow],
@@ -232,7 +233,7 @@ fn draw_ranks(
         / 3;
     let mut chart = ChartBuilder::on(&root)
         .caption(
-            format!("Bystanders, {criterion}, {task}: how often ranked 1st / 2nd / 3rd (rankings_long, {n} rankings)"),
+            format!("Fig. {fig}: bystanders, {criterion}, {task}: how often ranked 1st / 2nd / 3rd (rankings_long, {n} rankings)"),
             ("sans-serif", 19),
         )
         .margin(16)
@@ -346,15 +347,29 @@ pub fn write(report: &Report, dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
             criteria.push(&r.criterion);
         }
     }
-    for (fig, crit) in (10..).zip(criteria) {
+    // The paper's numbers: task completion in Figs. 10 (all tasks) and 11 (per task),
+    // following in 12 and 13, preference in 14 and 15; a protocol's other criteria after them.
+    let mut extra = 16;
+    for crit in criteria {
+        let fig = match crit {
+            "task_completion" => 10,
+            "following" => 12,
+            "preference" => 14,
+            _ => {
+                extra += 2;
+                extra - 2
+            }
+        };
         for scope in scopes() {
             let rows: Vec<&RankCountRow> = report
                 .rankings
                 .iter()
                 .filter(|r| r.criterion == crit && r.task == scope)
                 .collect();
+            let fig = if scope == "all" { fig } else { fig + 1 };
             draw_ranks(
                 &out(&format!("fig{fig:02}_{crit}_{scope}.png")),
+                fig,
                 crit,
                 scope,
                 &rows,

@@ -1065,6 +1065,17 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
         .collect();
     pngs.sort();
     assert_eq!(pngs.len(), 3 + 3 * 4, "{pngs:?}");
+    // Numbered as in the paper: task completion 10-11, following 12-13, preference 14-15.
+    for f in [
+        "fig07_success.png",
+        "fig10_task_completion_all.png",
+        "fig11_task_completion_use.png",
+        "fig12_following_all.png",
+        "fig13_following_handover.png",
+        "fig15_preference_transfer.png",
+    ] {
+        assert!(pngs.iter().any(|p| p == f), "{f}: {pngs:?}");
+    }
     for f in &pngs {
         let bytes = std::fs::read(plots.join(f)).unwrap();
         assert!(
