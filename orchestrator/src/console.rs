@@ -1096,18 +1096,25 @@ pub fn run_replay(
     let mut console = Console::new(keys);
     let (mut estop, mut estop_seq) = (false, 0);
     let mut drawn: Option<(ReplayView, Console)> = None;
+    // Playing moves the picture with every message: at most one frame per FRAME then, but at
+    // once after a key (`drawn` is cleared).
+    let mut last_draw: Option<Instant> = None;
     while !stop.load(std::sync::atomic::Ordering::SeqCst) {
         let now = Instant::now();
         r.tick(now, &stop)?;
-        let view = replay_view(&r, now, estop, &target);
-        let state = (view, console.clone());
-        if drawn.as_ref() != Some(&state) {
-            term.draw(&Ui {
-                view: ScreenView::Replay(&state.0),
-                console: &console,
-            })
-            .map_err(ConsoleError::Terminal)?;
-            drawn = Some(state);
+        let time_to_draw = drawn.is_none() || last_draw.is_none_or(|t| now - t >= FRAME);
+        if time_to_draw {
+            let view = replay_view(&r, now, estop, &target);
+            let state = (view, console.clone());
+            if drawn.as_ref() != Some(&state) {
+                term.draw(&Ui {
+                    view: ScreenView::Replay(&state.0),
+                    console: &console,
+                })
+                .map_err(ConsoleError::Terminal)?;
+                drawn = Some(state);
+                last_draw = Some(now);
+            }
         }
         // Wake for the next message due, a redraw, or a key.
         let wait = r.player.wake(now).unwrap_or(FRAME).min(FRAME);
@@ -1124,6 +1131,7 @@ pub fn run_replay(
             paused: r.player.state() != crate::replay::PlayState::Playing,
             missing: &[],
         };
+        drawn = None;
         match console.on_key(Screen::Replay, key, cx) {
             Some(Action::Replay(k)) => {
                 let c = replay_control(k, &r.player);
