@@ -204,10 +204,13 @@ pub enum LogCommand {
         /// The log to create (an existing file is never overwritten).
         #[arg(long)]
         out: PathBuf,
+        /// Only this trial's messages (`trial_results.trial_id`: its committed run).
+        #[arg(long, conflicts_with_all = ["session", "run"])]
+        trial: Option<i64>,
         /// Only this session's messages (see `telestudy sql "SELECT * FROM sessions"`).
         #[arg(long, conflicts_with = "run")]
         session: Option<i64>,
-        /// Only this run's messages (a trial's execution; `runs.id`).
+        /// Only this run's messages (one execution of a trial, aborted ones too; `runs.id`).
         #[arg(long)]
         run: Option<i64>,
     },

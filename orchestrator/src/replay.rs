@@ -428,7 +428,7 @@ pub struct ReplayReport {
 pub enum ReplayError {
     #[error(transparent)]
     Store(#[from] store::StoreError),
-    #[error("trial {0} has no committed run to replay (see `telestudy sql \"SELECT trial_id FROM trial_results\"`)")]
+    #[error("trial {0} has no committed run (see `telestudy sql \"SELECT trial_id FROM trial_results\"`)")]
     NoRun(i64),
     #[error("LCM")]
     Lcm(#[from] lcm::Error),

@@ -1210,6 +1210,34 @@ fn a_replayed_trial_is_its_log_byte_for_byte_and_the_exported_log_plays_in_lcm_t
             .map(|e| (e.channel, e.data))
             .collect();
         assert!(logged.len() > 100, "{}", logged.len());
+        // By the trial's id (the views'): the same log, its committed run.
+        let by_trial = dir.path().join("trial.lcmlog");
+        ok(&[
+            "log",
+            "export",
+            "--db",
+            s(&db),
+            "--out",
+            s(&by_trial),
+            "--trial",
+            &trial,
+        ]);
+        assert_eq!(
+            std::fs::read(&by_trial).unwrap(),
+            std::fs::read(&export).unwrap()
+        );
+        let none = dir.path().join("none.lcmlog");
+        let err = refused(&[
+            "log",
+            "export",
+            "--db",
+            s(&db),
+            "--out",
+            s(&none),
+            "--trial",
+            "999999",
+        ]);
+        assert!(err.contains("no committed run") && !none.exists(), "{err}");
         let heard = |extra: &[&str]| -> Vec<(String, Vec<u8>)> {
             let mut args = vec![
                 "replay",

@@ -728,10 +728,19 @@ pub fn log(c: LogCommand) -> anyhow::Result<()> {
         LogCommand::Export {
             db,
             out,
+            trial,
             session,
             run,
         } => {
             let store = Store::open(&db.path, Access::ReadOnly)?;
+            let run = match trial {
+                Some(t) => Some(
+                    store
+                        .committed_run(t)?
+                        .ok_or(orchestrator::replay::ReplayError::NoRun(t))?,
+                ),
+                None => run,
+            };
             let scope = match (session, run) {
                 (Some(s), _) => MessageScope::Session(s),
                 (None, Some(r)) => MessageScope::Run(r),
