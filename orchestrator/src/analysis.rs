@@ -92,6 +92,9 @@ pub struct DivergenceRow {
     pub hand_p: String,
     pub hand_q: String,
     pub kl: f64,
+    /// With `--paper`: the published Table VIII value (its models are not ours: the trend
+    /// compares, not the numbers).
+    pub paper_kl: Option<f64>,
 }
 
 /// Every table, one key each (the JSON contract).
@@ -374,6 +377,7 @@ pub fn report(store: &Store, sided: Sided) -> Result<Report, ReportError> {
                     hand_p: p.name().to_string(),
                     hand_q: q.name().to_string(),
                     kl: block.map_or(d.overall, |t: Task| d.per_task[t.index()]),
+                    paper_kl: None,
                 });
             }
         }
@@ -429,7 +433,10 @@ const PAPER_I: [(&str, [[f64; 3]; 3]); 4] = [
         ],
     ),
 ];
-const PAPER_II: [(&str, [f64; 3]); 4] = [
+/// Per scope, the published p of three controller pairs.
+type PaperPs = [(&'static str, [f64; 3]); 4];
+
+const PAPER_II: PaperPs = [
     ("all", [0.002, 0.241, 0.026]),
     ("transfer", [0.417, 0.166, 0.160]),
     ("use", [0.069, 0.187, 0.300]),
@@ -469,15 +476,56 @@ const PAPER_III: [(&str, [[f64; 3]; 3]); 4] = [
         ],
     ),
 ];
-const PAPER_IV: [(&str, [f64; 3]); 4] = [
+const PAPER_IV: PaperPs = [
     ("all", [0.0284, 0.0002, 0.1452]),
     ("transfer", [0.7306, 0.1460, 0.3028]),
     ("use", [0.1314, 0.0522, 0.8150]),
     ("handover", [0.0252, 0.0002, 0.2178]),
 ];
 
+/// Tables V–VII (`../shared/paper.md`): per criterion and scope, Fisher's LSD p of
+/// (intent, mimic), (intent, knitro), (mimic, knitro), as printed ("Relocate" is transfer).
+const PAPER_V_VII: [(&str, PaperPs); 3] = [
+    (
+        "task_completion",
+        [
+            ("all", [4.53e-4, 3.95e-2, 1.48e-1]),
+            ("use", [5.12e-4, 2.45e-1, 2.07e-2]),
+            ("handover", [4.89e-5, 1.03e-1, 1.51e-2]),
+            ("transfer", [8.03e-5, 8.05e-2, 2.81e-2]),
+        ],
+    ),
+    (
+        "following",
+        [
+            ("all", [0.0014, 0.1184, 0.4430]),
+            ("use", [0.0015, 0.7360, 0.0622]),
+            ("handover", [1.46e-4, 0.3089, 0.0453]),
+            ("transfer", [2.41e-4, 0.2414, 0.0844]),
+        ],
+    ),
+    (
+        "preference",
+        [
+            ("all", [4.48e-3, 7.16e-2, 2.98e-1]),
+            ("use", [8.21e-3, 2.87e-1, 1.15e-1]),
+            ("handover", [6.74e-4, 1.72e-1, 4.18e-2]),
+            ("transfer", [2.84e-3, 1.53e-1, 1.20e-1]),
+        ],
+    ),
+];
+
+/// Table VIII: KL(P ‖ Q), P the row; the diagonal is not printed. Human, two-finger,
+/// three-finger (the MICO), five-finger.
+const PAPER_VIII: [(&str, [Option<f64>; 4]); 4] = [
+    ("human", [None, Some(1.18e6), Some(9.6e5), Some(122.49)]),
+    ("gripper2", [Some(1.79e3), None, Some(52.66), Some(9.85e3)]),
+    ("mico3", [Some(1.29e3), Some(1.18e6), None, Some(3.26e3)]),
+    ("hand5", [Some(14.14), Some(1.14e6), Some(9.0e5), None]),
+];
+
 impl Report {
-    /// The published values of Tables I–IV beside ours (`--paper`).
+    /// The published values of Tables I–VIII beside ours (`--paper`).
     pub fn with_paper(mut self) -> Report {
         let ci = |c: &str| CONTROLLERS.iter().position(|x| x.name() == c);
         let pair = |a: &str, b: &str| {
@@ -503,6 +551,31 @@ impl Report {
             for r in rows.iter_mut() {
                 let row = table.iter().find(|(t, _)| *t == r.task);
                 r.paper_p = row.zip(pair(&r.a, &r.b)).map(|((_, v), i)| v[i]);
+            }
+        }
+        for r in &mut self.ranking_tests {
+            let pairs = [
+                ("intent", "mimic"),
+                ("intent", "knitro"),
+                ("mimic", "knitro"),
+            ];
+            let column = pairs
+                .iter()
+                .position(|(x, y)| (r.a == *x && r.b == *y) || (r.a == *y && r.b == *x));
+            let row = PAPER_V_VII
+                .iter()
+                .find(|(c, _)| *c == r.subject)
+                .and_then(|(_, rows)| rows.iter().find(|(t, _)| *t == r.task));
+            if r.test == "fisher lsd on rank sums" {
+                r.paper_p = row.zip(column).map(|((_, v), i)| v[i]);
+            }
+        }
+        let hands = PAPER_VIII.map(|(h, _)| h);
+        for d in &mut self.divergence {
+            let column = hands.iter().position(|h| *h == d.hand_q);
+            let row = PAPER_VIII.iter().find(|(h, _)| *h == d.hand_p);
+            if d.scope == "overall" {
+                d.paper_kl = row.zip(column).and_then(|((_, v), i)| v[i]);
             }
         }
         self
@@ -635,8 +708,12 @@ impl Report {
                 out.push_str(&format!("{scope}:\n"));
             }
             out.push_str(&format!(
-                "  {:<9} {:<9} {:>9.3}\n",
-                d.hand_p, d.hand_q, d.kl
+                "  {:<9} {:<9} {:>9.3}{}\n",
+                d.hand_p,
+                d.hand_q,
+                d.kl,
+                d.paper_kl
+                    .map_or(String::new(), |p| format!("   paper {p:.4e}"))
             ));
         }
         out
@@ -835,6 +912,7 @@ mod tests {
                 hand_p: "human, a".into(),
                 hand_q: "mico".into(),
                 kl: 0.25,
+                paper_kl: None,
             }],
         }
     }
@@ -848,9 +926,9 @@ mod tests {
             lines[0],
             "table,task,controller,n,successes,laplace,ci_low,ci_high,paper_laplace,\
              paper_ci_low,paper_ci_high,subject,test,a,b,statistic,df,p,sided,note,paper_p,\
-             mean,kind,paper_mean,criterion,first,second,third,scope,hand_p,hand_q,kl"
+             mean,kind,paper_mean,criterion,first,second,third,scope,hand_p,hand_q,kl,paper_kl"
         );
-        let empty = ",".repeat(24);
+        let empty = ",".repeat(25);
         assert_eq!(
             lines[1],
             format!("success,use,mimic,10,5,0.5,0.4,0.6{empty}")
@@ -858,11 +936,11 @@ mod tests {
         assert_eq!(lines[2], format!("success,all,mimic,10,5,,,{empty}"));
         assert!(lines[3].starts_with("divergence,,,,"), "{}", lines[3]);
         assert!(
-            lines[3].ends_with(",overall,\"human, a\",mico,0.25"),
+            lines[3].ends_with(",overall,\"human, a\",mico,0.25,"),
             "{}",
             lines[3]
         );
-        assert_eq!(lines[3].matches(',').count(), 32, "{}", lines[3]);
+        assert_eq!(lines[3].matches(',').count(), 33, "{}", lines[3]);
         assert_eq!(lines.len(), 4);
     }
 

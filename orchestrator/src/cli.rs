@@ -167,7 +167,7 @@ pub enum Command {
         /// One-sided p-values (the paper's convention in Table II); default two-sided.
         #[arg(long)]
         one_sided: bool,
-        /// The published values of Tables I-IV beside ours, for a replication.
+        /// The published values of Tables I-VIII beside ours, for a replication.
         #[arg(long)]
         paper: bool,
         /// Also draw the figures (PNG) into this new directory.

@@ -1056,6 +1056,18 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
             .collect();
         assert_eq!(table.len(), 2 + rows.as_array().unwrap().len(), "{key}");
     }
+    let lsd = row("ranking_tests", &|r| {
+        r["subject"] == "preference"
+            && r["task"] == "handover"
+            && r["test"] == "fisher lsd on rank sums"
+            && r["a"] == "mimic"
+            && r["b"] == "knitro"
+    });
+    assert_eq!(lsd["paper_p"], serde_json::json!(4.18e-2));
+    let kl = row("divergence", &|r| {
+        r["scope"] == "overall" && r["hand_p"] == "hand5" && r["hand_q"] == "human"
+    });
+    assert_eq!(kl["paper_kl"], serde_json::json!(14.14));
     // The figures: every one a PNG, into a new directory only.
     let plots = dir.path().join("plots");
     ok(&["report", "--db", s(&db), "--plots", s(&plots)]);
