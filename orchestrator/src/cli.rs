@@ -144,6 +144,10 @@ pub enum Command {
         /// Key bindings for --tui (as `session run --keys`).
         #[arg(long, requires = "tui")]
         keys: Option<PathBuf>,
+        /// Replay MICO_COMMAND and ESTOP even where an arm driver answers (its MICO_STATUS is
+        /// heard within half a second): by default such a replay is refused.
+        #[arg(long)]
+        to_live_arm: bool,
         /// Re-plan instead of publishing: run the planner again on the logged HAND_POSE
         /// stream with the recorded controller and gain (record == re-plan) …
         #[arg(long)]

@@ -415,6 +415,8 @@ pub struct ReplayConfig {
     pub repeat: bool,
     /// Start paused (and wait for commands).
     pub paused: bool,
+    /// Replay arm commands even where a live arm driver answers (`--to-live-arm`).
+    pub to_live_arm: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -430,8 +432,34 @@ pub enum ReplayError {
     Store(#[from] store::StoreError),
     #[error("trial {0} has no committed run (see `telestudy sql \"SELECT trial_id FROM trial_results\"`)")]
     NoRun(i64),
+    #[error(
+        "an arm driver answers on this bus (MICO_STATUS heard): replayed MICO_COMMAND and ESTOP \
+         messages would drive it. Replay on another --lcm-url, leave them out (--channels), or \
+         say --to-live-arm"
+    )]
+    LiveArm,
     #[error("LCM")]
     Lcm(#[from] lcm::Error),
+}
+
+/// How long a replay listens for a live arm driver before it starts: the driver's status comes
+/// at 10 Hz, so a driver that is up is heard several times over.
+const LIVE_ARM_WINDOW: Duration = Duration::from_millis(500);
+
+/// Whether an arm driver's status is heard on `lcm` within [`LIVE_ARM_WINDOW`].
+fn live_arm(lcm: &lcm::Lcm) -> Result<bool, ReplayError> {
+    let heard = std::sync::Arc::new(AtomicBool::new(false));
+    let h = std::sync::Arc::clone(&heard);
+    let pattern = regex::escape(channels::MICO_STATUS);
+    let _sub = lcm.subscribe_raw(&pattern, move |_| h.store(true, Ordering::SeqCst))?;
+    let until = Instant::now() + LIVE_ARM_WINDOW;
+    while let Some(left) = until.checked_duration_since(Instant::now()) {
+        if heard.load(Ordering::SeqCst) {
+            break;
+        }
+        lcm.handle_timeout(left)?;
+    }
+    Ok(heard.load(Ordering::SeqCst))
 }
 
 const PAGE: u32 = 10_000;
@@ -468,6 +496,18 @@ impl Replay {
                 page.into_iter()
                     .filter(|m| c.channels.as_ref().is_none_or(|r| r.is_match(&m.channel))),
             );
+        }
+        // Replayed commands move whatever arm listens: never a live one unless told to. An
+        // in-process bus (memq://) has nobody else on it.
+        let in_process = c
+            .url
+            .as_ref()
+            .is_some_and(|u| u.as_str().starts_with("memq://"));
+        let commands = messages
+            .iter()
+            .any(|m| m.channel == channels::MICO_COMMAND || m.channel == channels::ESTOP);
+        if commands && !in_process && !c.to_live_arm && live_arm(&lcm)? {
+            return Err(ReplayError::LiveArm);
         }
         let base = base.unwrap_or(0);
         let times = messages.iter().map(|m| m.recv_utime - base).collect();

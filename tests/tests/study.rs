@@ -1382,6 +1382,45 @@ fn a_replayed_trial_is_its_log_byte_for_byte_and_the_exported_log_plays_in_lcm_t
             &net.url,
         ]);
         assert!(err.contains("no committed run"), "{err}");
+        // A live arm driver on the bus: a replay of its commands is refused, and sends nothing
+        // of them; without MICO_COMMAND and ESTOP, or when told, it goes ahead.
+        let mut nodes = Children::new();
+        nodes.spawn(
+            "mico",
+            telestudy(&["node", "mico", "--sim", "--lcm-url", &net.url]).stdout(Stdio::null()),
+        );
+        {
+            let bus = lcm::Lcm::new(Some(&net.url)).unwrap();
+            let (tx, rx) = std::sync::mpsc::channel();
+            let _sub = bus
+                .subscribe_raw(channels::MICO_STATUS, move |_| {
+                    let _ = tx.send(());
+                })
+                .unwrap();
+            let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+            while rx.try_recv().is_err() {
+                assert!(std::time::Instant::now() < deadline, "no MICO_STATUS");
+                bus.handle_timeout(std::time::Duration::from_millis(50))
+                    .unwrap();
+            }
+        }
+        let replay = |extra: &[&str]| {
+            let mut args = vec!["replay", "--db", s(&db), "--trial", &trial, "--max"];
+            // (As fast as possible: nothing here listens for the messages.)
+            args.extend(["--lcm-url", &net.url]);
+            args.extend(extra);
+            telestudy(&args).output().unwrap()
+        };
+        let out = replay(&[]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains("--to-live-arm"),
+            "{err}"
+        );
+        assert!(replay(&["--channels", "HAND_POSE|GRASP_PLAN"])
+            .status
+            .success());
+        assert!(replay(&["--to-live-arm"]).status.success());
     });
 }
 

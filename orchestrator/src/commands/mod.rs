@@ -87,6 +87,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             paused,
             tui,
             keys,
+            to_live_arm,
             ..
         } => study::replay(
             &db,
@@ -103,6 +104,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
                 url: lcm_url,
                 repeat,
                 paused,
+                to_live_arm,
             },
         ),
         Command::Report {
