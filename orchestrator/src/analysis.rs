@@ -109,6 +109,10 @@ pub struct Report {
     pub rankings: Vec<RankCountRow>,
     pub ranking_tests: Vec<TestRow>,
     pub divergence: Vec<DivergenceRow>,
+    /// The questionnaire's items (key, text), for the readers of the text, Markdown and plots
+    /// (not a table: the JSON holds the tables only).
+    #[serde(skip)]
+    pub items: Vec<(String, String)>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -392,6 +396,11 @@ pub fn report(store: &Store, sided: Sided) -> Result<Report, ReportError> {
         rankings,
         ranking_tests,
         divergence,
+        items: store
+            .likert_items()?
+            .into_iter()
+            .map(|i| (i.item, i.text))
+            .collect(),
     })
 }
 
@@ -683,6 +692,9 @@ impl Report {
                 num(r.ci_high, 2)
             ));
         }
+        for (key, text) in &self.items {
+            out.push_str(&format!("  {key}: {text}\n"));
+        }
         tests_text(
             &mut out,
             &format!("Likert: Welch t-tests per item, {side} p"),
@@ -848,6 +860,12 @@ impl Report {
                 t.key,
                 crate::tables::markdown(&t.rows)
             ));
+            if t.key == "likert" {
+                out.push('\n');
+                for (key, text) in &self.items {
+                    out.push_str(&format!("- `{key}`: {text}\n"));
+                }
+            }
         }
         out
     }
@@ -914,6 +932,7 @@ mod tests {
                 kl: 0.25,
                 paper_kl: None,
             }],
+            items: Vec::new(),
         }
     }
 

@@ -58,6 +58,8 @@ struct Intervals<'a> {
     points: Vec<(usize, usize, f64, f64, f64, usize)>,
     y_range: Option<(f64, f64)>,
     legend: SeriesLabelPosition,
+    /// Lines under the chart, two columns (what the categories mean).
+    notes: Vec<String>,
 }
 
 fn draw_intervals(path: &Path, c: &Intervals<'_>) -> Result<(), PlotError> {
@@ -65,8 +67,26 @@ fn draw_intervals(path: &Path, c: &Intervals<'_>) -> Result<(), PlotError> {
         path: path.to_owned(),
         why,
     };
-    let root = BitMapBackend::new(path, (1000, 560)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    const NOTE_ROW: u32 = 22;
+    let note_rows = c.notes.len().div_ceil(2) as u32;
+    let footer = if note_rows == 0 {
+        0
+    } else {
+        note_rows * NOTE_ROW + 12
+    };
+    let full = BitMapBackend::new(path, (1000, 560 + footer)).into_drawing_area();
+    full.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let (root, below) = full.split_vertically(560);
+    for (i, note) in c.notes.iter().enumerate() {
+        let (col, row) = ((i as u32) / note_rows.max(1), (i as u32) % note_rows.max(1));
+        below
+            .draw(&Text::new(
+                note.clone(),
+                (80 + 460 * col as i32, (row * NOTE_ROW) as i32),
+                ("sans-serif", 15),
+            ))
+            .map_err(|e| err(e.to_string()))?;
+    }
     let (lo, hi) = c.y_range.unwrap_or_else(|| {
         let lo = c.points.iter().map(|p| p.3).fold(f64::INFINITY, f64::min);
         let hi = c
@@ -135,7 +155,7 @@ fn draw_intervals(path: &Path, c: &Intervals<'_>) -> Result<(), PlotError> {
         .border_style(BLACK)
         .draw()
         .map_err(|e| err(e.to_string()))?;
-    root.present().map_err(|e| err(e.to_string()))
+    full.present().map_err(|e| err(e.to_string()))
 }
 
 fn ci_of(c: &str) -> Option<usize> {
@@ -203,6 +223,7 @@ fn mean_chart(
         y_range,
         // Above the data: the range leaves room for it.
         legend: SeriesLabelPosition::UpperRight,
+        notes: Vec::new(),
     }
 }
 
@@ -233,7 +254,10 @@ fn draw_ranks(
         / 3;
     let mut chart = ChartBuilder::on(&root)
         .caption(
-            format!("Fig. {fig}: bystanders, {criterion}, {task}: how often ranked 1st / 2nd / 3rd (rankings_long, {n} rankings)"),
+            format!(
+                "Fig. {fig}: bystanders, {}, {task}: how often ranked 1st / 2nd / 3rd (rankings_long, {n} rankings)",
+                criterion.replace('_', " ")
+            ),
             ("sans-serif", 19),
         )
         .margin(16)
@@ -330,17 +354,21 @@ pub fn write(report: &Report, dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
             ..r.clone()
         })
         .collect();
-    draw_intervals(
-        &out("fig09_likert.png"),
-        &mean_chart(
-            &likert,
-            items,
-            "Fig. 9: questionnaire, mean answer and 95% t CI per item; (-) negative items (likert_answers)".into(),
-            "answer (1 = strongly disagree, 7 = strongly agree)",
-            // The scale, and room above it for the legend.
-            Some((1.0, 8.6)),
-        ),
-    )?;
+    let mut chart = mean_chart(
+        &likert,
+        items,
+        "Fig. 9: questionnaire, mean answer and 95% t CI per item; (-) negative items (likert_answers)".into(),
+        "answer (1 = strongly disagree, 7 = strongly agree)",
+        // The scale, and room above it for the legend.
+        Some((1.0, 8.6)),
+    );
+    // What each item asked, under the chart: the figure reads without the protocol.
+    chart.notes = report
+        .items
+        .iter()
+        .map(|(key, text)| format!("{key}: {text}"))
+        .collect();
+    draw_intervals(&out("fig09_likert.png"), &chart)?;
     let mut criteria: Vec<&str> = Vec::new();
     for r in &report.rankings {
         if !criteria.contains(&r.criterion.as_str()) {

@@ -1042,6 +1042,8 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
     );
     assert!(said.starts_with("same "), "{said}");
     let md = ok(&["report", "--db", s(&db), "--format", "markdown"]);
+    // What each item asked, under the Likert table (from the frozen protocol).
+    assert!(md.contains("- `q1`: I felt in control of the robot.\n"), "{md}");
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap();
     for (key, rows) in json.as_object().unwrap() {
