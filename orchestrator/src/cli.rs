@@ -135,7 +135,7 @@ pub enum Command {
         /// Start paused, and take commands: the console's keys with --tui, else one per line
         /// on stdin (p, play, pause, s [N], b [N], +S, -S, g S, faster, slower, speed X|max,
         /// q; at the end of input it plays on to the end, or stops if paused).
-        #[arg(long)]
+        #[arg(long, conflicts_with_all = ["replan", "controller", "gain", "frames"])]
         paused: bool,
         /// The console's replay view: the trial's hand, plan, arm and cup as they were at the
         /// position, with pause, step, seek and speed keys (`?` lists them).
@@ -145,8 +145,9 @@ pub enum Command {
         #[arg(long, requires = "tui")]
         keys: Option<PathBuf>,
         /// Replay MICO_COMMAND and ESTOP even where an arm driver answers (its MICO_STATUS is
-        /// heard within half a second): by default such a replay is refused.
-        #[arg(long)]
+        /// heard within half a second when the replay starts): by default such a replay is
+        /// refused.
+        #[arg(long, conflicts_with_all = ["replan", "controller", "gain", "frames"])]
         to_live_arm: bool,
         /// Re-plan instead of publishing: run the planner again on the logged HAND_POSE
         /// stream with the recorded controller and gain (record == re-plan) …

@@ -982,7 +982,7 @@ fn replay_view(r: &Replay, now: Instant, estop: bool, target: &str) -> ReplayVie
         || format!("run {}", r.run),
         |t| {
             format!(
-                "trial {} · {} · block {} {} · {} {}{} · {}{}",
+                "trial {} · {} · block {} {} · {} {}{} · {}{}, {} attempt{}",
                 t.trial_id,
                 t.participant,
                 t.block,
@@ -992,7 +992,9 @@ fn replay_view(r: &Replay, now: Instant, estop: bool, target: &str) -> ReplayVie
                 t.trial,
                 t.outcome,
                 t.completion_s
-                    .map_or(String::new(), |s| format!(" in {s:.1} s"))
+                    .map_or(String::new(), |s| format!(" in {s:.1} s")),
+                t.attempts,
+                if t.attempts == 1 { "" } else { "s" }
             )
         },
     );
@@ -1015,7 +1017,7 @@ fn replay_view(r: &Replay, now: Instant, estop: bool, target: &str) -> ReplayVie
             }
         }
     }
-    let at = p.clock(now).min(p.duration());
+    let at = p.clock(now).clamp(0, p.duration());
     let hands_last_second = shown
         .iter()
         .rev()
@@ -1133,6 +1135,14 @@ pub fn run_replay(
         };
         drawn = None;
         match console.on_key(Screen::Replay, key, cx) {
+            // After its e-stop the replay publishes nothing more (no play, no step) until
+            // the e-stop is reset: the recording must not undo it.
+            Some(Action::Replay(ReplayKey::Toggle | ReplayKey::Step(_))) if estop => {
+                console.hint = Some(format!(
+                    "e-stop engaged: reset it ({}) before the replay goes on",
+                    console.keys.label(tui::keys::Bind::ResetEStop)
+                ));
+            }
             Some(Action::Replay(k)) => {
                 let c = replay_control(k, &r.player);
                 r.control(c, Instant::now(), &stop)?;

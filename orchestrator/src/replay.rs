@@ -144,6 +144,9 @@ impl PlayState {
     }
 }
 
+/// Between passes of a loop, µs of trial time.
+const PASS_GAP: i64 = 100_000;
+
 /// A replay's clock and position over messages at known times.
 #[derive(Debug, Clone)]
 pub struct Player {
@@ -157,6 +160,8 @@ pub struct Player {
     clock: i64,
     /// While playing: the wall time at which the trial time was `clock`.
     anchor: Option<Instant>,
+    /// Where a pass begins (`--start-offset`), µs.
+    start: i64,
     ended: bool,
     pace: Pace,
     repeat: bool,
@@ -169,6 +174,10 @@ impl Player {
     /// indices where camera frames start.
     pub fn new(times: Vec<i64>, frames: Vec<usize>, pace: Pace, repeat: bool) -> Player {
         let mut t = times;
+        // Times before the run's first message (a clock stepping back) are held at 0.
+        if let Some(first) = t.first_mut() {
+            *first = (*first).max(0);
+        }
         for i in 1..t.len() {
             t[i] = t[i].max(t[i - 1]);
         }
@@ -184,6 +193,7 @@ impl Player {
             pos: 0,
             clock: 0,
             anchor: None,
+            start: 0,
             ended: false,
             pace,
             repeat,
@@ -253,13 +263,26 @@ impl Player {
         }
     }
 
+    /// Every pass begins `t` µs into the trial (paused there); past the end there is nothing
+    /// to play.
+    pub fn begin_at(&mut self, t: i64) {
+        self.start = t.max(0);
+        self.anchor = None;
+        self.rewind();
+    }
+
+    /// To the start of a pass; false when it has nothing to play.
+    fn rewind(&mut self) -> bool {
+        self.pos = self.times.partition_point(|x| *x < self.start);
+        self.clock = self.start.min(self.duration());
+        self.ended = self.pos >= self.len();
+        !self.ended
+    }
+
+    /// Plays on (at the end: from the start of a pass again).
     pub fn play(&mut self, now: Instant) {
-        if self.anchor.is_some() {
+        if self.anchor.is_some() || (self.pos >= self.len() && !self.rewind()) {
             return;
-        }
-        if self.pos >= self.len() {
-            self.pos = 0;
-            self.clock = 0;
         }
         self.ended = false;
         self.anchor = Some(now);
@@ -283,10 +306,11 @@ impl Player {
         let end = start + self.times[start..].partition_point(|t| *t <= c);
         self.pos = end;
         if end >= self.len() {
-            if self.repeat && !self.is_empty() {
+            if self.repeat && self.rewind() {
+                // The next pass a moment after this one (never back to back, whatever its
+                // length: a pass of one instant would otherwise flood the bus).
                 self.passes += 1;
-                self.pos = 0;
-                self.clock = 0;
+                self.clock -= PASS_GAP;
                 self.anchor = Some(now);
             } else {
                 self.clock = self.duration();
@@ -304,7 +328,8 @@ impl Player {
         Some(match self.pace {
             Pace::Max => Duration::ZERO,
             Pace::Speed(x) => {
-                Duration::from_secs_f64(((next - self.clock(now)).max(0) as f64) * 1e-6 / x)
+                Duration::try_from_secs_f64(((next - self.clock(now)).max(0) as f64) * 1e-6 / x)
+                    .unwrap_or(Duration::MAX)
             }
         })
     }
@@ -316,7 +341,7 @@ impl Player {
             Control::Toggle | Control::Play => self.play(now),
             Control::Pause => self.pause(now),
             Control::Step(n) => return self.step(n, now),
-            Control::Seek(s) => self.seek_to(self.clock(now) + (s * 1e6) as i64, now),
+            Control::Seek(s) => self.seek_to(self.clock(now).saturating_add((s * 1e6) as i64), now),
             Control::SeekTo(s) => self.seek_to((s * 1e6) as i64, now),
             Control::Faster => {
                 self.rebase(now);
@@ -383,21 +408,19 @@ impl Player {
 }
 
 /// Where camera frames start: at each HAND_POSE (what the tracker sends per camera frame; the
-/// plan, the command and the statuses that follow belong to it). Without one among the
-/// messages replayed, every message is a frame.
+/// plan, the command and the statuses that follow belong to it); what comes before the first
+/// one (the trial's TRIAL_CONTROL) belongs to the first frame. Without one among the messages
+/// replayed, every message is a frame.
 pub fn frame_starts<'a>(channels: impl Iterator<Item = &'a str>) -> Vec<usize> {
     let names: Vec<&str> = channels.collect();
-    if !names.contains(&channels::HAND_POSE) {
+    let poses: Vec<usize> = (0..names.len())
+        .filter(|i| names[*i] == channels::HAND_POSE)
+        .collect();
+    if poses.is_empty() {
         return (0..names.len()).collect();
     }
     std::iter::once(0)
-        .chain(
-            names
-                .iter()
-                .enumerate()
-                .filter(|(i, c)| *i > 0 && **c == channels::HAND_POSE)
-                .map(|(i, _)| i),
-        )
+        .chain(poses.into_iter().skip(1))
         .collect()
 }
 
@@ -513,10 +536,7 @@ impl Replay {
         let times = messages.iter().map(|m| m.recv_utime - base).collect();
         let frames = frame_starts(messages.iter().map(|m| m.channel.as_str()));
         let mut player = Player::new(times, frames, c.pace, c.repeat);
-        let now = Instant::now();
-        if !c.start_offset.is_zero() {
-            player.control(Control::SeekTo(c.start_offset.as_secs_f64()), now);
-        }
+        player.begin_at(i64::try_from(c.start_offset.as_micros()).unwrap_or(i64::MAX));
         Ok(Replay {
             run,
             trial,
@@ -576,7 +596,7 @@ impl Replay {
         format!(
             "{} at {:.2} s of {:.2} s · frame {f} of {n} · {} · {} published",
             self.player.state().name(),
-            self.player.clock(now).min(self.player.duration()) as f64 * 1e-6,
+            self.player.clock(now).clamp(0, self.player.duration()) as f64 * 1e-6,
             self.player.duration() as f64 * 1e-6,
             self.player.pace().label(),
             self.published
@@ -749,6 +769,50 @@ mod tests {
     }
 
     #[test]
+    fn every_pass_of_a_loop_begins_at_the_start_offset_a_moment_after_the_last() {
+        let t0 = Instant::now();
+        let mut p = player(Pace::Speed(1.0), true);
+        p.begin_at(450_000);
+        assert_eq!((p.pos(), p.clock(t0)), (5, 450_000));
+        p.play(t0);
+        assert_eq!(p.due(ms(t0, 50)), 5..6);
+        assert_eq!(p.due(ms(t0, 450)), 6..10);
+        assert_eq!(p.passes(), 2);
+        // The next pass: 100 ms of trial time later, from message 5 again.
+        assert_eq!(p.due(ms(t0, 549)), 5..5);
+        assert_eq!(p.due(ms(t0, 600)), 5..6);
+        // Past the end there is nothing to play, looped or not.
+        let mut p = player(Pace::Speed(1.0), true);
+        p.begin_at(2_000_000);
+        assert_eq!(p.state(), PlayState::Ended);
+        p.play(t0);
+        assert_eq!((p.due(t0), p.state()), (10..10, PlayState::Ended));
+        // A pass of one instant loops a moment apart, not back to back.
+        let mut p = Player::new(vec![0], vec![0], Pace::Speed(1.0), true);
+        p.play(t0);
+        assert_eq!(p.due(t0), 0..1);
+        assert_eq!(p.due(t0), 0..0);
+        assert_eq!(p.wake(t0), Some(Duration::from_millis(100)));
+    }
+
+    #[test]
+    fn extreme_seeks_and_speeds_stay_in_range() {
+        let t0 = Instant::now();
+        let mut p = player(Pace::Speed(1e-300), false);
+        p.play(t0);
+        assert_eq!(p.due(t0), 0..1);
+        assert_eq!(p.wake(t0), Some(Duration::MAX));
+        p.control(Control::Seek(1e300), t0);
+        assert_eq!(p.clock(t0), 900_000);
+        p.control(Control::Seek(-1e300), t0);
+        assert_eq!(p.clock(t0), 0);
+        // Times before the run's first message are held at its start.
+        let mut p = Player::new(vec![-500, -100, 300], vec![], Pace::Speed(1.0), false);
+        p.control(Control::SeekTo(0.0), t0);
+        assert_eq!((p.pos(), p.duration()), (0, 300));
+    }
+
+    #[test]
     fn an_empty_replay_ends_at_once_and_a_clock_stepping_back_is_held() {
         let t0 = Instant::now();
         let mut p = Player::new(Vec::new(), Vec::new(), Pace::Speed(1.0), true);
@@ -772,8 +836,12 @@ mod tests {
             "HAND_POSE",
             "MICO_STATUS",
         ];
-        assert_eq!(frame_starts(chans.into_iter()), vec![0, 1, 3]);
-        assert_eq!(frame_starts(["HAND_POSE", "X"].into_iter()), vec![0]);
+        // The TRIAL_CONTROL before the first HAND_POSE is part of the first frame.
+        assert_eq!(frame_starts(chans.into_iter()), vec![0, 3]);
+        assert_eq!(
+            frame_starts(["HAND_POSE", "X", "HAND_POSE"].into_iter()),
+            vec![0, 2]
+        );
         assert_eq!(frame_starts(["A", "B"].into_iter()), vec![0, 1]);
     }
 

@@ -1043,7 +1043,10 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
     assert!(said.starts_with("same "), "{said}");
     let md = ok(&["report", "--db", s(&db), "--format", "markdown"]);
     // What each item asked, under the Likert table (from the frozen protocol).
-    assert!(md.contains("- `q1`: I felt in control of the robot.\n"), "{md}");
+    assert!(
+        md.contains("- `q1`: I felt in control of the robot.\n"),
+        "{md}"
+    );
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap();
     for (key, rows) in json.as_object().unwrap() {
@@ -1283,10 +1286,12 @@ fn a_replayed_trial_is_its_log_byte_for_byte_and_the_exported_log_plays_in_lcm_t
             .unwrap()
             .map(|e| e.timestamp - t0)
             .collect();
-        let poses: Vec<usize> = (1..logged.len())
+        // A frame starts at each HAND_POSE but the first (what precedes it is the first
+        // frame's): two frames end at the third.
+        let poses: Vec<usize> = (0..logged.len())
             .filter(|i| logged[*i].0 == channels::HAND_POSE)
             .collect();
-        let two_frames = poses[1];
+        let two_frames = poses[2];
         let resume_at = times[two_frames - 1] + 5_000_000;
         let skipped_to = times.partition_point(|t| *t < resume_at);
         assert!(skipped_to > two_frames && skipped_to < logged.len());
@@ -1316,11 +1321,16 @@ fn a_replayed_trial_is_its_log_byte_for_byte_and_the_exported_log_plays_in_lcm_t
             .stdout(std::fs::File::create(&status).unwrap()),
         );
         let said = std::fs::read_to_string(&status).unwrap();
+        let first = stepped.iter().zip(&expected).position(|(a, b)| a != b);
         assert!(
             stepped == expected,
-            "{} heard, {} expected\n{said}",
+            "{} heard, {} expected, first difference at {first:?} ({:?} heard, {:?} expected; \
+             HAND_POSE at {:?})\n{said}",
             stepped.len(),
-            expected.len()
+            expected.len(),
+            first.map(|i| &stepped[i].0),
+            first.map(|i| &expected[i].0),
+            &poses[..3]
         );
         let lines: Vec<&str> = said.lines().collect();
         assert!(
@@ -1494,10 +1504,11 @@ fn the_replay_view_steps_and_seeks_and_its_estop_reaches_the_bus() {
                  WHERE r.trial_id = {trial} AND r.state = 'committed' ORDER BY m.id"
             ),
         );
-        // The first two camera frames: up to the second HAND_POSE after the first message.
-        let second_pose = (1..channels_logged.len())
+        // The first two camera frames: up to the third HAND_POSE (what precedes the first is
+        // the first frame's).
+        let second_pose = (0..channels_logged.len())
             .filter(|i| channels_logged[*i] == channels::HAND_POSE)
-            .nth(1)
+            .nth(2)
             .unwrap();
         let (ready_tx, ready) = std::sync::mpsc::channel();
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -1526,6 +1537,9 @@ fn the_replay_view_steps_and_seeks_and_its_estop_reaches_the_bus() {
         t.wait_for("the e-stop", |s| {
             s.contains("E-STOP ENGAGED") && s.contains("paused")
         });
+        // Engaged, the replay publishes nothing more: no step, no play.
+        t.keys(&["Right"]);
+        t.wait_for("the refusal", |s| s.contains("e-stop engaged: reset it"));
         t.keys(&["q"]);
         t.wait_for("the question", |s| s.contains("Quit the console?"));
         t.keys(&["y"]);

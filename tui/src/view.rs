@@ -222,7 +222,7 @@ pub struct RankingView {
 /// A logged trial being replayed, at its position.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ReplayView {
-    /// "trial 17 · SIM-P01 · block 2 knitro · handover 3 · success, 21.4 s, 1 attempt".
+    /// "trial 17 · SIM-P01 · block 2 knitro · handover 3 · success in 21.4 s, 1 attempt".
     pub title: String,
     /// "playing", "paused", "at the end".
     pub state: String,
