@@ -133,8 +133,9 @@ pub enum Command {
         #[arg(long = "loop")]
         repeat: bool,
         /// Start paused, and take commands: the console's keys with --tui, else one per line
-        /// on stdin (p, play, pause, s [N], b [N], +S, -S, g S, faster, slower, speed X|max,
-        /// q; at the end of input it plays on to the end, or stops if paused).
+        /// on stdin (`p`, `play`, `pause`, `s [N]`, `b [N]`, `+S`, `-S`, `g S`, `faster`,
+        /// `slower`, `speed X|max`, `q`; at the end of input it plays on to the end, or stops if
+        /// paused).
         #[arg(long, conflicts_with_all = ["replan", "controller", "gain", "frames"])]
         paused: bool,
         /// The console's replay view: the trial's hand, plan, arm and cup as they were at the
