@@ -1018,10 +1018,11 @@ fn replay_view(r: &Replay, now: Instant, estop: bool, target: &str) -> ReplayVie
         }
     }
     let at = p.clock(now).clamp(0, p.duration());
+    let second_ago = shown.last().map_or(0, |l| l.recv_utime) - 1_000_000;
     let hands_last_second = shown
         .iter()
         .rev()
-        .take_while(|m| m.recv_utime > shown.last().map_or(0, |l| l.recv_utime) - 1_000_000)
+        .take_while(|m| m.recv_utime > second_ago)
         .filter(|m| m.channel == channels::HAND_POSE)
         .count();
     ReplayView {

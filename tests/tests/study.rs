@@ -1149,12 +1149,36 @@ fn hear(url: &str, publisher: &mut Command) -> Vec<(String, Vec<u8>)> {
     heard.join().unwrap()
 }
 
-/// The first event's time in an LCM log.
-fn logged_t0(log: &Path) -> i64 {
+/// A one-task KNITRO study whose operator's session ran: the database, its first trial
+/// (`trial_results.trial_id`) and that trial's log as `log export --trial` writes it.
+fn one_trial_study(dir: &Path) -> (PathBuf, String, PathBuf) {
+    let protocol = small_protocol(dir, |p| {
+        p.design.blocks = vec![Controller::Knitro];
+        p.design.tasks.truncate(1);
+    });
+    let db = study(dir, &protocol);
+    ok(&auto_session(&db));
+    let trial = sql(&db, "SELECT trial_id FROM trial_results LIMIT 1")[0].clone();
+    let export = dir.join("trial.lcmlog");
+    ok(&[
+        "log",
+        "export",
+        "--db",
+        s(&db),
+        "--out",
+        s(&export),
+        "--trial",
+        &trial,
+    ]);
+    (db, trial, export)
+}
+
+/// An LCM log's events: (channel, bytes), in order.
+fn events(log: &Path) -> Vec<(String, Vec<u8>)> {
     lcm::EventLogReader::open(log)
         .unwrap()
-        .next()
-        .map_or(0, |e| e.timestamp)
+        .map(|e| (e.channel, e.data))
+        .collect()
 }
 
 /// Compares the report's JSON (argv 1) with its CSV (argv 2): the same records in the same
@@ -1199,48 +1223,28 @@ print(n)
 fn a_replayed_trial_is_its_log_byte_for_byte_and_the_exported_log_plays_in_lcm_tools() {
     multicast_test!(|net| {
         let dir = tempfile::tempdir().unwrap();
-        let protocol = small_protocol(dir.path(), |p| {
-            p.design.blocks = vec![Controller::Knitro];
-            p.design.tasks.truncate(1);
-        });
-        let db = study(dir.path(), &protocol);
-        ok(&auto_session(&db));
-        let trial = sql(&db, "SELECT trial_id FROM trial_results LIMIT 1")[0].clone();
+        let (db, trial, export) = one_trial_study(dir.path());
+        let logged = events(&export);
+        assert!(logged.len() > 100, "{}", logged.len());
+        // By the run's id: the same log (the trial's committed run).
         let run = sql(
             &db,
             &format!("SELECT id FROM runs WHERE trial_id = {trial} AND state = 'committed'"),
         )[0]
         .clone();
-        let export = dir.path().join("run.lcmlog");
+        let by_run = dir.path().join("run.lcmlog");
         ok(&[
             "log",
             "export",
             "--db",
             s(&db),
             "--out",
-            s(&export),
+            s(&by_run),
             "--run",
             &run,
         ]);
-        let logged: Vec<(String, Vec<u8>)> = lcm::EventLogReader::open(&export)
-            .unwrap()
-            .map(|e| (e.channel, e.data))
-            .collect();
-        assert!(logged.len() > 100, "{}", logged.len());
-        // By the trial's id (the views'): the same log, its committed run.
-        let by_trial = dir.path().join("trial.lcmlog");
-        ok(&[
-            "log",
-            "export",
-            "--db",
-            s(&db),
-            "--out",
-            s(&by_trial),
-            "--trial",
-            &trial,
-        ]);
         assert_eq!(
-            std::fs::read(&by_trial).unwrap(),
+            std::fs::read(&by_run).unwrap(),
             std::fs::read(&export).unwrap()
         );
         let none = dir.path().join("none.lcmlog");
@@ -1281,11 +1285,11 @@ fn a_replayed_trial_is_its_log_byte_for_byte_and_the_exported_log_plays_in_lcm_t
         );
         // Paused, with commands on stdin: two camera frames stepped (each a HAND_POSE and
         // what follows it), 5 s skipped, then played on to the end (the end of input).
-        let t0 = logged_t0(&export);
-        let times: Vec<i64> = lcm::EventLogReader::open(&export)
+        let stamps: Vec<i64> = lcm::EventLogReader::open(&export)
             .unwrap()
-            .map(|e| e.timestamp - t0)
+            .map(|e| e.timestamp)
             .collect();
+        let times: Vec<i64> = stamps.iter().map(|t| t - stamps[0]).collect();
         // A frame starts at each HAND_POSE but the first (what precedes it is the first
         // frame's): two frames end at the third.
         let poses: Vec<usize> = (0..logged.len())
@@ -1483,31 +1487,12 @@ fn frame_shown(screen: &str) -> Option<usize> {
 fn the_replay_view_steps_and_seeks_and_its_estop_reaches_the_bus() {
     multicast_test!(|net| {
         let dir = tempfile::tempdir().unwrap();
-        let protocol = small_protocol(dir.path(), |p| {
-            p.design.blocks = vec![Controller::Knitro];
-            p.design.tasks.truncate(1);
-        });
-        let db = study(dir.path(), &protocol);
-        ok(&auto_session(&db));
-        let trial = sql(&db, "SELECT trial_id FROM trial_results LIMIT 1")[0].clone();
-        let channels_logged = sql(
-            &db,
-            &format!(
-                "SELECT m.channel FROM messages m JOIN runs r ON r.id = m.run_id \
-                 WHERE r.trial_id = {trial} AND r.state = 'committed' ORDER BY m.id"
-            ),
-        );
-        let payloads = sql(
-            &db,
-            &format!(
-                "SELECT hex(m.payload) FROM messages m JOIN runs r ON r.id = m.run_id \
-                 WHERE r.trial_id = {trial} AND r.state = 'committed' ORDER BY m.id"
-            ),
-        );
+        let (db, trial, export) = one_trial_study(dir.path());
+        let logged = events(&export);
         // The first two camera frames: up to the third HAND_POSE (what precedes the first is
         // the first frame's).
-        let second_pose = (0..channels_logged.len())
-            .filter(|i| channels_logged[*i] == channels::HAND_POSE)
+        let two_frames = (0..logged.len())
+            .filter(|i| logged[*i].0 == channels::HAND_POSE)
             .nth(2)
             .unwrap();
         let (ready_tx, ready) = std::sync::mpsc::channel();
@@ -1547,11 +1532,7 @@ fn the_replay_view_steps_and_seeks_and_its_estop_reaches_the_bus() {
         assert!(end.contains("EXIT 0"), "{end}");
         stop.store(true, std::sync::atomic::Ordering::SeqCst);
         let heard = heard.join().unwrap();
-        let expected: Vec<(String, Vec<u8>)> = channels_logged[..second_pose]
-            .iter()
-            .zip(&payloads)
-            .map(|(c, h)| (c.clone(), unhex(h)))
-            .collect();
+        let expected = &logged[..two_frames];
         assert_eq!(heard.len(), expected.len() + 1, "{end}");
         assert!(
             heard[..expected.len()] == expected[..],
