@@ -1,0 +1,304 @@
+//! A study's sessions, end to end through the `telestudy` binary and real SQLite files: a live
+//! simulated session over multicast (every message the nodes say they published is in the log,
+//! as lcm-logger recorded it), an out-of-range answer at the console refused, and a demo that
+//! gives the same study for the same seed.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Write};
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+use lcm::Message;
+use lcmtypes::channels;
+use lcmtypes::telestudy::HeartbeatT;
+use planner::Controller;
+use telestudy_tests::harness::Children;
+use telestudy_tests::multicast_test;
+use telestudy_tests::study::{
+    console_session, count, ok, s, small_protocol, sql, study, telestudy,
+};
+
+/// The node that publishes `channel` (heartbeats carry their node's name).
+fn publisher(channel: &str, data: &[u8]) -> Option<String> {
+    Some(
+        match channel {
+            c if c == channels::HAND_POSE => "tracker",
+            c if c == channels::GRASP_PLAN || c == channels::MICO_COMMAND => "planner",
+            c if c == channels::MICO_STATUS => "mico",
+            c if c == channels::WORLD_STATE => "world",
+            c if c == channels::HEARTBEAT => return HeartbeatT::decode(data).ok().map(|h| h.node),
+            _ => return None,
+        }
+        .to_owned(),
+    )
+}
+
+/// Not a telestudy channel: the test's own probe of lcm-logger.
+const MARKER: &str = "TEST_MARKER";
+
+/// The bytes a string of hex digits (`hex(...)` in SQLite) spells.
+fn unhex(h: &str) -> Vec<u8> {
+    (0..h.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&h[i..i + 2], 16).unwrap())
+        .collect()
+}
+
+#[test]
+fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
+    multicast_test!(|net| {
+        let dir = tempfile::tempdir().unwrap();
+        let protocol = small_protocol(dir.path(), |p| {
+            p.design.blocks = vec![Controller::Knitro];
+        });
+        let db = study(dir.path(), &protocol);
+        // lcm-logger on the same bus, listening before the session starts: a marker it has
+        // written proves it.
+        let mut kids = Children::new();
+        let reference = dir.path().join("lcm-logger.lcmlog");
+        // The same socket buffer as the orchestrator's, so the reference hears as much.
+        let logger_url = orchestrator::session::listening_url(
+            Some(&lcm::Url::parse(&net.url).unwrap()),
+            orchestrator::session::RECV_BUF_SIZE,
+        )
+        .unwrap();
+        kids.spawn(
+            "lcm-logger",
+            Command::new("lcm-logger")
+                .arg(format!("--lcm-url={}", logger_url.as_str()))
+                .args(["--quiet", "--flush-interval=10"])
+                .arg(&reference)
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::inherit()),
+        );
+        let bus = lcm::Lcm::new(Some(&net.url)).unwrap();
+        let give_up = std::time::Instant::now() + std::time::Duration::from_secs(60);
+        while !std::fs::metadata(&reference).is_ok_and(|m| m.len() > 0) {
+            assert!(
+                std::time::Instant::now() < give_up,
+                "lcm-logger never wrote"
+            );
+            bus.publish_raw(MARKER, b"listening?").unwrap();
+            bus.handle_timeout(std::time::Duration::from_millis(20))
+                .unwrap();
+        }
+        let out = telestudy(&[
+            "session",
+            "run",
+            "--db",
+            s(&db),
+            "--participant",
+            "P01",
+            "--sim",
+            "--auto",
+            "--time-scale",
+            "4",
+            "--lcm-url",
+            &net.url,
+        ])
+        .output()
+        .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{stdout}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(stdout.contains("session complete"), "{stdout}");
+        // Three trials, each with its eight answers on the scale.
+        assert_eq!(count(&db, "SELECT count(*) FROM trial_results"), 3);
+        assert_eq!(
+            count(
+                &db,
+                "SELECT count(*) FROM likert_answers WHERE value BETWEEN 1 AND 7"
+            ),
+            24
+        );
+        assert_eq!(
+            count(&db, "SELECT count(*) FROM log_stats WHERE dropped = 0"),
+            1
+        );
+        // Every message a node reported in its last heartbeat (its farewell) is in the log,
+        // before that heartbeat: its data messages and its earlier heartbeats.
+        let mut seen: BTreeMap<String, i64> = BTreeMap::new();
+        let mut last: BTreeMap<String, (i64, HeartbeatT)> = BTreeMap::new();
+        // In the order they were received (message ids are assigned in that order).
+        for row in sql(
+            &db,
+            "SELECT channel, hex(payload) FROM messages ORDER BY id",
+        ) {
+            let (channel, hex) = row.split_once(',').unwrap();
+            let data = unhex(hex);
+            let Some(node) = publisher(channel, &data) else {
+                continue;
+            };
+            if channel == channels::HEARTBEAT {
+                let h = HeartbeatT::decode(&data).unwrap();
+                // What this heartbeat counts was published before it.
+                last.insert(node.clone(), (*seen.get(&node).unwrap_or(&0), h));
+            }
+            *seen.entry(node).or_default() += 1;
+        }
+        // The log exported from the database is, byte for byte, what lcm-logger recorded from
+        // the same bus, each publisher's messages in the same order (two sockets may interleave
+        // different senders differently).
+        let export = dir.path().join("export.lcmlog");
+        ok(&[
+            "log",
+            "export",
+            "--db",
+            s(&db),
+            "--session",
+            "1",
+            "--out",
+            s(&export),
+        ]);
+        kids.interrupt("lcm-logger");
+        let streams = |f: &Path| -> BTreeMap<String, Vec<Vec<u8>>> {
+            let mut by_sender: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
+            lcm::EventLogReader::open(f)
+                .unwrap()
+                // liblcm's start-up probe, which every process sends itself before it can
+                // subscribe: the orchestrator cannot hear its own.
+                .filter(|e| e.channel != MARKER && e.channel != "LCM_SELF_TEST")
+                .for_each(|e| {
+                    let sender = publisher(&e.channel, &e.data).unwrap_or_default();
+                    by_sender
+                        .entry(format!("{} {sender}", e.channel))
+                        .or_default()
+                        .push(e.data);
+                });
+            by_sender
+        };
+        let (ours, theirs) = (streams(&export), streams(&reference));
+        let total = |m: &BTreeMap<String, Vec<Vec<u8>>>| m.values().map(Vec::len).sum::<usize>();
+        assert_eq!(
+            total(&ours) as i64,
+            count(
+                &db,
+                "SELECT count(*) FROM messages WHERE channel != 'LCM_SELF_TEST'"
+            )
+        );
+        assert_eq!(
+            ours.keys().collect::<Vec<_>>(),
+            theirs.keys().collect::<Vec<_>>()
+        );
+        for (k, v) in &ours {
+            assert_eq!(v.len(), theirs[k].len(), "{k}: as many as lcm-logger");
+            assert!(v == &theirs[k], "{k}: the same bytes in the same order");
+        }
+        for node in ["tracker", "planner", "mico", "world"] {
+            let (logged_before, h) = last
+                .get(node)
+                .unwrap_or_else(|| panic!("no heartbeat of {node} in the log"));
+            assert_eq!(
+                h.state,
+                HeartbeatT::STATE_STOPPING,
+                "{node}: its farewell is logged"
+            );
+            assert!(h.messages_out > 0, "{node}");
+            assert_eq!(
+                *logged_before, h.messages_out,
+                "{node}: published {} before its farewell, {} of them logged",
+                h.messages_out, logged_before
+            );
+        }
+    });
+}
+
+#[test]
+fn an_out_of_range_answer_is_refused_and_the_right_one_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let protocol = small_protocol(dir.path(), |p| {
+        p.design.blocks = vec![Controller::Mimic];
+        p.design.tasks.truncate(1);
+    });
+    let db = study(dir.path(), &protocol);
+    let mut kids = Children::new();
+    let child = kids.spawn("console", &mut console_session(&db));
+    let mut stdin = child.stdin.take().unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut until = |what: &str| {
+        let mut l = String::new();
+        loop {
+            l.clear();
+            assert!(out.read_line(&mut l).unwrap() > 0, "ended before {what}");
+            if l.contains(what) {
+                return l.clone();
+            }
+        }
+    };
+    until("rig: every required node is present");
+    writeln!(stdin, "start").unwrap();
+    until(" after ");
+    writeln!(stdin, "answer 1 2 3 4 5 6 7 8").unwrap();
+    let why = until("refused");
+    assert!(
+        why.contains("1 … 7") || why.contains("1..7") || why.contains("range"),
+        "{why}"
+    );
+    writeln!(stdin, "answer 1 2 3").unwrap();
+    until("refused");
+    writeln!(stdin, "answer 7 6 5 4 3 2 1 1").unwrap();
+    until("committed");
+    drop(stdin);
+    let output = kids.wait("console");
+    assert!(output.status.success());
+    assert_eq!(
+        sql(
+            &db,
+            "SELECT group_concat(value, ' ') FROM (SELECT value FROM likert_answers ORDER BY item)"
+        ),
+        ["7 6 5 4 3 2 1 1"]
+    );
+}
+
+#[test]
+fn the_same_seed_gives_the_same_study() {
+    let dir = tempfile::tempdir().unwrap();
+    let protocol = small_protocol(dir.path(), |_| {});
+    let export = |name: &str, seed: &str| -> BTreeMap<String, Vec<u8>> {
+        let db = dir.path().join(format!("{name}.db"));
+        ok(&[
+            "demo",
+            "--db",
+            s(&db),
+            "--operators",
+            "1",
+            "--bystanders",
+            "2",
+            "--seed",
+            seed,
+            "--protocol",
+            s(&protocol),
+        ]);
+        let csv = dir.path().join(name);
+        ok(&["export", "--db", s(&db), "--csv", s(&csv)]);
+        std::fs::read_dir(&csv)
+            .unwrap()
+            .map(|e| {
+                let e = e.unwrap();
+                (
+                    e.file_name().to_string_lossy().into_owned(),
+                    std::fs::read(e.path()).unwrap(),
+                )
+            })
+            .collect()
+    };
+    let a = export("a", "3");
+    let b = export("b", "3");
+    for view in [
+        "trial_results",
+        "likert_answers",
+        "rankings_long",
+        "hand_samples",
+        "plans",
+    ] {
+        let f = format!("{view}.csv");
+        let rows = a.get(&f).map(|v| v.split(|c| *c == b'\n').count());
+        assert!(rows.is_some_and(|n| n > 2), "{f}: {rows:?}");
+    }
+    assert_eq!(a, b, "the same seed, the same views");
+    assert_ne!(a, export("c", "4"), "another seed, another study");
+}
