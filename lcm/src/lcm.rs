@@ -286,6 +286,17 @@ impl Lcm {
         }
     }
 
+    /// Datagrams the kernel dropped at this process's receive sockets on this instance's
+    /// `udpm://` port since they opened (a full socket buffer); `None` for other providers or
+    /// where the socket is not found. See [`crate::socket`].
+    pub fn socket_drops(&self) -> Option<u64> {
+        let url = match &self.url {
+            Some(u) => crate::Url::parse(u).ok()?,
+            None => crate::Url::effective(None).ok()?,
+        };
+        crate::socket::udp_drops(url.udpm_port()?)
+    }
+
     /// The file descriptor that becomes readable when a message is waiting, for poll loops.
     pub fn fileno(&self) -> std::os::fd::RawFd {
         self.raw.fileno()

@@ -13,6 +13,7 @@ mod ffi;
 mod lcm;
 mod message;
 pub mod random;
+pub mod socket;
 
 pub use crate::codec::{Codec, DecodeError, EncodeError};
 pub use crate::eventlog::{Event, EventLogReader, EventLogWriter};
@@ -99,6 +100,17 @@ impl Url {
         }
     }
 
+    /// The UDP port of a `udpm://` URL (liblcm's 7667 when it names none); `None` for other
+    /// providers.
+    pub fn udpm_port(&self) -> Option<u16> {
+        let rest = self.0.strip_prefix("udpm://")?;
+        let network = rest.split('?').next().unwrap_or("");
+        match network.rsplit_once(':') {
+            Some((_, port)) => port.parse().ok(),
+            None => Some(7667),
+        }
+    }
+
     /// This URL with `key=value` among its options, unless it sets `key` already (the
     /// caller's choice wins).
     pub fn with_default_option(&self, key: &str, value: &str) -> Url {
@@ -141,6 +153,15 @@ mod url_tests {
             Err(UrlError::UnknownProvider { .. })
         ));
         assert!(matches!(Url::parse("udpm://\0"), Err(UrlError::Nul(_))));
+    }
+
+    #[test]
+    fn udpm_ports() {
+        let port = |u: &str| Url::parse(u).unwrap().udpm_port();
+        assert_eq!(port("udpm://239.255.76.67:7668?ttl=0"), Some(7668));
+        assert_eq!(port("udpm://239.255.76.67"), Some(7667));
+        assert_eq!(port("udpm://239.255.76.67:x"), None);
+        assert_eq!(port("memq://"), None);
     }
 
     #[test]

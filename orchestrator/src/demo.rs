@@ -50,6 +50,9 @@ pub struct DemoReport {
     pub sets: usize,
     pub messages: u64,
     pub dropped: u64,
+    /// Counted lost before the log (0 in lockstep, where memq:// delivers everything; counted
+    /// all the same).
+    pub lost: u64,
 }
 
 /// The demo's protocol: the one rehearsed, with the demo's seed and number of evaluators.
@@ -173,7 +176,7 @@ pub fn run(
         .progress_chars("=> ");
     let writer = LogWriter::start(db, 1 << 16)?;
     let queue = Arc::new(Mutex::new(operators.into_iter()));
-    let totals = Arc::new(Mutex::new((0u64, 0u64)));
+    let totals = Arc::new(Mutex::new((0u64, 0u64, 0u64)));
     let errors: Arc<Mutex<Vec<SessionError>>> = Arc::default();
     std::thread::scope(|scope| {
         for job in 0..c.jobs.max(1) {
@@ -226,6 +229,7 @@ pub fn run(
                         let mut t = totals.lock().unwrap_or_else(|e| e.into_inner());
                         t.0 += s.messages;
                         t.1 += s.dropped;
+                        t.2 += s.lost;
                     }
                     Err(e) => errors.lock().unwrap_or_else(|e| e.into_inner()).push(e),
                 }
@@ -259,7 +263,7 @@ pub fn run(
         bar.inc(1);
     }
     bar.finish();
-    let (messages, dropped) = *totals.lock().unwrap_or_else(|e| e.into_inner());
+    let (messages, dropped, lost) = *totals.lock().unwrap_or_else(|e| e.into_inner());
     store.checkpoint()?;
     Ok(DemoReport {
         resumed,
@@ -268,5 +272,6 @@ pub fn run(
         sets,
         messages,
         dropped,
+        lost,
     })
 }

@@ -28,6 +28,9 @@ use store::{
 
 use lcmtypes::channels;
 
+/// The `source` of the engine's ESTOP messages.
+pub const ESTOP_SOURCE: &str = "experimenter";
+
 /// What the engine records, and where (the store, in every real use).
 pub trait Recorder {
     fn begin_run(
@@ -528,7 +531,7 @@ impl<R: Recorder> Engine<R> {
                         utime: now,
                         seq: self.estop_seq,
                         engage,
-                        source: "experimenter".into(),
+                        source: ESTOP_SOURCE.into(),
                         reason: if engage {
                             "e-stop from the console".into()
                         } else {

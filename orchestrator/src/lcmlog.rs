@@ -95,7 +95,7 @@ pub fn import(db: &Path, session: i64, file: &Path) -> Result<u64, LogError> {
             .map(|(id, _, _)| *id);
         sink.log(&e.channel, &e.data, e.timestamp, run);
     }
-    let n = sink.flush().map_err(LogError::Refused)?;
+    let n = sink.written().map_err(LogError::Refused)?;
     drop(sink);
     writer.finish()?;
     Ok(n)
@@ -330,7 +330,7 @@ fn bench_rate(c: &BenchConfig, rate: u32) -> Result<BenchRow, LogError> {
     receiver
         .join()
         .map_err(|_| LogError::Writer("the receiving thread panicked".into()))??;
-    sink.flush().map_err(LogError::Writer)?;
+    sink.flush(None).map_err(LogError::Writer)?;
     let queue_dropped = sink.dropped();
     drop(sink);
     writer.finish()?;

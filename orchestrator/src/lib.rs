@@ -19,6 +19,7 @@ pub mod engine;
 pub mod lcmlog;
 pub mod lock;
 pub mod logger;
+pub mod loss;
 pub mod models;
 pub mod participants;
 pub mod plots;

@@ -3,12 +3,15 @@
 //! GRASP_PLAN of runs into rows, and appends each batch to `study.db` in one transaction of
 //! multi-row INSERTs. Live, a full queue drops the message and counts it (the control loop
 //! never waits on the disk); in lockstep the sender waits instead (virtual time can). Drops are
-//! reported per session in `log_stats` and at the end of the session, never silent.
+//! reported per session in `log_stats` and at the end of the session, never silent; so is what
+//! never arrived: every message received is counted by the sink's [`LossLedger`] before it is
+//! queued (sequence gaps per publisher and channel, heartbeats' `messages_out`), and the
+//! session adds the socket's own overflow count.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -17,7 +20,9 @@ use lcmtypes::channels;
 use lcmtypes::telestudy::{GraspPlanT, HandPoseT};
 use planner::Controller;
 use rig::wire::Code;
-use store::{Access, Decoded, HandRow, LoggedMessage, PlanRow, Store, StoreError};
+use store::{Access, Decoded, HandRow, LogStats, LoggedMessage, PlanRow, Store, StoreError};
+
+use crate::loss::LossLedger;
 
 /// What a full queue does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -30,11 +35,12 @@ pub enum Backpressure {
 
 enum Item {
     Message(LoggedMessage),
-    /// Write everything queued so far and the session's counts, then answer.
+    /// Write everything queued so far and, with `stats`, the session's counts (`logged` and
+    /// `batches` are the writer's to fill in), then answer with them.
     Flush {
         session_id: i64,
-        dropped: u64,
-        done: mpsc::Sender<Result<u64, String>>,
+        stats: Option<LogStats>,
+        done: mpsc::Sender<Result<LogStats, String>>,
     },
 }
 
@@ -44,11 +50,17 @@ pub struct LogSink {
     mode: Backpressure,
     session_id: i64,
     dropped: Arc<AtomicU64>,
+    ledger: Mutex<LossLedger>,
 }
 
 impl LogSink {
-    /// Queues a message received at `recv_utime` during `run_id` (None between trials).
+    /// Counts and queues a message received at `recv_utime` during `run_id` (None between
+    /// trials).
     pub fn log(&self, channel: &str, data: &[u8], recv_utime: i64, run_id: Option<i64>) {
+        self.ledger
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .observe(channel, data);
         let m = LoggedMessage {
             session_id: self.session_id,
             run_id,
@@ -78,14 +90,43 @@ impl LogSink {
         self.dropped.load(Ordering::Relaxed)
     }
 
-    /// Waits until everything queued is written, with the session's counts; returns how many
-    /// of its messages were written in all.
-    pub fn flush(&self) -> Result<u64, String> {
+    /// What the ledger says of everything received so far.
+    pub fn ledger<T>(&self, f: impl FnOnce(&LossLedger) -> T) -> T {
+        f(&self.ledger.lock().unwrap_or_else(|e| e.into_inner()))
+    }
+
+    /// Messages counted lost before they reached the log, so far.
+    pub fn lost(&self) -> u64 {
+        self.ledger(LossLedger::lost)
+    }
+
+    /// Waits until everything queued is written, with the session's counts (and the socket's
+    /// overflow count, where the transport has a socket); returns what was stored.
+    pub fn flush(&self, socket_overflow: Option<u64>) -> Result<LogStats, String> {
+        let stats = self.ledger(|l| LogStats {
+            dropped: self.dropped(),
+            lost: l.lost(),
+            socket_overflow,
+            publishers: l.publishers(),
+            nodes: l.nodes(),
+            ..LogStats::default()
+        });
+        self.send_flush(Some(stats))
+    }
+
+    /// Waits until everything queued is written, leaving the session's counts as they are
+    /// (an import adds to a session that has its own); returns how many of the session's
+    /// messages this writer has written.
+    pub fn written(&self) -> Result<u64, String> {
+        self.send_flush(None).map(|s| s.logged)
+    }
+
+    fn send_flush(&self, stats: Option<LogStats>) -> Result<LogStats, String> {
         let (done, answer) = mpsc::channel();
         self.tx
             .send(Item::Flush {
                 session_id: self.session_id,
-                dropped: self.dropped(),
+                stats,
                 done,
             })
             .map_err(|_| "the message writer stopped".to_string())?;
@@ -135,6 +176,7 @@ impl LogWriter {
             mode,
             session_id,
             dropped: Arc::default(),
+            ledger: Mutex::default(),
         }
     }
 
@@ -169,9 +211,9 @@ fn write_loop(store: &Store, rx: &Receiver<Item>) -> Result<WriterStats, StoreEr
             Item::Message(m) => batch.push(m),
             Item::Flush {
                 session_id,
-                dropped,
+                stats,
                 done,
-            } => flushes.push((session_id, dropped, done)),
+            } => flushes.push((session_id, stats, done)),
         };
         match rx.recv_timeout(LINGER) {
             Ok(item) => take(item, &mut batch, &mut flushes),
@@ -195,12 +237,22 @@ fn write_loop(store: &Store, rx: &Receiver<Item>) -> Result<WriterStats, StoreEr
             stats.batches += 1;
             batch.clear();
         }
-        for (session_id, dropped, done) in flushes {
+        for (session_id, counts, done) in flushes {
             let logged = per_session.get(&session_id).copied().unwrap_or(0);
-            let r = store
-                .log_stats(session_id, logged, dropped, stats.batches)
-                .map(|()| logged)
-                .map_err(|e| format!("{e}"));
+            let r = match counts {
+                Some(mut counts) => {
+                    counts.logged = logged;
+                    counts.batches = stats.batches;
+                    store
+                        .log_stats(session_id, &counts)
+                        .map(|()| counts)
+                        .map_err(|e| format!("{e}"))
+                }
+                None => Ok(LogStats {
+                    logged,
+                    ..LogStats::default()
+                }),
+            };
             let _ = done.send(r);
         }
     }

@@ -8,7 +8,7 @@
 //! runs again. The database lock ([`crate::lock`]) keeps a second orchestrator out.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::sync::mpsc::{Receiver, Sender};
 use std::sync::Arc;
 use std::time::Duration;
@@ -147,6 +147,9 @@ pub struct SessionNode {
     done: Arc<AtomicBool>,
     /// What a console shows, refreshed every [`LIVE_EVERY`] µs.
     live: Option<LiveFeed>,
+    /// Over LCM the session's catch-all subscription logs every message as liblcm delivers it
+    /// (it needs the run under way: 0 = none); in lockstep the node logs what it is handed.
+    logged_outside: Option<Arc<AtomicI64>>,
 }
 
 /// How often the console's picture of the session is refreshed, µs (10 Hz: a person reads no
@@ -187,6 +190,20 @@ impl SessionNode {
             last_missing: None,
             done: Arc::default(),
             live: None,
+            logged_outside: None,
+        }
+    }
+
+    /// From now on messages are logged by the transport's own subscription, not by this node;
+    /// it keeps `run` up to date with the run under way (0 between trials).
+    pub fn log_outside(&mut self, run: Arc<AtomicI64>) {
+        self.logged_outside = Some(run);
+        self.share_run();
+    }
+
+    fn share_run(&self) {
+        if let Some(run) = &self.logged_outside {
+            run.store(self.engine.run_id().unwrap_or(0), Ordering::SeqCst);
         }
     }
 
@@ -391,7 +408,9 @@ impl Node for SessionNode {
 
     fn on_message(&mut self, channel: &str, data: &[u8], now: i64, out: &mut Outbox) {
         self.core.received();
-        self.log.log(channel, data, now, self.engine.run_id());
+        if self.logged_outside.is_none() {
+            self.log.log(channel, data, now, self.engine.run_id());
+        }
         if self.bus.observe(channel, data, now) == rig::monitor::Verdict::DecodeError {
             self.core.decode_error();
         }
@@ -403,6 +422,12 @@ impl Node for SessionNode {
         self.engine.observe(channel, data, now, out);
         self.said_commit(mark);
         self.report(now);
+        self.share_run();
+    }
+
+    fn keeps_every_message(&self) -> bool {
+        // The engine judges trials from what it hears: none of it may be dropped by liblcm.
+        true
     }
 
     fn next_wake(&self) -> i64 {
@@ -447,6 +472,7 @@ impl Node for SessionNode {
         self.core.beat_if_due(now, out, |_| {
             format!("state={state} committed={committed} remaining={remaining}")
         });
+        self.share_run();
     }
 
     fn finished(&self) -> bool {
@@ -461,6 +487,7 @@ impl Node for SessionNode {
             let _ = self.engine.command(Command::Quit, &missing, now, out);
         }
         self.refresh_live(now, true);
+        self.share_run();
         self.core.farewell(now, out);
     }
 }
@@ -526,6 +553,11 @@ pub fn listening_url(
     })
 }
 
+/// What the socket dropped since `before` (both counts from [`lcm::Lcm::socket_drops`]).
+fn overflow_since(lcm: &lcm::Lcm, before: Option<u64>) -> Option<u64> {
+    Some(lcm.socket_drops()?.saturating_sub(before.unwrap_or(0)))
+}
+
 /// Bytes; see [`listening_url`].
 pub const RECV_BUF_SIZE: u32 = 4 << 20;
 
@@ -562,7 +594,73 @@ pub struct SessionSummary {
     pub aborted_on_takeover: usize,
     pub messages: u64,
     pub dropped: u64,
+    /// Published but never received (sequence gaps, heartbeats' counts).
+    pub lost: u64,
+    /// Datagrams the listening socket dropped; `None` without a socket (lockstep).
+    pub socket_overflow: Option<u64>,
 }
+
+impl SessionSummary {
+    /// "N messages logged (D dropped, L lost[, of which the socket dropped O])".
+    pub fn log_line(&self) -> String {
+        format!(
+            "{} messages logged ({} dropped, {} lost{})",
+            self.messages,
+            self.dropped,
+            self.lost,
+            match self.socket_overflow {
+                Some(o) => format!("; the socket overflowed {o} times"),
+                None => String::new(),
+            }
+        )
+    }
+}
+
+/// Logs every message the session hears, as liblcm delivers it, from the start of the rig
+/// to the last farewell: one subscription with no queue bound (liblcm's default of 30
+/// silently drops what a busy listener has not dispatched yet), tagged with the run `run`
+/// says is under way (0: none).
+fn log_everything(
+    lcm: &lcm::Lcm,
+    sink: &Arc<LogSink>,
+    clock: &Arc<dyn Clock>,
+    run: &Arc<AtomicI64>,
+) -> Result<lcm::Subscription, lcm::Error> {
+    let (sink, clock, run) = (Arc::clone(sink), Arc::clone(clock), Arc::clone(run));
+    let sub = lcm.subscribe_raw(".*", move |m| {
+        let r = run.load(Ordering::SeqCst);
+        sink.log(&m.channel, &m.data, clock.now_utime(), (r > 0).then_some(r));
+    })?;
+    sub.set_queue_capacity(0)?;
+    Ok(sub)
+}
+
+/// After the session node has stopped: dispatches what is still on its way until every node
+/// heard has said farewell (`Live`: until the orchestrator's own farewell is heard back, since
+/// the LAN's nodes stay up), or until nothing has arrived for [`DRAIN_QUIET`]. Everything a
+/// node published before its farewell is then in the log or counted lost.
+fn drain_farewells(lcm: &lcm::Lcm, sink: &LogSink, live: bool) -> Result<(), lcm::Error> {
+    let me = Role::Orchestrator.name();
+    let mut quiet_since = std::time::Instant::now();
+    loop {
+        let done = sink.ledger(|l| {
+            if live {
+                l.said_farewell(me)
+            } else {
+                l.all_farewells(&[])
+            }
+        });
+        if done || quiet_since.elapsed() >= DRAIN_QUIET {
+            return Ok(());
+        }
+        if lcm.handle_timeout(Duration::from_millis(100))? {
+            quiet_since = std::time::Instant::now();
+        }
+    }
+}
+
+/// How long the drain waits for a farewell on a silent bus.
+const DRAIN_QUIET: Duration = Duration::from_secs(3);
 
 /// Everything a session needs.
 pub struct SessionSetup<'a> {
@@ -710,6 +808,8 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
         node.done.store(true, Ordering::SeqCst);
     }
     let done = node.done_flag();
+    // Datagrams the socket dropped during the session (over LCM).
+    let mut overflow = None;
     let outcome = match rig {
         Rig::Lockstep => {
             let planner = planner.ok_or_else(|| SessionError::Refused("no planner".into()))?;
@@ -763,19 +863,13 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
                 start_timeout: Duration::from_secs(15),
                 child_stderr: rig_log.clone(),
             };
-            // The children's messages before the session node runs (while they start) and
-            // after (their farewells) are logged too, outside any trial: every message a node
-            // reports having published is in the log.
-            let outside = Arc::new(AtomicBool::new(true));
-            let _startup = {
-                let (sink, clock, outside) =
-                    (Arc::clone(&sink), Arc::clone(&clock), Arc::clone(&outside));
-                lcm.subscribe_raw(".*", move |m| {
-                    if outside.load(Ordering::SeqCst) {
-                        sink.log(&m.channel, &m.data, clock.now_utime(), None);
-                    }
-                })?
-            };
+            // One subscription logs everything, from the children's start to their
+            // farewells: every message a node reports having published is in the log or
+            // counted lost.
+            let run = Arc::new(AtomicI64::new(0));
+            let _everything = log_everything(&lcm, &sink, &clock, &run)?;
+            node.log_outside(run);
+            let overflow_before = lcm.socket_drops();
             let mut err: Box<dyn std::io::Write> = match &rig_log {
                 Some(path) => Box::new(
                     std::fs::OpenOptions::new()
@@ -791,17 +885,12 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
                 flag: Some(stop),
                 parent_exits: false,
             };
-            outside.store(false, Ordering::SeqCst);
             let result = rig::bus::run_process(&mut node, &lcm, clock.as_ref(), &stop_when);
-            outside.store(true, Ordering::SeqCst);
             drop(node);
             children.stop(&mut *err)?;
-            // The farewells are in the socket by now: take what is there (bounded, should
-            // anything else share the bus).
-            let drain_until = std::time::Instant::now() + Duration::from_secs(2);
-            while std::time::Instant::now() < drain_until
-                && lcm.handle_timeout(Duration::from_millis(200))?
-            {}
+            // liblcm's thread keeps reading while the children stop; take the rest.
+            drain_farewells(&lcm, &sink, false)?;
+            overflow = overflow_since(&lcm, overflow_before);
             result.map_err(SessionError::from)
         }
         Rig::Live { url } => {
@@ -810,13 +899,19 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
                 flag: Some(rig::supervisor::stop_on_signals()?),
                 parent_exits: false,
             };
+            let run = Arc::new(AtomicI64::new(0));
+            let _everything = log_everything(&lcm, &sink, &clock, &run)?;
+            node.log_outside(run);
+            let overflow_before = lcm.socket_drops();
             let result = rig::bus::run_process(&mut node, &lcm, clock.as_ref(), &stop_when);
             drop(node);
+            drain_farewells(&lcm, &sink, true)?;
+            overflow = overflow_since(&lcm, overflow_before);
             result.map_err(SessionError::from)
         }
     };
-    let logged = match sink.flush() {
-        Ok(n) => n,
+    let logged = match sink.flush(overflow) {
+        Ok(s) => s,
         // The writer stopped: its own error says why.
         Err(e) => {
             drop(sink);
@@ -826,7 +921,6 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
             });
         }
     };
-    let dropped = sink.dropped();
     drop(sink);
     let end = clock.now_utime();
     let schedule = store.schedule(p.id)?;
@@ -845,7 +939,9 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
         committed: schedule.iter().filter(|t| t.committed).count() as u32,
         remaining,
         aborted_on_takeover: aborted.len(),
-        messages: logged,
-        dropped,
+        messages: logged.logged,
+        dropped: logged.dropped,
+        lost: logged.lost,
+        socket_overflow: logged.socket_overflow,
     })
 }

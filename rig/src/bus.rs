@@ -64,6 +64,12 @@ pub trait Node: Send {
     fn published(&mut self, ok: bool) {
         self.core_mut().published(ok);
     }
+    /// Whether the node must get every message it subscribes to: its subscriptions then have
+    /// no queue bound (liblcm's default holds 30 per subscription and silently drops the rest
+    /// while the node is busy). Nodes that only want the latest sample keep the bound.
+    fn keeps_every_message(&self) -> bool {
+        false
+    }
     /// A bounded run is over (e.g. `--heartbeats N`).
     fn finished(&self) -> bool {
         false
@@ -99,9 +105,13 @@ pub fn run_process(
     let mut subs = Vec::new();
     for channel in node.channels() {
         let q = Arc::clone(&queue);
-        subs.push(lcm.subscribe_raw(channel, move |m| {
+        let sub = lcm.subscribe_raw(channel, move |m| {
             q.lock().unwrap_or_else(|e| e.into_inner()).push_back(m);
-        })?);
+        })?;
+        if node.keeps_every_message() {
+            sub.set_queue_capacity(0)?;
+        }
+        subs.push(sub);
     }
     let parent = std::os::unix::process::parent_id();
     let mut out = Outbox::default();

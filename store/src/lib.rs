@@ -34,7 +34,10 @@ pub use analysis::{AnalysedTrial, LikertRow, RankRow, TrialSummary};
 pub use bystanders::{
     EvaluatorProgress, NewSet, Presentation, RankingRow, SetCandidate, SetMember,
 };
-pub use log::{Decoded, HandRow, LoggedMessage, MessageScope, PlanRow, RunSpan, StoredMessage};
+pub use log::{
+    Decoded, HandRow, LogStats, LoggedMessage, MessageScope, NodeLoss, PlanRow, PublisherLoss, RunSpan,
+    StoredMessage,
+};
 pub use query::{QueryResult, Value, VIEWS};
 pub use runs::{
     Attempt, AttemptResult, ChannelStat, Decider, EventKind, Grasp, NodeHealth, Outcome, RunCommit,

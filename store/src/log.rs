@@ -45,6 +45,49 @@ pub struct StoredMessage {
     pub payload: Vec<u8>,
 }
 
+/// What a session's message log holds and what it could not hold (`log_stats`).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct LogStats {
+    /// Messages written.
+    pub logged: u64,
+    /// Received but refused by the writer's full queue.
+    pub dropped: u64,
+    pub batches: u64,
+    /// Published but never received, as counted from sequence numbers and heartbeats.
+    pub lost: u64,
+    /// Datagrams the listening socket dropped (the kernel's count); `None` where there is no
+    /// socket to ask (memq://).
+    pub socket_overflow: Option<u64>,
+    pub publishers: Vec<PublisherLoss>,
+    pub nodes: Vec<NodeLoss>,
+}
+
+/// One publisher's messages on one channel (`log_publishers`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PublisherLoss {
+    pub publisher: String,
+    pub channel: String,
+    pub received: u64,
+    pub seq_gaps: u64,
+}
+
+/// One node's heartbeats against what was received from it (`log_nodes`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NodeLoss {
+    pub node: String,
+    pub heartbeats: u64,
+    /// `messages_out` of its first heartbeat heard.
+    pub first_out: i64,
+    /// `messages_out` of its last heartbeat heard.
+    pub messages_out: i64,
+    /// Its messages received from its first heartbeat up to (not including) its last.
+    pub received: u64,
+    /// `messages_out - first_out - received`, at least 0.
+    pub lost: u64,
+    /// Its last heartbeat heard said STOPPING.
+    pub farewell: bool,
+}
+
 /// The decoded columns of a message during a run.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Decoded {
@@ -199,25 +242,65 @@ impl Store {
     }
 
     /// What the message writer did in a session (kept up to date as it goes).
-    pub fn log_stats(
-        &self,
-        session_id: i64,
-        logged: u64,
-        dropped: u64,
-        batches: u64,
-    ) -> Result<()> {
-        self.block_on(
+    /// The session's log accounting, replacing what was stored before (one transaction):
+    /// `log_stats` and its `log_publishers` and `log_nodes` rows.
+    pub fn log_stats(&self, session_id: i64, s: &LogStats) -> Result<()> {
+        self.block_on(async {
+            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
             sqlx::query(
-                "INSERT INTO log_stats (session_id, logged, dropped, batches) VALUES (?, ?, ?, ?) \
+                "INSERT INTO log_stats (session_id, logged, dropped, batches, lost, socket_overflow) \
+                 VALUES (?, ?, ?, ?, ?, ?) \
                  ON CONFLICT (session_id) DO UPDATE SET logged = excluded.logged, \
-                   dropped = excluded.dropped, batches = excluded.batches",
+                   dropped = excluded.dropped, batches = excluded.batches, lost = excluded.lost, \
+                   socket_overflow = excluded.socket_overflow",
             )
             .bind(session_id)
-            .bind(logged as i64)
-            .bind(dropped as i64)
-            .bind(batches as i64)
-            .execute(&self.pool),
-        )?;
+            .bind(s.logged as i64)
+            .bind(s.dropped as i64)
+            .bind(s.batches as i64)
+            .bind(s.lost as i64)
+            .bind(s.socket_overflow.map(|v| v as i64))
+            .execute(&mut *tx)
+            .await?;
+            sqlx::query("DELETE FROM log_publishers WHERE session_id = ?")
+                .bind(session_id)
+                .execute(&mut *tx)
+                .await?;
+            sqlx::query("DELETE FROM log_nodes WHERE session_id = ?")
+                .bind(session_id)
+                .execute(&mut *tx)
+                .await?;
+            for p in &s.publishers {
+                sqlx::query(
+                    "INSERT INTO log_publishers (session_id, publisher, channel, received, seq_gaps) \
+                     VALUES (?, ?, ?, ?, ?)",
+                )
+                .bind(session_id)
+                .bind(&p.publisher)
+                .bind(&p.channel)
+                .bind(p.received as i64)
+                .bind(p.seq_gaps as i64)
+                .execute(&mut *tx)
+                .await?;
+            }
+            for n in &s.nodes {
+                sqlx::query(
+                    "INSERT INTO log_nodes (session_id, node, heartbeats, first_out, messages_out, \
+                     received, lost, farewell) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                )
+                .bind(session_id)
+                .bind(&n.node)
+                .bind(n.heartbeats as i64)
+                .bind(n.first_out)
+                .bind(n.messages_out)
+                .bind(n.received as i64)
+                .bind(n.lost as i64)
+                .bind(n.farewell)
+                .execute(&mut *tx)
+                .await?;
+            }
+            tx.commit().await
+        })?;
         Ok(())
     }
 
@@ -394,9 +477,51 @@ mod tests {
             .messages_after(MessageScope::Run(1), 0, 10)
             .unwrap()
             .is_empty());
-        s.log_stats(sess, 1000, 0, 2).unwrap();
-        s.log_stats(sess, 1001, 3, 3).unwrap();
+        let stats = |logged, dropped, batches| LogStats {
+            logged,
+            dropped,
+            batches,
+            ..LogStats::default()
+        };
+        s.log_stats(sess, &stats(1000, 0, 2)).unwrap();
+        s.log_stats(sess, &stats(1001, 3, 3)).unwrap();
         let q = s.query_read_only("SELECT dropped FROM log_stats").unwrap();
         assert_eq!(q.rows[0][0], crate::Value::Integer(3));
+        // The loss accounting replaces the session's rows; an unmeasured overflow is NULL.
+        let lossy = |lost, socket_overflow| LogStats {
+            logged: 10,
+            lost,
+            socket_overflow,
+            publishers: vec![PublisherLoss {
+                publisher: "planner".into(),
+                channel: "GRASP_PLAN".into(),
+                received: 9,
+                seq_gaps: lost,
+            }],
+            nodes: vec![NodeLoss {
+                node: "planner".into(),
+                heartbeats: 3,
+                first_out: 0,
+                messages_out: 12,
+                received: 11,
+                lost: 1,
+                farewell: true,
+            }],
+            ..LogStats::default()
+        };
+        s.log_stats(sess, &lossy(2, Some(5))).unwrap();
+        s.log_stats(sess, &lossy(1, None)).unwrap();
+        let q = s
+            .query_read_only(
+                "SELECT l.lost, l.socket_overflow IS NULL, (SELECT count(*) FROM log_publishers), \
+                 (SELECT sum(seq_gaps) FROM log_publishers), (SELECT lost FROM log_nodes) \
+                 FROM log_stats l",
+            )
+            .unwrap();
+        use crate::Value::Integer;
+        assert_eq!(
+            q.rows[0],
+            vec![Integer(1), Integer(1), Integer(1), Integer(1), Integer(1)]
+        );
     }
 }

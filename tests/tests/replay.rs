@@ -312,27 +312,39 @@ fn listen(
         .unwrap();
         let bus = lcm::Lcm::new(Some(url.as_str())).unwrap();
         let got = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-        let g = std::sync::Arc::clone(&got);
-        let _sub = bus
+        let end = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (g, e) = (std::sync::Arc::clone(&got), std::sync::Arc::clone(&end));
+        let sub = bus
             .subscribe_raw(".*", move |m| {
-                if m.channel != "LCM_SELF_TEST" {
+                if m.channel == END {
+                    e.store(true, std::sync::atomic::Ordering::SeqCst);
+                } else if m.channel != "LCM_SELF_TEST" {
                     g.lock().unwrap().push((m.channel.clone(), m.data.clone()))
                 }
             })
             .unwrap();
+        // No queue bound: liblcm's default (30) drops silently what a starved listener has
+        // not dispatched yet.
+        sub.set_queue_capacity(0).unwrap();
         ready.send(()).unwrap();
         while !stop.load(std::sync::atomic::Ordering::SeqCst) {
             bus.handle_timeout(std::time::Duration::from_millis(20))
                 .unwrap();
         }
-        while bus
-            .handle_timeout(std::time::Duration::from_millis(300))
-            .unwrap()
-        {}
+        // The caller sends END once its publisher is done: everything before it is heard.
+        bus.publish_raw(END, b"end").unwrap();
+        while !end.load(std::sync::atomic::Ordering::SeqCst) {
+            bus.handle_timeout(std::time::Duration::from_millis(100))
+                .unwrap();
+        }
+        drop(sub);
         let v = got.lock().unwrap().clone();
         v
     })
 }
+
+/// The listener's own last word: it has heard everything published before it.
+const END: &str = "TEST_LISTENER_END";
 
 /// "frame 218 of 642" on the replay screen: 218.
 fn frame_shown(screen: &str) -> Option<usize> {

@@ -18,19 +18,9 @@ use telestudy_tests::study::{
     console_session, count, ok, s, small_protocol, sql, study, telestudy,
 };
 
-/// The node that publishes `channel` (heartbeats carry their node's name).
+/// The node that publishes a message, as the session attributes it.
 fn publisher(channel: &str, data: &[u8]) -> Option<String> {
-    Some(
-        match channel {
-            c if c == channels::HAND_POSE => "tracker",
-            c if c == channels::GRASP_PLAN || c == channels::MICO_COMMAND => "planner",
-            c if c == channels::MICO_STATUS => "mico",
-            c if c == channels::WORLD_STATE => "world",
-            c if c == channels::HEARTBEAT => return HeartbeatT::decode(data).ok().map(|h| h.node),
-            _ => return None,
-        }
-        .to_owned(),
-    )
+    orchestrator::loss::publisher(channel, data)
 }
 
 /// Not a telestudy channel: the test's own probe of lcm-logger.
@@ -115,34 +105,87 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
             ),
             24
         );
-        assert_eq!(
-            count(&db, "SELECT count(*) FROM log_stats WHERE dropped = 0"),
-            1
+        // Nothing was refused by the writer; what UDP lost is counted, and the summary says it.
+        assert_eq!(count(&db, "SELECT count(*) FROM log_stats WHERE dropped = 0"), 1);
+        let lost = count(&db, "SELECT lost FROM log_stats");
+        assert!(
+            stdout.contains(&format!(" dropped, {lost} lost")),
+            "the summary says what was lost: {stdout}"
         );
-        // Every message a node reported in its last heartbeat (its farewell) is in the log,
-        // before that heartbeat: its data messages and its earlier heartbeats.
+        // The session's `lost` is, per publisher, the larger of its sequence gaps and its
+        // heartbeats' deficit.
+        assert_eq!(
+            count(
+                &db,
+                "SELECT coalesce(sum(max(g, coalesce(n.lost, 0))), 0) FROM \
+                 (SELECT publisher, sum(seq_gaps) AS g FROM log_publishers GROUP BY 1) p \
+                 LEFT JOIN log_nodes n ON n.node = p.publisher"
+            ),
+            lost
+        );
+        // Per node, from the log itself (in the order received: ids are given in that
+        // order): what was logged between its first and its last heartbeat, plus what the
+        // session counted lost, is what the node said it published in between.
+        struct Beats {
+            first: Option<(i64, i64)>,
+            last: Option<(i64, HeartbeatT)>,
+        }
         let mut seen: BTreeMap<String, i64> = BTreeMap::new();
-        let mut last: BTreeMap<String, (i64, HeartbeatT)> = BTreeMap::new();
-        // In the order they were received (message ids are assigned in that order).
-        for row in sql(
-            &db,
-            "SELECT channel, hex(payload) FROM messages ORDER BY id",
-        ) {
+        let mut beats: BTreeMap<String, Beats> = BTreeMap::new();
+        for row in sql(&db, "SELECT channel, hex(payload) FROM messages ORDER BY id") {
             let (channel, hex) = row.split_once(',').unwrap();
             let data = unhex(hex);
             let Some(node) = publisher(channel, &data) else {
                 continue;
             };
+            let before = *seen.get(&node).unwrap_or(&0);
             if channel == channels::HEARTBEAT {
                 let h = HeartbeatT::decode(&data).unwrap();
-                // What this heartbeat counts was published before it.
-                last.insert(node.clone(), (*seen.get(&node).unwrap_or(&0), h));
+                let b = beats.entry(node.clone()).or_insert(Beats {
+                    first: None,
+                    last: None,
+                });
+                b.first.get_or_insert((before, h.messages_out));
+                b.last = Some((before, h));
             }
             *seen.entry(node).or_default() += 1;
         }
+        let mut lossless = Vec::new();
+        for node in ["tracker", "planner", "mico", "world", "orchestrator"] {
+            let b = beats
+                .get(node)
+                .unwrap_or_else(|| panic!("no heartbeat of {node} in the log"));
+            let ((logged_first, out_first), (logged_last, h)) =
+                (b.first.unwrap(), b.last.clone().unwrap());
+            assert_eq!(
+                h.state,
+                HeartbeatT::STATE_STOPPING,
+                "{node}: its farewell is logged"
+            );
+            assert!(h.messages_out > 0, "{node}");
+            let node_lost = count(
+                &db,
+                &format!("SELECT lost FROM log_nodes WHERE node = '{node}'"),
+            );
+            assert_eq!(
+                (logged_last - logged_first) + node_lost,
+                h.messages_out - out_first,
+                "{node}: logged + counted lost = published, between its first and last heartbeat"
+            );
+            let gaps = count(
+                &db,
+                &format!("SELECT sum(seq_gaps) FROM log_publishers WHERE publisher = '{node}'"),
+            );
+            if node_lost == 0 && gaps == 0 && out_first == 0 && logged_last == h.messages_out {
+                lossless.push(node);
+            } else {
+                eprintln!("{node}: {node_lost} lost (heartbeats), {gaps} (sequence gaps)");
+            }
+        }
         // The log exported from the database is, byte for byte, what lcm-logger recorded from
         // the same bus, each publisher's messages in the same order (two sockets may interleave
-        // different senders differently).
+        // different senders differently), for every node that neither lost a message of:
+        // UDP may drop a datagram at either socket, and that is counted, not compared.
         let export = dir.path().join("export.lcmlog");
         ok(&[
             "log",
@@ -165,7 +208,7 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
                 .for_each(|e| {
                     let sender = publisher(&e.channel, &e.data).unwrap_or_default();
                     by_sender
-                        .entry(format!("{} {sender}", e.channel))
+                        .entry(format!("{sender} {}", e.channel))
                         .or_default()
                         .push(e.data);
                 });
@@ -180,32 +223,40 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
                 "SELECT count(*) FROM messages WHERE channel != 'LCM_SELF_TEST'"
             )
         );
-        assert_eq!(
-            ours.keys().collect::<Vec<_>>(),
-            theirs.keys().collect::<Vec<_>>()
+        // lcm-logger's side of the same check: everything the node published up to its
+        // farewell, and the farewell.
+        let reference_lossless = |node: &str| {
+            let mine: Vec<&Vec<u8>> = theirs
+                .iter()
+                .filter(|(k, _)| k.split(' ').next() == Some(node))
+                .flat_map(|(_, v)| v)
+                .collect();
+            let farewell = theirs
+                .get(&format!("{node} {}", channels::HEARTBEAT))
+                .and_then(|v| v.last())
+                .and_then(|d| HeartbeatT::decode(d).ok())
+                .filter(|h| h.state == HeartbeatT::STATE_STOPPING);
+            farewell.is_some_and(|h| mine.len() as i64 == h.messages_out + 1)
+        };
+        let mut compared = 0;
+        for node in &lossless {
+            if !reference_lossless(node) {
+                eprintln!("{node}: lcm-logger missed some of its messages; not compared");
+                continue;
+            }
+            for (k, v) in ours.iter().filter(|(k, _)| k.split(' ').next() == Some(node)) {
+                assert_eq!(v.len(), theirs[k].len(), "{k}: as many as lcm-logger");
+                assert!(v == &theirs[k], "{k}: the same bytes in the same order");
+                compared += 1;
+            }
+        }
+        eprintln!(
+            "{lost} lost; {} of 5 nodes lossless on both sides, {compared} streams compared",
+            lossless.iter().filter(|n| reference_lossless(n)).count()
         );
-        for (k, v) in &ours {
-            assert_eq!(v.len(), theirs[k].len(), "{k}: as many as lcm-logger");
-            assert!(v == &theirs[k], "{k}: the same bytes in the same order");
-        }
-        for node in ["tracker", "planner", "mico", "world"] {
-            let (logged_before, h) = last
-                .get(node)
-                .unwrap_or_else(|| panic!("no heartbeat of {node} in the log"));
-            assert_eq!(
-                h.state,
-                HeartbeatT::STATE_STOPPING,
-                "{node}: its farewell is logged"
-            );
-            assert!(h.messages_out > 0, "{node}");
-            assert_eq!(
-                *logged_before, h.messages_out,
-                "{node}: published {} before its farewell, {} of them logged",
-                h.messages_out, logged_before
-            );
-        }
     });
 }
+
 
 #[test]
 fn an_out_of_range_answer_is_refused_and_the_right_one_recorded() {

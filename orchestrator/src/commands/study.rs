@@ -379,11 +379,10 @@ pub fn session(c: SessionCommand) -> anyhow::Result<()> {
                     keys,
                 })?;
                 outln!(
-                    "{participant}: {} trials committed, {} to go; {} messages logged ({} dropped)",
+                    "{participant}: {} trials committed, {} to go; {}",
                     s.committed,
                     s.remaining,
-                    s.messages,
-                    s.dropped
+                    s.log_line()
                 );
                 return Ok(());
             }
@@ -414,11 +413,10 @@ pub fn session(c: SessionCommand) -> anyhow::Result<()> {
             let _ = printer.join();
             let s = r?;
             outln!(
-                "{participant}: {} trials committed, {} to go; {} messages logged ({} dropped){}",
+                "{participant}: {} trials committed, {} to go; {}{}",
                 s.committed,
                 s.remaining,
-                s.messages,
-                s.dropped,
+                s.log_line(),
                 if s.aborted_on_takeover > 0 {
                     format!(
                         "; {} run(s) a stopped orchestrator left were marked aborted",
@@ -701,11 +699,12 @@ pub fn demo_run(db: &DbArg, a: DemoArgs) -> anyhow::Result<()> {
     out!("{}", report::summary(&store)?);
     let size = std::fs::metadata(&db.path).map(|m| m.len()).unwrap_or(0);
     outln!(
-        "\n{} in {:.1} s: {} messages logged ({} dropped), {} bystander sets; {:.0} MB{}",
+        "\n{} in {:.1} s: {} messages logged ({} dropped, {} lost), {} bystander sets; {:.0} MB{}",
         db.path.display(),
         t0.elapsed().as_secs_f64(),
         r.messages,
         r.dropped,
+        r.lost,
         r.sets,
         size as f64 / 1e6,
         if r.resumed { " (resumed)" } else { "" }

@@ -1,0 +1,322 @@
+//! What the message log could not hold, counted: a listener cannot log a datagram it never
+//! received, but every catalogue message carries its publisher's `seq` and every heartbeat its
+//! node's `messages_out`, so what was lost on the way is counted per publisher, never hidden.
+//!
+//! [`LossLedger`] sees every message the session received, in order, and keeps:
+//! - per publisher and channel, the messages received and the gaps in their sequence numbers
+//!   (a forward jump of more than one; a step back or a jump over [`MAX_SEQ_GAP`] is a
+//!   restarted publisher, not loss);
+//! - per node that sends heartbeats, between its first and its last heartbeat heard, what it
+//!   said it published (`messages_out` of the last minus that of the first) against what was
+//!   received from it in between; the difference is what it published that never arrived.
+//!
+//! A publisher's loss is the larger of the two (each misses what the other sees: gaps after
+//! the last heartbeat, or trailing messages no later one reveals); the session's `lost` is
+//! their sum, a lower bound of what UDP lost. Pure: no IO, unit-tested.
+
+use std::collections::BTreeMap;
+
+use lcm::Message;
+use lcmtypes::channels;
+use lcmtypes::telestudy::{EstopT, HeartbeatT};
+use rig::node_core::MAX_SEQ_GAP;
+use rig::topology::Role;
+use rig::wire::{Code, NodeState};
+use store::{NodeLoss, PublisherLoss};
+
+/// The node that publishes a message, as the rig's nodes do: heartbeats carry their node's
+/// name, each data channel has one publishing node, and an ESTOP names its source (the
+/// session engine's, "experimenter", is the orchestrator's). `None` for what is not a
+/// catalogue message (liblcm's self-test, foreign channels) or does not decode.
+pub fn publisher(channel: &str, data: &[u8]) -> Option<String> {
+    let role = match channel {
+        c if c == channels::HAND_POSE => Role::Tracker,
+        c if c == channels::GRASP_PLAN || c == channels::MICO_COMMAND => Role::Planner,
+        c if c == channels::MICO_STATUS => Role::Mico,
+        c if c == channels::WORLD_STATE => Role::World,
+        c if c == channels::TRIAL_CONTROL => Role::Orchestrator,
+        c if c == channels::HEARTBEAT => return HeartbeatT::decode(data).ok().map(|h| h.node),
+        c if c == channels::ESTOP => {
+            let source = EstopT::decode(data).ok()?.source;
+            return Some(if source == crate::engine::ESTOP_SOURCE {
+                Role::Orchestrator.name().to_string()
+            } else {
+                source
+            });
+        }
+        _ => return None,
+    };
+    Some(role.name().to_string())
+}
+
+#[derive(Debug, Clone, Default)]
+struct Stream {
+    received: u64,
+    last_seq: Option<i64>,
+    gaps: u64,
+}
+
+/// A node's heartbeats: the first heard and the last, each with what had been received from
+/// the node before it.
+#[derive(Debug, Clone)]
+struct Beats {
+    count: u64,
+    first_out: i64,
+    first_received: u64,
+    last_out: i64,
+    last_received: u64,
+    farewell: bool,
+    /// What earlier lives of the node (before a restart reset its counters) lost.
+    lost_before: u64,
+}
+
+impl Beats {
+    fn lost(&self) -> u64 {
+        let published = self.last_out.saturating_sub(self.first_out);
+        let received = (self.last_received - self.first_received) as i64;
+        self.lost_before
+            .saturating_add(published.saturating_sub(received).max(0) as u64)
+    }
+}
+
+/// Every message a session received, counted for what was lost before it arrived.
+#[derive(Debug, Clone, Default)]
+pub struct LossLedger {
+    streams: BTreeMap<(String, String), Stream>,
+    received_from: BTreeMap<String, u64>,
+    nodes: BTreeMap<String, Beats>,
+}
+
+impl LossLedger {
+    /// One received message, in the order received.
+    pub fn observe(&mut self, channel: &str, data: &[u8]) {
+        let Some(from) = publisher(channel, data) else {
+            return;
+        };
+        let before = self.received_from.get(&from).copied().unwrap_or(0);
+        if channel == channels::HEARTBEAT {
+            if let Ok(h) = HeartbeatT::decode(data) {
+                self.beat(&from, &h, before);
+            }
+        }
+        let s = self
+            .streams
+            .entry((from.clone(), channel.to_string()))
+            .or_default();
+        s.received += 1;
+        if let Some(seq) = rig::monitor::seq_of(data) {
+            if let Some(last) = s.last_seq {
+                // Checked: sequence numbers are external input.
+                if let Some(d) = seq.checked_sub(last).filter(|d| (2..=MAX_SEQ_GAP).contains(d)) {
+                    s.gaps += (d - 1) as u64;
+                }
+            }
+            s.last_seq = Some(seq);
+        }
+        *self.received_from.entry(from).or_default() += 1;
+    }
+
+    fn beat(&mut self, node: &str, h: &HeartbeatT, received_before: u64) {
+        let farewell = NodeState::from_code(h.state) == Ok(NodeState::Stopping);
+        match self.nodes.get_mut(node) {
+            Some(b) if h.messages_out >= b.last_out => {
+                b.count += 1;
+                b.last_out = h.messages_out;
+                b.last_received = received_before;
+                b.farewell = farewell;
+            }
+            // A restarted node counts from zero again: its earlier life's loss is kept.
+            Some(b) => {
+                let lost_before = b.lost();
+                *b = Beats {
+                    count: b.count + 1,
+                    first_out: h.messages_out,
+                    first_received: received_before,
+                    last_out: h.messages_out,
+                    last_received: received_before,
+                    farewell,
+                    lost_before,
+                };
+            }
+            None => {
+                self.nodes.insert(
+                    node.to_string(),
+                    Beats {
+                        count: 1,
+                        first_out: h.messages_out,
+                        first_received: received_before,
+                        last_out: h.messages_out,
+                        last_received: received_before,
+                        farewell,
+                        lost_before: 0,
+                    },
+                );
+            }
+        }
+    }
+
+    /// Whether every node heard so far has said farewell (its last heartbeat is STOPPING),
+    /// leaving out `except` (e.g. nodes that stay on the LAN after the session).
+    pub fn all_farewells(&self, except: &[&str]) -> bool {
+        self.nodes
+            .iter()
+            .filter(|(n, _)| !except.contains(&n.as_str()))
+            .all(|(_, b)| b.farewell)
+    }
+
+    /// Whether `node`'s last heartbeat heard is its farewell.
+    pub fn said_farewell(&self, node: &str) -> bool {
+        self.nodes.get(node).is_some_and(|b| b.farewell)
+    }
+
+    /// Per publisher and channel.
+    pub fn publishers(&self) -> Vec<PublisherLoss> {
+        self.streams
+            .iter()
+            .map(|((publisher, channel), s)| PublisherLoss {
+                publisher: publisher.clone(),
+                channel: channel.clone(),
+                received: s.received,
+                seq_gaps: s.gaps,
+            })
+            .collect()
+    }
+
+    /// Per node that sent heartbeats.
+    pub fn nodes(&self) -> Vec<NodeLoss> {
+        self.nodes
+            .iter()
+            .map(|(node, b)| NodeLoss {
+                node: node.clone(),
+                heartbeats: b.count,
+                first_out: b.first_out,
+                messages_out: b.last_out,
+                received: b.last_received - b.first_received,
+                lost: b.lost(),
+                farewell: b.farewell,
+            })
+            .collect()
+    }
+
+    /// Messages counted lost: per publisher the larger of its sequence gaps and its
+    /// heartbeats' deficit, summed.
+    pub fn lost(&self) -> u64 {
+        let mut gaps: BTreeMap<&str, u64> = BTreeMap::new();
+        for ((publisher, _), s) in &self.streams {
+            *gaps.entry(publisher).or_default() += s.gaps;
+        }
+        let mut total = 0u64;
+        for (publisher, g) in &gaps {
+            let beats = self.nodes.get(*publisher).map_or(0, Beats::lost);
+            total = total.saturating_add((*g).max(beats));
+        }
+        total
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use lcmtypes::telestudy::GraspPlanT;
+
+    fn plan(seq: i64) -> Vec<u8> {
+        GraspPlanT {
+            seq,
+            ..GraspPlanT::default()
+        }
+        .encode()
+        .unwrap()
+    }
+
+    fn beat(node: &str, seq: i64, out: i64, state: NodeState) -> Vec<u8> {
+        HeartbeatT {
+            seq,
+            node: node.into(),
+            messages_out: out,
+            state: state.code(),
+            ..HeartbeatT::default()
+        }
+        .encode()
+        .unwrap()
+    }
+
+    /// The planner: a heartbeat, then `plans` (seqs), then its farewell counting `out`.
+    fn planner(plans: &[i64], out: i64) -> LossLedger {
+        let mut l = LossLedger::default();
+        l.observe(channels::HEARTBEAT, &beat("planner", 1, 0, NodeState::Running));
+        for s in plans {
+            l.observe(channels::GRASP_PLAN, &plan(*s));
+        }
+        l.observe(
+            channels::HEARTBEAT,
+            &beat("planner", 2, out, NodeState::Stopping),
+        );
+        l
+    }
+
+    #[test]
+    fn nothing_lost_is_nothing_counted() {
+        let l = planner(&[1, 2, 3], 4);
+        assert_eq!(l.lost(), 0);
+        let n = &l.nodes()[0];
+        assert_eq!((n.received, n.messages_out, n.lost, n.farewell), (4, 4, 0, true));
+        assert!(l.all_farewells(&[]));
+    }
+
+    #[test]
+    fn a_skipped_sequence_number_is_counted_by_both_measures() {
+        let l = planner(&[1, 2, 4], 5);
+        assert_eq!(l.lost(), 1);
+        let p = l
+            .publishers()
+            .into_iter()
+            .find(|p| p.channel == channels::GRASP_PLAN)
+            .unwrap();
+        assert_eq!((p.received, p.seq_gaps), (3, 1));
+        assert_eq!(l.nodes()[0].lost, 1);
+    }
+
+    #[test]
+    fn a_trailing_loss_only_the_heartbeat_sees_is_counted() {
+        // Plans 4 and 5 never arrived; no later plan reveals the gap, the farewell does.
+        let l = planner(&[1, 2, 3], 6);
+        assert_eq!(l.publishers()[0].seq_gaps, 0);
+        assert_eq!(l.lost(), 2);
+    }
+
+    #[test]
+    fn a_gap_after_the_last_heartbeat_is_counted_by_sequence() {
+        let mut l = planner(&[1, 2, 3], 4);
+        l.observe(channels::GRASP_PLAN, &plan(7));
+        assert_eq!(l.lost(), 3);
+    }
+
+    #[test]
+    fn restarts_and_hostile_sequence_numbers_are_not_loss() {
+        let mut l = LossLedger::default();
+        for s in [5, 6, 1, 2, i64::MAX, i64::MIN, 3] {
+            l.observe(channels::GRASP_PLAN, &plan(s));
+        }
+        assert_eq!(l.lost(), 0);
+        // A node whose counters went back (restarted) starts a new window; the old one's
+        // deficit stays counted.
+        let mut l = planner(&[1, 2], 5);
+        l.observe(channels::HEARTBEAT, &beat("planner", 1, 0, NodeState::Running));
+        l.observe(
+            channels::HEARTBEAT,
+            &beat("planner", 2, 1, NodeState::Running),
+        );
+        assert_eq!(l.nodes()[0].lost, 2);
+        assert!(!l.all_farewells(&[]));
+        assert!(l.all_farewells(&["planner"]));
+    }
+
+    #[test]
+    fn undecodable_and_foreign_messages_are_not_attributed() {
+        let mut l = LossLedger::default();
+        l.observe("LCM_SELF_TEST", b"self test");
+        l.observe(channels::HEARTBEAT, b"\x00\x01");
+        assert!(l.publishers().is_empty());
+        assert_eq!(l.lost(), 0);
+    }
+}
