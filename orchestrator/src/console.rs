@@ -294,7 +294,7 @@ fn session_view(
             let detail = n.state.map_or("?", |s| s.name()).to_string();
             match nodes.iter_mut().find(|r| r.name == n.node) {
                 Some(r) => r.detail = detail,
-                None if n.node != rig::topology::Role::Orchestrator.name() => nodes.push(NodeRow {
+                None if n.node != rig::role::Role::Orchestrator.name() => nodes.push(NodeRow {
                     name: n.node.clone(),
                     required: false,
                     present: n.beat_age_s < p.rig.heartbeat_timeout_s,

@@ -18,8 +18,8 @@
 use lcm::Message;
 use lcmtypes::telestudy::{ArmStatusT, EstopT, GraspPlanT, HandPoseT, TrialControlT, WorldStateT};
 use planner::{Controller, Gain, Task};
-use rig::bus::Outbox;
 use rig::monitor::{BusMonitor, Verdict};
+use rig::outbox::Outbox;
 use rig::wire::{self, Code, ObjectState, Phase};
 use store::{
     Attempt, AttemptResult, ChannelStat, Decider, EventKind, Grasp, NodeHealth, Outcome, RunCommit,

@@ -141,7 +141,7 @@ pub fn write_demos(
     out: &Path,
 ) -> Result<usize, ModelsError> {
     let scene = Scene::default();
-    let demos = rig::demos::generate(hand, &scene, seed, per_combination);
+    let demos = rig::demonstrator::generate(hand, &scene, seed, per_combination);
     write_new(out, &demos.to_csv(&planner::Schema::new(hand, &scene)))?;
     Ok(demos.features.len())
 }
@@ -177,7 +177,8 @@ mod tests {
     fn shipped_demos_are_the_seeded_generator_output() {
         let scene = Scene::default();
         for hand in Hand::ALL {
-            let d = rig::demos::generate(hand, &scene, SHIPPED_SEED, SHIPPED_PER_COMBINATION);
+            let d =
+                rig::demonstrator::generate(hand, &scene, SHIPPED_SEED, SHIPPED_PER_COMBINATION);
             assert_eq!(
                 d.to_csv(&planner::Schema::new(hand, &scene)),
                 shipped_demos(hand),

@@ -15,11 +15,13 @@ use std::time::Duration;
 
 use lcmtypes::channels::CATALOGUE;
 use planner::{Gain, Hand, Planner, Scene, Schema};
-use rig::bus::{Node, Outbox};
+use rig::bus::Node;
 use rig::clock::{micros, Clock, ManualClock};
 use rig::monitor::BusMonitor;
 use rig::node_core::NodeCore;
-use rig::topology::{Role, Topology};
+use rig::outbox::Outbox;
+use rig::role::Role;
+use rig::topology::Topology;
 use rig::wire::NodeState;
 use store::{Access, EventKind, ParticipantRow, Role as PRole, RunCommit, SessionMode, Store};
 

@@ -5,7 +5,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use crate::gmm::Gmm;
-use crate::grasp_model::ModelError;
+use crate::model_error::ModelError;
 use crate::schema::Hand;
 use crate::task::{Combination, Task};
 

@@ -6,8 +6,9 @@ use serde::{Deserialize, Serialize};
 use crate::arbitration::{Arbitration, Gain};
 use crate::divergence::{divergence, projection_matrix};
 use crate::gmm::Gmm;
-use crate::grasp_model::{GraspModel, ModelError};
+use crate::grasp_model::GraspModel;
 use crate::intent::{descriptor, Probability};
+use crate::model_error::ModelError;
 use crate::schema::{Hand, HandSample, Schema};
 use crate::sqp::{self, Memory, Objective, SolveResult, SolveStatus, SqpOptions};
 use crate::task::Combination;
@@ -253,7 +254,7 @@ impl Planner {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::demos::{synthetic_demos, Demos};
+    use crate::demonstrations::{synthetic_demos, Demos};
     use crate::divergence::divergence;
     use crate::gmm::{Covariance, FitOptions};
     use crate::schema::Scene;

@@ -13,35 +13,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use lcm::{Lcm, Message, RawMessage};
+use lcm::{Lcm, RawMessage};
 
 use crate::clock::{Clock, ManualClock};
 use crate::node_core::NodeCore;
-
-/// What a node publishes in answer to a message or a wake-up, in order.
-#[derive(Debug, Default)]
-pub struct Outbox {
-    messages: Vec<(String, Vec<u8>)>,
-    /// Messages the node built but that did not encode (inconsistent array lengths).
-    pub encode_errors: u64,
-}
-
-impl Outbox {
-    pub fn publish<T: Message>(&mut self, channel: &str, msg: &T) {
-        match msg.encode() {
-            Ok(bytes) => self.messages.push((channel.to_string(), bytes)),
-            Err(_) => self.encode_errors += 1,
-        }
-    }
-
-    pub fn publish_raw(&mut self, channel: &str, bytes: Vec<u8>) {
-        self.messages.push((channel.to_string(), bytes));
-    }
-
-    fn take(&mut self) -> Vec<(String, Vec<u8>)> {
-        std::mem::take(&mut self.messages)
-    }
-}
+use crate::outbox::Outbox;
 
 /// One node of the rig. What every node shares (name, counters, heartbeats) is its
 /// [`NodeCore`]; the defaults below use it.

@@ -29,10 +29,11 @@ use lcmtypes::telestudy::HandPoseT;
 use serde::Deserialize;
 
 use crate::node_core::NodeCore;
-use crate::topology::Role;
+use crate::role::Role;
 
-use crate::bus::{Node, Outbox};
+use crate::bus::Node;
 use crate::geometry::{cross, dot3, norm3, quat_from_columns, scale3, sub3, Quat};
+use crate::outbox::Outbox;
 
 /// Summed flexion of a finger in a full fist: MCP 90°, PIP 110°, DIP 80° (radians).
 pub const FIST_FINGER: f64 = 280.0 * std::f64::consts::PI / 180.0;

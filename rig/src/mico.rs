@@ -23,18 +23,24 @@ use lcmtypes::telestudy::{ArmCommandT, ArmStatusT, EstopT};
 use planner::schema::PALM_CLEARANCE;
 use planner::Scene;
 
-use crate::bus::{Node, Outbox};
+use crate::bus::Node;
 use crate::clock::micros;
 use crate::geometry::{angle_between, norm3, normalize, slerp, sub3, Quat};
 use crate::node_core::NodeCore;
-use crate::planner_node::FINGER_TURNS_CLOSED;
-use crate::topology::Role;
+use crate::outbox::Outbox;
+use crate::role::Role;
 use crate::wire::{ArmMode, Code};
 
 /// The hand may close on its target once this close to the commanded position, m.
 pub const ARRIVED_M: f64 = 0.02;
 /// … and orientation, rad.
 pub const ARRIVED_RAD: f64 = 0.25;
+
+/// Kinova finger position of a fully closed MICO finger, in turns (kinova-ros: 0 open … ~6800).
+pub const FINGER_TURNS_CLOSED: f64 = 6800.0;
+
+/// Where the simulated MICO starts: above its base, in front of it.
+pub const HOME: [f64; 3] = [0.0, 0.25, 0.30];
 
 /// A motion target, as the node hands it to the arm (already validated and clamped).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -8,8 +8,8 @@ use std::time::Duration;
 use lcmtypes::channels;
 use lcmtypes::telestudy::HeartbeatT;
 
-use crate::bus::Outbox;
 use crate::clock::micros;
+use crate::outbox::Outbox;
 use crate::wire::{Code, NodeState};
 
 /// A sequence jump larger than this is taken as a restarted publisher, not as loss.

@@ -43,11 +43,12 @@ use planner::schema::rotvec_to_quaternion;
 use planner::{Hand, Scene, Task};
 
 use crate::affordance::{Affordance, OPEN};
-use crate::bus::{Node, Outbox};
+use crate::bus::Node;
 use crate::geometry::{add3, norm3, scale3, sub3};
 use crate::node_core::NodeCore;
+use crate::outbox::Outbox;
 use crate::random::{normal, uniform, SplitMix64};
-use crate::topology::Role;
+use crate::role::Role;
 use crate::wire::{Code, ObjectState, Phase};
 
 /// One simulated participant.

@@ -25,14 +25,13 @@ use lcmtypes::telestudy::{ArmCommandT, GraspPlanT, HandPoseT, HeartbeatT, TrialC
 use planner::schema::rotvec_to_quaternion;
 use planner::{Controller, Gain, Hand, HandSample, Memory, PlanRequest, PlanStatus, Planner};
 
-use crate::bus::{Node, Outbox};
+use crate::bus::Node;
 use crate::clock::Clock;
+use crate::mico::FINGER_TURNS_CLOSED;
 use crate::node_core::NodeCore;
-use crate::topology::Role;
+use crate::outbox::Outbox;
+use crate::role::Role;
 use crate::wire::{Code, Phase};
-
-/// Kinova finger position of a fully closed MICO finger, in turns (kinova-ros: 0 open … ~6800).
-pub const FINGER_TURNS_CLOSED: f64 = 6800.0;
 
 #[derive(Debug, Clone)]
 pub struct NodeConfig {
@@ -354,7 +353,7 @@ mod tests {
         let scene = Scene::default();
         let fit = |h| {
             GraspModel::fit(
-                &crate::demos::generate(h, &scene, 1, 40),
+                &crate::demonstrator::generate(h, &scene, 1, 40),
                 &scene,
                 &FitOptions::default(),
             )
@@ -528,13 +527,13 @@ mod tests {
         assert!(PlannerNode::new(
             Planner::new(
                 GraspModel::fit(
-                    &crate::demos::generate(Hand::Gripper2, &Scene::default(), 1, 30),
+                    &crate::demonstrator::generate(Hand::Gripper2, &Scene::default(), 1, 30),
                     &Scene::default(),
                     &FitOptions::default()
                 )
                 .unwrap(),
                 &GraspModel::fit(
-                    &crate::demos::generate(Hand::Human, &Scene::default(), 1, 30),
+                    &crate::demonstrator::generate(Hand::Human, &Scene::default(), 1, 30),
                     &Scene::default(),
                     &FitOptions::default()
                 )

@@ -10,11 +10,9 @@ use planner::Planner;
 
 use crate::bus::Lockstep;
 use crate::clock::{Clock, ManualClock};
-use crate::topology::{Role, Topology, TopologyError};
+use crate::role::Role;
+use crate::topology::{Topology, TopologyError};
 use crate::trials::{Outcomes, TrialRunner, TrialSpec};
-
-/// Where the simulated MICO starts: above its base, in front of it.
-pub const HOME: [f64; 3] = [0.0, 0.25, 0.30];
 
 /// Virtual time a lockstep run starts at: 2026-01-01T00:00:00Z (any fixed time would do; a
 /// fixed one makes the message stream reproducible).
@@ -65,7 +63,7 @@ mod tests {
         let scene = Scene::default();
         let fit = |h| {
             GraspModel::fit(
-                &crate::demos::generate(h, &scene, 1, 60),
+                &crate::demonstrator::generate(h, &scene, 1, 60),
                 &scene,
                 &FitOptions::default(),
             )

@@ -18,56 +18,12 @@ use planner::Planner;
 use crate::bus::{Lockstep, LockstepError, Node};
 use crate::clock::{Clock, ManualClock};
 use crate::landmarks::LandmarksTracker;
-use crate::mico::{MicoConfig, MicoNode, SimArm};
+use crate::mico::{MicoConfig, MicoNode, SimArm, HOME};
 use crate::operator::{Operator, OperatorConfig, Profile};
 use crate::planner_node::{NodeConfig, PlannerNode, PlannerNodeError};
-use crate::sim::HOME;
+use crate::role::Role;
 use crate::supervisor::ChildSpec;
 use crate::world::{World, WorldConfig};
-
-/// A node of the rig (or a driver of it), by what it does.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Role {
-    /// The MICO arm driver.
-    Mico,
-    /// The simulated world (the cup and its ground truth).
-    World,
-    /// The planner node.
-    Planner,
-    /// The hand tracker: the simulated operator, or the camera bridge.
-    Tracker,
-    /// Trials without the orchestrator (`rig trial`, `rig up --loop-trials`, lockstep runs).
-    Trials,
-    /// The study's session engine (`telestudy session run`, `telestudy demo`).
-    Orchestrator,
-}
-
-impl Role {
-    /// The node's name: in its heartbeats, in `rig status`, and the name the supervisor
-    /// waits for when it starts the node.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Role::Mico => "mico",
-            Role::World => "world",
-            Role::Planner => "planner",
-            Role::Tracker => "tracker",
-            Role::Trials => "trials",
-            Role::Orchestrator => "orchestrator",
-        }
-    }
-
-    /// In lockstep, nodes woken at the same instant run in the order a command flows through
-    /// the rig: the trial driver, the tracker, the planner, the arm, the world.
-    fn flow_rank(self) -> u8 {
-        match self {
-            Role::Trials | Role::Orchestrator => 0,
-            Role::Tracker => 1,
-            Role::Planner => 2,
-            Role::Mico => 3,
-            Role::World => 4,
-        }
-    }
-}
 
 /// Where the tracker's hand comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -373,7 +329,7 @@ mod tests {
         let scene = Scene::default();
         let fit = |h| {
             GraspModel::fit(
-                &crate::demos::generate(h, &scene, 1, 30),
+                &crate::demonstrator::generate(h, &scene, 1, 30),
                 &scene,
                 &FitOptions::default(),
             )

@@ -12,11 +12,12 @@ use lcmtypes::telestudy::{TrialControlT, WorldStateT};
 use planner::{Controller, Gain, Task};
 use serde::Serialize;
 
-use crate::bus::{Node, Outbox};
+use crate::bus::Node;
 use crate::clock::micros;
 use crate::node_core::NodeCore;
+use crate::outbox::Outbox;
+use crate::role::Role;
 use crate::supervisor::ChildSpec;
-use crate::topology::Role;
 use crate::wire::{self, Code, ObjectState, Phase};
 
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -23,12 +23,13 @@ use planner::schema::quaternion_to_rotvec;
 use planner::{Hand, Scene, Task};
 
 use crate::affordance::Affordance;
-use crate::bus::{Node, Outbox};
+use crate::bus::Node;
 use crate::clock::micros;
 use crate::geometry::{add3, norm3, normalize, sub3};
+use crate::mico::FINGER_TURNS_CLOSED;
 use crate::node_core::NodeCore;
-use crate::planner_node::FINGER_TURNS_CLOSED;
-use crate::topology::Role;
+use crate::outbox::Outbox;
+use crate::role::Role;
 use crate::wire::{world_task_code, Code, ObjectState, Phase};
 
 #[derive(Debug, Clone)]

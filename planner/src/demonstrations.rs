@@ -1,6 +1,6 @@
 //! Demonstrated grasps of one hand (the data a grasp model is fitted to) and their CSV form.
 
-use crate::grasp_model::ModelError;
+use crate::model_error::ModelError;
 use crate::schema::{Hand, Scene, Schema};
 use crate::task::{Combination, Task};
 
