@@ -19,7 +19,8 @@ use planner::{Controller, Planner, Task};
 use rig::monitor::Snapshot;
 use rig::wire::{ArmMode, Code, ObjectState};
 use store::{Access, Store};
-use tui::keys::{Action, Console, Context, Form, Keymap, RankForm, Replay as ReplayKey, Screen};
+use tui::input::{Action, ConsoleInput, Context, Form, RankForm, ReplayKey, Screen};
+use tui::keymap::Keymap;
 use tui::term::{Input, Term};
 use tui::view::{
     ArmView, BlockRow, Cell, ChannelRow, Current, HandView, HomeView, ItemView, NodeRow,
@@ -572,7 +573,7 @@ pub fn run_session(setup: ConsoleSetup) -> Result<SessionSummary, ConsoleError> 
         Err(e) => return shut_down(&mut session, ConsoleError::Terminal(e)),
     };
     let input = tui::term::input();
-    let mut console = Console::new(keys);
+    let mut console = ConsoleInput::new(keys);
     let mut log: VecDeque<String> = VecDeque::new();
     if let Some(path) = &rig_log {
         log.push_back(format!("rig log: {}", path.display()));
@@ -582,7 +583,7 @@ pub fn run_session(setup: ConsoleSetup) -> Result<SessionSummary, ConsoleError> 
     let mut shown = Live::default();
     let mut last_phase = Phase::Ready;
     let mut started: Option<u32> = None;
-    let mut drawn: Option<(SessionView, Console, bool)> = None;
+    let mut drawn: Option<(SessionView, ConsoleInput, bool)> = None;
     let mut last_draw: Option<Instant> = None;
     let mut outcome: Option<Result<SessionSummary, SessionError>> = None;
     let mut quitting = false;
@@ -722,7 +723,7 @@ fn apply_progress(
     log: &mut VecDeque<String>,
     ended: &mut Option<String>,
     started: &mut Option<u32>,
-    console: &mut Console,
+    console: &mut ConsoleInput,
 ) {
     match p {
         Progress::Started { ord, .. } => {
@@ -821,7 +822,7 @@ pub fn run_bystander(db: &Path, evaluator: &str, keys: Keymap) -> Result<u32, Co
     };
     let mut term = Term::open().map_err(ConsoleError::Terminal)?;
     let input = tui::term::input();
-    let mut console = Console::new(keys);
+    let mut console = ConsoleInput::new(keys);
     let mut current: Option<(Shown, Vec<String>)> = None;
     let mut n = 0;
     let mut dirty = true;
@@ -904,9 +905,9 @@ pub fn watch_demo<T: Send>(
         let worker = scope.spawn(demo);
         let mut term = Term::open().map_err(ConsoleError::Terminal)?;
         let input = tui::term::input();
-        let mut console = Console::new(keys);
+        let mut console = ConsoleInput::new(keys);
         let mut grid: Option<(String, Grid, Instant)> = None;
-        let mut drawn: Option<(SessionView, Console)> = None;
+        let mut drawn: Option<(SessionView, ConsoleInput)> = None;
         let log = VecDeque::from(["the demo: simulated operators in virtual time".to_string()]);
         while !worker.is_finished() {
             let who = watch.who.lock().unwrap_or_else(|e| e.into_inner()).clone();
@@ -1096,9 +1097,9 @@ pub fn run_replay(
     );
     let mut term = Term::open().map_err(ConsoleError::Terminal)?;
     let input = tui::term::input();
-    let mut console = Console::new(keys);
+    let mut console = ConsoleInput::new(keys);
     let (mut estop, mut estop_seq) = (false, 0);
-    let mut drawn: Option<(ReplayView, Console)> = None;
+    let mut drawn: Option<(ReplayView, ConsoleInput)> = None;
     // Playing moves the picture with every message: at most one frame per FRAME then, but at
     // once after a key (`drawn` is cleared).
     let mut last_draw: Option<Instant> = None;
@@ -1141,7 +1142,7 @@ pub fn run_replay(
             Some(Action::Replay(ReplayKey::Toggle | ReplayKey::Step(_))) if estop => {
                 console.hint = Some(format!(
                     "e-stop engaged: reset it ({}) before the replay goes on",
-                    console.keys.label(tui::keys::Bind::ResetEStop)
+                    console.keys.label(tui::keymap::Bind::ResetEStop)
                 ));
             }
             Some(Action::Replay(k)) => {

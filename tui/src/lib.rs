@@ -1,13 +1,14 @@
 //! `tui`: the experimenter's terminal console (ratatui): presentation only.
 //!
 //! It renders view models the orchestrator fills ([`view`]), and turns key presses into
-//! [`keys::Action`]s it hands back ([`keys::Console`]); the orchestrator owns the event loop and
-//! carries the actions out through the session engine's command API. Invariant: it knows
-//! nothing of SQLite or LCM (it depends on neither); the orchestrator depends on it, never the
-//! reverse.
+//! [`input::Action`]s it hands back ([`input::ConsoleInput`], through the bindings of a
+//! [`keymap::Keymap`]); the orchestrator owns the event loop and carries the actions out
+//! through the session engine's command API. Invariant: it knows nothing of SQLite or LCM (it
+//! depends on neither); the orchestrator depends on it, never the reverse.
 #![forbid(unsafe_code)]
 
-pub mod keys;
+pub mod input;
+pub mod keymap;
 pub mod screens;
 pub mod term;
 pub mod view;
@@ -15,7 +16,8 @@ pub mod view;
 #[cfg(test)]
 mod snapshots;
 
-pub use keys::{Action, Console, Keymap, Replay, Screen};
+pub use input::{Action, ConsoleInput, ReplayKey, Screen};
+pub use keymap::Keymap;
 pub use screens::{ScreenView, Ui};
 
 /// A line of status text: what, and how it stands.

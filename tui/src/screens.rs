@@ -6,10 +6,11 @@ use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style};
 use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
-use ratatui::widgets::canvas::{Canvas, Line as CLine, Rectangle};
+use ratatui::widgets::canvas::{self, Canvas, Rectangle};
 use ratatui::widgets::{Block, Clear, Paragraph, Widget, Wrap};
 
-use crate::keys::{Bind, Console, Overlay, Screen};
+use crate::input::{ConsoleInput, Overlay, Screen, REPLAY_KEYS};
+use crate::keymap::Bind;
 use crate::view::{
     ArmView, Cell, HandView, HomeView, Phase, PlanView, QuestionnaireView, RankingView, ReplayView,
     SessionView, SideView, WorldView,
@@ -40,7 +41,7 @@ impl ScreenView<'_> {
 /// A screen and the console's state: the widget drawn every frame.
 pub struct Ui<'a> {
     pub view: ScreenView<'a>,
-    pub console: &'a Console,
+    pub console: &'a ConsoleInput,
 }
 
 /// Smaller than this, the screen only says so (and the keys still work).
@@ -131,7 +132,7 @@ fn header(view: &ScreenView<'_>, area: Rect, buf: &mut Buffer) {
     Paragraph::new(Line::from(spans)).render(area, buf);
 }
 
-fn status_bar(console: &Console, screen: Screen, area: Rect, buf: &mut Buffer) {
+fn status_bar(console: &ConsoleInput, screen: Screen, area: Rect, buf: &mut Buffer) {
     let mut spans = Vec::new();
     for (i, (k, what)) in console.hints(screen).into_iter().enumerate() {
         spans.push(Span::styled(format!(" {k} "), KEY));
@@ -568,7 +569,7 @@ fn truncate(s: &str, n: usize) -> String {
 fn questionnaire(
     s: &SessionView,
     q: &QuestionnaireView,
-    console: &Console,
+    console: &ConsoleInput,
     area: Rect,
     buf: &mut Buffer,
 ) {
@@ -633,7 +634,7 @@ fn questionnaire(
         .render(items, buf);
 }
 
-fn ranking(r: &RankingView, console: &Console, area: Rect, buf: &mut Buffer) {
+fn ranking(r: &RankingView, console: &ConsoleInput, area: Rect, buf: &mut Buffer) {
     let crit_h = r.criteria.len() as u16 + 2;
     let [head, pics, ranks] = Layout::vertical([
         Constraint::Length(1),
@@ -684,7 +685,7 @@ fn ranking(r: &RankingView, console: &Console, area: Rect, buf: &mut Buffer) {
 /// Palm and fingers against the cup, seen from the side (metres).
 fn side_view(title: &str, g: Option<SideView>, cup: (f64, f64), area: Rect, buf: &mut Buffer) {
     let (radius, height) = cup;
-    let canvas = Canvas::default()
+    Canvas::default()
         .block(Block::bordered().title(format!(" {title} ")))
         .marker(Marker::Braille)
         .x_bounds([-0.15, 0.15])
@@ -697,7 +698,7 @@ fn side_view(title: &str, g: Option<SideView>, cup: (f64, f64), area: Rect, buf:
                 height,
                 color: Color::Yellow,
             });
-            ctx.draw(&CLine {
+            ctx.draw(&canvas::Line {
                 x1: -0.15,
                 y1: 0.0,
                 x2: 0.15,
@@ -708,7 +709,7 @@ fn side_view(title: &str, g: Option<SideView>, cup: (f64, f64), area: Rect, buf:
                 let (c, s) = (g.pitch.cos(), g.pitch.sin());
                 // The palm: 8 cm across, perpendicular to where the fingers point.
                 let (px, pz) = (-s * 0.04, c * 0.04);
-                ctx.draw(&CLine {
+                ctx.draw(&canvas::Line {
                     x1: g.x - px,
                     y1: g.z - pz,
                     x2: g.x + px,
@@ -722,14 +723,14 @@ fn side_view(title: &str, g: Option<SideView>, cup: (f64, f64), area: Rect, buf:
                     let a = g.pitch - bend;
                     let (mx, mz) = (bx + a.cos() * 0.04, bz + a.sin() * 0.04);
                     let a2 = a - bend;
-                    ctx.draw(&CLine {
+                    ctx.draw(&canvas::Line {
                         x1: bx,
                         y1: bz,
                         x2: mx,
                         y2: mz,
                         color: Color::Cyan,
                     });
-                    ctx.draw(&CLine {
+                    ctx.draw(&canvas::Line {
                         x1: mx,
                         y1: mz,
                         x2: mx + a2.cos() * 0.03,
@@ -738,8 +739,8 @@ fn side_view(title: &str, g: Option<SideView>, cup: (f64, f64), area: Rect, buf:
                     });
                 }
             }
-        });
-    canvas.render(area, buf);
+        })
+        .render(area, buf);
 }
 
 fn centered(area: Rect, w: u16, h: u16) -> Rect {
@@ -753,7 +754,7 @@ fn centered(area: Rect, w: u16, h: u16) -> Rect {
     }
 }
 
-fn overlay(console: &Console, screen: Screen, area: Rect, buf: &mut Buffer) {
+fn overlay(console: &ConsoleInput, screen: Screen, area: Rect, buf: &mut Buffer) {
     match &console.overlay {
         Overlay::None => {}
         Overlay::Help => {
@@ -794,7 +795,7 @@ fn overlay(console: &Console, screen: Screen, area: Rect, buf: &mut Buffer) {
                     ("↑ ↓ Tab", "previous / next item"),
                     ("Enter", "submit (every item answered): commits the trial"),
                 ],
-                Screen::Replay => &crate::keys::REPLAY_KEYS,
+                Screen::Replay => &REPLAY_KEYS,
                 Screen::Ranking => &[
                     ("A B C", "rank the grasps on this criterion, best first"),
                     ("Tab ↑ ↓", "next / previous criterion"),

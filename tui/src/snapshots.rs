@@ -4,7 +4,7 @@
 use ratatui::backend::TestBackend;
 use ratatui::Terminal;
 
-use crate::keys::{Confirm, Console, Form, Overlay, RankForm};
+use crate::input::{Confirm, ConsoleInput, Form, Overlay, RankForm};
 use crate::screens::{ScreenView, Ui};
 use crate::view::*;
 
@@ -273,14 +273,14 @@ fn replay_view() -> ReplayView {
     }
 }
 
-fn draw(view: ScreenView<'_>, console: &Console, w: u16, h: u16) -> String {
+fn draw(view: ScreenView<'_>, console: &ConsoleInput, w: u16, h: u16) -> String {
     let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
     t.draw(|f| f.render_widget(&Ui { view, console }, f.area()))
         .unwrap();
     t.backend().to_string()
 }
 
-fn sizes(name: &str, view: ScreenView<'_>, console: &Console) {
+fn sizes(name: &str, view: ScreenView<'_>, console: &ConsoleInput) {
     for (w, h) in [(80, 24), (160, 48)] {
         insta::assert_snapshot!(format!("{name}_{w}x{h}"), draw(view, console, w, h));
     }
@@ -288,7 +288,11 @@ fn sizes(name: &str, view: ScreenView<'_>, console: &Console) {
 
 #[test]
 fn home() {
-    sizes("home", ScreenView::Home(&home_view()), &Console::default());
+    sizes(
+        "home",
+        ScreenView::Home(&home_view()),
+        &ConsoleInput::default(),
+    );
 }
 
 #[test]
@@ -296,24 +300,24 @@ fn session_running() {
     sizes(
         "session_running",
         ScreenView::Session(&running()),
-        &Console::default(),
+        &ConsoleInput::default(),
     );
 }
 
 #[test]
 fn session_ready_with_missing_nodes_estop_and_a_confirmation() {
-    let c = Console {
+    let c = ConsoleInput {
         overlay: Overlay::Confirm(Confirm::StartWithout(vec!["tracker".into(), "mico".into()])),
-        ..Console::default()
+        ..ConsoleInput::default()
     };
     sizes("session_missing", ScreenView::Session(&ready_missing()), &c);
 }
 
 #[test]
 fn session_help() {
-    let c = Console {
+    let c = ConsoleInput {
         overlay: Overlay::Help,
-        ..Console::default()
+        ..ConsoleInput::default()
     };
     sizes("session_help", ScreenView::Session(&running()), &c);
 }
@@ -323,9 +327,9 @@ fn questionnaire_half_answered() {
     let mut s = running();
     s.phase = Phase::Questionnaire;
     let q = questionnaire();
-    let mut c = Console {
+    let mut c = ConsoleInput {
         form: Form::new(8, 7),
-        ..Console::default()
+        ..ConsoleInput::default()
     };
     for (i, v) in [6, 5, 7, 4].iter().enumerate() {
         c.form.answers[i] = Some(*v);
@@ -337,9 +341,9 @@ fn questionnaire_half_answered() {
 
 #[test]
 fn ranking() {
-    let mut c = Console {
+    let mut c = ConsoleInput {
         rank: RankForm::new(3, 3),
-        ..Console::default()
+        ..ConsoleInput::default()
     };
     c.rank.orders[0] = vec![1, 0, 2];
     c.rank.criterion = 1;
@@ -351,22 +355,22 @@ fn replay_paused_and_its_help() {
     sizes(
         "replay",
         ScreenView::Replay(&replay_view()),
-        &Console::default(),
+        &ConsoleInput::default(),
     );
     let mut r = replay_view();
     (r.playing, r.estop) = (true, true);
-    let c = Console {
+    let c = ConsoleInput {
         overlay: Overlay::Help,
-        ..Console::default()
+        ..ConsoleInput::default()
     };
     insta::assert_snapshot!(draw(ScreenView::Replay(&r), &c, 100, 32));
 }
 
 #[test]
 fn a_note_being_typed() {
-    let c = Console {
+    let c = ConsoleInput {
         overlay: Overlay::Note("participant sneezed".into()),
-        ..Console::default()
+        ..ConsoleInput::default()
     };
     insta::assert_snapshot!(draw(ScreenView::Session(&running()), &c, 80, 24));
 }
@@ -378,11 +382,11 @@ fn tiny_terminals_do_not_panic_and_say_so() {
     let r = ranking_view();
     let h = home_view();
     let rv = replay_view();
-    let c = Console {
+    let c = ConsoleInput {
         overlay: Overlay::Help,
         form: Form::new(8, 7),
         rank: RankForm::new(3, 3),
-        ..Console::default()
+        ..ConsoleInput::default()
     };
     for (w, h_) in [
         (1, 1),

@@ -1,11 +1,11 @@
-//! Keys: the bindings (defaults, overridable by name), and the console's own state (overlays,
-//! the questionnaire and ranking forms), which turns key presses into [`Action`]s for the
-//! orchestrator. Nothing here runs a command: it only says which one was asked for.
+//! The console's input state, apart from the session's ([`ConsoleInput`]: overlays, the
+//! questionnaire and ranking forms), which turns key presses, through the bindings of a
+//! [`Keymap`], into [`Action`]s for the orchestrator. Nothing here runs a command: it only says
+//! which one was asked for.
 
-use std::collections::BTreeMap;
+use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyEventKind};
 
-use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
-
+use crate::keymap::{Bind, Key, Keymap};
 use crate::view::Phase;
 
 /// What the experimenter asked for; the orchestrator carries it out.
@@ -29,13 +29,13 @@ pub enum Action {
     /// Per criterion, the labels' indices best first.
     Rank(Vec<Vec<usize>>),
     /// The replay screen: move the replay.
-    Replay(Replay),
+    Replay(ReplayKey),
     Quit,
 }
 
 /// What the replay screen's keys ask of the replay.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Replay {
+pub enum ReplayKey {
     /// Play / pause (the pause key).
     Toggle,
     /// Camera frames forward (> 0) or back (< 0); it pauses, and publishes the frame.
@@ -60,293 +60,20 @@ pub const REPLAY_KEYS: [(&str, &str); 5] = [
     ("+ -", "faster / slower (×2, ×½)"),
 ];
 
-fn replay_key(code: KeyCode) -> Option<Replay> {
+fn replay_key(code: KeyCode) -> Option<ReplayKey> {
     Some(match code {
-        KeyCode::Right | KeyCode::Char('l') => Replay::Step(1),
-        KeyCode::Left | KeyCode::Char('h') => Replay::Step(-1),
-        KeyCode::Char(']') => Replay::Seek(5),
-        KeyCode::Char('[') => Replay::Seek(-5),
-        KeyCode::Char('}') => Replay::Seek(30),
-        KeyCode::Char('{') => Replay::Seek(-30),
-        KeyCode::Home | KeyCode::Char('g') => Replay::Start,
-        KeyCode::End | KeyCode::Char('G') => Replay::End,
-        KeyCode::Char('+' | '=') => Replay::Faster,
-        KeyCode::Char('-') => Replay::Slower,
+        KeyCode::Right | KeyCode::Char('l') => ReplayKey::Step(1),
+        KeyCode::Left | KeyCode::Char('h') => ReplayKey::Step(-1),
+        KeyCode::Char(']') => ReplayKey::Seek(5),
+        KeyCode::Char('[') => ReplayKey::Seek(-5),
+        KeyCode::Char('}') => ReplayKey::Seek(30),
+        KeyCode::Char('{') => ReplayKey::Seek(-30),
+        KeyCode::Home | KeyCode::Char('g') => ReplayKey::Start,
+        KeyCode::End | KeyCode::Char('G') => ReplayKey::End,
+        KeyCode::Char('+' | '=') => ReplayKey::Faster,
+        KeyCode::Char('-') => ReplayKey::Slower,
         _ => return None,
     })
-}
-
-/// The bindable commands, by the names a key file uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub enum Bind {
-    Start,
-    Success,
-    Fell,
-    Retry,
-    Abort,
-    Pause,
-    Note,
-    EStop,
-    ResetEStop,
-    Quit,
-    Help,
-}
-
-impl Bind {
-    pub const ALL: [Bind; 11] = [
-        Bind::Start,
-        Bind::Success,
-        Bind::Fell,
-        Bind::Retry,
-        Bind::Abort,
-        Bind::Pause,
-        Bind::Note,
-        Bind::EStop,
-        Bind::ResetEStop,
-        Bind::Quit,
-        Bind::Help,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Bind::Start => "start",
-            Bind::Success => "success",
-            Bind::Fell => "fell",
-            Bind::Retry => "retry",
-            Bind::Abort => "abort",
-            Bind::Pause => "pause",
-            Bind::Note => "note",
-            Bind::EStop => "estop",
-            Bind::ResetEStop => "reset_estop",
-            Bind::Quit => "quit",
-            Bind::Help => "help",
-        }
-    }
-
-    pub fn describe(self) -> &'static str {
-        match self {
-            Bind::Start => "start the next trial",
-            Bind::Success => "mark the trial a success",
-            Bind::Fell => "mark: the cup fell",
-            Bind::Retry => "a failed attempt: try again",
-            Bind::Abort => "abort the trial (it runs again later)",
-            Bind::Pause => "pause / resume",
-            Bind::Note => "write a note (stored, timestamped)",
-            Bind::EStop => "EMERGENCY STOP the arm (any screen)",
-            Bind::ResetEStop => "reset the e-stop (asks first)",
-            Bind::Quit => "quit (asks first)",
-            Bind::Help => "this help",
-        }
-    }
-}
-
-/// A key as bindings name it: a code and whether Ctrl is held.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Key {
-    pub code: KeyCode,
-    pub ctrl: bool,
-}
-
-impl Key {
-    fn of(e: &KeyEvent) -> Key {
-        Key {
-            code: e.code,
-            ctrl: e.modifiers.contains(KeyModifiers::CONTROL),
-        }
-    }
-
-    /// `"s"`, `"R"`, `"space"`, `"ctrl-e"`, `"F5"`, `"enter"`: names in any case (as the help
-    /// shows them), a single character as it is typed.
-    pub fn parse(s: &str) -> Option<Key> {
-        let lower = s.to_ascii_lowercase();
-        let (ctrl, rest) = match lower.strip_prefix("ctrl-") {
-            Some(_) => (true, &s[5..]),
-            None => (false, s),
-        };
-        let name = rest.to_ascii_lowercase();
-        let code = match name.as_str() {
-            "space" => KeyCode::Char(' '),
-            "enter" => KeyCode::Enter,
-            "tab" => KeyCode::Tab,
-            "backspace" => KeyCode::Backspace,
-            "delete" => KeyCode::Delete,
-            f if f.len() > 1 && f.starts_with('f') => match f[1..].parse() {
-                Ok(n @ 1..=24) => KeyCode::F(n),
-                _ => return None,
-            },
-            _ if rest.chars().count() == 1 => {
-                let c = rest.chars().next()?;
-                // Terminals report Ctrl with a letter in lower case.
-                KeyCode::Char(if ctrl { c.to_ascii_lowercase() } else { c })
-            }
-            _ => return None,
-        };
-        Some(Key { code, ctrl })
-    }
-
-    /// Text in a note: a character typed without Ctrl.
-    fn is_text(self) -> bool {
-        matches!(self.code, KeyCode::Char(_)) && !self.ctrl
-    }
-
-    /// Keys the screens use themselves (confirm, submit, answer, move, rank), which a
-    /// command acting on every screen must not take.
-    fn reserved(self) -> bool {
-        if self.ctrl {
-            return false;
-        }
-        match self.code {
-            KeyCode::Enter | KeyCode::Esc | KeyCode::Tab | KeyCode::BackTab => true,
-            KeyCode::Backspace | KeyCode::Up | KeyCode::Down | KeyCode::Left | KeyCode::Right => {
-                true
-            }
-            KeyCode::Char(c) => c.is_ascii_digit() || "yYhjklaAbBcCgG[]{}+=-".contains(c),
-            _ => false,
-        }
-    }
-
-    pub fn label(self) -> String {
-        let base = match self.code {
-            KeyCode::Char(' ') => "Space".to_string(),
-            KeyCode::Char(c) => c.to_string(),
-            KeyCode::Enter => "Enter".into(),
-            KeyCode::Tab => "Tab".into(),
-            KeyCode::Backspace => "Backspace".into(),
-            KeyCode::Delete => "Delete".into(),
-            KeyCode::F(n) => format!("F{n}"),
-            other => format!("{other:?}"),
-        };
-        if self.ctrl {
-            format!("Ctrl-{}", base.to_uppercase())
-        } else {
-            base
-        }
-    }
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum KeyError {
-    #[error("keys.{0}: no such command (known: {known})", known = Bind::ALL.map(Bind::name).join(", "))]
-    UnknownCommand(String),
-    #[error("keys.{command}: {key:?} is not a key (a character, space, enter, tab, f1..f12, ctrl-<key>)")]
-    BadKey { command: String, key: String },
-    #[error("keys: {key} is bound to both {first} and {second}")]
-    Taken {
-        key: String,
-        first: String,
-        second: String,
-    },
-    #[error("keys.{command}: needs at least one key")]
-    Unbound { command: String },
-    #[error(
-        "keys.estop: needs a key that works while a note is typed (Ctrl-<key> or a function key)"
-    )]
-    EStopInNotes,
-    #[error("keys.{command}: {key} is the screens' own (Enter, Esc, Tab, arrows, Backspace, digits, y, h j k l, a b c, g G [ ] {{ }} + = -)")]
-    Reserved { command: String, key: String },
-}
-
-/// The bindings. E-stop has two keys by default: Space, and Ctrl-E, which also works while a
-/// note is being typed.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Keymap {
-    keys: BTreeMap<Bind, Vec<Key>>,
-}
-
-impl Default for Keymap {
-    fn default() -> Self {
-        let k = |s: &str| Key::parse(s).expect("a default key");
-        let keys = BTreeMap::from([
-            (Bind::Start, vec![k("s")]),
-            (Bind::Success, vec![k("y")]),
-            (Bind::Fell, vec![k("f")]),
-            (Bind::Retry, vec![k("r")]),
-            (Bind::Abort, vec![k("a")]),
-            (Bind::Pause, vec![k("p")]),
-            (Bind::Note, vec![k("n")]),
-            (Bind::EStop, vec![k("space"), k("ctrl-e")]),
-            (Bind::ResetEStop, vec![k("R")]),
-            (Bind::Quit, vec![k("q")]),
-            (Bind::Help, vec![k("?")]),
-        ]);
-        Keymap { keys }
-    }
-}
-
-impl Keymap {
-    /// The defaults with `overrides` (command name → key names) applied; every key stays
-    /// bound to one command.
-    pub fn with_overrides(overrides: &BTreeMap<String, Vec<String>>) -> Result<Keymap, KeyError> {
-        let mut map = Keymap::default();
-        for (name, keys) in overrides {
-            let bind = Bind::ALL
-                .into_iter()
-                .find(|b| b.name() == name)
-                .ok_or_else(|| KeyError::UnknownCommand(name.clone()))?;
-            let parsed = keys
-                .iter()
-                .map(|k| {
-                    Key::parse(k).ok_or_else(|| KeyError::BadKey {
-                        command: name.clone(),
-                        key: k.clone(),
-                    })
-                })
-                .collect::<Result<Vec<_>, _>>()?;
-            map.keys.insert(bind, parsed);
-        }
-        for b in [Bind::EStop, Bind::Quit, Bind::Help, Bind::ResetEStop] {
-            let keys = map.keys(b);
-            if keys.is_empty() {
-                return Err(KeyError::Unbound {
-                    command: b.name().into(),
-                });
-            }
-            // These act on every screen, before the screen's own keys.
-            if let Some(k) = keys.iter().find(|k| k.reserved()) {
-                return Err(KeyError::Reserved {
-                    command: b.name().into(),
-                    key: k.label(),
-                });
-            }
-        }
-        if map.keys(Bind::EStop).iter().all(|k| k.is_text()) {
-            return Err(KeyError::EStopInNotes);
-        }
-        let mut seen: Vec<(Key, Bind)> = Vec::new();
-        for (b, ks) in &map.keys {
-            for k in ks {
-                if let Some((_, first)) = seen.iter().find(|(s, _)| s == k) {
-                    return Err(KeyError::Taken {
-                        key: k.label(),
-                        first: first.name().into(),
-                        second: b.name().into(),
-                    });
-                }
-                seen.push((*k, *b));
-            }
-        }
-        Ok(map)
-    }
-
-    pub fn keys(&self, b: Bind) -> &[Key] {
-        self.keys.get(&b).map_or(&[], Vec::as_slice)
-    }
-
-    /// "Space/Ctrl-E".
-    pub fn label(&self, b: Bind) -> String {
-        self.keys(b)
-            .iter()
-            .map(|k| k.label())
-            .collect::<Vec<_>>()
-            .join("/")
-    }
-
-    fn bound(&self, key: Key) -> Option<Bind> {
-        self.keys
-            .iter()
-            .find(|(_, ks)| ks.contains(&key))
-            .map(|(b, _)| *b)
-    }
 }
 
 /// Which screen the keys are for.
@@ -465,7 +192,7 @@ pub struct Context<'a> {
 
 /// The console's own state, apart from the session's.
 #[derive(Debug, Clone, PartialEq, Default)]
-pub struct Console {
+pub struct ConsoleInput {
     pub keys: Keymap,
     pub overlay: Overlay,
     pub form: Form,
@@ -474,11 +201,11 @@ pub struct Console {
     pub hint: Option<String>,
 }
 
-impl Console {
-    pub fn new(keys: Keymap) -> Console {
-        Console {
+impl ConsoleInput {
+    pub fn new(keys: Keymap) -> ConsoleInput {
+        ConsoleInput {
             keys,
-            ..Console::default()
+            ..ConsoleInput::default()
         }
     }
 
@@ -554,7 +281,7 @@ impl Console {
             Screen::Session => self.session_key(bound, cx),
             Screen::Questionnaire => self.questionnaire_key(e.code, bound),
             Screen::Ranking => self.ranking_key(e.code),
-            Screen::Replay if bound == Some(Bind::Pause) => Some(Action::Replay(Replay::Toggle)),
+            Screen::Replay if bound == Some(Bind::Pause) => Some(Action::Replay(ReplayKey::Toggle)),
             Screen::Replay => replay_key(e.code).map(Action::Replay),
         }
     }
@@ -731,7 +458,12 @@ impl Console {
 
 #[cfg(test)]
 mod tests {
+    use std::collections::BTreeMap;
+
+    use ratatui::crossterm::event::KeyModifiers;
+
     use super::*;
+    use crate::keymap::KeyError;
 
     fn key(c: char) -> KeyEvent {
         KeyEvent::new(KeyCode::Char(c), KeyModifiers::NONE)
@@ -767,11 +499,11 @@ mod tests {
                 Overlay::Confirm(Confirm::Abort),
                 Overlay::Note("half a note".into()),
             ] {
-                let mut c = Console {
+                let mut c = ConsoleInput {
                     form: Form::new(8, 7),
                     rank: RankForm::new(3, 3),
                     overlay: overlay.clone(),
-                    ..Console::default()
+                    ..ConsoleInput::default()
                 };
                 let ctrl_e = KeyEvent::new(KeyCode::Char('e'), KeyModifiers::CONTROL);
                 assert_eq!(
@@ -779,9 +511,9 @@ mod tests {
                     Some(Action::EStop),
                     "{screen:?} {overlay:?}"
                 );
-                let mut c2 = Console {
+                let mut c2 = ConsoleInput {
                     overlay: overlay.clone(),
-                    ..Console::default()
+                    ..ConsoleInput::default()
                 };
                 let space = c2.on_key(screen, key(' '), RUNNING);
                 if matches!(overlay, Overlay::Note(_)) {
@@ -797,18 +529,18 @@ mod tests {
 
     #[test]
     fn the_replay_screen_plays_steps_seeks_and_quits_after_asking() {
-        let mut c = Console::default();
+        let mut c = ConsoleInput::default();
         let mut press = |k: KeyEvent| c.on_key(Screen::Replay, k, READY);
         let r = |x| Some(Action::Replay(x));
-        assert_eq!(press(key('p')), r(Replay::Toggle));
-        assert_eq!(press(code(KeyCode::Right)), r(Replay::Step(1)));
-        assert_eq!(press(key('h')), r(Replay::Step(-1)));
-        assert_eq!(press(key(']')), r(Replay::Seek(5)));
-        assert_eq!(press(key('{')), r(Replay::Seek(-30)));
-        assert_eq!(press(code(KeyCode::Home)), r(Replay::Start));
-        assert_eq!(press(key('G')), r(Replay::End));
-        assert_eq!(press(key('+')), r(Replay::Faster));
-        assert_eq!(press(key('-')), r(Replay::Slower));
+        assert_eq!(press(key('p')), r(ReplayKey::Toggle));
+        assert_eq!(press(code(KeyCode::Right)), r(ReplayKey::Step(1)));
+        assert_eq!(press(key('h')), r(ReplayKey::Step(-1)));
+        assert_eq!(press(key(']')), r(ReplayKey::Seek(5)));
+        assert_eq!(press(key('{')), r(ReplayKey::Seek(-30)));
+        assert_eq!(press(code(KeyCode::Home)), r(ReplayKey::Start));
+        assert_eq!(press(key('G')), r(ReplayKey::End));
+        assert_eq!(press(key('+')), r(ReplayKey::Faster));
+        assert_eq!(press(key('-')), r(ReplayKey::Slower));
         // The session's keys do nothing here.
         assert_eq!(press(key('s')), None);
         assert_eq!(press(key('y')), None);
@@ -816,10 +548,10 @@ mod tests {
         assert_eq!(press(key('y')), Some(Action::Quit));
         // A rebound pause key plays and pauses the replay too; the seek keys stay the screen's.
         let over = BTreeMap::from([("pause".to_string(), vec!["F5".to_string()])]);
-        let mut c = Console::new(Keymap::with_overrides(&over).unwrap());
+        let mut c = ConsoleInput::new(Keymap::with_overrides(&over).unwrap());
         assert_eq!(
             c.on_key(Screen::Replay, code(KeyCode::F(5)), READY),
-            Some(Action::Replay(Replay::Toggle))
+            Some(Action::Replay(ReplayKey::Toggle))
         );
         let over = BTreeMap::from([("quit".to_string(), vec!["]".to_string()])]);
         assert!(matches!(
@@ -830,7 +562,7 @@ mod tests {
 
     #[test]
     fn start_asks_before_starting_without_required_nodes() {
-        let mut c = Console::default();
+        let mut c = ConsoleInput::default();
         assert_eq!(
             c.on_key(Screen::Session, key('s'), READY),
             Some(Action::Start {
@@ -861,7 +593,7 @@ mod tests {
 
     #[test]
     fn trial_marks_need_a_running_trial_and_abort_and_quit_ask_first() {
-        let mut c = Console::default();
+        let mut c = ConsoleInput::default();
         assert_eq!(c.on_key(Screen::Session, key('y'), READY), None);
         assert!(c
             .hint
@@ -915,7 +647,7 @@ mod tests {
 
     #[test]
     fn a_note_is_typed_and_sent_on_enter() {
-        let mut c = Console::default();
+        let mut c = ConsoleInput::default();
         c.on_key(Screen::Session, key('n'), RUNNING);
         for ch in "cup moved! (q)".chars() {
             assert_eq!(c.on_key(Screen::Session, key(ch), RUNNING), None);
@@ -929,9 +661,9 @@ mod tests {
 
     #[test]
     fn the_questionnaire_submits_only_when_every_item_is_answered() {
-        let mut c = Console {
+        let mut c = ConsoleInput {
             form: Form::new(3, 7),
-            ..Console::default()
+            ..ConsoleInput::default()
         };
         let q = Screen::Questionnaire;
         assert_eq!(c.on_key(q, key('5'), READY), None);
@@ -956,9 +688,9 @@ mod tests {
 
     #[test]
     fn rankings_refuse_ties_and_fill_the_last_rank() {
-        let mut c = Console {
+        let mut c = ConsoleInput {
             rank: RankForm::new(2, 3),
-            ..Console::default()
+            ..ConsoleInput::default()
         };
         let r = Screen::Ranking;
         c.on_key(r, key('b'), READY);
@@ -980,12 +712,13 @@ mod tests {
         );
     }
 
+    /// A key file's bindings are what the keys do (its checks are the keymap's).
     #[test]
-    fn bindings_are_overridden_by_name_and_never_shared() {
-        let o = BTreeMap::from([("start".to_string(), vec!["f5".to_string()])]);
-        let k = Keymap::with_overrides(&o).unwrap();
-        assert_eq!(k.label(Bind::Start), "F5");
-        let mut c = Console::new(k);
+    fn overridden_bindings_act_in_place_of_the_defaults() {
+        let o = |k: &str, v: &[&str]| {
+            BTreeMap::from([(k.to_string(), v.iter().map(|s| s.to_string()).collect())])
+        };
+        let mut c = ConsoleInput::new(Keymap::with_overrides(&o("start", &["f5"])).unwrap());
         assert_eq!(
             c.on_key(Screen::Session, code(KeyCode::F(5)), READY),
             Some(Action::Start {
@@ -993,45 +726,12 @@ mod tests {
             })
         );
         assert_eq!(c.on_key(Screen::Session, key('s'), READY), None);
-        let bad = BTreeMap::from([("launch".to_string(), vec!["l".to_string()])]);
-        assert!(matches!(
-            Keymap::with_overrides(&bad),
-            Err(KeyError::UnknownCommand(_))
-        ));
-        let taken = BTreeMap::from([("start".to_string(), vec!["q".to_string()])]);
-        let e = Keymap::with_overrides(&taken).unwrap_err().to_string();
-        assert!(e.contains("q is bound to both"), "{e}");
-        let nokey = BTreeMap::from([("start".to_string(), vec!["shift".to_string()])]);
-        assert!(matches!(
-            Keymap::with_overrides(&nokey),
-            Err(KeyError::BadKey { .. })
-        ));
-        let o = |k: &str, v: &[&str]| {
-            BTreeMap::from([(k.to_string(), v.iter().map(|s| s.to_string()).collect())])
-        };
-        assert!(matches!(
-            Keymap::with_overrides(&o("estop", &[])),
-            Err(KeyError::Unbound { .. })
-        ));
-        assert!(matches!(
-            Keymap::with_overrides(&o("estop", &["space"])),
-            Err(KeyError::EStopInNotes)
-        ));
-        assert!(matches!(
-            Keymap::with_overrides(&o("quit", &["a"])),
-            Err(KeyError::Reserved { .. })
-        ));
-        assert!(matches!(
-            Keymap::with_overrides(&o("estop", &["enter", "ctrl-x"])),
-            Err(KeyError::Reserved { .. })
-        ));
-        // Names in the case the help shows them; Ctrl with a capital letter fires.
+        // Ctrl with a capital letter fires.
         let k = Keymap::with_overrides(&o("estop", &["F12", "Ctrl-X"])).unwrap();
-        assert_eq!(k.label(Bind::EStop), "F12/Ctrl-X");
-        let mut c = Console {
+        let mut c = ConsoleInput {
             keys: k,
             overlay: Overlay::Note("typing".into()),
-            ..Console::default()
+            ..ConsoleInput::default()
         };
         let ctrl_x = KeyEvent::new(KeyCode::Char('x'), KeyModifiers::CONTROL);
         assert_eq!(
@@ -1048,7 +748,7 @@ mod tests {
 
     #[test]
     fn help_opens_and_any_key_closes_it() {
-        let mut c = Console::default();
+        let mut c = ConsoleInput::default();
         assert_eq!(c.on_key(Screen::Session, key('?'), READY), None);
         assert_eq!(c.overlay, Overlay::Help);
         assert_eq!(c.on_key(Screen::Session, key('s'), READY), None);
