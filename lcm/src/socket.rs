@@ -79,7 +79,10 @@ mod tests {
         assert_eq!(drops_in_table(TABLE, 7667, &own), (17, 1));
         assert_eq!(drops_in_table(TABLE, 0xA000, &own), (3, 1));
         assert_eq!(drops_in_table(TABLE, 1, &own), (0, 0));
-        assert_eq!(drops_in_table("garbage\nnot a table at all\n", 7667, &own), (0, 0));
+        assert_eq!(
+            drops_in_table("garbage\nnot a table at all\n", 7667, &own),
+            (0, 0)
+        );
     }
 
     #[test]

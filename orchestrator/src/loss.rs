@@ -6,9 +6,13 @@
 //! - per publisher and channel, the messages received and the gaps in their sequence numbers
 //!   (a forward jump of more than one; a step back or a jump over [`MAX_SEQ_GAP`] is a
 //!   restarted publisher, not loss);
-//! - per node that sends heartbeats, between its first and its last heartbeat heard, what it
-//!   said it published (`messages_out` of the last minus that of the first) against what was
-//!   received from it in between; the difference is what it published that never arrived.
+//! - per node that sends heartbeats, what it said it published before its last heartbeat heard
+//!   (`messages_out`) against what was received from it before that heartbeat; the difference
+//!   is what it published that never arrived. When its first heartbeat (seq 1) was heard the
+//!   count covers its whole life; when the log began after the node (a live rig already up)
+//!   it covers the window from its first heartbeat heard, where messages the node sent just
+//!   before that heartbeat in the same burst (not yet in its `messages_out`) can make the
+//!   count one or two high.
 //!
 //! A publisher's loss is the larger of the two (each misses what the other sees: gaps after
 //! the last heartbeat, or trailing messages no later one reveals); the session's `lost` is
@@ -20,7 +24,7 @@ use lcm::Message;
 use lcmtypes::channels;
 use lcmtypes::telestudy::{EstopT, HeartbeatT};
 use rig::node_core::MAX_SEQ_GAP;
-use rig::topology::Role;
+use rig::role::Role;
 use rig::wire::{Code, NodeState};
 use store::{NodeLoss, PublisherLoss};
 
@@ -48,6 +52,9 @@ pub fn publisher(channel: &str, data: &[u8]) -> Option<String> {
     };
     Some(role.name().to_string())
 }
+
+/// The `seq` of a node's first heartbeat (`rig::node_core`'s counter starts at 1).
+const FIRST_BEAT: i64 = 1;
 
 #[derive(Debug, Clone, Default)]
 struct Stream {
@@ -107,7 +114,10 @@ impl LossLedger {
         if let Some(seq) = rig::monitor::seq_of(data) {
             if let Some(last) = s.last_seq {
                 // Checked: sequence numbers are external input.
-                if let Some(d) = seq.checked_sub(last).filter(|d| (2..=MAX_SEQ_GAP).contains(d)) {
+                if let Some(d) = seq
+                    .checked_sub(last)
+                    .filter(|d| (2..=MAX_SEQ_GAP).contains(d))
+                {
                     s.gaps += (d - 1) as u64;
                 }
             }
@@ -128,10 +138,19 @@ impl LossLedger {
             // A restarted node counts from zero again: its earlier life's loss is kept.
             Some(b) => {
                 let lost_before = b.lost();
+                let since = if h.seq == FIRST_BEAT {
+                    b.last_received
+                } else {
+                    received_before
+                };
                 *b = Beats {
                     count: b.count + 1,
-                    first_out: h.messages_out,
-                    first_received: received_before,
+                    first_out: if h.seq == FIRST_BEAT {
+                        0
+                    } else {
+                        h.messages_out
+                    },
+                    first_received: since,
                     last_out: h.messages_out,
                     last_received: received_before,
                     farewell,
@@ -139,12 +158,20 @@ impl LossLedger {
                 };
             }
             None => {
+                // Its first heartbeat heard: the node's life so far is in the window
+                // (everything received from it before, against `messages_out`), so what it
+                // published before this heartbeat and in the same burst is not missed.
+                let (first_out, first_received) = if h.seq == FIRST_BEAT {
+                    (0, 0)
+                } else {
+                    (h.messages_out, received_before)
+                };
                 self.nodes.insert(
                     node.to_string(),
                     Beats {
                         count: 1,
-                        first_out: h.messages_out,
-                        first_received: received_before,
+                        first_out,
+                        first_received,
                         last_out: h.messages_out,
                         last_received: received_before,
                         farewell,
@@ -243,7 +270,10 @@ mod tests {
     /// The planner: a heartbeat, then `plans` (seqs), then its farewell counting `out`.
     fn planner(plans: &[i64], out: i64) -> LossLedger {
         let mut l = LossLedger::default();
-        l.observe(channels::HEARTBEAT, &beat("planner", 1, 0, NodeState::Running));
+        l.observe(
+            channels::HEARTBEAT,
+            &beat("planner", 1, 0, NodeState::Running),
+        );
         for s in plans {
             l.observe(channels::GRASP_PLAN, &plan(*s));
         }
@@ -259,7 +289,10 @@ mod tests {
         let l = planner(&[1, 2, 3], 4);
         assert_eq!(l.lost(), 0);
         let n = &l.nodes()[0];
-        assert_eq!((n.received, n.messages_out, n.lost, n.farewell), (4, 4, 0, true));
+        assert_eq!(
+            (n.received, n.messages_out, n.lost, n.farewell),
+            (4, 4, 0, true)
+        );
         assert!(l.all_farewells(&[]));
     }
 
@@ -301,7 +334,10 @@ mod tests {
         // A node whose counters went back (restarted) starts a new window; the old one's
         // deficit stays counted.
         let mut l = planner(&[1, 2], 5);
-        l.observe(channels::HEARTBEAT, &beat("planner", 1, 0, NodeState::Running));
+        l.observe(
+            channels::HEARTBEAT,
+            &beat("planner", 1, 0, NodeState::Running),
+        );
         l.observe(
             channels::HEARTBEAT,
             &beat("planner", 2, 1, NodeState::Running),
@@ -309,6 +345,37 @@ mod tests {
         assert_eq!(l.nodes()[0].lost, 2);
         assert!(!l.all_farewells(&[]));
         assert!(l.all_farewells(&["planner"]));
+    }
+
+    #[test]
+    fn what_a_node_sent_just_before_its_first_heartbeat_is_in_its_count() {
+        // The first plan went out in the same burst as heartbeat 1, which does not count it.
+        let mut l = LossLedger::default();
+        l.observe(channels::GRASP_PLAN, &plan(1));
+        l.observe(
+            channels::HEARTBEAT,
+            &beat("planner", 1, 0, NodeState::Running),
+        );
+        l.observe(channels::GRASP_PLAN, &plan(2));
+        l.observe(
+            channels::HEARTBEAT,
+            &beat("planner", 2, 3, NodeState::Stopping),
+        );
+        assert_eq!(l.lost(), 0);
+        let n = &l.nodes()[0];
+        assert_eq!((n.first_out, n.received, n.messages_out), (0, 3, 3));
+        // Heard from the middle of its life (a live rig already up): from that heartbeat on.
+        let mut l = LossLedger::default();
+        l.observe(
+            channels::HEARTBEAT,
+            &beat("planner", 7, 40, NodeState::Running),
+        );
+        l.observe(channels::GRASP_PLAN, &plan(30));
+        l.observe(
+            channels::HEARTBEAT,
+            &beat("planner", 8, 43, NodeState::Running),
+        );
+        assert_eq!((l.nodes()[0].received, l.lost()), (2, 1));
     }
 
     #[test]

@@ -23,9 +23,9 @@ use rig::outbox::Outbox;
 use rig::role::Role;
 use rig::topology::Topology;
 use rig::wire::NodeState;
-use store::{Access, EventKind, ParticipantRow, Role as PRole, RunCommit, SessionMode, Store};
+use store::{Access, EventKind, ParticipantRow, RunCommit, SessionMode, Store};
 
-use crate::engine::{Command, Engine, Experience, PlanItem, Recorder, Refused, Rules, State};
+use crate::engine::{Command, Engine, Experience, Recorder, Refused, Rules, State};
 use crate::lock::DbLock;
 use crate::logger::{Backpressure, LogSink, LogWriter};
 use crate::participants::SimOperator;
@@ -713,17 +713,12 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
             "no participant {participant}: enrol them with `telestudy participant add --role operator --code {participant}`"
         ))
     })?;
-    if p.role != PRole::Operator {
+    if p.role != store::Role::Operator {
         return Err(SessionError::Refused(format!(
             "{participant} is a bystander: run `telestudy bystander run --evaluator {participant}`"
         )));
     }
-    let plan: Vec<PlanItem> = store
-        .schedule(p.id)?
-        .iter()
-        .filter(|t| !t.committed)
-        .map(PlanItem::from)
-        .collect();
+    let plan = crate::engine::resume_plan(&store.schedule(p.id)?);
     let seed = sim_seed(&protocol, &p);
     let wall = rig::clock::WallClock.now_utime();
     let (mode, clock): (SessionMode, Arc<dyn Clock>) = match &rig {

@@ -23,6 +23,11 @@ impl Outbox {
         self.messages.push((channel.to_string(), bytes));
     }
 
+    /// What it holds, in order (for tests of what a node publishes).
+    pub fn messages(&self) -> &[(String, Vec<u8>)] {
+        &self.messages
+    }
+
     /// Empties the outbox, for the executor that sends what it held.
     pub(crate) fn take(&mut self) -> Vec<(String, Vec<u8>)> {
         std::mem::take(&mut self.messages)

@@ -35,8 +35,8 @@ pub use bystanders::{
     EvaluatorProgress, NewSet, Presentation, RankingRow, SetCandidate, SetMember,
 };
 pub use log::{
-    Decoded, HandRow, LogStats, LoggedMessage, MessageScope, NodeLoss, PlanRow, PublisherLoss, RunSpan,
-    StoredMessage,
+    Decoded, HandRow, LogStats, LoggedMessage, MessageScope, NodeLoss, PlanRow, PublisherLoss,
+    RunSpan, StoredMessage,
 };
 pub use query::{QueryResult, Value, VIEWS};
 pub use runs::{

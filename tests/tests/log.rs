@@ -2,6 +2,7 @@
 //! an unknown session; appended to another study's session without a log of its own), and
 //! what UDP loses on purpose counted, never reported as 0.
 
+use std::io::Write;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -95,10 +96,13 @@ fn an_imported_log_joins_its_session_and_is_never_imported_twice() {
     assert_eq!(sql(&fresh, "PRAGMA integrity_check"), vec!["ok"]);
 }
 
-/// The bytes waiting in process `pid`'s UDP sockets bound to `port` (the `rx_queue` column of
-/// its namespace's `/proc/net/udp`), or `None` while it has none there.
-fn waiting_bytes(pid: u32, port: u16) -> Option<u64> {
-    let inodes: Vec<String> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+/// The bytes waiting in the other processes' UDP sockets bound to `port` in this network
+/// namespace (the `rx_queue` column of `/proc/net/udp`; this process's own sockets are left
+/// out), or `None` while there are none. The test runs in a PID namespace of its own without
+/// its own `/proc`, so the session's sockets are found as the ones on the port that are not
+/// ours.
+fn waiting_bytes(port: u16) -> Option<u64> {
+    let own: Vec<String> = std::fs::read_dir("/proc/self/fd")
         .ok()?
         .filter_map(|e| std::fs::read_link(e.ok()?.path()).ok())
         .filter_map(|t| {
@@ -106,12 +110,14 @@ fn waiting_bytes(pid: u32, port: u16) -> Option<u64> {
             Some(t.strip_prefix("socket:[")?.strip_suffix(']')?.to_owned())
         })
         .collect();
-    let table = std::fs::read_to_string(format!("/proc/{pid}/net/udp")).ok()?;
+    let table = std::fs::read_to_string("/proc/self/net/udp").ok()?;
     let mut found = None;
     for line in table.lines().skip(1) {
         let f: Vec<&str> = line.split_whitespace().collect();
         let local_port = f.get(1)?.rsplit_once(':')?.1;
-        if u16::from_str_radix(local_port, 16).ok() == Some(port) && inodes.iter().any(|i| f.get(9) == Some(&i.as_str())) {
+        let inode = f.get(9)?;
+        if u16::from_str_radix(local_port, 16).ok() == Some(port) && !own.iter().any(|i| i == inode)
+        {
             let rx = u64::from_str_radix(f.get(4)?.split_once(':')?.1, 16).ok()?;
             *found.get_or_insert(0) += rx;
         }
@@ -138,8 +144,8 @@ fn what_udp_loses_on_purpose_is_counted_and_shown() {
         let dir = tempfile::tempdir().unwrap();
         let protocol = small_protocol(dir.path(), |_| {});
         let db = study(dir.path(), &protocol);
-        // A live session (no rig answers: it waits for its nodes) whose socket holds a few
-        // datagrams only.
+        // A live session driven from the line console (no rig answers; nothing starts), whose
+        // socket holds a few datagrams only.
         let url = format!("{}&recv_buf_size=2048", net.url);
         let mut kids = Children::new();
         let session = kids.spawn(
@@ -151,15 +157,15 @@ fn what_udp_loses_on_purpose_is_counted_and_shown() {
                 s(&db),
                 "--participant",
                 "P01",
-                "--auto",
                 "--lcm-url",
                 &url,
             ])
-            .stdin(Stdio::null())
+            .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped()),
         );
         let pid = session.id();
+        let mut console = session.stdin.take().unwrap();
         // It listens once its own heartbeat is on the bus.
         let bus = lcm::Lcm::new(Some(&net.url)).unwrap();
         let heard = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -190,14 +196,20 @@ fn what_udp_loses_on_purpose_is_counted_and_shown() {
         };
         signal("-STOP");
         for seq in (1..=N).filter(|s| *s != SKIPPED) {
-            bus.publish_raw(channels::HEARTBEAT, &heartbeat(seq, seq - 1, HeartbeatT::STATE_RUNNING))
-                .unwrap();
+            bus.publish_raw(
+                channels::HEARTBEAT,
+                &heartbeat(seq, seq - 1, HeartbeatT::STATE_RUNNING),
+            )
+            .unwrap();
         }
         signal("-CONT");
         // Its farewell once the socket has room again, then the session is stopped.
         let give_up = Instant::now() + Duration::from_secs(60);
-        while waiting_bytes(pid, net.port) != Some(0) {
-            assert!(Instant::now() < give_up, "the session's socket never drained");
+        while waiting_bytes(net.port) != Some(0) {
+            assert!(
+                Instant::now() < give_up,
+                "the session's socket never drained"
+            );
             bus.handle_timeout(Duration::from_millis(10)).unwrap();
         }
         bus.publish_raw(
@@ -205,7 +217,9 @@ fn what_udp_loses_on_purpose_is_counted_and_shown() {
             &heartbeat(N + 1, N, HeartbeatT::STATE_STOPPING),
         )
         .unwrap();
-        let out = kids.interrupt("session");
+        console.write_all(b"quit\n").unwrap();
+        drop(console);
+        let out = kids.wait("session");
         let stdout = String::from_utf8_lossy(&out.stdout);
         assert!(
             out.status.success(),
@@ -213,33 +227,52 @@ fn what_udp_loses_on_purpose_is_counted_and_shown() {
             String::from_utf8_lossy(&out.stderr)
         );
         // What arrived of it, in the log.
-        let logged = sql(&db, "SELECT hex(payload) FROM messages WHERE channel = 'HEARTBEAT'")
-            .iter()
-            .filter(|h| {
-                let bytes: Vec<u8> = (0..h.len())
-                    .step_by(2)
-                    .map(|i| u8::from_str_radix(&h[i..i + 2], 16).unwrap())
-                    .collect();
-                HeartbeatT::decode(&bytes).is_ok_and(|h| h.node == "burst")
-            })
-            .count() as i64;
+        let logged = sql(
+            &db,
+            "SELECT hex(payload) FROM messages WHERE channel = 'HEARTBEAT'",
+        )
+        .iter()
+        .filter(|h| {
+            let bytes: Vec<u8> = (0..h.len())
+                .step_by(2)
+                .map(|i| u8::from_str_radix(&h[i..i + 2], 16).unwrap())
+                .collect();
+            HeartbeatT::decode(&bytes).is_ok_and(|h| h.node == "burst")
+        })
+        .count() as i64;
         // It published N + 1 (the skipped one included); what did not arrive is counted,
         // exactly, by its heartbeats, and is the session's loss.
         let truly_lost = N + 1 - logged;
-        assert!(truly_lost > 1, "the socket overflowed: {logged} of {N} arrived");
+        assert!(
+            truly_lost > 1,
+            "the socket overflowed: {logged} of {N} arrived"
+        );
         assert_eq!(
             count(&db, "SELECT lost FROM log_nodes WHERE node = 'burst'"),
             truly_lost
         );
-        assert_eq!(count(&db, "SELECT farewell FROM log_nodes WHERE node = 'burst'"), 1);
-        assert!(count(&db, "SELECT seq_gaps FROM log_publishers WHERE publisher = 'burst'") >= 1);
+        assert_eq!(
+            count(&db, "SELECT farewell FROM log_nodes WHERE node = 'burst'"),
+            1
+        );
+        assert!(
+            count(
+                &db,
+                "SELECT seq_gaps FROM log_publishers WHERE publisher = 'burst'"
+            ) >= 1
+        );
         let lost = count(&db, "SELECT lost FROM log_stats");
         assert_eq!(lost, truly_lost);
         // The kernel's own count: everything sent and not logged was dropped by the socket.
         let overflow = count(&db, "SELECT socket_overflow FROM log_stats");
-        assert!(overflow >= truly_lost - 1, "{overflow} overflowed, {truly_lost} lost");
         assert!(
-            stdout.contains(&format!("0 dropped, {lost} lost; the socket overflowed {overflow} times")),
+            overflow >= truly_lost - 1,
+            "{overflow} overflowed, {truly_lost} lost"
+        );
+        assert!(
+            stdout.contains(&format!(
+                "0 dropped, {lost} lost; the socket overflowed {overflow} times"
+            )),
             "{stdout}"
         );
     });

@@ -106,7 +106,10 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
             24
         );
         // Nothing was refused by the writer; what UDP lost is counted, and the summary says it.
-        assert_eq!(count(&db, "SELECT count(*) FROM log_stats WHERE dropped = 0"), 1);
+        assert_eq!(
+            count(&db, "SELECT count(*) FROM log_stats WHERE dropped = 0"),
+            1
+        );
         let lost = count(&db, "SELECT lost FROM log_stats");
         assert!(
             stdout.contains(&format!(" dropped, {lost} lost")),
@@ -127,12 +130,16 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
         // order): what was logged between its first and its last heartbeat, plus what the
         // session counted lost, is what the node said it published in between.
         struct Beats {
-            first: Option<(i64, i64)>,
+            /// What was logged of the node before it, its `messages_out` and its `seq`.
+            first: Option<(i64, i64, i64)>,
             last: Option<(i64, HeartbeatT)>,
         }
         let mut seen: BTreeMap<String, i64> = BTreeMap::new();
         let mut beats: BTreeMap<String, Beats> = BTreeMap::new();
-        for row in sql(&db, "SELECT channel, hex(payload) FROM messages ORDER BY id") {
+        for row in sql(
+            &db,
+            "SELECT channel, hex(payload) FROM messages ORDER BY id",
+        ) {
             let (channel, hex) = row.split_once(',').unwrap();
             let data = unhex(hex);
             let Some(node) = publisher(channel, &data) else {
@@ -145,7 +152,7 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
                     first: None,
                     last: None,
                 });
-                b.first.get_or_insert((before, h.messages_out));
+                b.first.get_or_insert((before, h.messages_out, h.seq));
                 b.last = Some((before, h));
             }
             *seen.entry(node).or_default() += 1;
@@ -155,7 +162,7 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
             let b = beats
                 .get(node)
                 .unwrap_or_else(|| panic!("no heartbeat of {node} in the log"));
-            let ((logged_first, out_first), (logged_last, h)) =
+            let ((logged_first, out_first, seq_first), (logged_last, h)) =
                 (b.first.unwrap(), b.last.clone().unwrap());
             assert_eq!(
                 h.state,
@@ -167,16 +174,23 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
                 &db,
                 &format!("SELECT lost FROM log_nodes WHERE node = '{node}'"),
             );
+            // Its first heartbeat heard: its first (the log heard its whole life), or a later
+            // one (the window since).
+            let (from_logged, from_out) = if seq_first == 1 {
+                (0, 0)
+            } else {
+                (logged_first, out_first)
+            };
             assert_eq!(
-                (logged_last - logged_first) + node_lost,
-                h.messages_out - out_first,
-                "{node}: logged + counted lost = published, between its first and last heartbeat"
+                (logged_last - from_logged) + node_lost,
+                h.messages_out - from_out,
+                "{node}: logged + counted lost = messages_out"
             );
             let gaps = count(
                 &db,
                 &format!("SELECT sum(seq_gaps) FROM log_publishers WHERE publisher = '{node}'"),
             );
-            if node_lost == 0 && gaps == 0 && out_first == 0 && logged_last == h.messages_out {
+            if node_lost == 0 && gaps == 0 && seq_first == 1 && logged_last == h.messages_out {
                 lossless.push(node);
             } else {
                 eprintln!("{node}: {node_lost} lost (heartbeats), {gaps} (sequence gaps)");
@@ -244,7 +258,10 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
                 eprintln!("{node}: lcm-logger missed some of its messages; not compared");
                 continue;
             }
-            for (k, v) in ours.iter().filter(|(k, _)| k.split(' ').next() == Some(node)) {
+            for (k, v) in ours
+                .iter()
+                .filter(|(k, _)| k.split(' ').next() == Some(node))
+            {
                 assert_eq!(v.len(), theirs[k].len(), "{k}: as many as lcm-logger");
                 assert!(v == &theirs[k], "{k}: the same bytes in the same order");
                 compared += 1;
@@ -256,7 +273,6 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
         );
     });
 }
-
 
 #[test]
 fn an_out_of_range_answer_is_refused_and_the_right_one_recorded() {

@@ -8,11 +8,11 @@ use std::sync::mpsc;
 use anyhow::Context;
 use orchestrator::bystander::{self, BystanderDriver};
 use orchestrator::demo::{self, DemoConfig};
-use orchestrator::engine::Command as EngineCommand;
+use orchestrator::engine::{self, LineError};
 use orchestrator::protocol::Protocol;
 use orchestrator::schedule::{preview, schedule};
 use orchestrator::session::{self, Driver, Progress, Rig, SessionSetup};
-use orchestrator::{lcmlog, models, tables as report};
+use orchestrator::{lcmlog, models, tables};
 use planner::Hand;
 use rig::clock::{Clock, WallClock};
 use store::{Access, MessageScope, NewParticipant, NewStudy, Role, Store, StudyKind};
@@ -274,54 +274,17 @@ fn print_progress(p: &Progress) {
     }
 }
 
-/// The line console: one command per line on stdin.
-fn console() -> mpsc::Receiver<EngineCommand> {
-    eprintln!(
-        "console: start | start! (without every node) | success | fell | retry | abort [why] | \
-         answer N N … | pause | resume | note TEXT | estop | reset | quit (or end of input)"
-    );
+/// The line console: one command per line on stdin (the grammar is the engine's).
+fn console() -> mpsc::Receiver<engine::Command> {
+    eprintln!("console: {}", orchestrator::engine::LINE_COMMANDS);
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         for line in std::io::stdin().lock().lines().map_while(Result::ok) {
-            let line = line.trim();
-            let (word, rest) = line.split_once(' ').unwrap_or((line, ""));
-            let cmd = match word {
-                "" => continue,
-                "start" => EngineCommand::StartTrial {
-                    confirm_missing: false,
-                },
-                "start!" => EngineCommand::StartTrial {
-                    confirm_missing: true,
-                },
-                "success" => EngineCommand::MarkSuccess,
-                "fell" => EngineCommand::MarkFell,
-                "retry" => EngineCommand::RetryAttempt,
-                "abort" => EngineCommand::AbortTrial {
-                    reason: if rest.is_empty() {
-                        "aborted by the experimenter".into()
-                    } else {
-                        rest.into()
-                    },
-                },
-                "answer" => match rest
-                    .split_whitespace()
-                    .map(str::parse::<u8>)
-                    .collect::<Result<Vec<_>, _>>()
-                {
-                    Ok(v) => EngineCommand::Submit(v),
-                    Err(_) => {
-                        eprintln!("console: answers are numbers on the scale");
-                        continue;
-                    }
-                },
-                "pause" => EngineCommand::Pause,
-                "resume" => EngineCommand::Resume,
-                "note" => EngineCommand::Note(rest.into()),
-                "estop" => EngineCommand::EStop,
-                "reset" => EngineCommand::ResetEStop,
-                "quit" => EngineCommand::Quit,
-                other => {
-                    eprintln!("console: unknown command {other:?}");
+            let cmd = match line.parse::<engine::Command>() {
+                Ok(cmd) => cmd,
+                Err(LineError::Empty) => continue,
+                Err(e) => {
+                    eprintln!("console: {e}");
                     continue;
                 }
             };
@@ -330,7 +293,7 @@ fn console() -> mpsc::Receiver<EngineCommand> {
             }
         }
         // End of input (^D, or the pipe closed) ends the session as `quit` does.
-        let _ = tx.send(EngineCommand::Quit);
+        let _ = tx.send(engine::Command::Quit);
     });
     rx
 }
@@ -435,7 +398,7 @@ pub fn session(c: SessionCommand) -> anyhow::Result<()> {
         SessionCommand::Status { db } => {
             let store = Store::open(&db.path, Access::ReadOnly)?;
             let q = store.session_status()?;
-            out!("{}", report::table(&q));
+            out!("{}", tables::table(&q));
         }
     }
     Ok(())
@@ -504,11 +467,11 @@ pub fn sql(db: &DbArg, statement: &str, csv: bool, json: bool) -> anyhow::Result
     let store = Store::open(&db.path, Access::ReadOnly)?;
     let q = store.query_read_only(statement)?;
     let out = if csv {
-        report::csv(&q)
+        tables::csv(&q)
     } else if json {
-        report::json(&q)
+        tables::json(&q)
     } else {
-        report::table(&q)
+        tables::table(&q)
     };
     out!("{out}");
     Ok(())
@@ -642,7 +605,7 @@ pub fn export(db: &DbArg, dir: &Path) -> anyhow::Result<()> {
     for view in store::VIEWS {
         let q = store.view_rows(view)?;
         let path = dir.join(format!("{view}.csv"));
-        models::write_new(&path, &report::csv(&q))?;
+        models::write_new(&path, &tables::csv(&q))?;
         outln!("{}: {} rows", path.display(), q.rows.len());
     }
     Ok(())
@@ -696,7 +659,7 @@ pub fn demo_run(db: &DbArg, a: DemoArgs) -> anyhow::Result<()> {
         None => demo::run(&db.path, &cfg, &planner, now)?,
     };
     let store = Store::open(&db.path, Access::ReadOnly)?;
-    out!("{}", report::summary(&store)?);
+    out!("{}", tables::summary(&store)?);
     let size = std::fs::metadata(&db.path).map(|m| m.len()).unwrap_or(0);
     outln!(
         "\n{} in {:.1} s: {} messages logged ({} dropped, {} lost), {} bystander sets; {:.0} MB{}",

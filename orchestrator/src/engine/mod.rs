@@ -20,13 +20,20 @@ use lcmtypes::telestudy::{ArmStatusT, EstopT, GraspPlanT, HandPoseT, TrialContro
 use planner::{Controller, Gain, Task};
 use rig::monitor::{BusMonitor, Verdict};
 use rig::outbox::Outbox;
-use rig::wire::{self, Code, ObjectState, Phase};
+use rig::wire::{self, Code, ObjectState};
 use store::{
     Attempt, AttemptResult, ChannelStat, Decider, EventKind, Grasp, NodeHealth, Outcome, RunCommit,
     TrialRow,
 };
 
 use lcmtypes::channels;
+
+mod line;
+
+pub use line::{LineError, LINE_COMMANDS};
+mod measures;
+
+pub use measures::Measures;
 
 /// The `source` of the engine's ESTOP messages.
 pub const ESTOP_SOURCE: &str = "experimenter";
@@ -146,7 +153,8 @@ pub struct Experience {
     pub surprises_per_s: f64,
 }
 
-/// The state the engine is in.
+/// The state the engine is in, as its users see it ([`Phase`] without its data; a trial just
+/// committed is `Ready`: the next one may start).
 #[derive(Debug, Clone, PartialEq)]
 pub enum State {
     Ready,
@@ -155,6 +163,7 @@ pub enum State {
     Done,
 }
 
+/// A trial under way.
 #[derive(Debug, Clone)]
 struct Running {
     item: PlanItem,
@@ -163,26 +172,34 @@ struct Running {
     attempts: Vec<Attempt>,
     world_attempts: i32,
     seen_fresh_world: bool,
-    completed: Option<i64>,
-    last_plan: Option<GraspPlanT>,
-    last_arm: Option<ArmStatusT>,
-    hand_path: f64,
-    robot_path: f64,
-    last_hand: Option<[f64; 3]>,
-    last_robot: Option<[f64; 3]>,
-    follow_sum: f64,
-    follow_n: u64,
-    surprises: u64,
-    last_robot_features: Option<Vec<f64>>,
-    last_human_features: Option<Vec<f64>>,
+    measures: Measures,
+    /// The bus during the trial (per-channel counts, node health at its end).
+    bus: BusMonitor,
 }
 
+/// A trial that ended, waiting for its questionnaire (or for its commit to be retried).
 #[derive(Debug, Clone)]
 struct Finished {
     running: Running,
     outcome: Outcome,
     decided_by: Decider,
     ended: i64,
+    experience: Experience,
+}
+
+/// Where the session is, with what that phase needs; nothing outside its phase.
+#[derive(Debug, Clone)]
+enum Phase {
+    /// The next trial may start (none has been committed in this session yet).
+    Ready,
+    Running(Box<Running>),
+    Questionnaire(Box<Finished>),
+    /// The trial `ord` was committed; the next one may start.
+    Committed {
+        ord: u32,
+    },
+    /// Every trial is committed, or the experimenter quit.
+    Done,
 }
 
 /// The session engine.
@@ -190,59 +207,48 @@ pub struct Engine<R: Recorder> {
     rules: Rules,
     plan: Vec<PlanItem>,
     next: usize,
-    running: Option<Running>,
-    finished: Option<Finished>,
+    phase: Phase,
     recorder: R,
     paused: bool,
     estop: bool,
     seq: i64,
     estop_seq: i64,
     committed: u32,
-    quit: bool,
-    /// The last trial's experience, for the questionnaire.
-    experience: Option<Experience>,
-    /// The bus during the running trial (per-channel counts, node health at its end).
-    run_bus: BusMonitor,
-}
-
-fn xyz(v: &[f64]) -> Option<[f64; 3]> {
-    <[f64; 3]>::try_from(v.get(..3)?).ok()
-}
-
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
 impl<R: Recorder> Engine<R> {
-    /// A session over `plan` (the participant's trials not committed yet, in order).
+    /// A session over `plan` (the participant's trials not committed yet, in order: see
+    /// [`resume_plan`]).
     pub fn new(rules: Rules, plan: Vec<PlanItem>, recorder: R) -> Engine<R> {
+        let phase = if plan.is_empty() {
+            Phase::Done
+        } else {
+            Phase::Ready
+        };
         Engine {
             rules,
             plan,
             next: 0,
-            running: None,
-            finished: None,
+            phase,
             recorder,
             paused: false,
             estop: false,
             seq: 0,
             estop_seq: 0,
             committed: 0,
-            quit: false,
-            experience: None,
-            run_bus: BusMonitor::default(),
         }
     }
 
     /// Every message the session receives, at `now`: counted for the running trial, and
     /// what the engine watches (the world, plans, the arm, the hand) taken in.
     pub fn observe(&mut self, channel: &str, data: &[u8], now: i64, out: &mut Outbox) {
-        if self.running.is_none() {
+        let Phase::Running(r) = &mut self.phase else {
+            return;
+        };
+        if r.bus.observe(channel, data, now) != Verdict::Decoded {
             return;
         }
-        if self.run_bus.observe(channel, data, now) != Verdict::Decoded {
-            return;
-        }
+        let scales = &self.rules.scales;
         match channel {
             c if c == channels::WORLD_STATE => {
                 if let Ok(w) = WorldStateT::decode(data) {
@@ -251,17 +257,17 @@ impl<R: Recorder> Engine<R> {
             }
             c if c == channels::GRASP_PLAN => {
                 if let Ok(p) = GraspPlanT::decode(data) {
-                    self.on_plan(&p);
+                    r.measures.plan(&p, scales);
                 }
             }
             c if c == channels::MICO_STATUS => {
                 if let Ok(a) = ArmStatusT::decode(data) {
-                    self.on_arm(&a);
+                    r.measures.arm(&a);
                 }
             }
             c if c == channels::HAND_POSE => {
                 if let Ok(h) = HandPoseT::decode(data) {
-                    self.on_hand(&h.position, h.tracking);
+                    r.measures.hand(&h.position, h.tracking);
                 }
             }
             _ => {}
@@ -269,14 +275,11 @@ impl<R: Recorder> Engine<R> {
     }
 
     pub fn state(&self) -> State {
-        if self.running.is_some() {
-            State::Running
-        } else if self.finished.is_some() {
-            State::Questionnaire
-        } else if self.quit || self.next >= self.plan.len() {
-            State::Done
-        } else {
-            State::Ready
+        match self.phase {
+            Phase::Ready | Phase::Committed { .. } => State::Ready,
+            Phase::Running(_) => State::Running,
+            Phase::Questionnaire(_) => State::Questionnaire,
+            Phase::Done => State::Done,
         }
     }
 
@@ -295,11 +298,19 @@ impl<R: Recorder> Engine<R> {
 
     /// The trial that runs next (or is running, or awaits its questionnaire).
     pub fn current(&self) -> Option<&PlanItem> {
-        self.running
-            .as_ref()
-            .map(|r| &r.item)
-            .or(self.finished.as_ref().map(|f| &f.running.item))
-            .or(self.plan.get(self.next))
+        match &self.phase {
+            Phase::Running(r) => Some(&r.item),
+            Phase::Questionnaire(f) => Some(&f.running.item),
+            Phase::Ready | Phase::Committed { .. } | Phase::Done => self.plan.get(self.next),
+        }
+    }
+
+    /// The trial committed last, until the next one starts.
+    pub fn just_committed(&self) -> Option<u32> {
+        match self.phase {
+            Phase::Committed { ord } => Some(ord),
+            _ => None,
+        }
     }
 
     pub fn remaining(&self) -> usize {
@@ -308,24 +319,33 @@ impl<R: Recorder> Engine<R> {
 
     /// The run in progress (messages are logged with it).
     pub fn run_id(&self) -> Option<i64> {
-        self.running.as_ref().map(|r| r.run_id)
+        match &self.phase {
+            Phase::Running(r) => Some(r.run_id),
+            _ => None,
+        }
     }
 
     /// When the running trial started, and its attempts so far.
     pub fn progress(&self) -> Option<(i64, usize)> {
-        self.running.as_ref().map(|r| (r.started, r.attempts.len()))
+        match &self.phase {
+            Phase::Running(r) => Some((r.started, r.attempts.len())),
+            _ => None,
+        }
     }
 
     /// The finished trial's outcome while its questionnaire is open.
     pub fn pending(&self) -> Option<(Outcome, &Experience)> {
-        Some((self.finished.as_ref()?.outcome, self.experience.as_ref()?))
+        match &self.phase {
+            Phase::Questionnaire(f) => Some((f.outcome, &f.experience)),
+            _ => None,
+        }
     }
 
     pub fn recorder(&self) -> &R {
         &self.recorder
     }
 
-    fn control(&mut self, item: &PlanItem, phase: Phase, now: i64) -> TrialControlT {
+    fn control(&mut self, item: &PlanItem, phase: wire::Phase, now: i64) -> TrialControlT {
         self.seq += 1;
         TrialControlT {
             utime: now,
@@ -341,8 +361,16 @@ impl<R: Recorder> Engine<R> {
         }
     }
 
-    fn record(&mut self, r: Result<(), String>) -> Result<(), Refused> {
-        r.map_err(Refused::Store)
+    fn event(
+        &mut self,
+        run: Option<i64>,
+        kind: EventKind,
+        detail: &str,
+        now: i64,
+    ) -> Result<(), Refused> {
+        self.recorder
+            .event(run, kind, detail, now)
+            .map_err(Refused::Store)
     }
 
     /// Carries out a command at `now`; what it publishes goes into `out`.
@@ -356,70 +384,10 @@ impl<R: Recorder> Engine<R> {
     ) -> Result<(), Refused> {
         match cmd {
             Command::StartTrial { confirm_missing } => {
-                if self.state() != State::Ready {
-                    return Err(Refused::NotNow(
-                        "a trial starts only when the session is ready",
-                    ));
-                }
-                if self.paused {
-                    return Err(Refused::NotNow("the session is paused"));
-                }
-                if self.estop {
-                    return Err(Refused::NotNow("the e-stop is engaged: reset it first"));
-                }
-                if !missing.is_empty() && !confirm_missing {
-                    return Err(Refused::MissingNodes(missing.join(", ")));
-                }
-                let item = self.plan[self.next].clone();
-                let run_id = self
-                    .recorder
-                    .begin_run(
-                        item.trial_id,
-                        (item.controller, item.task, self.rules.gain),
-                        now,
-                    )
-                    .map_err(Refused::Store)?;
-                if !missing.is_empty() {
-                    let r = self.recorder.event(
-                        Some(run_id),
-                        EventKind::MissingStreams,
-                        &format!("started without {}", missing.join(", ")),
-                        now,
-                    );
-                    self.record(r)?;
-                }
-                let phase = if item.training {
-                    Phase::Training
-                } else {
-                    Phase::Start
-                };
-                let m = self.control(&item, phase, now);
-                out.publish(channels::TRIAL_CONTROL, &m);
-                self.run_bus = BusMonitor::default();
-                self.running = Some(Running {
-                    item,
-                    run_id,
-                    started: now,
-                    attempts: Vec::new(),
-                    world_attempts: 0,
-                    seen_fresh_world: false,
-                    completed: None,
-                    last_plan: None,
-                    last_arm: None,
-                    hand_path: 0.0,
-                    robot_path: 0.0,
-                    last_hand: None,
-                    last_robot: None,
-                    follow_sum: 0.0,
-                    follow_n: 0,
-                    surprises: 0,
-                    last_robot_features: None,
-                    last_human_features: None,
-                });
-                Ok(())
+                self.start(confirm_missing, missing, now, out)
             }
             Command::MarkSuccess | Command::MarkFell => {
-                let Some(r) = self.running.as_mut() else {
+                let Phase::Running(r) = &mut self.phase else {
                     return Err(Refused::NotNow("no trial is running"));
                 };
                 let result = if cmd == Command::MarkSuccess {
@@ -434,15 +402,12 @@ impl<R: Recorder> Engine<R> {
                 });
                 let run = r.run_id;
                 let detail = format!("marked {:?}", result).to_lowercase();
-                let e = self
-                    .recorder
-                    .event(Some(run), EventKind::Override, &detail, now);
-                self.record(e)?;
+                self.event(Some(run), EventKind::Override, &detail, now)?;
                 self.judge(Decider::Experimenter, now, out);
                 Ok(())
             }
             Command::RetryAttempt => {
-                let Some(r) = self.running.as_mut() else {
+                let Phase::Running(r) = &mut self.phase else {
                     return Err(Refused::NotNow("no trial is running"));
                 };
                 // In simulation the world counts attempts; live the experimenter does.
@@ -454,52 +419,21 @@ impl<R: Recorder> Engine<R> {
                     });
                 }
                 let (run, item) = (r.run_id, r.item.clone());
-                let e = self.recorder.event(Some(run), EventKind::Retry, "", now);
-                self.record(e)?;
-                let m = self.control(&item, Phase::AttemptReset, now);
+                self.event(Some(run), EventKind::Retry, "", now)?;
+                let m = self.control(&item, wire::Phase::AttemptReset, now);
                 out.publish(channels::TRIAL_CONTROL, &m);
                 self.judge(Decider::Experimenter, now, out);
                 Ok(())
             }
             Command::AbortTrial { reason } => {
-                let Some(r) = self.running.take() else {
+                if !matches!(self.phase, Phase::Running(_)) {
                     return Err(Refused::NotNow("no trial is running"));
-                };
-                self.abort(r, &reason, now, out)
+                }
+                self.abort(&reason, now, out)
             }
-            Command::Submit(answers) => {
-                if self.finished.is_none() {
-                    return Err(Refused::NotNow("no questionnaire is open"));
-                }
-                let training = self
-                    .finished
-                    .as_ref()
-                    .is_some_and(|f| f.running.item.training);
-                let items = if training { 0 } else { self.rules.items };
-                if answers.len() != items {
-                    return Err(Refused::Answers(format!(
-                        "{} answers for {items} items: every item must be answered",
-                        answers.len()
-                    )));
-                }
-                if let Some(a) = answers
-                    .iter()
-                    .find(|a| !(1..=self.rules.points).contains(a))
-                {
-                    return Err(Refused::Answers(format!(
-                        "{a} is outside the scale 1..{}",
-                        self.rules.points
-                    )));
-                }
-                let f = self.finished.take().expect("checked above");
-                if let Err(e) = self.commit(&f, answers) {
-                    self.finished = Some(f);
-                    return Err(e);
-                }
-                Ok(())
-            }
+            Command::Submit(answers) => self.submit(answers),
             Command::Pause | Command::Resume => {
-                if self.running.is_some() {
+                if matches!(self.phase, Phase::Running(_)) {
                     return Err(Refused::NotNow(
                         "a running trial cannot be paused: finish or abort it",
                     ));
@@ -514,13 +448,11 @@ impl<R: Recorder> Engine<R> {
                 } else {
                     EventKind::Resume
                 };
-                let e = self.recorder.event(None, kind, "", now);
-                self.record(e)
+                self.event(None, kind, "", now)
             }
             Command::Note(text) => {
                 let run = self.run_id();
-                let e = self.recorder.event(run, EventKind::Note, &text, now);
-                self.record(e)
+                self.event(run, EventKind::Note, &text, now)
             }
             Command::EStop | Command::ResetEStop => {
                 let engage = cmd == Command::EStop;
@@ -546,39 +478,128 @@ impl<R: Recorder> Engine<R> {
                     EventKind::EstopReset
                 };
                 let run = self.run_id();
-                let e = self.recorder.event(run, kind, "", now);
-                self.record(e)
+                self.event(run, kind, "", now)
             }
             Command::Quit => {
-                if let Some(r) = self.running.take() {
-                    self.abort(r, "the experimenter quit the session", now, out)?;
+                if matches!(self.phase, Phase::Running(_)) {
+                    self.abort("the experimenter quit the session", now, out)?;
                 }
                 // An open questionnaire is not lost: its trial was not committed, so it runs
                 // again next time.
-                self.finished = None;
-                self.quit = true;
-                let e = self.recorder.event(None, EventKind::Quit, "", now);
-                self.record(e)
+                self.phase = Phase::Done;
+                self.event(None, EventKind::Quit, "", now)
             }
         }
     }
 
-    fn abort(
+    fn start(
         &mut self,
-        r: Running,
-        reason: &str,
+        confirm_missing: bool,
+        missing: &[String],
         now: i64,
         out: &mut Outbox,
     ) -> Result<(), Refused> {
-        let a = self.recorder.abort_run(r.run_id, reason, now);
-        self.record(a)?;
-        let e = self
+        let item = match (&self.phase, self.plan.get(self.next)) {
+            (Phase::Ready | Phase::Committed { .. }, Some(item)) => item.clone(),
+            _ => {
+                return Err(Refused::NotNow(
+                    "a trial starts only when the session is ready",
+                ))
+            }
+        };
+        if self.paused {
+            return Err(Refused::NotNow("the session is paused"));
+        }
+        if self.estop {
+            return Err(Refused::NotNow("the e-stop is engaged: reset it first"));
+        }
+        if !missing.is_empty() && !confirm_missing {
+            return Err(Refused::MissingNodes(missing.join(", ")));
+        }
+        let run_id = self
             .recorder
-            .event(Some(r.run_id), EventKind::Abort, reason, now);
-        self.record(e)?;
-        let m = self.control(&r.item, Phase::Abort, now);
+            .begin_run(
+                item.trial_id,
+                (item.controller, item.task, self.rules.gain),
+                now,
+            )
+            .map_err(Refused::Store)?;
+        if !missing.is_empty() {
+            let detail = format!("started without {}", missing.join(", "));
+            self.event(Some(run_id), EventKind::MissingStreams, &detail, now)?;
+        }
+        let phase = if item.training {
+            wire::Phase::Training
+        } else {
+            wire::Phase::Start
+        };
+        let m = self.control(&item, phase, now);
+        out.publish(channels::TRIAL_CONTROL, &m);
+        self.phase = Phase::Running(Box::new(Running {
+            item,
+            run_id,
+            started: now,
+            attempts: Vec::new(),
+            world_attempts: 0,
+            seen_fresh_world: false,
+            measures: Measures::default(),
+            bus: BusMonitor::default(),
+        }));
+        Ok(())
+    }
+
+    fn submit(&mut self, answers: Vec<u8>) -> Result<(), Refused> {
+        let Phase::Questionnaire(f) = &self.phase else {
+            return Err(Refused::NotNow("no questionnaire is open"));
+        };
+        let items = if f.running.item.training {
+            0
+        } else {
+            self.rules.items
+        };
+        if answers.len() != items {
+            return Err(Refused::Answers(format!(
+                "{} answers for {items} items: every item must be answered",
+                answers.len()
+            )));
+        }
+        if let Some(a) = answers
+            .iter()
+            .find(|a| !(1..=self.rules.points).contains(a))
+        {
+            return Err(Refused::Answers(format!(
+                "{a} is outside the scale 1..{}",
+                self.rules.points
+            )));
+        }
+        let f = f.clone();
+        self.commit(&f, answers)
+    }
+
+    /// Aborts the running trial (the caller checked that one runs): the run is marked
+    /// aborted and the trial runs again.
+    fn abort(&mut self, reason: &str, now: i64, out: &mut Outbox) -> Result<(), Refused> {
+        let Phase::Running(r) = &self.phase else {
+            return Err(Refused::NotNow("no trial is running"));
+        };
+        let (run_id, item) = (r.run_id, r.item.clone());
+        self.recorder
+            .abort_run(run_id, reason, now)
+            .map_err(Refused::Store)?;
+        self.phase = self.after_trial();
+        self.event(Some(run_id), EventKind::Abort, reason, now)?;
+        let m = self.control(&item, wire::Phase::Abort, now);
         out.publish(channels::TRIAL_CONTROL, &m);
         Ok(())
+    }
+
+    /// Where a session is once no trial is running or open: ready for the next, or done.
+    fn after_trial(&self) -> Phase {
+        if self.next >= self.plan.len() {
+            Phase::Done
+        } else {
+            Phase::Ready
+        }
     }
 
     /// Time passes: a running trial may time out.
@@ -588,9 +609,10 @@ impl<R: Recorder> Engine<R> {
 
     /// When the engine next needs [`Engine::tick`].
     pub fn next_deadline(&self) -> Option<i64> {
-        self.running
-            .as_ref()
-            .map(|r| r.started.saturating_add(self.rules.timeout))
+        match &self.phase {
+            Phase::Running(r) => Some(r.started.saturating_add(self.rules.timeout)),
+            _ => None,
+        }
     }
 
     /// The simulated world's report.
@@ -598,7 +620,7 @@ impl<R: Recorder> Engine<R> {
         if !self.rules.world_decides {
             return;
         }
-        let Some(r) = self.running.as_mut() else {
+        let Phase::Running(r) = &mut self.phase else {
             return;
         };
         if wire::world_task(w.task) != Ok(Some(r.item.task)) {
@@ -625,7 +647,7 @@ impl<R: Recorder> Engine<R> {
                 _ => AttemptResult::Slip,
             };
             if result == AttemptResult::Success && w.completion_s >= 0.0 {
-                r.completed = Some(now);
+                r.measures.completed = Some(now);
             }
             r.attempts.push(Attempt {
                 idx: r.attempts.len() as u32 + 1,
@@ -636,76 +658,8 @@ impl<R: Recorder> Engine<R> {
         self.judge(Decider::World, now, out);
     }
 
-    fn on_plan(&mut self, p: &GraspPlanT) {
-        let Some(r) = self.running.as_mut() else {
-            return;
-        };
-        if p.status != GraspPlanT::STATUS_HOLD && p.robot_features.len() == self.rules.scales.len()
-        {
-            let d = &self.rules.scales;
-            let rms = |a: &[f64], b: &[f64]| {
-                (a.iter()
-                    .zip(b)
-                    .zip(d)
-                    .map(|((x, y), s)| ((x - y) / s).powi(2))
-                    .sum::<f64>()
-                    / d.len() as f64)
-                    .sqrt()
-            };
-            if p.human_features.len() == d.len() {
-                r.follow_sum += rms(&p.robot_features, &p.human_features);
-                r.follow_n += 1;
-                if let (Some(lr), Some(lh)) = (&r.last_robot_features, &r.last_human_features) {
-                    // The robot jumped by more than a scale while the hand moved little.
-                    if rms(&p.robot_features, lr) > 1.0 && rms(&p.human_features, lh) < 0.25 {
-                        r.surprises += 1;
-                    }
-                }
-                r.last_human_features = Some(p.human_features.clone());
-            }
-            r.last_robot_features = Some(p.robot_features.clone());
-        }
-        r.last_plan = Some(p.clone());
-    }
-
-    fn on_hand(&mut self, position: &[f64], tracking: bool) {
-        let Some(r) = self.running.as_mut() else {
-            return;
-        };
-        if !tracking || r.completed.is_some() {
-            return;
-        }
-        if let Some(p) = xyz(position).filter(|p| p.iter().all(|v| v.is_finite() && v.abs() < 10.0))
-        {
-            if let Some(last) = r.last_hand {
-                r.hand_path += dist(p, last);
-            }
-            r.last_hand = Some(p);
-        }
-    }
-
-    fn on_arm(&mut self, a: &ArmStatusT) {
-        let Some(r) = self.running.as_mut() else {
-            return;
-        };
-        if r.completed.is_none() {
-            if let Some(p) =
-                xyz(&a.position).filter(|p| p.iter().all(|v| v.is_finite() && v.abs() < 10.0))
-            {
-                if let Some(last) = r.last_robot {
-                    r.robot_path += dist(p, last);
-                }
-                r.last_robot = Some(p);
-            }
-        }
-        r.last_arm = Some(a.clone());
-    }
-
-    /// Ends the running trial if its attempts, the time or a mark say so.
-    fn judge(&mut self, by: Decider, now: i64, out: &mut Outbox) {
-        let Some(r) = self.running.as_ref() else {
-            return;
-        };
+    /// The outcome, if the running trial's attempts, the time or a mark end it.
+    fn verdict(&self, r: &Running, by: Decider, now: i64) -> Option<Outcome> {
         let rules = &self.rules;
         let failed = r
             .attempts
@@ -713,7 +667,7 @@ impl<R: Recorder> Engine<R> {
             .filter(|a| a.result != AttemptResult::Success)
             .count() as u32;
         let last = r.attempts.last().map(|a| a.result);
-        let outcome = if last == Some(AttemptResult::Success) {
+        if last == Some(AttemptResult::Success) {
             Some(Outcome::Success)
         } else if last == Some(AttemptResult::Fell)
             && (rules.end_on_fall || by == Decider::Experimenter)
@@ -725,54 +679,59 @@ impl<R: Recorder> Engine<R> {
             Some(Outcome::Timeout)
         } else {
             None
-        };
-        let Some(outcome) = outcome else {
-            return;
-        };
-        let r = self.running.take().expect("checked above");
-        let m = self.control(&r.item, Phase::End, now);
-        out.publish(channels::TRIAL_CONTROL, &m);
-        let duration_s = (now - r.started) as f64 * 1e-6;
-        self.experience = Some(Experience {
-            success: outcome == Outcome::Success,
-            attempts: r.attempts.len() as u32,
-            duration_s,
-            following: if r.follow_n > 0 {
-                r.follow_sum / r.follow_n as f64
-            } else {
-                0.0
-            },
-            surprises_per_s: r.surprises as f64 / duration_s.max(1e-3),
-        });
-        let f = Finished {
-            running: r,
-            outcome,
-            decided_by: by,
-            ended: now,
-        };
-        if f.running.item.training {
-            // Training trials take no questionnaire: committed at once.
-            if self.commit(&f, Vec::new()).is_err() {
-                // Kept open: the commit is retried by a submit (of no answers).
-                self.finished = Some(f);
-            }
-        } else {
-            self.finished = Some(f);
         }
     }
 
+    /// Ends the running trial if its attempts, the time or a mark say so.
+    fn judge(&mut self, by: Decider, now: i64, out: &mut Outbox) {
+        let Phase::Running(r) = &self.phase else {
+            return;
+        };
+        let Some(outcome) = self.verdict(r, by, now) else {
+            return;
+        };
+        let Phase::Running(r) = std::mem::replace(&mut self.phase, Phase::Ready) else {
+            return;
+        };
+        let m = self.control(&r.item, wire::Phase::End, now);
+        out.publish(channels::TRIAL_CONTROL, &m);
+        let duration_s = (now - r.started) as f64 * 1e-6;
+        let experience = r.measures.experience(
+            outcome == Outcome::Success,
+            r.attempts.len() as u32,
+            duration_s,
+        );
+        let f = Finished {
+            running: *r,
+            outcome,
+            decided_by: by,
+            ended: now,
+            experience,
+        };
+        let training = f.running.item.training;
+        self.phase = Phase::Questionnaire(Box::new(f.clone()));
+        // Training trials take no questionnaire: committed at once (if that fails the
+        // questionnaire stays open, and a submit of no answers retries the commit).
+        if training {
+            let _ = self.commit(&f, Vec::new());
+        }
+    }
+
+    /// Commits the finished trial `f` with its answers in one transaction: then the session
+    /// moves on; if recording fails, nothing changed and the questionnaire stays open.
     fn commit(&mut self, f: &Finished, answers: Vec<u8>) -> Result<(), Refused> {
         let r = &f.running;
-        let grasp = r.last_plan.as_ref().map(|p| Grasp {
+        let m = &r.measures;
+        let grasp = m.last_plan.as_ref().map(|p| Grasp {
             plan_utime: p.utime,
             human_features: p.human_features.clone(),
             robot_features: p.robot_features.clone(),
             p_task: p.p_task.clone(),
             p_robot: p.p_robot.clone(),
             objective: p.objective,
-            arm_position: r.last_arm.as_ref().map(|a| a.position.clone()),
-            arm_orientation: r.last_arm.as_ref().map(|a| a.orientation.clone()),
-            finger_turns: r.last_arm.as_ref().map(|a| a.finger_turns.clone()),
+            arm_position: m.last_arm.as_ref().map(|a| a.position.clone()),
+            arm_orientation: m.last_arm.as_ref().map(|a| a.orientation.clone()),
+            finger_turns: m.last_arm.as_ref().map(|a| a.finger_turns.clone()),
         });
         let commit = RunCommit {
             run_id: r.run_id,
@@ -781,13 +740,13 @@ impl<R: Recorder> Engine<R> {
             decided_by: f.decided_by,
             attempts: r.attempts.clone(),
             completion_s: (f.outcome == Outcome::Success)
-                .then(|| (r.completed.unwrap_or(f.ended) - r.started) as f64 * 1e-6),
-            hand_path_m: r.hand_path,
-            robot_path_m: r.robot_path,
+                .then(|| (m.completed.unwrap_or(f.ended) - r.started) as f64 * 1e-6),
+            hand_path_m: m.hand_path,
+            robot_path_m: m.robot_path,
             grasp,
             answers,
-            health: self
-                .run_bus
+            health: r
+                .bus
                 .nodes()
                 .iter()
                 .map(|(node, b)| NodeHealth {
@@ -801,8 +760,9 @@ impl<R: Recorder> Engine<R> {
                     beat_utime: b.recv_utime,
                 })
                 .collect(),
-            channels: self
-                .run_bus
+            channels: r
+                .bus
+                .clone()
                 .snapshot(f.ended)
                 .channels
                 .into_iter()
@@ -818,6 +778,23 @@ impl<R: Recorder> Engine<R> {
         self.recorder.commit_run(&commit).map_err(Refused::Store)?;
         self.committed += 1;
         self.next += 1;
+        self.phase = match self.after_trial() {
+            Phase::Done => Phase::Done,
+            _ => Phase::Committed { ord: r.item.ord },
+        };
         Ok(())
     }
 }
+
+/// The trials a session over `schedule` runs, in order: every one not committed yet (resume
+/// starts at the first of them; a trial left running by a dead session runs again).
+pub fn resume_plan(schedule: &[TrialRow]) -> Vec<PlanItem> {
+    schedule
+        .iter()
+        .filter(|t| !t.committed)
+        .map(PlanItem::from)
+        .collect()
+}
+
+#[cfg(test)]
+mod tests;
