@@ -37,7 +37,7 @@ pub struct DemoConfig {
 /// What a console watching the demo sees: the session of the operator in `who`.
 #[derive(Debug, Clone, Default)]
 pub struct Watch {
-    pub live: Arc<Mutex<crate::console::Live>>,
+    pub live: Arc<Mutex<crate::live::Live>>,
     pub who: Arc<Mutex<Option<String>>>,
 }
 

@@ -2,12 +2,14 @@
 //!
 //! The study: its [`protocol`], the counterbalanced [`schedule`], the session [`engine`] (a
 //! closed state machine behind one command API) and the [`session`] that runs it as a rig node
-//! (lockstep, simulated processes, or live nodes), the message writer ([`logger`]) and the LCM
-//! log export and bench ([`lcmlog`]), the single-orchestrator [`lock`], the simulated
-//! [`participants`], [`bystander`] sessions, the [`demo`], and the views as tables
-//! ([`tables`]). Around it: the catalogue smoke run ([`smoke`]), the grasp models ([`models`])
-//! and their reports ([`reports`]), and the batch planner ([`batch`]). Every SQL statement is
-//! in the `store` crate. Replay, the statistics and the plots come with the report issue.
+//! (lockstep, simulated processes, or live nodes) and publishes its [`live`] picture, the
+//! message writer ([`logger`]) and the LCM log export and bench ([`lcmlog`]), the
+//! single-orchestrator [`lock`], the simulated [`participants`], [`bystander`] sessions, the
+//! [`demo`], the experimenter's full-screen [`console`] (one frame loop under four screens:
+//! session, ranking, demo watch, replay), and the views as tables ([`tables`]). Around it: the
+//! catalogue smoke run ([`smoke`]), the grasp models ([`models`]) and their reports
+//! ([`reports`]), and the batch planner ([`batch`]). Every SQL statement is in the `store`
+//! crate. Replay, the statistics and the plots come with the report issue.
 #![forbid(unsafe_code)]
 
 pub mod analysis;
@@ -17,6 +19,7 @@ pub mod console;
 pub mod demo;
 pub mod engine;
 pub mod lcmlog;
+pub mod live;
 pub mod lock;
 pub mod logger;
 pub mod models;

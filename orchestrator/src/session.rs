@@ -155,8 +155,8 @@ const LIVE_EVERY: i64 = 100_000;
 
 /// The session as a console sees it, shared with the console's thread.
 struct LiveFeed {
-    shared: Arc<std::sync::Mutex<crate::console::Live>>,
-    latest: crate::console::Live,
+    shared: Arc<std::sync::Mutex<crate::live::Live>>,
+    latest: crate::live::Live,
     next: i64,
 }
 
@@ -191,10 +191,10 @@ impl SessionNode {
     }
 
     /// Keeps `shared` up to date with the session, for a console.
-    pub fn show_to(&mut self, shared: Arc<std::sync::Mutex<crate::console::Live>>) {
+    pub fn show_to(&mut self, shared: Arc<std::sync::Mutex<crate::live::Live>>) {
         self.live = Some(LiveFeed {
             shared,
-            latest: crate::console::Live::default(),
+            latest: crate::live::Live::default(),
             next: 0,
         });
     }
@@ -580,7 +580,7 @@ pub struct SessionSetup<'a> {
     /// The `telestudy` binary, for `Rig::Sim`'s children.
     pub exe: Option<PathBuf>,
     /// A console's picture of the session, kept up to date.
-    pub live: Option<Arc<std::sync::Mutex<crate::console::Live>>>,
+    pub live: Option<Arc<std::sync::Mutex<crate::live::Live>>>,
     /// Where `Rig::Sim` writes its children's stderr and its own reports (default: stderr), for
     /// a console that owns the terminal.
     pub rig_log: Option<PathBuf>,
