@@ -160,8 +160,8 @@ const LIVE_EVERY: i64 = 100_000;
 
 /// The session as a console sees it, shared with the console's thread.
 struct LiveFeed {
-    shared: Arc<std::sync::Mutex<crate::console::Live>>,
-    latest: crate::console::Live,
+    shared: Arc<std::sync::Mutex<crate::live::Live>>,
+    latest: crate::live::Live,
     next: i64,
 }
 
@@ -210,10 +210,10 @@ impl SessionNode {
     }
 
     /// Keeps `shared` up to date with the session, for a console.
-    pub fn show_to(&mut self, shared: Arc<std::sync::Mutex<crate::console::Live>>) {
+    pub fn show_to(&mut self, shared: Arc<std::sync::Mutex<crate::live::Live>>) {
         self.live = Some(LiveFeed {
             shared,
-            latest: crate::console::Live::default(),
+            latest: crate::live::Live::default(),
             next: 0,
         });
     }
@@ -240,6 +240,7 @@ impl SessionNode {
         l.trial = self.engine.progress().map(|(t, a)| (t, a as u32));
         l.missing = missing;
         l.bus = Some(self.bus.snapshot(now));
+        l.lost = self.log.lost();
         let copy = l.clone();
         *f.shared.lock().unwrap_or_else(|e| e.into_inner()) = copy;
     }
@@ -680,7 +681,7 @@ pub struct SessionSetup<'a> {
     /// The `telestudy` binary, for `Rig::Sim`'s children.
     pub exe: Option<PathBuf>,
     /// A console's picture of the session, kept up to date.
-    pub live: Option<Arc<std::sync::Mutex<crate::console::Live>>>,
+    pub live: Option<Arc<std::sync::Mutex<crate::live::Live>>>,
     /// Where `Rig::Sim` writes its children's stderr and its own reports (default: stderr), for
     /// a console that owns the terminal.
     pub rig_log: Option<PathBuf>,

@@ -503,7 +503,7 @@ fn bus_panel(s: &SessionView, area: Rect, buf: &mut Buffer) {
         lines.push(Line::styled(l.clone(), DIM));
     }
     Paragraph::new(lines)
-        .block(Block::bordered().title(" bus "))
+        .block(Block::bordered().title(format!(" bus · log: {} lost ", s.lost)))
         .render(area, buf);
 }
 

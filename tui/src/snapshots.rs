@@ -142,6 +142,7 @@ fn running() -> SessionView {
             .collect(),
         missing: vec![],
         log: vec!["trial 4: started".into()],
+        lost: 3,
     }
 }
 

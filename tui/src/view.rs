@@ -176,6 +176,8 @@ pub struct SessionView {
     pub missing: Vec<String>,
     /// The last things that happened (refusals, commits), newest last.
     pub log: Vec<String>,
+    /// Messages the session's log counted lost on the way (UDP), so far.
+    pub lost: u64,
 }
 
 /// The questionnaire after a trial.
