@@ -235,7 +235,7 @@ pub enum LogCommand {
         lcm_url: Option<lcm::Url>,
         /// Socket receive buffer (bytes) for both loggers' subscriptions, as the URL option
         /// `recv_buf_size` (unless the URL sets it); the kernel caps it at net.core.rmem_max.
-        #[arg(long, default_value_t = orchestrator::session::RECV_BUF_SIZE)]
+        #[arg(long, default_value_t = study::session::RECV_BUF_SIZE)]
         recv_buf_size: u32,
         /// The lcm-logger to compare with.
         #[arg(long, default_value = "lcm-logger")]

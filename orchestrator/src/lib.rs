@@ -1,36 +1,20 @@
-//! `orchestrator`: the study's brain and the `telestudy` binary.
-//!
-//! The study: its [`protocol`], the counterbalanced [`schedule`], the session [`engine`] (a
-//! closed state machine behind one command API) and the [`session`] that runs it as a rig node
-//! (lockstep, simulated processes, or live nodes) and publishes its [`live`] picture, the
-//! message writer ([`logger`]) and the LCM log export and bench ([`lcmlog`]), the
-//! single-orchestrator [`lock`], the simulated [`participants`], [`bystander`] sessions, the
-//! [`demo`], the experimenter's full-screen [`console`] (one frame loop under four screens:
-//! session, ranking, demo watch, replay), and the views as tables ([`tables`]). Around it: the
-//! catalogue smoke run ([`smoke`]), the grasp models ([`models`]) and their reports
-//! ([`reports`]), and the batch planner ([`batch`]). Every SQL statement is in the `store`
-//! crate. Replay, the statistics and the plots come with the report issue.
+//! `orchestrator`: the fronts of a study and the `telestudy` binary. The study itself (its
+//! protocol, schedule, engine, sessions, message log, simulated participants, bystander
+//! sessions and the demo) is the `study` crate; here is what drives and shows it: the
+//! experimenter's full-screen [`console`] (one frame loop under four screens: session,
+//! ranking, demo watch, replay), the paper's [`report`] (tables, figures), [`replay`] of
+//! logged trials and counterfactual re-planning, the views as [`tables`], and the planner's
+//! commands ([`planning`]: grasp models, `model show`, the batch planner, the smoke run).
+//! Every SQL statement is in the `store` crate.
 #![forbid(unsafe_code)]
 
 pub mod analysis;
 pub mod batch;
-pub mod bystander;
 pub mod console;
-pub mod demo;
-pub mod engine;
-pub mod lcmlog;
-pub mod live;
-pub mod lock;
-pub mod logger;
-pub mod loss;
 pub mod models;
-pub mod participants;
 pub mod plots;
-pub mod protocol;
 pub mod replan;
 pub mod replay;
 pub mod reports;
-pub mod schedule;
-pub mod session;
 pub mod smoke;
 pub mod tables;

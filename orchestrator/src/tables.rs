@@ -169,7 +169,7 @@ pub fn summary(store: &Store) -> Result<String, StoreError> {
             geometric_mean(times).map_or("-".into(), |g| format!("{g:.1} s"))
         ));
     }
-    let points = crate::session::frozen_protocol(store).map_or(7, |p| p.questionnaire.points);
+    let points = study::session::frozen_protocol(store).map_or(7, |p| p.questionnaire.points);
     let likert = store.likert_means(points)?;
     out.push_str(&format!("\nLikert (1-{points}, negative items reversed): "));
     out.push_str(

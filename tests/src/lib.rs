@@ -7,14 +7,14 @@
 //! - [`torture_types`]: Rust types generated from `tests/lcm/*.lcm`, the generator's torture
 //!   set; [`lcm15_types`]: from `tests/lcm15/*.lcm`, the LCM 1.5 constructs.
 //! - [`bench`](mod@bench): what the benchmarks share.
-//! - [`study`](mod@study): what the study's end-to-end tests share (`tests/tests/session.rs`,
+//! - [`fixtures`]: what the study's end-to-end tests share (`tests/tests/session.rs`,
 //!   `resume.rs`, `console.rs`, `report.rs`, `replay.rs`, `log.rs`, `cli.rs`): the binary run
 //!   with a clean environment, a small study, its sessions, a tmux terminal.
 #![forbid(unsafe_code)]
 
+pub mod fixtures;
 pub mod harness;
 pub mod reference;
-pub mod study;
 
 /// What the benchmarks share.
 pub mod bench {

@@ -4,7 +4,9 @@
 use std::path::Path;
 use std::process::Stdio;
 
-use telestudy_tests::study::{auto_session, ok, refused, s, small_protocol, sql, study, telestudy};
+use telestudy_tests::fixtures::{
+    auto_session, ok, refused, s, small_protocol, sql, study, telestudy,
+};
 
 /// Every table's rows, in a fixed order: what "nothing changed" compares.
 fn dump(db: &Path) -> String {

@@ -5,9 +5,9 @@
 use std::path::Path;
 
 use planner::Controller;
+use telestudy_tests::fixtures::{auto_session, count, ok, small_protocol, sql, study, Tmux};
 use telestudy_tests::harness::telestudy_bin;
 use telestudy_tests::multicast_test;
-use telestudy_tests::study::{auto_session, count, ok, small_protocol, sql, study, Tmux};
 
 /// Whether the orchestrator holding `db`'s lock has ended (the lock is free; its pid is of
 /// no use inside a pid namespace whose /proc is the host's).

@@ -10,11 +10,11 @@ use lcm::Message;
 use lcmtypes::channels;
 use lcmtypes::telestudy::HeartbeatT;
 use planner::Controller;
-use telestudy_tests::harness::Children;
-use telestudy_tests::multicast_test;
-use telestudy_tests::study::{
+use telestudy_tests::fixtures::{
     auto_session, count, ok, refused, s, small_protocol, sql, study, telestudy,
 };
+use telestudy_tests::harness::Children;
+use telestudy_tests::multicast_test;
 
 #[test]
 fn an_imported_log_joins_its_session_and_is_never_imported_twice() {

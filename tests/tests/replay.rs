@@ -8,11 +8,11 @@ use std::process::{Command, Stdio};
 use lcm::Message;
 use lcmtypes::channels;
 use planner::Controller;
-use telestudy_tests::harness::{telestudy_bin, Children};
-use telestudy_tests::multicast_test;
-use telestudy_tests::study::{
+use telestudy_tests::fixtures::{
     auto_session, ok, refused, s, small_protocol, sql, study, telestudy, Tmux,
 };
+use telestudy_tests::harness::{telestudy_bin, Children};
+use telestudy_tests::multicast_test;
 
 /// What is heard on `url` while `publisher` runs, in arrival order (liblcm's start-up probe of
 /// the publishing process left out): the socket holds what was sent once the publisher has
@@ -305,9 +305,9 @@ fn listen(
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
 ) -> std::thread::JoinHandle<Vec<(String, Vec<u8>)>> {
     std::thread::spawn(move || {
-        let url = orchestrator::session::listening_url(
+        let url = study::session::listening_url(
             Some(&lcm::Url::parse(&url).unwrap()),
-            orchestrator::session::RECV_BUF_SIZE,
+            study::session::RECV_BUF_SIZE,
         )
         .unwrap();
         let bus = lcm::Lcm::new(Some(url.as_str())).unwrap();

@@ -4,7 +4,7 @@
 
 use std::process::Command;
 
-use telestudy_tests::study::{ok, refused, s, small_protocol, sql};
+use telestudy_tests::fixtures::{ok, refused, s, small_protocol, sql};
 
 #[test]
 fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded() {

@@ -7,11 +7,11 @@ use std::path::Path;
 use std::process::{Child, ChildStdout, Stdio};
 
 use rig::random::SplitMix64;
-use telestudy_tests::harness::Children;
-use telestudy_tests::study::{
+use telestudy_tests::fixtures::{
     auto_session, console_session, count, ok, refused, run, s, small_protocol, sql, study,
     telestudy,
 };
+use telestudy_tests::harness::Children;
 
 /// Reads progress lines of a session until `n` have been read (or the session ended).
 fn read_lines(out: &mut BufReader<ChildStdout>, n: usize, lines: &mut Vec<String>) -> bool {

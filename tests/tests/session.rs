@@ -12,15 +12,15 @@ use lcm::Message;
 use lcmtypes::channels;
 use lcmtypes::telestudy::HeartbeatT;
 use planner::Controller;
-use telestudy_tests::harness::Children;
-use telestudy_tests::multicast_test;
-use telestudy_tests::study::{
+use telestudy_tests::fixtures::{
     console_session, count, ok, s, small_protocol, sql, study, telestudy,
 };
+use telestudy_tests::harness::Children;
+use telestudy_tests::multicast_test;
 
 /// The node that publishes a message, as the session attributes it.
 fn publisher(channel: &str, data: &[u8]) -> Option<String> {
-    orchestrator::loss::publisher(channel, data)
+    study::loss::publisher(channel, data)
 }
 
 /// Not a telestudy channel: the test's own probe of lcm-logger.
@@ -47,9 +47,9 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
         let mut kids = Children::new();
         let reference = dir.path().join("lcm-logger.lcmlog");
         // The same socket buffer as the orchestrator's, so the reference hears as much.
-        let logger_url = orchestrator::session::listening_url(
+        let logger_url = study::session::listening_url(
             Some(&lcm::Url::parse(&net.url).unwrap()),
-            orchestrator::session::RECV_BUF_SIZE,
+            study::session::RECV_BUF_SIZE,
         )
         .unwrap();
         kids.spawn(

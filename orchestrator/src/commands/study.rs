@@ -6,16 +6,17 @@ use std::path::Path;
 use std::sync::mpsc;
 
 use anyhow::Context;
-use orchestrator::bystander::{self, BystanderDriver};
-use orchestrator::demo::{self, DemoConfig};
-use orchestrator::engine::{self, LineError};
-use orchestrator::protocol::Protocol;
-use orchestrator::schedule::{preview, schedule};
-use orchestrator::session::{self, Driver, Progress, Rig, SessionSetup};
-use orchestrator::{lcmlog, models, tables};
+use orchestrator::{models, tables};
 use planner::Hand;
 use rig::clock::{Clock, WallClock};
 use store::{Access, MessageScope, NewParticipant, NewStudy, Role, Store, StudyKind};
+use study::bystander::{self, BystanderDriver};
+use study::demo::{self, DemoConfig};
+use study::engine::{self, LineError};
+use study::lcmlog;
+use study::protocol::Protocol;
+use study::schedule::{preview, schedule};
+use study::session::{self, Driver, Progress, Rig, SessionSetup};
 
 use crate::cli::{
     BystanderCommand, ConsoleArgs, DbArg, DemoArgs, LogCommand, ParticipantCommand,
@@ -31,10 +32,7 @@ fn read_protocol(file: Option<&Path>) -> anyhow::Result<(String, Protocol)> {
             let p = Protocol::from_toml(&text).with_context(|| f.display().to_string())?;
             (text, p)
         }
-        None => (
-            orchestrator::protocol::DEFAULT_TOML.to_string(),
-            Protocol::paper(),
-        ),
+        None => (study::protocol::DEFAULT_TOML.to_string(), Protocol::paper()),
     })
 }
 
@@ -276,7 +274,7 @@ fn print_progress(p: &Progress) {
 
 /// The line console: one command per line on stdin (the grammar is the engine's).
 fn console() -> mpsc::Receiver<engine::Command> {
-    eprintln!("console: {}", orchestrator::engine::LINE_COMMANDS);
+    eprintln!("console: {}", study::engine::LINE_COMMANDS);
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         for line in std::io::stdin().lock().lines().map_while(Result::ok) {

@@ -13,8 +13,8 @@ use tui::{Action, ConsoleInput, Keymap, Screen, ScreenView};
 use super::frame::{run_frames, Flow, Front};
 use super::views::ranking_view;
 use super::ConsoleError;
-use crate::bystander::{self, BystanderDriver, Shown};
-use crate::session::SessionError;
+use study::bystander::{self, BystanderDriver, Shown};
+use study::session::SessionError;
 
 /// A bystander's ranking session from the console; returns the sets ranked.
 pub fn run_bystander(db: &Path, evaluator: &str, keys: Keymap) -> Result<u32, ConsoleError> {

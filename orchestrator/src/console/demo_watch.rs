@@ -14,9 +14,9 @@ use tui::{Action, ConsoleInput, Keymap, Screen, ScreenView};
 use super::frame::{run_frames, Flow, Front};
 use super::views::{phase, session_view, Grid};
 use super::ConsoleError;
-use crate::demo::Watch;
-use crate::live::Live;
-use crate::session;
+use study::demo::Watch;
+use study::live::Live;
+use study::session;
 
 /// `telestudy demo --tui`: the session screen of the operator the demo's first job simulates,
 /// live (in the demo's virtual time), while `demo` runs on its own thread. Keys: help, and quit

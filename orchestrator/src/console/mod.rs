@@ -9,7 +9,7 @@
 //! frame, redraws only when what a screen shows changed (at most 30 times a second) and treats
 //! a hang-up as the end of the screen; each screen plugs its own work, frame, keys and end into
 //! it. The screens: a participant's session ([`run_session`]: the home screen, the session's
-//! live picture ([`Live`](crate::live::Live), refreshed by the session at 10 Hz), the
+//! live picture ([`Live`](study::live::Live), refreshed by the session at 10 Hz), the
 //! questionnaire), the ranking screen ([`run_bystander`]), the demo's watcher ([`watch_demo`])
 //! and the replay ([`run_replay`]). Their view models are built in one place (`views.rs`), from
 //! what the screens hold.
@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use planner::Planner;
 use tui::Keymap;
 
-use crate::session::{Rig, SessionError};
+use study::session::{Rig, SessionError};
 
 mod bystander;
 mod demo_watch;

@@ -20,7 +20,7 @@ use super::frame::{run_frames, Flow, Front, FRAME};
 use super::views::replay_view;
 use super::ConsoleError;
 use crate::replay::{Control, PlayState, Player, Replay, ReplayConfig, ReplayReport};
-use crate::session::SessionError;
+use study::session::SessionError;
 
 /// `telestudy replay --tui`: the replay view, until the experimenter quits (or a signal). Its
 /// e-stop pauses the replay and publishes ESTOP on the replay's bus, where a live arm driver

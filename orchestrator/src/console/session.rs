@@ -17,10 +17,10 @@ use tui::{Action, ConsoleInput, Screen, ScreenView};
 use super::frame::{run_frames, Flow, Front};
 use super::views::{home_view, phase, questionnaire_view, session_view, Grid};
 use super::{rig_log_path, ConsoleError, ConsoleSetup};
-use crate::engine::{Command, State};
-use crate::live::Live;
-use crate::protocol::Protocol;
-use crate::session::{self, Driver, Progress, Rig, SessionError, SessionSetup, SessionSummary};
+use study::engine::{Command, State};
+use study::live::Live;
+use study::protocol::Protocol;
+use study::session::{self, Driver, Progress, Rig, SessionError, SessionSetup, SessionSummary};
 
 /// The session's thread.
 type SessionThread = JoinHandle<Result<SessionSummary, SessionError>>;

@@ -17,11 +17,11 @@ use tui::view::{
 };
 
 use super::ConsoleError;
-use crate::bystander::Shown;
-use crate::engine::{PlanItem, State};
-use crate::live::Live;
-use crate::protocol::{Polarity, Protocol};
 use crate::replay::{PlayState, Player, Replay};
+use study::bystander::Shown;
+use study::engine::{PlanItem, State};
+use study::live::Live;
+use study::protocol::{Polarity, Protocol};
 
 /// The planned trials and how they stand, for the progress grid.
 pub(super) struct Grid {
@@ -748,7 +748,7 @@ mod tests {
                 enrolled_utime: 0,
             };
             store
-                .add_participant(&who, &crate::schedule::schedule(&p, position))
+                .add_participant(&who, &study::schedule::schedule(&p, position))
                 .unwrap();
         }
         store

@@ -2,6 +2,8 @@
 
 use super::*;
 use lcmtypes::telestudy::TrialControlT;
+use planner::{Controller, Gain, Task};
+use store::{RunCommit, TrialRow};
 
 /// What the engine recorded, in memory; `fail` makes every write fail (a full disk).
 #[derive(Debug, Default)]

@@ -16,176 +16,24 @@
 //! over LCM and in lockstep on `memq://`.
 
 use lcm::Message;
+use lcmtypes::channels;
 use lcmtypes::telestudy::{ArmStatusT, EstopT, GraspPlanT, HandPoseT, TrialControlT, WorldStateT};
-use planner::{Controller, Gain, Task};
 use rig::monitor::{BusMonitor, Verdict};
 use rig::outbox::Outbox;
 use rig::wire::{self, Code, ObjectState};
-use store::{
-    Attempt, AttemptResult, ChannelStat, Decider, EventKind, Grasp, NodeHealth, Outcome, RunCommit,
-    TrialRow,
-};
+use store::{Attempt, AttemptResult, Decider, EventKind, Outcome};
 
-use lcmtypes::channels;
-
+mod api;
 mod line;
-
-pub use line::{LineError, LINE_COMMANDS};
 mod measures;
+mod trial;
 
+pub use api::{
+    resume_plan, Command, Experience, PlanItem, Recorder, Refused, Rules, State, ESTOP_SOURCE,
+};
+pub use line::{LineError, LINE_COMMANDS};
 pub use measures::Measures;
-
-/// The `source` of the engine's ESTOP messages.
-pub const ESTOP_SOURCE: &str = "experimenter";
-
-/// What the engine records, and where (the store, in every real use).
-pub trait Recorder {
-    fn begin_run(
-        &mut self,
-        trial_id: i64,
-        key: (Controller, Task, Gain),
-        utime: i64,
-    ) -> Result<i64, String>;
-    fn abort_run(&mut self, run_id: i64, reason: &str, utime: i64) -> Result<(), String>;
-    fn commit_run(&mut self, commit: &RunCommit) -> Result<(), String>;
-    fn event(
-        &mut self,
-        run_id: Option<i64>,
-        kind: EventKind,
-        detail: &str,
-        utime: i64,
-    ) -> Result<(), String>;
-}
-
-/// A planned trial, as the engine runs it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PlanItem {
-    pub trial_id: i64,
-    pub ord: u32,
-    pub block: u32,
-    pub controller: Controller,
-    pub task: Task,
-    pub trial: u32,
-    pub training: bool,
-}
-
-impl From<&TrialRow> for PlanItem {
-    fn from(t: &TrialRow) -> Self {
-        PlanItem {
-            trial_id: t.id,
-            ord: t.ord,
-            block: t.block,
-            controller: t.controller,
-            task: t.task,
-            trial: t.trial,
-            training: t.training,
-        }
-    }
-}
-
-/// The protocol's rules for one session.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Rules {
-    pub session: String,
-    pub participant: String,
-    pub gain: Gain,
-    pub end_on_fall: bool,
-    pub max_attempts: u32,
-    /// µs.
-    pub timeout: i64,
-    /// Questionnaire items and the points of their scale.
-    pub items: usize,
-    pub points: u8,
-    /// The simulated world decides outcomes (sim and lockstep runs).
-    pub world_decides: bool,
-    /// Features' scales in the robot's schema (for "how closely the robot followed").
-    pub scales: Vec<f64>,
-}
-
-/// What the experimenter (or a pilot) can ask for.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Command {
-    /// Start the next trial; `confirm_missing`: even without every required node.
-    StartTrial {
-        confirm_missing: bool,
-    },
-    MarkSuccess,
-    MarkFell,
-    /// A failed attempt; the cup stands again.
-    RetryAttempt,
-    AbortTrial {
-        reason: String,
-    },
-    Submit(Vec<u8>),
-    Pause,
-    Resume,
-    Note(String),
-    EStop,
-    ResetEStop,
-    Quit,
-}
-
-/// Why a command was not carried out (nothing changed).
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum Refused {
-    #[error("not now: {0}")]
-    NotNow(&'static str),
-    #[error("required nodes missing: {0} (start the trial anyway only when you are sure)")]
-    MissingNodes(String),
-    #[error("answers: {0}")]
-    Answers(String),
-    #[error("recording failed: {0}")]
-    Store(String),
-}
-
-/// What a finished trial was like for the operator: what a simulated participant answers
-/// from.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct Experience {
-    pub success: bool,
-    pub attempts: u32,
-    pub duration_s: f64,
-    /// Mean scaled distance between the robot's and the hand's configuration (RMS over
-    /// features, in feature scales).
-    pub following: f64,
-    /// Frames where the robot's plan jumped by more than a feature scale while the hand did
-    /// not, per second.
-    pub surprises_per_s: f64,
-}
-
-/// The state the engine is in, as its users see it ([`Phase`] without its data; a trial just
-/// committed is `Ready`: the next one may start).
-#[derive(Debug, Clone, PartialEq)]
-pub enum State {
-    Ready,
-    Running,
-    Questionnaire,
-    Done,
-}
-
-/// A trial under way.
-#[derive(Debug, Clone)]
-struct Running {
-    item: PlanItem,
-    run_id: i64,
-    started: i64,
-    attempts: Vec<Attempt>,
-    world_attempts: i32,
-    seen_fresh_world: bool,
-    measures: Measures,
-    /// The bus during the trial (per-channel counts, node health at its end).
-    bus: BusMonitor,
-}
-
-/// A trial that ended, waiting for its questionnaire (or for its commit to be retried).
-#[derive(Debug, Clone)]
-struct Finished {
-    running: Running,
-    outcome: Outcome,
-    decided_by: Decider,
-    ended: i64,
-    experience: Experience,
-}
+use trial::{Finished, Running};
 
 /// Where the session is, with what that phase needs; nothing outside its phase.
 #[derive(Debug, Clone)]
@@ -658,36 +506,12 @@ impl<R: Recorder> Engine<R> {
         self.judge(Decider::World, now, out);
     }
 
-    /// The outcome, if the running trial's attempts, the time or a mark end it.
-    fn verdict(&self, r: &Running, by: Decider, now: i64) -> Option<Outcome> {
-        let rules = &self.rules;
-        let failed = r
-            .attempts
-            .iter()
-            .filter(|a| a.result != AttemptResult::Success)
-            .count() as u32;
-        let last = r.attempts.last().map(|a| a.result);
-        if last == Some(AttemptResult::Success) {
-            Some(Outcome::Success)
-        } else if last == Some(AttemptResult::Fell)
-            && (rules.end_on_fall || by == Decider::Experimenter)
-        {
-            Some(Outcome::Fell)
-        } else if failed >= rules.max_attempts {
-            Some(Outcome::AttemptLimit)
-        } else if now.saturating_sub(r.started) >= rules.timeout {
-            Some(Outcome::Timeout)
-        } else {
-            None
-        }
-    }
-
     /// Ends the running trial if its attempts, the time or a mark say so.
     fn judge(&mut self, by: Decider, now: i64, out: &mut Outbox) {
         let Phase::Running(r) = &self.phase else {
             return;
         };
-        let Some(outcome) = self.verdict(r, by, now) else {
+        let Some(outcome) = r.verdict(&self.rules, by, now) else {
             return;
         };
         let Phase::Running(r) = std::mem::replace(&mut self.phase, Phase::Ready) else {
@@ -720,80 +544,18 @@ impl<R: Recorder> Engine<R> {
     /// Commits the finished trial `f` with its answers in one transaction: then the session
     /// moves on; if recording fails, nothing changed and the questionnaire stays open.
     fn commit(&mut self, f: &Finished, answers: Vec<u8>) -> Result<(), Refused> {
-        let r = &f.running;
-        let m = &r.measures;
-        let grasp = m.last_plan.as_ref().map(|p| Grasp {
-            plan_utime: p.utime,
-            human_features: p.human_features.clone(),
-            robot_features: p.robot_features.clone(),
-            p_task: p.p_task.clone(),
-            p_robot: p.p_robot.clone(),
-            objective: p.objective,
-            arm_position: m.last_arm.as_ref().map(|a| a.position.clone()),
-            arm_orientation: m.last_arm.as_ref().map(|a| a.orientation.clone()),
-            finger_turns: m.last_arm.as_ref().map(|a| a.finger_turns.clone()),
-        });
-        let commit = RunCommit {
-            run_id: r.run_id,
-            end_utime: f.ended,
-            outcome: f.outcome,
-            decided_by: f.decided_by,
-            attempts: r.attempts.clone(),
-            completion_s: (f.outcome == Outcome::Success)
-                .then(|| (m.completed.unwrap_or(f.ended) - r.started) as f64 * 1e-6),
-            hand_path_m: m.hand_path,
-            robot_path_m: m.robot_path,
-            grasp,
-            answers,
-            health: r
-                .bus
-                .nodes()
-                .iter()
-                .map(|(node, b)| NodeHealth {
-                    node: node.clone(),
-                    state: b.heartbeat.state,
-                    messages_in: b.heartbeat.messages_in,
-                    messages_out: b.heartbeat.messages_out,
-                    decode_errors: b.heartbeat.decode_errors,
-                    seq_gaps: b.heartbeat.seq_gaps,
-                    detail: b.heartbeat.detail.clone(),
-                    beat_utime: b.recv_utime,
-                })
-                .collect(),
-            channels: r
-                .bus
-                .clone()
-                .snapshot(f.ended)
-                .channels
-                .into_iter()
-                .map(|c| ChannelStat {
-                    channel: c.channel,
-                    messages: c.messages,
-                    bytes: c.bytes,
-                    seq_gaps: c.seq_gaps,
-                    decode_errors: c.decode_errors,
-                })
-                .collect(),
-        };
+        let commit = f.record(answers);
         self.recorder.commit_run(&commit).map_err(Refused::Store)?;
         self.committed += 1;
         self.next += 1;
         self.phase = match self.after_trial() {
             Phase::Done => Phase::Done,
-            _ => Phase::Committed { ord: r.item.ord },
+            _ => Phase::Committed {
+                ord: f.running.item.ord,
+            },
         };
         Ok(())
     }
-}
-
-/// The trials a session over `schedule` runs, in order: every one not committed yet (resume
-/// starts at the first of them; a trial left running by a dead session runs again).
-pub fn resume_plan(schedule: &[TrialRow]) -> Vec<PlanItem> {
-    schedule
-        .iter()
-        .filter(|t| !t.committed)
-        .map(PlanItem::from)
-        .collect()
 }
 
 #[cfg(test)]

@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
-use orchestrator::protocol::Protocol;
 use planner::Controller;
+use study::protocol::Protocol;
 
 use crate::harness::telestudy_bin;
 

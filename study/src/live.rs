@@ -1,5 +1,5 @@
 //! The session's live picture: what a console shows of a running session. The session node
-//! publishes it ([`crate::session::SessionNode::show_to`], refreshed at 10 Hz, and the streams
+//! publishes it (`SessionNode::show_to`, refreshed at 10 Hz, and the streams
 //! as they come); the console and the demo's watcher read it; the replay screen rebuilds one
 //! from a recorded run. It is a copy of what the engine and the bus say, never a record:
 //! nothing in it is stored.

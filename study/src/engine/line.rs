@@ -3,7 +3,7 @@
 
 use std::str::FromStr;
 
-use super::Command;
+use super::api::Command;
 
 /// What the line console understands, for its prompt and its errors.
 pub const LINE_COMMANDS: &str = "start | start! (without every node) | success | fell | retry | \

@@ -4,7 +4,7 @@
 
 use lcmtypes::telestudy::{ArmStatusT, GraspPlanT};
 
-use super::Experience;
+use super::api::Experience;
 
 fn xyz(v: &[f64]) -> Option<[f64; 3]> {
     <[f64; 3]>::try_from(v.get(..3)?).ok()

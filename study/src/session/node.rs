@@ -1,0 +1,498 @@
+//! The session's engine as a node of the rig ([`SessionNode`]): it logs and observes every
+//! message, runs the commands of a console or the `--auto` pilot ([`Pilot`]), reports its
+//! [`Progress`], keeps a console's live picture, and records through the store
+//! ([`StoreRecorder`]).
+
+use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
+use std::sync::mpsc::{Receiver, Sender};
+use std::sync::Arc;
+use std::time::Duration;
+
+use lcmtypes::channels::CATALOGUE;
+use planner::Gain;
+use rig::bus::Node;
+use rig::clock::micros;
+use rig::monitor::BusMonitor;
+use rig::node_core::NodeCore;
+use rig::outbox::Outbox;
+use rig::role::Role;
+use rig::wire::NodeState;
+use store::{EventKind, RunCommit, Store};
+
+use crate::engine::{Command, Engine, Experience, Recorder, Refused, State};
+use crate::live::Live;
+use crate::logger::LogSink;
+use crate::participants::SimOperator;
+use crate::protocol::{Polarity, Protocol};
+
+/// Where the session's messages and commits go.
+pub struct StoreRecorder {
+    pub store: Store,
+    pub session_id: i64,
+}
+
+impl Recorder for StoreRecorder {
+    fn begin_run(
+        &mut self,
+        trial_id: i64,
+        key: (planner::Controller, planner::Task, Gain),
+        utime: i64,
+    ) -> Result<i64, String> {
+        self.store
+            .begin_run(self.session_id, trial_id, key, utime)
+            .map_err(|e| format!("{e:#}"))
+    }
+
+    fn abort_run(&mut self, run_id: i64, reason: &str, utime: i64) -> Result<(), String> {
+        self.store
+            .abort_run(run_id, reason, utime)
+            .map_err(|e| format!("{e:#}"))
+    }
+
+    fn commit_run(&mut self, commit: &RunCommit) -> Result<(), String> {
+        self.store.commit_run(commit).map_err(|e| format!("{e:#}"))
+    }
+
+    fn event(
+        &mut self,
+        run_id: Option<i64>,
+        kind: EventKind,
+        detail: &str,
+        utime: i64,
+    ) -> Result<(), String> {
+        self.store
+            .event(self.session_id, run_id, kind, detail, utime)
+            .map_err(|e| format!("{e:#}"))
+    }
+}
+
+/// What a session reports as it goes (printed by the CLI, shown by the UI and the demo).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Progress {
+    Started {
+        ord: u32,
+        block: u32,
+        controller: planner::Controller,
+        task: planner::Task,
+        training: bool,
+    },
+    Ended {
+        ord: u32,
+        outcome: store::Outcome,
+        experience: Experience,
+    },
+    Committed {
+        ord: u32,
+    },
+    Refused(String),
+    /// The required nodes without a recent heartbeat changed (empty: all present).
+    Rig {
+        missing: Vec<String>,
+    },
+    Done,
+}
+
+/// The `--auto` pilot: starts trials after a pause, answers the questionnaire as the simulated
+/// operator would. Both take a few seconds of rig time only: between trials nothing happens on
+/// the rig (the hand is out of view), and every second of it is logged.
+pub struct Pilot {
+    operator: SimOperator,
+    items: Vec<(String, Polarity)>,
+    points: u8,
+    next: Option<i64>,
+    /// Between trials (the experimenter stands the cup, reads the next task out).
+    pub pause: i64,
+    /// To answer the questionnaire.
+    pub answering: i64,
+}
+
+impl Pilot {
+    pub fn new(protocol: &Protocol, sim_seed: u64) -> Pilot {
+        Pilot {
+            operator: SimOperator::for_participant(sim_seed),
+            items: protocol
+                .questionnaire
+                .items
+                .iter()
+                .map(|i| (i.key.clone(), i.polarity))
+                .collect(),
+            points: protocol.questionnaire.points,
+            next: None,
+            pause: 2_000_000,
+            answering: 4_000_000,
+        }
+    }
+}
+
+/// The engine as a node of the rig.
+pub struct SessionNode {
+    core: NodeCore,
+    engine: Engine<StoreRecorder>,
+    bus: BusMonitor,
+    log: Arc<LogSink>,
+    required: Vec<String>,
+    heartbeat_timeout: i64,
+    pilot: Option<Pilot>,
+    commands: Option<Receiver<Command>>,
+    progress: Option<Sender<Progress>>,
+    /// How often commands are looked for, µs (live).
+    poll: i64,
+    next_poll: i64,
+    last_state: State,
+    last_missing: Option<Vec<String>>,
+    done: Arc<AtomicBool>,
+    /// What a console shows, refreshed every [`LIVE_EVERY`] µs.
+    live: Option<LiveFeed>,
+    /// Over LCM the session's catch-all subscription logs every message as liblcm delivers it
+    /// (it needs the run under way: 0 = none); in lockstep the node logs what it is handed.
+    logged_outside: Option<Arc<AtomicI64>>,
+}
+
+/// How often the console's picture of the session is refreshed, µs (10 Hz: a person reads no
+/// faster, and the bus's rates are averaged over it).
+const LIVE_EVERY: i64 = 100_000;
+
+/// The session as a console sees it, shared with the console's thread.
+struct LiveFeed {
+    shared: Arc<std::sync::Mutex<Live>>,
+    latest: Live,
+    next: i64,
+}
+
+impl SessionNode {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        engine: Engine<StoreRecorder>,
+        log: Arc<LogSink>,
+        protocol: &Protocol,
+        pilot: Option<Pilot>,
+        commands: Option<Receiver<Command>>,
+        progress: Option<Sender<Progress>>,
+        now: i64,
+    ) -> SessionNode {
+        SessionNode {
+            core: NodeCore::new(Role::Orchestrator.name(), now, Duration::from_secs(1)),
+            engine,
+            bus: BusMonitor::default(),
+            log,
+            required: protocol.rig.required_nodes.clone(),
+            heartbeat_timeout: micros(Duration::from_secs_f64(protocol.rig.heartbeat_timeout_s)),
+            pilot,
+            commands,
+            progress,
+            poll: 20_000,
+            next_poll: now,
+            last_state: State::Ready,
+            last_missing: None,
+            done: Arc::default(),
+            live: None,
+            logged_outside: None,
+        }
+    }
+
+    /// From now on messages are logged by the transport's own subscription, not by this node;
+    /// it keeps `run` up to date with the run under way (0 between trials).
+    pub fn log_outside(&mut self, run: Arc<AtomicI64>) {
+        self.logged_outside = Some(run);
+        self.share_run();
+    }
+
+    fn share_run(&self) {
+        if let Some(run) = &self.logged_outside {
+            run.store(self.engine.run_id().unwrap_or(0), Ordering::SeqCst);
+        }
+    }
+
+    /// Keeps `shared` up to date with the session, for a console.
+    pub fn show_to(&mut self, shared: Arc<std::sync::Mutex<Live>>) {
+        self.live = Some(LiveFeed {
+            shared,
+            latest: Live::default(),
+            next: 0,
+        });
+    }
+
+    /// Refreshes the console's picture when due, or now with `force` (a state change: the
+    /// session may end before the next wake).
+    fn refresh_live(&mut self, now: i64, force: bool) {
+        let missing = self.missing(now);
+        let Some(f) = self.live.as_mut() else {
+            return;
+        };
+        if now < f.next && !force {
+            return;
+        }
+        f.next = now + LIVE_EVERY;
+        let l = &mut f.latest;
+        l.version += 1;
+        l.now = now;
+        l.state = Some(self.engine.state());
+        l.paused = self.engine.paused();
+        l.estop = self.engine.estop_engaged();
+        l.committed = self.engine.committed();
+        l.current = self.engine.current().cloned();
+        l.trial = self.engine.progress().map(|(t, a)| (t, a as u32));
+        l.missing = missing;
+        l.bus = Some(self.bus.snapshot(now));
+        l.lost = self.log.lost();
+        let copy = l.clone();
+        *f.shared.lock().unwrap_or_else(|e| e.into_inner()) = copy;
+    }
+
+    /// Set once the session is over.
+    pub fn done_flag(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.done)
+    }
+
+    pub fn engine(&self) -> &Engine<StoreRecorder> {
+        &self.engine
+    }
+
+    /// Required nodes without a recent heartbeat (or that said they are stopping).
+    pub fn missing(&self, now: i64) -> Vec<String> {
+        self.required
+            .iter()
+            .filter(|n| {
+                self.bus.node(n).is_none_or(|b| {
+                    now.saturating_sub(b.recv_utime) > self.heartbeat_timeout
+                        || b.state() == Some(NodeState::Stopping)
+                })
+            })
+            .cloned()
+            .collect()
+    }
+
+    /// A session whose every trial is committed is over before it starts: it says so.
+    pub(super) fn done_if_nothing_to_run(&self) {
+        if self.engine.state() == State::Done {
+            self.say(Progress::Done);
+            self.done.store(true, Ordering::SeqCst);
+        }
+    }
+
+    fn say(&self, p: Progress) {
+        if let Some(tx) = &self.progress {
+            let _ = tx.send(p);
+        }
+    }
+
+    /// The trial under way and the commits so far: [`Self::said_commit`] compares.
+    fn mark(&self) -> (u32, Option<u32>) {
+        (
+            self.engine.committed(),
+            self.engine.current().map(|i| i.ord),
+        )
+    }
+
+    /// Says so if the trial that was under way at `mark` has been committed since.
+    fn said_commit(&self, (before, ord): (u32, Option<u32>)) {
+        if self.engine.committed() > before {
+            if let Some(ord) = ord {
+                self.say(Progress::Committed { ord });
+            }
+        }
+    }
+
+    fn run(&mut self, cmd: Command, now: i64, out: &mut Outbox) {
+        let missing = self.missing(now);
+        let mark = self.mark();
+        match self.engine.command(cmd, &missing, now, out) {
+            Ok(()) => self.said_commit(mark),
+            Err(e) => self.say(Progress::Refused(e.to_string())),
+        }
+        self.report(now);
+    }
+
+    /// Progress lines for what changed since the last look.
+    fn report(&mut self, now: i64) {
+        let missing = self.missing(now);
+        if self.last_missing.as_ref() != Some(&missing) {
+            self.say(Progress::Rig {
+                missing: missing.clone(),
+            });
+            self.last_missing = Some(missing);
+        }
+        let state = self.engine.state();
+        if state == self.last_state {
+            return;
+        }
+        let prev = std::mem::replace(&mut self.last_state, state.clone());
+        self.refresh_live(now, true);
+        if state == State::Running {
+            if let Some(i) = self.engine.current() {
+                let p = Progress::Started {
+                    ord: i.ord,
+                    block: i.block,
+                    controller: i.controller,
+                    task: i.task,
+                    training: i.training,
+                };
+                self.say(p);
+            }
+        }
+        if prev == State::Running && state == State::Questionnaire {
+            if let (Some(i), Some((outcome, e))) = (self.engine.current(), self.engine.pending()) {
+                let p = Progress::Ended {
+                    ord: i.ord,
+                    outcome,
+                    experience: e.clone(),
+                };
+                self.say(p);
+            }
+        }
+        if state == State::Done {
+            self.say(Progress::Done);
+            self.done.store(true, Ordering::SeqCst);
+        }
+    }
+
+    fn pilot(&mut self, now: i64, out: &mut Outbox) {
+        let Some(p) = self.pilot.as_mut() else {
+            return;
+        };
+        match self.engine.state() {
+            State::Ready => {
+                let at = *p.next.get_or_insert(now + p.pause);
+                if now >= at {
+                    p.next = None;
+                    let missing = self.missing(now);
+                    match self.engine.command(
+                        Command::StartTrial {
+                            confirm_missing: false,
+                        },
+                        &missing,
+                        now,
+                        out,
+                    ) {
+                        Ok(()) => {}
+                        // Live: wait for the nodes (every second).
+                        Err(Refused::MissingNodes(_)) => {
+                            if let Some(p) = self.pilot.as_mut() {
+                                p.next = Some(now + 1_000_000);
+                            }
+                        }
+                        Err(e) => self.say(Progress::Refused(e.to_string())),
+                    }
+                }
+            }
+            State::Questionnaire => {
+                let at = *p.next.get_or_insert(now + p.answering);
+                if now >= at {
+                    p.next = None;
+                    let Some((_, e)) = self.engine.pending() else {
+                        return;
+                    };
+                    let e = e.clone();
+                    let items: Vec<(&str, Polarity)> =
+                        p.items.iter().map(|(k, pol)| (k.as_str(), *pol)).collect();
+                    let answers = p.operator.answers(&items, p.points, &e);
+                    let mark = self.mark();
+                    match self.engine.command(Command::Submit(answers), &[], now, out) {
+                        Ok(()) => self.said_commit(mark),
+                        Err(e) => self.say(Progress::Refused(e.to_string())),
+                    }
+                }
+            }
+            State::Running | State::Done => p.next = None,
+        }
+    }
+}
+
+impl Node for SessionNode {
+    fn core(&self) -> &NodeCore {
+        &self.core
+    }
+
+    fn core_mut(&mut self) -> &mut NodeCore {
+        &mut self.core
+    }
+
+    fn channels(&self) -> Vec<&'static str> {
+        CATALOGUE.iter().map(|(c, _)| *c).collect()
+    }
+
+    fn on_message(&mut self, channel: &str, data: &[u8], now: i64, out: &mut Outbox) {
+        self.core.received();
+        if self.logged_outside.is_none() {
+            self.log.log(channel, data, now, self.engine.run_id());
+        }
+        if self.bus.observe(channel, data, now) == rig::monitor::Verdict::DecodeError {
+            self.core.decode_error();
+        }
+        if let Some(f) = self.live.as_mut() {
+            f.latest.observe(channel, data);
+        }
+        // A training trial commits as soon as it ends.
+        let mark = self.mark();
+        self.engine.observe(channel, data, now, out);
+        self.said_commit(mark);
+        self.report(now);
+        self.share_run();
+    }
+
+    fn keeps_every_message(&self) -> bool {
+        // The engine judges trials from what it hears: none of it may be dropped by liblcm.
+        true
+    }
+
+    fn next_wake(&self) -> i64 {
+        let mut t = self.core.next_beat();
+        if let Some(d) = self.engine.next_deadline() {
+            t = t.min(d);
+        }
+        if let Some(p) = &self.pilot {
+            match (self.engine.state(), p.next) {
+                (_, Some(at)) => t = t.min(at),
+                // The pilot has to decide when to act next.
+                (State::Ready | State::Questionnaire, None) => t = t.min(self.next_poll),
+                _ => {}
+            }
+        }
+        if self.commands.is_some() {
+            t = t.min(self.next_poll);
+        }
+        t
+    }
+
+    fn on_wake(&mut self, now: i64, out: &mut Outbox) {
+        let mark = self.mark();
+        self.engine.tick(now, out);
+        self.said_commit(mark);
+        self.report(now);
+        let cmds: Vec<Command> = self
+            .commands
+            .as_ref()
+            .map(|rx| rx.try_iter().collect())
+            .unwrap_or_default();
+        for c in cmds {
+            self.run(c, now, out);
+        }
+        self.pilot(now, out);
+        self.report(now);
+        self.refresh_live(now, false);
+        self.next_poll = now + self.poll;
+        let state = format!("{:?}", self.engine.state()).to_lowercase();
+        let remaining = self.engine.remaining();
+        let committed = self.engine.committed();
+        self.core.beat_if_due(now, out, |_| {
+            format!("state={state} committed={committed} remaining={remaining}")
+        });
+        self.share_run();
+    }
+
+    fn finished(&self) -> bool {
+        self.engine.state() == State::Done
+    }
+
+    fn stopping(&mut self, now: i64, out: &mut Outbox) {
+        // Stopped from outside (a signal, the parent): nothing committed is touched; a
+        // running trial is aborted and runs again next time.
+        if self.engine.state() != State::Done {
+            let missing = self.missing(now);
+            let _ = self.engine.command(Command::Quit, &missing, now, out);
+        }
+        self.refresh_live(now, true);
+        self.share_run();
+        self.core.farewell(now, out);
+    }
+}
