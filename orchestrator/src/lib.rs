@@ -12,7 +12,6 @@
 //! crate. Replay, the statistics and the plots come with the report issue.
 #![forbid(unsafe_code)]
 
-pub mod analysis;
 pub mod batch;
 pub mod bystander;
 pub mod console;
@@ -25,10 +24,10 @@ pub mod logger;
 pub mod loss;
 pub mod models;
 pub mod participants;
-pub mod plots;
 pub mod protocol;
 pub mod replan;
 pub mod replay;
+pub mod report;
 pub mod reports;
 pub mod schedule;
 pub mod session;

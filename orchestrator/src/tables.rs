@@ -83,18 +83,20 @@ pub fn csv(q: &QueryResult) -> String {
     out
 }
 
-/// A Markdown (GFM) pipe table; NULL is "–", reals with four decimals (very small ones in
-/// scientific notation, so that a p of 3e-7 does not read as 0).
+/// A value for a reader (Markdown, the report's text): NULL is `null`, reals with four
+/// decimals (very small ones in scientific notation, so that a p of 3e-7 does not read as 0).
+pub fn readable(v: &Value, null: &str) -> String {
+    match v {
+        Value::Null => null.to_string(),
+        Value::Real(f) if *f != 0.0 && f.abs() < 1e-3 => format!("{f:.2e}"),
+        Value::Real(f) => format!("{f:.4}"),
+        v => text(v),
+    }
+}
+
+/// A Markdown (GFM) pipe table; NULL is "–", numbers [`readable`].
 pub fn markdown(q: &QueryResult) -> String {
-    let cell = |v: &Value| {
-        let s = match v {
-            Value::Null => "–".to_string(),
-            Value::Real(f) if *f != 0.0 && f.abs() < 1e-3 => format!("{f:.2e}"),
-            Value::Real(f) => format!("{f:.4}"),
-            v => text(v),
-        };
-        s.replace('|', "\\|").replace('\n', " ")
-    };
+    let cell = |v: &Value| readable(v, "–").replace('|', "\\|").replace('\n', " ");
     let line = |cells: Vec<String>| format!("| {} |\n", cells.join(" | "));
     let mut out = line(q.columns.clone());
     out.push_str(&line(q.columns.iter().map(|_| "---".to_string()).collect()));
@@ -169,7 +171,7 @@ pub fn summary(store: &Store) -> Result<String, StoreError> {
             geometric_mean(times).map_or("-".into(), |g| format!("{g:.1} s"))
         ));
     }
-    let points = crate::session::frozen_protocol(store).map_or(7, |p| p.questionnaire.points);
+    let points = study::session::frozen_protocol(store).map_or(7, |p| p.questionnaire.points);
     let likert = store.likert_means(points)?;
     out.push_str(&format!("\nLikert (1-{points}, negative items reversed): "));
     out.push_str(

@@ -569,17 +569,17 @@ pub fn report(
 ) -> anyhow::Result<()> {
     let store = Store::open(&db.path, Access::ReadOnly)?;
     let sided = if one_sided {
-        orchestrator::analysis::Sided::One
+        orchestrator::report::Sided::One
     } else {
-        orchestrator::analysis::Sided::Two
+        orchestrator::report::Sided::Two
     };
-    let mut r = orchestrator::analysis::report(&store, sided)?;
+    let mut r = orchestrator::report::report(&store, sided)?;
     if paper {
         r = r.with_paper();
     }
     // The figures first: a directory that exists is refused before anything is printed.
     let drawn = match plots {
-        Some(dir) => orchestrator::plots::write(&r, dir)?,
+        Some(dir) => orchestrator::report::plots::write(&r, dir)?,
         None => Vec::new(),
     };
     match format {

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use crate::analysis::{MeanRow, RankCountRow, Report, SuccessRow};
+use super::{MeanRow, RankCountRow, Report, SuccessRow};
 
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
