@@ -1,4 +1,4 @@
-//! The report's forms. One list of tables ([`Report::tables`]: key, title, the contract's
+//! The report's forms. One list of tables (`Report::tables`: key, title, the contract's
 //! records as columns and rows), each title written there once, gives the text, the Markdown and
 //! the CSV; the JSON is the records themselves.
 
