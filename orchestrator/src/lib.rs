@@ -8,13 +8,12 @@
 //! Every SQL statement is in the `store` crate.
 #![forbid(unsafe_code)]
 
-pub mod analysis;
 pub mod batch;
 pub mod console;
 pub mod models;
-pub mod plots;
 pub mod replan;
 pub mod replay;
+pub mod report;
 pub mod reports;
 pub mod smoke;
 pub mod tables;
