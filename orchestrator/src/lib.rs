@@ -7,13 +7,13 @@
 //! single-orchestrator [`lock`], the simulated [`participants`], [`bystander`] sessions, the
 //! [`demo`], the experimenter's full-screen [`console`] (one frame loop under four screens:
 //! session, ranking, demo watch, replay), and the views as tables ([`tables`]). Around it: the
-//! catalogue smoke run ([`smoke`]), the grasp models ([`models`]) and their reports
-//! ([`reports`]), and the batch planner ([`batch`]). Every SQL statement is in the `store`
-//! crate. Replay, the statistics and the plots come with the report issue.
+//! [`replay`] of a trial's committed run and its counterfactual re-planning, and [`planning`]
+//! (the grasp models and their reports, the batch planner, the catalogue smoke run). Every SQL
+//! statement is in the `store` crate. Replay, the statistics and the plots come with the report
+//! issue.
 #![forbid(unsafe_code)]
 
 pub mod analysis;
-pub mod batch;
 pub mod bystander;
 pub mod console;
 pub mod demo;
@@ -23,14 +23,11 @@ pub mod live;
 pub mod lock;
 pub mod logger;
 pub mod loss;
-pub mod models;
 pub mod participants;
+pub mod planning;
 pub mod plots;
 pub mod protocol;
-pub mod replan;
 pub mod replay;
-pub mod reports;
 pub mod schedule;
 pub mod session;
-pub mod smoke;
 pub mod tables;

@@ -1,5 +1,5 @@
-//! `telestudy`: parse the command line (`cli`), dispatch to one function per subcommand
-//! (`commands`), print any error with its whole chain and exit non-zero.
+//! `telestudy`: parse the command line (`commands::Cli`), dispatch to one function per
+//! subcommand (`commands`), print any error with its whole chain and exit non-zero.
 #![forbid(unsafe_code)]
 
 mod cli;
@@ -10,7 +10,7 @@ use std::process::ExitCode;
 use clap::Parser;
 
 fn main() -> ExitCode {
-    let cli = cli::Cli::parse();
+    let cli = commands::Cli::parse();
     match commands::run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
         // `telestudy sql … | head`: the reader has what it wanted.

@@ -33,8 +33,8 @@ fn main() {
         .skip(1)
         .find_map(|a| a.parse().ok())
         .unwrap_or(40);
-    let planner =
-        orchestrator::models::load_planner(Hand::Mico3, None, None).expect("shipped models");
+    let planner = orchestrator::planning::models::load_planner(Hand::Mico3, None, None)
+        .expect("shipped models");
     let frames = 90;
     let (mut t_tracked, mut t_full) = (Vec::new(), Vec::new());
     let (mut same, mut better, mut worse, mut worst) = (0usize, 0usize, 0usize, 0.0f64);

@@ -1,5 +1,9 @@
-//! One function per subcommand: each turns its parsed arguments into typed configurations and
-//! calls the library (`orchestrator`, `rig`).
+//! The command line and one function per subcommand. [`Cli`] and its [`Command`]s are the top
+//! level; a group's clap types stand beside the function that runs them, one file per group:
+//! `model` (model, plan), `node`, `rig`, `participant` (init, protocol, participant,
+//! schedule), `session`, `bystander`, `data` (sql, export, log), `replay`, `report` and `demo`;
+//! the smoke run is here. Each turns its parsed arguments into typed configurations and calls
+//! the library (`orchestrator`, `study`, `rig`).
 
 // Commands print through these instead of `println!`, which panics when stdout is a closed pipe
 // (`telestudy sql … | head`): the error reaches `main`, which ends quietly (exit 0, as ripgrep does).
@@ -16,18 +20,211 @@ macro_rules! say {
     }};
 }
 
+mod bystander;
+mod data;
+mod demo;
 mod model;
 mod node;
+mod participant;
+mod replay;
+mod report;
 mod rig;
-mod study;
+mod session;
 
+use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context as _;
+use clap::{Parser, Subcommand};
+use planner::{Controller, Gain};
 
 use ::rig::clock::{Clock, WallClock};
 
-use crate::cli::Command;
+use crate::cli::{
+    channel_regex, parse_controller, positive_scale, positive_seconds, seconds, DbArg,
+};
+
+/// telestudy: run, record, replay and analyse a shared-control telemanipulation study.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Publish one message on every catalogue channel over LCM and print what came back.
+    Smoke {
+        /// LCM URL; default: $LCM_DEFAULT_URL, else liblcm's default (udpm, ttl=0).
+        #[arg(long, value_parser = lcm::Url::parse)]
+        lcm_url: Option<lcm::Url>,
+        /// Seconds to wait for the messages to come back.
+        #[arg(long, default_value_t = 5.0, value_parser = positive_seconds)]
+        timeout: f64,
+    },
+    /// Grasp models: demonstrations, fitting, inspection, divergences.
+    Model {
+        #[command(subcommand)]
+        command: model::ModelCommand,
+    },
+    /// Run one node of the rig.
+    Node {
+        #[command(subcommand)]
+        node: node::NodeCommand,
+    },
+    /// The rig as a whole: start it, watch the bus, run trials without the orchestrator.
+    Rig {
+        #[command(subcommand)]
+        command: rig::RigCommand,
+    },
+    /// Plan JSON problems from stdin (one per line), one JSON answer per line on stdout.
+    Plan {
+        #[command(flatten)]
+        planner: model::PlannerArgs,
+    },
+    /// Freeze the protocol (default: the paper's) into a new study database.
+    Init {
+        #[command(flatten)]
+        db: DbArg,
+        /// Protocol file (TOML; see `telestudy protocol show`).
+        #[arg(long)]
+        protocol: Option<PathBuf>,
+    },
+    /// The study protocol.
+    Protocol {
+        #[command(subcommand)]
+        command: participant::ProtocolCommand,
+    },
+    /// Enrol and list participants (pseudonymous codes only).
+    Participant {
+        #[command(subcommand)]
+        command: participant::ParticipantCommand,
+    },
+    /// Preview the counterbalanced plan of the first N operators.
+    Schedule {
+        #[command(flatten)]
+        db: DbArg,
+        #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u32).range(1..=1000))]
+        participants: u32,
+    },
+    /// Run an operator's session, or show how the sessions stand.
+    Session {
+        #[command(subcommand)]
+        command: session::SessionCommand,
+    },
+    /// Run a bystander's ranking session.
+    Bystander {
+        #[command(subcommand)]
+        command: bystander::BystanderCommand,
+    },
+    /// Run one SQL statement on the database, read-only.
+    Sql {
+        #[command(flatten)]
+        db: DbArg,
+        /// The statement, e.g. "SELECT controller, avg(success) FROM trial_results GROUP BY 1".
+        statement: String,
+        /// Comma-separated values with a header.
+        #[arg(long, conflicts_with = "json")]
+        csv: bool,
+        /// One JSON object per row, in a JSON array.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write the analysis views as tidy CSV files into a new directory.
+    Export {
+        #[command(flatten)]
+        db: DbArg,
+        /// Directory to create (must not exist).
+        #[arg(long)]
+        csv: PathBuf,
+    },
+    /// The message log: export it as an LCM log, or benchmark the writer.
+    Log {
+        #[command(subcommand)]
+        command: data::LogCommand,
+    },
+    /// Publish a logged trial's messages again over LCM, with their recorded timing.
+    Replay {
+        #[command(flatten)]
+        db: DbArg,
+        /// The trial (`trial_results.trial_id`); its committed run is replayed.
+        #[arg(long)]
+        trial: i64,
+        /// Times the recorded speed.
+        #[arg(long, default_value_t = 1.0, value_parser = positive_scale, conflicts_with = "max")]
+        speed: f64,
+        /// As fast as possible.
+        #[arg(long)]
+        max: bool,
+        /// Seconds into the trial to start from.
+        #[arg(long, default_value_t = 0.0, value_parser = seconds)]
+        start_offset: f64,
+        /// Only the channels this regular expression matches (whole names, as lcm-logplayer).
+        #[arg(long, value_parser = channel_regex)]
+        channels: Option<regex::Regex>,
+        /// LCM URL; default: $LCM_DEFAULT_URL, else liblcm's default (udpm, ttl=0).
+        #[arg(long, value_parser = lcm::Url::parse)]
+        lcm_url: Option<lcm::Url>,
+        /// Again from the start, until interrupted.
+        #[arg(long = "loop")]
+        repeat: bool,
+        /// Start paused, and take commands: the console's keys with --tui, else one per line
+        /// on stdin (`p`, `play`, `pause`, `s [N]`, `b [N]`, `+S`, `-S`, `g S`, `faster`,
+        /// `slower`, `speed X|max`, `q`; at the end of input it plays on to the end, or stops if
+        /// paused).
+        #[arg(long, conflicts_with_all = ["replan", "controller", "gain", "frames"])]
+        paused: bool,
+        /// The console's replay view: the trial's hand, plan, arm and cup as they were at the
+        /// position, with pause, step, seek and speed keys (`?` lists them).
+        #[arg(long, conflicts_with_all = ["replan", "controller", "gain", "frames"])]
+        tui: bool,
+        /// Key bindings for --tui (as `session run --keys`).
+        #[arg(long, requires = "tui")]
+        keys: Option<PathBuf>,
+        /// Replay MICO_COMMAND and ESTOP even where an arm driver answers (its MICO_STATUS is
+        /// heard within half a second when the replay starts): by default such a replay is
+        /// refused.
+        #[arg(long, conflicts_with_all = ["replan", "controller", "gain", "frames"])]
+        to_live_arm: bool,
+        /// Re-plan instead of publishing: run the planner again on the logged HAND_POSE
+        /// stream with the recorded controller and gain (record == re-plan) …
+        #[arg(long)]
+        replan: bool,
+        /// … or with this controller (what it would have done).
+        #[arg(long, value_parser = parse_controller)]
+        controller: Option<Controller>,
+        /// … and this arbitration gain (default: the recorded one, or 1 with --controller).
+        #[arg(long)]
+        gain: Option<Gain>,
+        /// Re-planning: one line per frame.
+        #[arg(long)]
+        frames: bool,
+    },
+    /// The paper's tables from the analysed trials, answers and rankings.
+    Report {
+        #[command(flatten)]
+        db: DbArg,
+        #[arg(long, value_enum, default_value_t = report::ReportFormat::Text)]
+        format: report::ReportFormat,
+        /// One-sided p-values (the paper's convention in Table II); default two-sided.
+        #[arg(long)]
+        one_sided: bool,
+        /// The published values of Tables I-VIII beside ours, for a replication.
+        #[arg(long)]
+        paper: bool,
+        /// Also draw the figures (PNG) into this new directory.
+        #[arg(long)]
+        plots: Option<PathBuf>,
+    },
+    /// The whole simulated study: operators, their questionnaires, bystanders' rankings.
+    Demo {
+        #[command(flatten)]
+        db: DbArg,
+        #[command(flatten)]
+        args: demo::DemoArgs,
+    },
+}
 
 /// Standard output was closed under us: not a failure of the command.
 #[derive(Debug, thiserror::Error)]
@@ -51,19 +248,19 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Plan { planner } => model::plan(&planner),
         Command::Node { node } => node::run(node),
         Command::Rig { command } => rig::run(command),
-        Command::Init { db, protocol } => study::init(&db, protocol.as_deref()),
-        Command::Protocol { command } => study::protocol(command),
-        Command::Participant { command } => study::participant(command),
-        Command::Schedule { db, participants } => study::schedule_preview(&db, participants),
-        Command::Session { command } => study::session(command),
-        Command::Bystander { command } => study::bystander_run(command),
+        Command::Init { db, protocol } => participant::init(&db, protocol.as_deref()),
+        Command::Protocol { command } => participant::protocol(command),
+        Command::Participant { command } => participant::run(command),
+        Command::Schedule { db, participants } => participant::schedule_preview(&db, participants),
+        Command::Session { command } => session::run(command),
+        Command::Bystander { command } => bystander::run(command),
         Command::Sql {
             db,
             statement,
             csv,
             json,
-        } => study::sql(&db, &statement, csv, json),
-        Command::Export { db, csv } => study::export(&db, &csv),
+        } => data::sql(&db, &statement, csv, json),
+        Command::Export { db, csv } => data::export(&db, &csv),
         Command::Replay {
             db,
             trial,
@@ -73,7 +270,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             frames,
             ..
         } if replan || controller.is_some() || gain.is_some() || frames => {
-            study::replan(&db, trial, controller, gain, frames)
+            replay::replan(&db, trial, controller, gain, frames)
         }
         Command::Replay {
             db,
@@ -89,7 +286,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             keys,
             to_live_arm,
             ..
-        } => study::replay(
+        } => replay::run(
             &db,
             tui.then_some(keys),
             orchestrator::replay::ReplayConfig {
@@ -113,18 +310,18 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             one_sided,
             paper,
             plots,
-        } => study::report(&db, format, one_sided, paper, plots.as_deref()),
-        Command::Log { command } => study::log(command),
-        Command::Demo { db, args } => study::demo_run(&db, args),
+        } => report::run(&db, format, one_sided, paper, plots.as_deref()),
+        Command::Log { command } => data::log(command),
+        Command::Demo { db, args } => demo::run(&db, args),
     }
 }
 
 fn smoke(url: Option<lcm::Url>, timeout: f64) -> anyhow::Result<()> {
-    let cfg = orchestrator::smoke::SmokeConfig {
+    let cfg = orchestrator::planning::smoke::SmokeConfig {
         url,
         timeout: Duration::from_secs_f64(timeout),
     };
-    let report = orchestrator::smoke::run(&cfg, WallClock.now_utime())?;
+    let report = orchestrator::planning::smoke::run(&cfg, WallClock.now_utime())?;
     out!("{}", report.render());
     anyhow::ensure!(
         report.decode_errors() == 0,
@@ -132,4 +329,43 @@ fn smoke(url: Option<lcm::Url>, timeout: f64) -> anyhow::Result<()> {
         report.decode_errors()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use ::rig::topology::{NodeSpec, TrackerSource};
+
+    use super::*;
+
+    /// Every node of the rig's topology, as `rig up` starts it, parses back into its own spec:
+    /// the command lines the topology writes and the CLI that reads them agree.
+    #[test]
+    fn every_topology_command_line_parses_back_into_its_spec() {
+        let mut t = ::rig::topology::Topology::sim(42, 45.0);
+        // And the settings the simulated rig leaves at their defaults.
+        t.nodes.extend([
+            NodeSpec::Planner {
+                model: Some("robot model.json".into()),
+                human_model: Some("human.json".into()),
+                stale_after: Duration::from_millis(150),
+                heartbeat: Duration::from_millis(250),
+                heartbeats: Some(3),
+            },
+            NodeSpec::Tracker {
+                source: TrackerSource::Landmarks,
+                rate_hz: 60.0,
+            },
+            NodeSpec::Mico {
+                status_hz: 12.5,
+                watchdog: Duration::from_millis(300),
+            },
+        ]);
+        for (child, want) in t.children(&[]).iter().zip(&t.nodes) {
+            let argv = std::iter::once("telestudy".to_string()).chain(child.args.clone());
+            let Command::Node { node } = Cli::try_parse_from(argv).unwrap().command else {
+                panic!("{:?} is not a node command", child.args);
+            };
+            assert_eq!(&super::node::spec(node).1, want, "{}", child.name);
+        }
+    }
 }

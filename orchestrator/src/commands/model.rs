@@ -1,10 +1,80 @@
 //! `telestudy model …` and `telestudy plan`.
 
-use orchestrator::{batch, models, reports};
+use std::path::PathBuf;
+
+use clap::{Subcommand, ValueEnum};
+use orchestrator::planning::{batch, model_show, models};
 use planner::gmm::Covariance;
 use planner::Hand;
 
-use crate::cli::{Cov, Format, ModelCommand, PlannerArgs};
+use crate::cli::parse_hand;
+
+#[derive(Debug, Subcommand)]
+pub enum ModelCommand {
+    /// Generate seeded demonstrations from the simulated world's ground truth (CSV).
+    Demos {
+        #[arg(long, value_parser = parse_hand)]
+        hand: Hand,
+        #[arg(long, default_value_t = models::SHIPPED_SEED)]
+        seed: u64,
+        #[arg(long, default_value_t = models::SHIPPED_PER_COMBINATION)]
+        per_combination: usize,
+        /// Output CSV (must not exist).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Fit a grasp model (EM) to demonstrations.
+    Fit {
+        #[arg(long, value_parser = parse_hand)]
+        hand: Hand,
+        /// CSV: the schema's feature columns and `tasks`.
+        #[arg(long)]
+        demos: PathBuf,
+        /// Output model file (must not exist).
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value_t = Cov::Diagonal)]
+        covariance: Cov,
+    },
+    /// Print everything needed to rebuild the planner's objective.
+    Show {
+        #[command(flatten)]
+        planner: PlannerArgs,
+        #[arg(long, value_enum, default_value_t = Format::Json)]
+        format: Format,
+    },
+    /// The KL divergence matrix over the four hand structures (rows P, columns Q).
+    Divergence {
+        #[arg(long, value_enum, default_value_t = Format::Text)]
+        format: Format,
+    },
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Cov {
+    Diagonal,
+    Full,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    Json,
+    Text,
+}
+
+/// Which planner: the robot hand and its model files.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PlannerArgs {
+    /// Robot hand: human, mico3, gripper2, hand5.
+    #[arg(long, value_parser = parse_hand)]
+    pub hand: Hand,
+    /// Robot model file (default: fitted from the shipped demonstrations).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Human model file, for intent inference and arbitration (default: shipped).
+    #[arg(long)]
+    pub human_model: Option<PathBuf>,
+}
 
 pub fn run(command: ModelCommand) -> anyhow::Result<()> {
     match command {
@@ -42,7 +112,7 @@ pub fn run(command: ModelCommand) -> anyhow::Result<()> {
         ModelCommand::Show { planner, format } => {
             let p = load(&planner)?;
             let human = models::load_model(Hand::Human, planner.human_model.as_deref())?;
-            let r = reports::model_report(&p, &human)?;
+            let r = model_show::model_report(&p, &human)?;
             if format == Format::Json {
                 outln!("{}", serde_json::to_string_pretty(&r)?);
             } else {
@@ -50,7 +120,7 @@ pub fn run(command: ModelCommand) -> anyhow::Result<()> {
             }
         }
         ModelCommand::Divergence { format } => {
-            let m = reports::divergence_matrix()?;
+            let m = model_show::divergence_matrix()?;
             if format == Format::Json {
                 outln!("{}", serde_json::to_string_pretty(&m)?);
             } else {

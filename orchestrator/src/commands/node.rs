@@ -1,14 +1,96 @@
 //! `telestudy node …`: one node of the rig as this process, built from its
 //! [`rig::topology::NodeSpec`].
 
+use std::path::PathBuf;
 use std::time::Duration;
 
-use orchestrator::models;
+use clap::{Subcommand, ValueEnum};
+use orchestrator::planning::models;
 use planner::Hand;
 use rig::clock::{Clock, ScaledClock, WallClock};
 use rig::topology::{Deps, NodeSpec, TrackerSource};
 
-use crate::cli::{NodeArgs, NodeCommand, Source};
+use crate::cli::{positive_rate, positive_scale};
+
+/// What every node process takes: where the bus is, and how time runs.
+#[derive(Debug, Clone, clap::Args)]
+pub struct NodeArgs {
+    /// LCM URL; default: $LCM_DEFAULT_URL, else liblcm's default (udpm, ttl=0).
+    #[arg(long, value_parser = lcm::Url::parse)]
+    pub lcm_url: Option<lcm::Url>,
+    /// Run time this many times faster than the wall clock (simulations only).
+    #[arg(long, default_value_t = 1.0, value_parser = positive_scale)]
+    pub time_scale: f64,
+    /// The instant (µs since the epoch) the scaled clocks of a rig agree on; default: now.
+    #[arg(long)]
+    pub time_epoch: Option<i64>,
+    /// Exit when the parent process goes away (the supervisor passes it to its children).
+    #[arg(long)]
+    pub exit_with_parent: bool,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum NodeCommand {
+    /// HAND_POSE + TRIAL_CONTROL in; GRASP_PLAN, MICO_COMMAND and HEARTBEAT out.
+    Planner {
+        #[command(flatten)]
+        common: NodeArgs,
+        /// MICO model file (default: fitted from the shipped demonstrations).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long)]
+        human_model: Option<PathBuf>,
+        /// Milliseconds after which a hand sample is stale (the node then holds).
+        #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=60_000))]
+        stale_ms: u64,
+        /// Heartbeat period in milliseconds (200 to 1000: 1 to 5 Hz).
+        #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(200..=1000))]
+        heartbeat_ms: u64,
+        /// Stop after this many heartbeats (bounded runs); default: run until stopped.
+        #[arg(long)]
+        heartbeats: Option<u64>,
+    },
+    /// The MICO driver: MICO_COMMAND + ESTOP in, MICO_STATUS out (watchdog, e-stop latch).
+    Mico {
+        #[command(flatten)]
+        common: NodeArgs,
+        /// The simulated arm (the only backend built in; hardware implements rig::mico::Driver).
+        #[arg(long, required = true)]
+        sim: bool,
+        /// MICO_STATUS rate, Hz.
+        #[arg(long, default_value_t = 10.0, value_parser = positive_rate)]
+        status_hz: f64,
+        /// Halt when no valid command came for this long while moving, ms.
+        #[arg(long, default_value_t = 250, value_parser = clap::value_parser!(u64).range(20..=5_000))]
+        watchdog_ms: u64,
+    },
+    /// The simulated world: the cup, judged by the ground-truth affordances; WORLD_STATE out.
+    World {
+        #[command(flatten)]
+        common: NodeArgs,
+    },
+    /// The hand tracker: HAND_POSE out.
+    Tracker {
+        #[command(flatten)]
+        common: NodeArgs,
+        #[arg(long, value_enum)]
+        source: Source,
+        /// The simulated participant (the same seed, the same participant).
+        #[arg(long, default_value_t = 1)]
+        participant_seed: u64,
+        /// HAND_POSE rate, Hz.
+        #[arg(long, default_value_t = 30.0, value_parser = positive_rate)]
+        rate_hz: f64,
+    },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Source {
+    /// The simulated operator.
+    Sim,
+    /// MediaPipe-Hands-style landmarks as JSON lines on stdin (scripts/camera_landmarks.py).
+    Landmarks,
+}
 
 impl NodeArgs {
     /// The clock the node runs on: the wall clock, or the rig's scaled clock.
@@ -128,44 +210,4 @@ pub fn run(node: NodeCommand) -> anyhow::Result<()> {
         common.exit_with_parent,
     )?;
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use clap::Parser;
-
-    use super::*;
-    use crate::cli::{Cli, Command};
-
-    /// Every node of the rig's topology, as `rig up` starts it, parses back into its own spec:
-    /// the command lines the topology writes and the CLI that reads them agree.
-    #[test]
-    fn every_topology_command_line_parses_back_into_its_spec() {
-        let mut t = rig::topology::Topology::sim(42, 45.0);
-        // And the settings the simulated rig leaves at their defaults.
-        t.nodes.extend([
-            NodeSpec::Planner {
-                model: Some("robot model.json".into()),
-                human_model: Some("human.json".into()),
-                stale_after: Duration::from_millis(150),
-                heartbeat: Duration::from_millis(250),
-                heartbeats: Some(3),
-            },
-            NodeSpec::Tracker {
-                source: TrackerSource::Landmarks,
-                rate_hz: 60.0,
-            },
-            NodeSpec::Mico {
-                status_hz: 12.5,
-                watchdog: Duration::from_millis(300),
-            },
-        ]);
-        for (child, want) in t.children(&[]).iter().zip(&t.nodes) {
-            let argv = std::iter::once("telestudy".to_string()).chain(child.args.clone());
-            let Command::Node { node } = Cli::try_parse_from(argv).unwrap().command else {
-                panic!("{:?} is not a node command", child.args);
-            };
-            assert_eq!(&spec(node).1, want, "{}", child.name);
-        }
-    }
 }

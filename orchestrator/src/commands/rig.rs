@@ -1,14 +1,92 @@
 //! `telestudy rig …`: the rig as a whole, built from its [`Topology`].
 
+use std::path::PathBuf;
 use std::time::Duration;
 
-use orchestrator::models;
-use planner::Hand;
+use clap::Subcommand;
+use orchestrator::planning::models;
+use planner::{Controller, Gain, Hand, Task};
 use rig::clock::{Clock, WallClock};
 use rig::topology::Topology;
 use rig::trials::{TrialRunner, TrialSpec};
 
-use crate::cli::RigCommand;
+use super::node::NodeArgs;
+use crate::cli::{parse_controller, parse_task, positive_rate, positive_seconds};
+
+#[derive(Debug, Subcommand)]
+pub enum RigCommand {
+    /// Start the rig's nodes as child processes, print their heartbeats, stop them on Ctrl-C.
+    Up {
+        #[command(flatten)]
+        common: NodeArgs,
+        /// The simulated rig: simulated operator, MICO and world (required until hardware).
+        #[arg(long, required = true)]
+        sim: bool,
+        /// Also run trials back to back (tasks and controllers in turn), for soak tests.
+        #[arg(long)]
+        loop_trials: bool,
+        #[arg(long, default_value_t = 1)]
+        participant_seed: u64,
+        #[arg(long, default_value_t = 30.0, value_parser = positive_rate)]
+        tracker_hz: f64,
+        /// Stop after this many seconds; default: until Ctrl-C/SIGTERM.
+        #[arg(long, value_parser = positive_seconds)]
+        duration_s: Option<f64>,
+    },
+    /// A live view of the bus, like lcm-spy: per channel rate, bytes/s, last seen, sequence
+    /// gaps and decode errors, and the nodes' heartbeats.
+    Status {
+        #[arg(long, value_parser = lcm::Url::parse)]
+        lcm_url: Option<lcm::Url>,
+        /// Print every this many seconds.
+        #[arg(long, default_value_t = 1.0, value_parser = positive_seconds)]
+        every_s: f64,
+        /// Stop after this many seconds; default: until Ctrl-C/SIGTERM.
+        #[arg(long, value_parser = positive_seconds)]
+        duration_s: Option<f64>,
+    },
+    /// Publish one trial's TRIAL_CONTROL start, wait for the world's verdict, publish the end
+    /// and print the outcome as JSON (or, with --loop, trials in turn until stopped).
+    Trial {
+        #[command(flatten)]
+        common: NodeArgs,
+        /// use, transfer or handover.
+        #[arg(long, default_value = "use", value_parser = parse_task)]
+        task: Task,
+        /// mimic, intent or knitro.
+        #[arg(long, default_value = "knitro", value_parser = parse_controller)]
+        controller: Controller,
+        /// Arbitration gain on the mimic term (1 = as fitted).
+        #[arg(long, default_value = "1")]
+        gain: Gain,
+        /// A trial without a verdict ends as a timeout after this many seconds.
+        #[arg(long, default_value_t = 20.0, value_parser = positive_seconds)]
+        timeout_s: f64,
+        /// Every task under every controller in turn, until stopped.
+        #[arg(long = "loop")]
+        repeat: bool,
+    },
+    /// The whole simulated rig in this process on memq:// with a virtual clock: the same
+    /// seed gives the same message stream, byte for byte. Writes it as an LCM event log.
+    Lockstep {
+        #[arg(long, default_value_t = 1)]
+        participant_seed: u64,
+        /// Trials of the rotation (every task under every controller) to run.
+        #[arg(long, default_value_t = 9, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+        trials: u64,
+        /// Virtual seconds to run.
+        #[arg(long, default_value_t = 60.0, value_parser = positive_seconds)]
+        seconds: f64,
+        #[arg(long, default_value_t = 30.0, value_parser = positive_rate)]
+        tracker_hz: f64,
+        /// A trial without a verdict ends as a timeout after this many (virtual) seconds.
+        #[arg(long, default_value_t = 20.0, value_parser = positive_seconds)]
+        timeout_s: f64,
+        /// Event log to write (must not exist); readable by lcm-logplayer and lcm-spy.
+        #[arg(long)]
+        log: PathBuf,
+    },
+}
 
 pub fn run(command: RigCommand) -> anyhow::Result<()> {
     match command {

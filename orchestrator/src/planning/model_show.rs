@@ -7,7 +7,7 @@ use planner::gmm::Covariance;
 use planner::{Combination, Gain, GraspModel, Hand, ModelError, Planner, Scene, Task};
 use serde::Serialize;
 
-use crate::models::{default_model, ModelsError};
+use crate::planning::models::{default_model, ModelsError};
 
 /// Everything needed to rebuild the objective independently (`telestudy model show`).
 #[derive(Debug, Serialize)]

@@ -6,7 +6,7 @@ use std::time::Instant;
 use planner::{Controller, Gain, HandSample, PlanRequest, PlanStatus, Planner, Probability};
 use serde::{Deserialize, Serialize};
 
-use crate::models::ModelsError;
+use crate::planning::models::ModelsError;
 
 /// One line of `telestudy plan` input.
 #[derive(Debug, Deserialize)]
@@ -135,7 +135,7 @@ pub fn plan_lines(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::models::load_planner;
+    use crate::planning::models::load_planner;
     use planner::Hand;
 
     #[test]

@@ -1,6 +1,5 @@
 //! Grasp models for the CLI and the nodes: the shipped demonstrations, fitting, and model
-//! files (checked on loading). Reports on them are in [`crate::reports`], the batch planner
-//! in [`crate::batch`].
+//! files (checked on loading).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -15,10 +14,10 @@ pub const SHIPPED_PER_COMBINATION: usize = 100;
 
 pub fn shipped_demos(hand: Hand) -> &'static str {
     match hand {
-        Hand::Human => include_str!("../../data/demos/human.csv"),
-        Hand::Mico3 => include_str!("../../data/demos/mico3.csv"),
-        Hand::Gripper2 => include_str!("../../data/demos/gripper2.csv"),
-        Hand::Hand5 => include_str!("../../data/demos/hand5.csv"),
+        Hand::Human => include_str!("../../../data/demos/human.csv"),
+        Hand::Mico3 => include_str!("../../../data/demos/mico3.csv"),
+        Hand::Gripper2 => include_str!("../../../data/demos/gripper2.csv"),
+        Hand::Hand5 => include_str!("../../../data/demos/hand5.csv"),
     }
 }
 
