@@ -8,12 +8,8 @@
 //! Every SQL statement is in the `store` crate.
 #![forbid(unsafe_code)]
 
-pub mod batch;
 pub mod console;
-pub mod models;
-pub mod replan;
+pub mod planning;
 pub mod replay;
 pub mod report;
-pub mod reports;
-pub mod smoke;
 pub mod tables;
