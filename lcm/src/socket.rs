@@ -10,7 +10,7 @@
 use std::collections::HashSet;
 
 /// Inodes of this process's open sockets.
-fn own_socket_inodes() -> HashSet<u64> {
+pub fn own_socket_inodes() -> HashSet<u64> {
     let Ok(dir) = std::fs::read_dir("/proc/self/fd") else {
         return HashSet::new();
     };
@@ -22,45 +22,57 @@ fn own_socket_inodes() -> HashSet<u64> {
         .collect()
 }
 
-/// From a `/proc/net/udp` table: the sum of `drops` over the rows bound to `port` whose inode
-/// is in `inodes`, and how many such rows there were.
-pub(crate) fn drops_in_table(table: &str, port: u16, inodes: &HashSet<u64>) -> (u64, usize) {
-    let mut drops = 0u64;
-    let mut sockets = 0;
-    // sl local_address rem_address st tx:rx tr:when retrnsmt uid timeout inode ref pointer drops
-    for line in table.lines().skip(1) {
-        let f: Vec<&str> = line.split_whitespace().collect();
-        let (Some(local), Some(inode), Some(d)) = (f.get(1), f.get(9), f.get(12)) else {
-            continue;
-        };
-        let bound = local
-            .rsplit_once(':')
-            .and_then(|(_, p)| u16::from_str_radix(p, 16).ok());
-        let inode: Option<u64> = inode.parse().ok();
-        if bound == Some(port) && inode.is_some_and(|i| inodes.contains(&i)) {
-            if let Ok(d) = d.parse::<u64>() {
-                drops = drops.saturating_add(d);
-                sockets += 1;
-            }
-        }
-    }
-    (drops, sockets)
+/// One UDP socket of a `/proc/net/udp` table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UdpSocket {
+    pub port: u16,
+    pub inode: u64,
+    /// Bytes waiting to be read.
+    pub rx_queue: u64,
+    /// Datagrams dropped at it (`sk_drops`).
+    pub drops: u64,
 }
 
-/// Datagrams the kernel dropped at this process's UDP sockets bound to `port` (IPv4 and
-/// IPv6), or `None` when it has none there (or `/proc` cannot tell).
+/// The sockets of a `/proc/net/udp` table (lines that do not parse are skipped).
+pub fn udp_table(table: &str) -> Vec<UdpSocket> {
+    // sl local_address rem_address st tx:rx tr:when retrnsmt uid timeout inode ref pointer drops
+    table
+        .lines()
+        .skip(1)
+        .filter_map(|line| {
+            let f: Vec<&str> = line.split_whitespace().collect();
+            let port = u16::from_str_radix(f.get(1)?.rsplit_once(':')?.1, 16).ok()?;
+            let rx_queue = u64::from_str_radix(f.get(4)?.split_once(':')?.1, 16).ok()?;
+            Some(UdpSocket {
+                port,
+                inode: f.get(9)?.parse().ok()?,
+                rx_queue,
+                drops: f.get(12)?.parse().ok()?,
+            })
+        })
+        .collect()
+}
+
+/// The UDP sockets bound to `port` in this process's network namespace (IPv4 and IPv6),
+/// whichever process holds them.
+pub fn udp_sockets(port: u16) -> Vec<UdpSocket> {
+    ["/proc/self/net/udp", "/proc/self/net/udp6"]
+        .iter()
+        .filter_map(|t| std::fs::read_to_string(t).ok())
+        .flat_map(|t| udp_table(&t))
+        .filter(|s| s.port == port)
+        .collect()
+}
+
+/// Datagrams the kernel dropped at this process's UDP sockets bound to `port`, or `None` when
+/// it has none there (or `/proc` cannot tell).
 pub fn udp_drops(port: u16) -> Option<u64> {
-    let inodes = own_socket_inodes();
-    let mut total = 0u64;
-    let mut found = 0;
-    for table in ["/proc/self/net/udp", "/proc/self/net/udp6"] {
-        if let Ok(t) = std::fs::read_to_string(table) {
-            let (d, n) = drops_in_table(&t, port, &inodes);
-            total = total.saturating_add(d);
-            found += n;
-        }
-    }
-    (found > 0).then_some(total)
+    let own = own_socket_inodes();
+    let mine: Vec<UdpSocket> = udp_sockets(port)
+        .into_iter()
+        .filter(|s| own.contains(&s.inode))
+        .collect();
+    (!mine.is_empty()).then(|| mine.iter().fold(0u64, |a, s| a.saturating_add(s.drops)))
 }
 
 #[cfg(test)]
@@ -70,19 +82,24 @@ mod tests {
     const TABLE: &str = "   sl  local_address rem_address   st tx_queue rx_queue tr tm->when retrnsmt   uid  timeout inode ref pointer drops
  1068: 00000000:1DF3 00000000:0000 07 00000000:00000000 00:00000000 00000000     0        0 4242 2 0000000000000000 17
  1069: 00000000:1DF3 00000000:0000 07 00000000:00000000 00:00000000 00000000     0        0 999 2 0000000000000000 5
- 1070: 0100007F:A000 00000000:0000 07 00000000:00000000 00:00000000 00000000     0        0 4243 2 0000000000000000 3
+ 1070: 0100007F:A000 00000000:0000 07 00000000:00000300 00:00000000 00000000     0        0 4243 2 0000000000000000 3
 ";
 
     #[test]
-    fn counts_only_own_sockets_on_the_port() {
-        let own: HashSet<u64> = [4242, 4243].into_iter().collect();
-        assert_eq!(drops_in_table(TABLE, 7667, &own), (17, 1));
-        assert_eq!(drops_in_table(TABLE, 0xA000, &own), (3, 1));
-        assert_eq!(drops_in_table(TABLE, 1, &own), (0, 0));
+    fn the_table_is_read_and_garbage_skipped() {
+        let t = udp_table(TABLE);
+        assert_eq!(t.len(), 3);
         assert_eq!(
-            drops_in_table("garbage\nnot a table at all\n", 7667, &own),
-            (0, 0)
+            t[0],
+            UdpSocket {
+                port: 7667,
+                inode: 4242,
+                rx_queue: 0,
+                drops: 17
+            }
         );
+        assert_eq!((t[2].port, t[2].rx_queue), (0xA000, 0x300));
+        assert!(udp_table("garbage\nnot a table at all\n").is_empty());
     }
 
     #[test]

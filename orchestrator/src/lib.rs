@@ -4,7 +4,7 @@
 //! experimenter's full-screen [`console`] (one frame loop under four screens: session,
 //! ranking, demo watch, replay), the paper's [`report`] (tables, figures), [`replay`] of
 //! logged trials and counterfactual re-planning, the views as [`tables`], and the planner's
-//! commands ([`planning`]: grasp models, `model show`, the batch planner, the smoke run).
+//! commands ([`planning`]: grasp models, `model show`, `telestudy plan`, the smoke run).
 //! Every SQL statement is in the `store` crate.
 #![forbid(unsafe_code)]
 

@@ -28,29 +28,43 @@ pub fn table(q: &QueryResult) -> String {
                 .collect()
         })
         .collect();
-    let mut width: Vec<usize> = q.columns.iter().map(|c| c.chars().count()).collect();
-    for r in &cells {
+    let right = vec![false; q.columns.len()];
+    let mut out = aligned(&q.columns, &cells, &right, 60);
+    let n = q.rows.len();
+    out.push_str(&format!("({n} row{})\n", if n == 1 { "" } else { "s" }));
+    out
+}
+
+/// A header and rows as aligned columns, two spaces apart: left-aligned, or right-aligned
+/// where `right` says; a cell wider than `cap` widens its column only to `cap`.
+pub fn aligned(columns: &[String], cells: &[Vec<String>], right: &[bool], cap: usize) -> String {
+    let mut width: Vec<usize> = columns.iter().map(|c| c.chars().count()).collect();
+    for r in cells {
         for (w, c) in width.iter_mut().zip(r) {
-            *w = (*w).max(c.chars().count().min(60));
+            *w = (*w).max(c.chars().count().min(cap));
         }
     }
     let line = |r: &[String]| {
         let mut s = r
             .iter()
-            .zip(&width)
-            .map(|(c, w)| format!("{c:<w$}"))
+            .zip(width.iter().zip(right))
+            .map(|(c, (w, right))| {
+                if *right {
+                    format!("{c:>w$}")
+                } else {
+                    format!("{c:<w$}")
+                }
+            })
             .collect::<Vec<_>>()
             .join("  ");
         s.truncate(s.trim_end().len());
         s.push('\n');
         s
     };
-    let mut out = line(&q.columns);
-    for r in &cells {
+    let mut out = line(columns);
+    for r in cells {
         out.push_str(&line(r));
     }
-    let n = q.rows.len();
-    out.push_str(&format!("({n} row{})\n", if n == 1 { "" } else { "s" }));
     out
 }
 

@@ -1,5 +1,5 @@
 //! `stats`: the statistics of the paper's analysis, as pure functions of counts and samples
-//! (`../shared/field-notes.md`, "Statistics used by the paper"). Distributions are statrs's.
+//! (those of the paper's "Experimental Results"). Distributions are statrs's.
 //! Every function answers `None` when the data cannot give the number (too few values, no
 //! variation): a report says so instead of printing one.
 #![forbid(unsafe_code)]

@@ -33,3 +33,5 @@ CREATE TABLE log_nodes (
     farewell     INTEGER NOT NULL,
     PRIMARY KEY (session_id, node)
 );
+
+PRAGMA user_version = 2;

@@ -12,7 +12,8 @@
 //!   count covers its whole life; when the log began after the node (a live rig already up)
 //!   it covers the window from its first heartbeat heard, where messages the node sent just
 //!   before that heartbeat in the same burst (not yet in its `messages_out`) can make the
-//!   count one or two high.
+//!   count one or two high; likewise a last heartbeat that is an ordinary beat sent after a
+//!   status in its burst (not a farewell, which is sent alone) can make it one or two low.
 //!
 //! A publisher's loss is the larger of the two (each misses what the other sees: gaps after
 //! the last heartbeat, or trailing messages no later one reveals); the session's `lost` is

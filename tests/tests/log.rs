@@ -97,32 +97,16 @@ fn an_imported_log_joins_its_session_and_is_never_imported_twice() {
 }
 
 /// The bytes waiting in the other processes' UDP sockets bound to `port` in this network
-/// namespace (the `rx_queue` column of `/proc/net/udp`; this process's own sockets are left
-/// out), or `None` while there are none. The test runs in a PID namespace of its own without
-/// its own `/proc`, so the session's sockets are found as the ones on the port that are not
-/// ours.
+/// namespace, or `None` while there are none. The test runs in a PID namespace of its own
+/// without its own `/proc`, so the session's sockets are found as the ones on the port that are
+/// not ours.
 fn waiting_bytes(port: u16) -> Option<u64> {
-    let own: Vec<String> = std::fs::read_dir("/proc/self/fd")
-        .ok()?
-        .filter_map(|e| std::fs::read_link(e.ok()?.path()).ok())
-        .filter_map(|t| {
-            let t = t.to_str()?.to_owned();
-            Some(t.strip_prefix("socket:[")?.strip_suffix(']')?.to_owned())
-        })
+    let own = lcm::socket::own_socket_inodes();
+    let theirs: Vec<_> = lcm::socket::udp_sockets(port)
+        .into_iter()
+        .filter(|s| !own.contains(&s.inode))
         .collect();
-    let table = std::fs::read_to_string("/proc/self/net/udp").ok()?;
-    let mut found = None;
-    for line in table.lines().skip(1) {
-        let f: Vec<&str> = line.split_whitespace().collect();
-        let local_port = f.get(1)?.rsplit_once(':')?.1;
-        let inode = f.get(9)?;
-        if u16::from_str_radix(local_port, 16).ok() == Some(port) && !own.iter().any(|i| i == inode)
-        {
-            let rx = u64::from_str_radix(f.get(4)?.split_once(':')?.1, 16).ok()?;
-            *found.get_or_insert(0) += rx;
-        }
-    }
-    found
+    (!theirs.is_empty()).then(|| theirs.iter().map(|s| s.rx_queue).sum())
 }
 
 fn heartbeat(seq: i64, messages_out: i64, state: i8) -> Vec<u8> {

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Subcommand, ValueEnum};
-use orchestrator::planning::{batch, model_show, models};
+use orchestrator::planning::{model_show, models, plan_lines};
 use planner::gmm::Covariance;
 use planner::Hand;
 
@@ -139,7 +139,7 @@ pub fn plan(planner: &PlannerArgs) -> anyhow::Result<()> {
     let p = load(planner)?;
     let stdin = std::io::stdin();
     let stdout = std::io::stdout();
-    let r = batch::plan_lines(&p, stdin.lock(), std::io::BufWriter::new(stdout.lock()))?;
+    let r = plan_lines::plan_lines(&p, stdin.lock(), std::io::BufWriter::new(stdout.lock()))?;
     if r.errors > 0 {
         eprintln!(
             "telestudy plan: {} problems planned, {} lines refused",

@@ -549,7 +549,7 @@ mod tests {
     use super::*;
     use lcm::Message;
     use lcmtypes::telestudy::HeartbeatT;
-    use rig::monitor::{ChannelRow as BusChannel, NodeRow as BusNode, Snapshot};
+    use rig::monitor::Snapshot;
     use rig::wire::NodeState;
     use store::{Access, Grasp, NewParticipant, NewStudy, Role, SetMember, StudyKind};
 
@@ -581,8 +581,8 @@ mod tests {
         }
     }
 
-    fn node(name: &str, state: Option<NodeState>, beat_age_s: f64) -> BusNode {
-        BusNode {
+    fn node(name: &str, state: Option<NodeState>, beat_age_s: f64) -> rig::monitor::NodeRow {
+        rig::monitor::NodeRow {
             node: name.into(),
             state,
             beat_age_s,
@@ -625,7 +625,7 @@ mod tests {
             bus: Some(Snapshot {
                 at_utime: 12_500_000,
                 window_s: 1.0,
-                channels: vec![BusChannel {
+                channels: vec![rig::monitor::ChannelRow {
                     channel: channels::HAND_POSE.into(),
                     rate_hz: 30.0,
                     bytes_per_s: 2048.0,

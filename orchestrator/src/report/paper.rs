@@ -1,9 +1,9 @@
-//! The paper's published values (`../shared/paper.md`), Tables I–VIII, put beside ours by
+//! The paper's published values (Bowman, Zhang and Zhang), Tables I–VIII, put beside ours by
 //! `telestudy report --paper`.
 
 use super::{pairs, Report, CONTROLLERS};
 
-/// The paper's Tables I–IV (`../shared/paper.md`): per scope, per controller (mimic, knitro,
+/// The paper's Tables I–IV (Bowman, Zhang and Zhang): per scope, per controller (mimic, knitro,
 /// intent) the Laplace estimate and CI, or the geometric mean and CI; per scope the p-values
 /// of (mimic, knitro), (mimic, intent), (knitro, intent). Table II's are one-sided (they are
 /// reproduced from the counts that way); Table IV's as printed.
@@ -91,7 +91,7 @@ const PAPER_IV: PaperPs = [
     ("handover", [0.0252, 0.0002, 0.2178]),
 ];
 
-/// Tables V–VII (`../shared/paper.md`): per criterion and scope, Fisher's LSD p of
+/// Tables V–VII (Bowman, Zhang and Zhang): per criterion and scope, Fisher's LSD p of
 /// (intent, mimic), (intent, knitro), (mimic, knitro), as printed ("Relocate" is transfer).
 const PAPER_V_VII: [(&str, PaperPs); 3] = [
     (

@@ -86,34 +86,7 @@ fn aligned(q: &store::QueryResult) -> String {
                 .any(|r| matches!(r[i], store::Value::Integer(_) | store::Value::Real(_)))
         })
         .collect();
-    let mut width: Vec<usize> = q.columns.iter().map(|c| c.chars().count()).collect();
-    for r in &cells {
-        for (w, c) in width.iter_mut().zip(r) {
-            *w = (*w).max(c.chars().count());
-        }
-    }
-    let line = |r: &[String]| {
-        let mut s = r
-            .iter()
-            .zip(width.iter().zip(&numeric))
-            .map(|(c, (w, right))| {
-                if *right {
-                    format!("{c:>w$}")
-                } else {
-                    format!("{c:<w$}")
-                }
-            })
-            .collect::<Vec<_>>()
-            .join("  ");
-        s.truncate(s.trim_end().len());
-        s.push('\n');
-        s
-    };
-    let mut out = line(&q.columns);
-    for r in &cells {
-        out.push_str(&line(r));
-    }
-    out
+    crate::tables::aligned(&q.columns, &cells, &numeric, usize::MAX)
 }
 
 impl Report {

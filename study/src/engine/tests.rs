@@ -195,27 +195,29 @@ fn command(i: usize) -> Command {
 /// What each command does in each phase: the phase after it, what it published, or the
 /// refusal (nothing changed: same phase, nothing published, nothing recorded).
 fn expected(at: At, cmd: &Command) -> Result<(At, Vec<&'static str>), &'static str> {
-    use Command as C;
     let idle = matches!(at, At::Ready | At::Committed);
     match cmd {
-        C::StartTrial { .. } if idle => Ok((At::Running, vec!["Start"])),
-        C::StartTrial { .. } => Err("a trial starts only when the session is ready"),
-        C::MarkSuccess | C::MarkFell if at == At::Running => Ok((At::Questionnaire, vec!["End"])),
-        C::RetryAttempt if at == At::Running => Ok((At::Running, vec!["AttemptReset"])),
-        C::AbortTrial { .. } if at == At::Running => Ok((At::Ready, vec!["Abort"])),
-        C::MarkSuccess | C::MarkFell | C::RetryAttempt | C::AbortTrial { .. } => {
-            Err("no trial is running")
+        Command::StartTrial { .. } if idle => Ok((At::Running, vec!["Start"])),
+        Command::StartTrial { .. } => Err("a trial starts only when the session is ready"),
+        Command::MarkSuccess | Command::MarkFell if at == At::Running => {
+            Ok((At::Questionnaire, vec!["End"]))
         }
-        C::Submit(_) if at == At::Questionnaire => Ok((At::Committed, vec![])),
-        C::Submit(_) => Err("no questionnaire is open"),
-        C::Pause | C::Resume if at == At::Running => {
+        Command::RetryAttempt if at == At::Running => Ok((At::Running, vec!["AttemptReset"])),
+        Command::AbortTrial { .. } if at == At::Running => Ok((At::Ready, vec!["Abort"])),
+        Command::MarkSuccess
+        | Command::MarkFell
+        | Command::RetryAttempt
+        | Command::AbortTrial { .. } => Err("no trial is running"),
+        Command::Submit(_) if at == At::Questionnaire => Ok((At::Committed, vec![])),
+        Command::Submit(_) => Err("no questionnaire is open"),
+        Command::Pause | Command::Resume if at == At::Running => {
             Err("a running trial cannot be paused: finish or abort it")
         }
-        C::Pause | C::Resume | C::Note(_) => Ok((at, vec![])),
-        C::EStop => Ok((at, vec!["estop true"])),
-        C::ResetEStop => Ok((at, vec!["estop false"])),
-        C::Quit if at == At::Running => Ok((At::Done, vec!["Abort"])),
-        C::Quit => Ok((At::Done, vec![])),
+        Command::Pause | Command::Resume | Command::Note(_) => Ok((at, vec![])),
+        Command::EStop => Ok((at, vec!["estop true"])),
+        Command::ResetEStop => Ok((at, vec!["estop false"])),
+        Command::Quit if at == At::Running => Ok((At::Done, vec!["Abort"])),
+        Command::Quit => Ok((At::Done, vec![])),
     }
 }
 
