@@ -20,7 +20,8 @@ CREATE TABLE log_publishers (
 
 -- Per node that sent heartbeats: between its first and its last heartbeat heard, what it said
 -- it published (`messages_out` difference) against what was received from it (`received`);
--- `lost` is the difference (what it published that never arrived), `farewell` whether its
+-- `lost` is the difference (what it published that never arrived, plus what earlier lives of
+-- a restarted node lost), `farewell` whether its
 -- last heartbeat heard was its STOPPING one.
 CREATE TABLE log_nodes (
     session_id   INTEGER NOT NULL REFERENCES sessions (id),

@@ -82,7 +82,8 @@ pub struct NodeLoss {
     pub messages_out: i64,
     /// Its messages received from its first heartbeat up to (not including) its last.
     pub received: u64,
-    /// `messages_out - first_out - received`, at least 0.
+    /// `messages_out - first_out - received`, at least 0, plus what earlier lives of the node
+    /// lost (a node that restarted counts from zero again).
     pub lost: u64,
     /// Its last heartbeat heard said STOPPING.
     pub farewell: bool,

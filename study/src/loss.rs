@@ -17,7 +17,8 @@
 //!
 //! A publisher's loss is the larger of the two (each misses what the other sees: gaps after
 //! the last heartbeat, or trailing messages no later one reveals); the session's `lost` is
-//! their sum, a lower bound of what UDP lost. Pure: no IO, unit-tested.
+//! their sum: exact where every node's whole life was heard up to its farewell (every
+//! simulated session), within the bounds above otherwise. Pure: no IO, unit-tested.
 
 use std::collections::BTreeMap;
 

@@ -245,8 +245,22 @@ fn what_udp_loses_on_purpose_is_counted_and_shown() {
                 "SELECT seq_gaps FROM log_publishers WHERE publisher = 'burst'"
             ) >= 1
         );
+        // The session's loss is the burst's and whatever else it counted (e.g. its own
+        // heartbeat, should it have met the full socket), per publisher the larger measure.
         let lost = count(&db, "SELECT lost FROM log_stats");
-        assert_eq!(lost, truly_lost);
+        assert_eq!(
+            lost,
+            count(
+                &db,
+                "SELECT coalesce(sum(max(g, coalesce(n.lost, 0))), 0) FROM \
+                 (SELECT publisher, sum(seq_gaps) AS g FROM log_publishers GROUP BY 1) p \
+                 LEFT JOIN log_nodes n ON n.node = p.publisher"
+            )
+        );
+        assert!(
+            lost >= truly_lost,
+            "{lost} counted, {truly_lost} lost by the burst"
+        );
         // The kernel's own count: everything sent and not logged was dropped by the socket.
         let overflow = count(&db, "SELECT socket_overflow FROM log_stats");
         assert!(

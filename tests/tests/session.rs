@@ -252,6 +252,11 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
                 .filter(|h| h.state == HeartbeatT::STATE_STOPPING);
             farewell.is_some_and(|h| mine.len() as i64 == h.messages_out + 1)
         };
+        // Both heard every stream (UDP may drop a datagram, never a whole stream of hundreds).
+        assert_eq!(
+            ours.keys().collect::<Vec<_>>(),
+            theirs.keys().collect::<Vec<_>>()
+        );
         let mut compared = 0;
         for node in &lossless {
             if !reference_lossless(node) {

@@ -124,7 +124,7 @@ pub struct Experience {
     pub surprises_per_s: f64,
 }
 
-/// The state the engine is in, as its users see it ([`Phase`] without its data; a trial just
+/// The state the engine is in, as its users see it (the engine's phase without its data; a trial just
 /// committed is `Ready`: the next one may start).
 #[derive(Debug, Clone, PartialEq)]
 pub enum State {

@@ -374,7 +374,13 @@ impl<R: Recorder> Engine<R> {
             .map_err(Refused::Store)?;
         if !missing.is_empty() {
             let detail = format!("started without {}", missing.join(", "));
-            self.event(Some(run_id), EventKind::MissingStreams, &detail, now)?;
+            if let Err(e) = self.event(Some(run_id), EventKind::MissingStreams, &detail, now) {
+                // Not started after all: the run just begun is closed, nothing was published.
+                let _ = self
+                    .recorder
+                    .abort_run(run_id, "its start could not be recorded", now);
+                return Err(e);
+            }
         }
         let phase = if item.training {
             wire::Phase::Training
@@ -435,10 +441,11 @@ impl<R: Recorder> Engine<R> {
             .abort_run(run_id, reason, now)
             .map_err(Refused::Store)?;
         self.phase = self.after_trial();
-        self.event(Some(run_id), EventKind::Abort, reason, now)?;
+        let recorded = self.event(Some(run_id), EventKind::Abort, reason, now);
+        // The run is aborted in the store: the rig is told so even if the event was not kept.
         let m = self.control(&item, wire::Phase::Abort, now);
         out.publish(channels::TRIAL_CONTROL, &m);
-        Ok(())
+        recorded
     }
 
     /// Where a session is once no trial is running or open: ready for the next, or done.

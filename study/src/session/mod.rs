@@ -13,6 +13,7 @@ use std::sync::mpsc::{Receiver, Sender};
 use std::sync::Arc;
 use std::time::Duration;
 
+use lcmtypes::channels::CATALOGUE;
 use planner::{Gain, Hand, Planner, Scene, Schema};
 use rig::clock::{micros, Clock, ManualClock};
 use rig::role::Role;
@@ -137,7 +138,7 @@ pub struct SessionSummary {
 }
 
 impl SessionSummary {
-    /// "N messages logged (D dropped, L lost[, of which the socket dropped O])".
+    /// "N messages logged (D dropped, L lost[; the socket overflowed O times])".
     pub fn log_line(&self) -> String {
         format!(
             "{} messages logged ({} dropped, {} lost{})",
@@ -152,8 +153,8 @@ impl SessionSummary {
     }
 }
 
-/// Logs every message the session hears, as liblcm delivers it, from the start of the rig
-/// to the last farewell: one subscription with no queue bound (liblcm's default of 30
+/// Logs every catalogue message the session hears, as liblcm delivers it, from the start of
+/// the rig to the last farewell: one subscription with no queue bound (liblcm's default of 30
 /// silently drops what a busy listener has not dispatched yet), tagged with the run `run`
 /// says is under way (0: none).
 fn log_everything(
@@ -163,7 +164,10 @@ fn log_everything(
     run: &Arc<AtomicI64>,
 ) -> Result<lcm::Subscription, lcm::Error> {
     let (sink, clock, run) = (Arc::clone(sink), Arc::clone(clock), Arc::clone(run));
-    let sub = lcm.subscribe_raw(".*", move |m| {
+    // The catalogue's channels, as the session node hears them (foreign traffic on the group
+    // is not the study's).
+    let channels: Vec<&str> = CATALOGUE.iter().map(|(c, _)| *c).collect();
+    let sub = lcm.subscribe_raw(&channels.join("|"), move |m| {
         let r = run.load(Ordering::SeqCst);
         sink.log(&m.channel, &m.data, clock.now_utime(), (r > 0).then_some(r));
     })?;
@@ -171,22 +175,18 @@ fn log_everything(
     Ok(sub)
 }
 
-/// After the session node has stopped: dispatches what is still on its way until every node
-/// heard has said farewell (`Live`: until the orchestrator's own farewell is heard back, since
-/// the LAN's nodes stay up), or until nothing has arrived for [`DRAIN_QUIET`]. Everything a
-/// node published before its farewell is then in the log or counted lost.
-fn drain_farewells(lcm: &lcm::Lcm, sink: &LogSink, live: bool) -> Result<(), lcm::Error> {
-    let me = Role::Orchestrator.name();
-    let mut quiet_since = std::time::Instant::now();
+/// After the session node has stopped: dispatches what is still on its way until each of
+/// `nodes` has said farewell (`Sim`: the rig's children and the orchestrator itself; `Live`:
+/// the orchestrator's own farewell heard back, since the LAN's nodes stay up), or until nothing
+/// has arrived for [`DRAIN_QUIET`], and never longer than [`DRAIN_LIMIT`] (other traffic may
+/// share the bus). Everything a node published before its farewell is then in the log or
+/// counted lost.
+fn drain_farewells(lcm: &lcm::Lcm, sink: &LogSink, nodes: &[String]) -> Result<(), lcm::Error> {
+    let started = std::time::Instant::now();
+    let mut quiet_since = started;
     loop {
-        let done = sink.ledger(|l| {
-            if live {
-                l.said_farewell(me)
-            } else {
-                l.all_farewells(&[])
-            }
-        });
-        if done || quiet_since.elapsed() >= DRAIN_QUIET {
+        let done = sink.ledger(|l| nodes.iter().all(|n| l.said_farewell(n)));
+        if done || quiet_since.elapsed() >= DRAIN_QUIET || started.elapsed() >= DRAIN_LIMIT {
             return Ok(());
         }
         if lcm.handle_timeout(Duration::from_millis(100))? {
@@ -197,6 +197,8 @@ fn drain_farewells(lcm: &lcm::Lcm, sink: &LogSink, live: bool) -> Result<(), lcm
 
 /// How long the drain waits for a farewell on a silent bus.
 const DRAIN_QUIET: Duration = Duration::from_secs(3);
+/// How long the drain waits at most.
+const DRAIN_LIMIT: Duration = Duration::from_secs(10);
 
 /// Everything a session needs.
 pub struct SessionSetup<'a> {
@@ -396,8 +398,10 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
             // counted lost.
             let run = Arc::new(AtomicI64::new(0));
             let _everything = log_everything(&lcm, &sink, &clock, &run)?;
-            node.log_outside(run);
+            node.log_outside(Arc::clone(&run));
             let overflow_before = lcm.socket_drops();
+            let mut farewells: Vec<String> = cfg.children.iter().map(|c| c.name.clone()).collect();
+            farewells.push(Role::Orchestrator.name().to_string());
             let mut err: Box<dyn std::io::Write> = match &rig_log {
                 Some(path) => Box::new(
                     std::fs::OpenOptions::new()
@@ -415,11 +419,16 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
             };
             let result = rig::bus::run_process(&mut node, &lcm, clock.as_ref(), &stop_when);
             drop(node);
-            children.stop(&mut *err)?;
+            // What arrives from now on belongs to no trial, whatever the node left behind.
+            run.store(0, Ordering::SeqCst);
+            let stopped = children.stop(&mut *err);
             // liblcm's thread keeps reading while the children stop; take the rest.
-            drain_farewells(&lcm, &sink, false)?;
+            let drained = drain_farewells(&lcm, &sink, &farewells);
             overflow = overflow_since(&lcm, overflow_before);
-            result.map_err(SessionError::from)
+            result
+                .map_err(SessionError::from)
+                .and(stopped.map_err(SessionError::from))
+                .and(drained.map_err(SessionError::from))
         }
         Rig::Live { url } => {
             let lcm = lcm::Lcm::new(Some(listening_url(url.as_ref(), RECV_BUF_SIZE)?.as_str()))?;
@@ -429,13 +438,16 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
             };
             let run = Arc::new(AtomicI64::new(0));
             let _everything = log_everything(&lcm, &sink, &clock, &run)?;
-            node.log_outside(run);
+            node.log_outside(Arc::clone(&run));
             let overflow_before = lcm.socket_drops();
             let result = rig::bus::run_process(&mut node, &lcm, clock.as_ref(), &stop_when);
             drop(node);
-            drain_farewells(&lcm, &sink, true)?;
+            run.store(0, Ordering::SeqCst);
+            let drained = drain_farewells(&lcm, &sink, &[Role::Orchestrator.name().to_string()]);
             overflow = overflow_since(&lcm, overflow_before);
-            result.map_err(SessionError::from)
+            result
+                .map_err(SessionError::from)
+                .and(drained.map_err(SessionError::from))
         }
     };
     let logged = match sink.flush(overflow) {
