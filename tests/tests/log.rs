@@ -267,6 +267,10 @@ fn what_udp_loses_on_purpose_is_counted_and_shown() {
             overflow >= truly_lost - 1,
             "{overflow} overflowed, {truly_lost} lost"
         );
+        eprintln!(
+            "{logged} of {} arrived; {lost} counted lost; the socket overflowed {overflow} times",
+            N + 1
+        );
         assert!(
             stdout.contains(&format!(
                 "0 dropped, {lost} lost; the socket overflowed {overflow} times"
