@@ -393,7 +393,7 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
                 start_timeout: Duration::from_secs(15),
                 child_stderr: rig_log.clone(),
             };
-            // One subscription logs everything, from the children's start to their
+            // One subscription logs every catalogue message, from the children's start to their
             // farewells: every message a node reports having published is in the log or
             // counted lost.
             let run = Arc::new(AtomicI64::new(0));
