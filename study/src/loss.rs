@@ -20,6 +20,7 @@
 //! their sum: exact where every node's whole life was heard up to its farewell (every
 //! simulated session), within the bounds above otherwise. Pure: no IO, unit-tested.
 
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 
 use lcm::Message;
@@ -35,24 +36,31 @@ use store::{NodeLoss, PublisherLoss};
 /// session engine's, "experimenter", is the orchestrator's). `None` for what is not a
 /// catalogue message (liblcm's self-test, foreign channels) or does not decode.
 pub fn publisher(channel: &str, data: &[u8]) -> Option<String> {
+    source(channel, data).map(Cow::into_owned)
+}
+
+/// [`publisher`], without an allocation for the channels one role publishes.
+fn source(channel: &str, data: &[u8]) -> Option<Cow<'static, str>> {
     let role = match channel {
         c if c == channels::HAND_POSE => Role::Tracker,
         c if c == channels::GRASP_PLAN || c == channels::MICO_COMMAND => Role::Planner,
         c if c == channels::MICO_STATUS => Role::Mico,
         c if c == channels::WORLD_STATE => Role::World,
         c if c == channels::TRIAL_CONTROL => Role::Orchestrator,
-        c if c == channels::HEARTBEAT => return HeartbeatT::decode(data).ok().map(|h| h.node),
+        c if c == channels::HEARTBEAT => {
+            return HeartbeatT::decode(data).ok().map(|h| Cow::Owned(h.node))
+        }
         c if c == channels::ESTOP => {
             let source = EstopT::decode(data).ok()?.source;
             return Some(if source == crate::engine::ESTOP_SOURCE {
-                Role::Orchestrator.name().to_string()
+                Cow::Borrowed(Role::Orchestrator.name())
             } else {
-                source
+                Cow::Owned(source)
             });
         }
         _ => return None,
     };
-    Some(role.name().to_string())
+    Some(Cow::Borrowed(role.name()))
 }
 
 /// The `seq` of a node's first heartbeat (`rig::node_core`'s counter starts at 1).
@@ -91,7 +99,8 @@ impl Beats {
 /// Every message a session received, counted for what was lost before it arrived.
 #[derive(Debug, Clone, Default)]
 pub struct LossLedger {
-    streams: BTreeMap<(String, String), Stream>,
+    /// Per publisher, per channel.
+    streams: BTreeMap<String, BTreeMap<String, Stream>>,
     received_from: BTreeMap<String, u64>,
     nodes: BTreeMap<String, Beats>,
 }
@@ -99,19 +108,34 @@ pub struct LossLedger {
 impl LossLedger {
     /// One received message, in the order received.
     pub fn observe(&mut self, channel: &str, data: &[u8]) {
-        let Some(from) = publisher(channel, data) else {
-            return;
-        };
-        let before = self.received_from.get(&from).copied().unwrap_or(0);
-        if channel == channels::HEARTBEAT {
-            if let Ok(h) = HeartbeatT::decode(data) {
-                self.beat(&from, &h, before);
+        // A heartbeat names its publisher: decoded once, for both.
+        let beat = if channel == channels::HEARTBEAT {
+            match HeartbeatT::decode(data) {
+                Ok(h) => Some(h),
+                Err(_) => return,
             }
+        } else {
+            None
+        };
+        let from = match &beat {
+            Some(h) => Cow::Borrowed(h.node.as_str()),
+            None => match source(channel, data) {
+                Some(f) => f,
+                None => return,
+            },
+        };
+        let before = self.received_from.get(from.as_ref()).copied().unwrap_or(0);
+        if let Some(h) = &beat {
+            self.beat(&from, h, before);
         }
-        let s = self
-            .streams
-            .entry((from.clone(), channel.to_string()))
-            .or_default();
+        let channels = match self.streams.get_mut(from.as_ref()) {
+            Some(c) => c,
+            None => self.streams.entry(from.to_string()).or_default(),
+        };
+        let s = match channels.get_mut(channel) {
+            Some(s) => s,
+            None => channels.entry(channel.to_string()).or_default(),
+        };
         s.received += 1;
         if let Some(seq) = rig::monitor::seq_of(data) {
             if let Some(last) = s.last_seq {
@@ -125,7 +149,12 @@ impl LossLedger {
             }
             s.last_seq = Some(seq);
         }
-        *self.received_from.entry(from).or_default() += 1;
+        match self.received_from.get_mut(from.as_ref()) {
+            Some(n) => *n += 1,
+            None => {
+                self.received_from.insert(from.into_owned(), 1);
+            }
+        }
     }
 
     fn beat(&mut self, node: &str, h: &HeartbeatT, received_before: u64) {
@@ -202,11 +231,13 @@ impl LossLedger {
     pub fn publishers(&self) -> Vec<PublisherLoss> {
         self.streams
             .iter()
-            .map(|((publisher, channel), s)| PublisherLoss {
-                publisher: publisher.clone(),
-                channel: channel.clone(),
-                received: s.received,
-                seq_gaps: s.gaps,
+            .flat_map(|(publisher, channels)| {
+                channels.iter().map(move |(channel, s)| PublisherLoss {
+                    publisher: publisher.clone(),
+                    channel: channel.clone(),
+                    received: s.received,
+                    seq_gaps: s.gaps,
+                })
             })
             .collect()
     }
@@ -230,16 +261,13 @@ impl LossLedger {
     /// Messages counted lost: per publisher the larger of its sequence gaps and its
     /// heartbeats' deficit, summed.
     pub fn lost(&self) -> u64 {
-        let mut gaps: BTreeMap<&str, u64> = BTreeMap::new();
-        for ((publisher, _), s) in &self.streams {
-            *gaps.entry(publisher).or_default() += s.gaps;
-        }
-        let mut total = 0u64;
-        for (publisher, g) in &gaps {
-            let beats = self.nodes.get(*publisher).map_or(0, Beats::lost);
-            total = total.saturating_add((*g).max(beats));
-        }
-        total
+        self.streams
+            .iter()
+            .map(|(publisher, channels)| {
+                let gaps = channels.values().map(|s| s.gaps).sum::<u64>();
+                gaps.max(self.nodes.get(publisher).map_or(0, Beats::lost))
+            })
+            .fold(0u64, u64::saturating_add)
     }
 }
 

@@ -90,11 +90,6 @@ pub fn listening_url(
     })
 }
 
-/// What the socket dropped since `before` (both counts from [`lcm::Lcm::socket_drops`]).
-fn overflow_since(lcm: &lcm::Lcm, before: Option<u64>) -> Option<u64> {
-    Some(lcm.socket_drops()?.saturating_sub(before.unwrap_or(0)))
-}
-
 /// Bytes; see [`listening_url`].
 pub const RECV_BUF_SIZE: u32 = 4 << 20;
 
@@ -153,26 +148,62 @@ impl SessionSummary {
     }
 }
 
-/// Logs every catalogue message the session hears, as liblcm delivers it, from the start of
-/// the rig to the last farewell: one subscription with no queue bound (liblcm's default of 30
-/// silently drops what a busy listener has not dispatched yet), tagged with the run `run`
-/// says is under way (0: none).
-fn log_everything(
-    lcm: &lcm::Lcm,
-    sink: &Arc<LogSink>,
-    clock: &Arc<dyn Clock>,
-    run: &Arc<AtomicI64>,
-) -> Result<lcm::Subscription, lcm::Error> {
-    let (sink, clock, run) = (Arc::clone(sink), Arc::clone(clock), Arc::clone(run));
-    // The catalogue's channels, as the session node hears them (foreign traffic on the group
-    // is not the study's).
-    let channels: Vec<&str> = CATALOGUE.iter().map(|(c, _)| *c).collect();
-    let sub = lcm.subscribe_raw(&channels.join("|"), move |m| {
-        let r = run.load(Ordering::SeqCst);
-        sink.log(&m.channel, &m.data, clock.now_utime(), (r > 0).then_some(r));
-    })?;
-    sub.set_queue_capacity(0)?;
-    Ok(sub)
+/// A session listening over LCM: every catalogue message it hears logged as liblcm delivers
+/// it, from one subscription with no queue bound (liblcm's default of 30 silently drops what
+/// a busy listener has not dispatched yet), tagged with the run the node says is under way;
+/// and the socket's overflow count from the start.
+struct Listening {
+    _everything: lcm::Subscription,
+    /// The run under way (0: none), kept by the node.
+    run: Arc<AtomicI64>,
+    overflow_before: Option<u64>,
+}
+
+impl Listening {
+    fn start(
+        lcm: &lcm::Lcm,
+        sink: &Arc<LogSink>,
+        clock: &Arc<dyn Clock>,
+        node: &mut SessionNode,
+    ) -> Result<Listening, lcm::Error> {
+        let run = Arc::new(AtomicI64::new(0));
+        let (log, clock, tag) = (Arc::clone(sink), Arc::clone(clock), Arc::clone(&run));
+        // The catalogue's channels, as the session node hears them (foreign traffic on the
+        // group is not the study's).
+        let channels: Vec<&str> = CATALOGUE.iter().map(|(c, _)| *c).collect();
+        let sub = lcm.subscribe_raw(&channels.join("|"), move |m| {
+            let r = tag.load(Ordering::SeqCst);
+            log.log(&m.channel, &m.data, clock.now_utime(), (r > 0).then_some(r));
+        })?;
+        sub.set_queue_capacity(0)?;
+        node.log_outside(Arc::clone(&run));
+        Ok(Listening {
+            _everything: sub,
+            run,
+            // After subscribing: liblcm opens its socket then.
+            overflow_before: lcm.socket_drops(),
+        })
+    }
+
+    /// What arrives from now on belongs to no trial, whatever the node left behind.
+    fn node_stopped(&self) {
+        self.run.store(0, Ordering::SeqCst);
+    }
+
+    /// Drains until the farewells of `nodes` ([`drain_farewells`]); then what the socket
+    /// dropped during the session.
+    fn finish(
+        self,
+        lcm: &lcm::Lcm,
+        sink: &LogSink,
+        nodes: &[String],
+    ) -> (Result<(), lcm::Error>, Option<u64>) {
+        let drained = drain_farewells(lcm, sink, nodes);
+        let overflow = lcm
+            .socket_drops()
+            .map(|d| d.saturating_sub(self.overflow_before.unwrap_or(0)));
+        (drained, overflow)
+    }
 }
 
 /// After the session node has stopped: dispatches what is still on its way until each of
@@ -393,13 +424,9 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
                 start_timeout: Duration::from_secs(15),
                 child_stderr: rig_log.clone(),
             };
-            // One subscription logs every catalogue message, from the children's start to their
-            // farewells: every message a node reports having published is in the log or
-            // counted lost.
-            let run = Arc::new(AtomicI64::new(0));
-            let _everything = log_everything(&lcm, &sink, &clock, &run)?;
-            node.log_outside(Arc::clone(&run));
-            let overflow_before = lcm.socket_drops();
+            // Listening from before the children start to their farewells: every message a
+            // node reports having published is in the log or counted lost.
+            let listening = Listening::start(&lcm, &sink, &clock, &mut node)?;
             let mut farewells: Vec<String> = cfg.children.iter().map(|c| c.name.clone()).collect();
             farewells.push(Role::Orchestrator.name().to_string());
             let mut err: Box<dyn std::io::Write> = match &rig_log {
@@ -419,12 +446,11 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
             };
             let result = rig::bus::run_process(&mut node, &lcm, clock.as_ref(), &stop_when);
             drop(node);
-            // What arrives from now on belongs to no trial, whatever the node left behind.
-            run.store(0, Ordering::SeqCst);
+            listening.node_stopped();
             let stopped = children.stop(&mut *err);
             // liblcm's thread keeps reading while the children stop; take the rest.
-            let drained = drain_farewells(&lcm, &sink, &farewells);
-            overflow = overflow_since(&lcm, overflow_before);
+            let (drained, dropped) = listening.finish(&lcm, &sink, &farewells);
+            overflow = dropped;
             result
                 .map_err(SessionError::from)
                 .and(stopped.map_err(SessionError::from))
@@ -436,15 +462,13 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
                 flag: Some(rig::supervisor::stop_on_signals()?),
                 parent_exits: false,
             };
-            let run = Arc::new(AtomicI64::new(0));
-            let _everything = log_everything(&lcm, &sink, &clock, &run)?;
-            node.log_outside(Arc::clone(&run));
-            let overflow_before = lcm.socket_drops();
+            let listening = Listening::start(&lcm, &sink, &clock, &mut node)?;
             let result = rig::bus::run_process(&mut node, &lcm, clock.as_ref(), &stop_when);
             drop(node);
-            run.store(0, Ordering::SeqCst);
-            let drained = drain_farewells(&lcm, &sink, &[Role::Orchestrator.name().to_string()]);
-            overflow = overflow_since(&lcm, overflow_before);
+            listening.node_stopped();
+            let me = [Role::Orchestrator.name().to_string()];
+            let (drained, dropped) = listening.finish(&lcm, &sink, &me);
+            overflow = dropped;
             result
                 .map_err(SessionError::from)
                 .and(drained.map_err(SessionError::from))
