@@ -4,7 +4,7 @@
 //! variation): a report says so instead of printing one.
 #![forbid(unsafe_code)]
 
-use statrs::distribution::{ChiSquared, ContinuousCDF, StudentsT};
+use statrs::distribution::{ChiSquared, ContinuousCDF, Normal, StudentsT};
 
 /// z for a two-sided 95 % interval.
 pub const Z95: f64 = 1.959_963_984_540_054;
@@ -94,6 +94,24 @@ fn t_quantile(df: f64) -> Option<f64> {
         .map(|t| t.inverse_cdf(0.975))
 }
 
+/// The standard normal distribution function Φ(x).
+pub fn normal_cdf(x: f64) -> f64 {
+    Normal::standard().cdf(x)
+}
+
+/// Φ⁻¹(p): −∞ at 0, +∞ at 1 (as the thresholds of an ordinal answer need).
+pub fn normal_quantile(p: f64) -> f64 {
+    if p.is_nan() {
+        return f64::NAN;
+    }
+    Normal::standard().inverse_cdf(p.clamp(0.0, 1.0))
+}
+
+/// The `q` quantile of Student's t with `df` degrees of freedom.
+pub fn student_t_quantile(q: f64, df: f64) -> Option<f64> {
+    StudentsT::new(0.0, 1.0, df).ok().map(|t| t.inverse_cdf(q))
+}
+
 /// A time a logarithm can take (finite and above zero; NaN is not).
 fn positive(t: &f64) -> bool {
     t.is_finite() && *t > 0.0
@@ -173,12 +191,40 @@ pub fn log_time_t(a: &[f64], b: &[f64]) -> Option<Test> {
     welch_t(&la, &lb)
 }
 
-/// Ranks within blocks (one row per evaluator and set, one column per treatment).
+/// Student's paired t-test on `a[i] − b[i]`, as SciPy's `ttest_rel(a, b)`: n − 1 degrees of
+/// freedom. `None` for samples of unequal length, below two pairs, or with no variation in the
+/// differences.
+pub fn paired_t(a: &[f64], b: &[f64]) -> Option<Test> {
+    if a.len() != b.len() {
+        return None;
+    }
+    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+    let (m, s) = mean_sd(&d)?;
+    if s == 0.0 {
+        return None;
+    }
+    let n = d.len() as f64;
+    t_test(m / (s / n.sqrt()), n - 1.0)
+}
+
+/// The ranks of `row` in ascending order (1 = smallest), ties given their mean rank, as
+/// SciPy's `rankdata`, into `out`.
+pub fn rank_into(row: &[f64], out: &mut Vec<f64>) {
+    out.clear();
+    out.extend(row.iter().map(|x| {
+        let below = row.iter().filter(|y| y.total_cmp(x).is_lt()).count();
+        let tied = row.iter().filter(|y| y.total_cmp(x).is_eq()).count();
+        // Ranks below+1 … below+tied, their mean.
+        below as f64 + (tied as f64 + 1.0) / 2.0
+    }));
+}
+
+/// The Friedman test of `blocks` (one row per block, one column per treatment).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Friedman {
     pub blocks: usize,
     pub treatments: usize,
-    /// Rank sums per treatment.
+    /// Rank sums per treatment (ranks within each block).
     pub rank_sums: Vec<f64>,
     pub test: Test,
     /// Fisher's LSD on rank sums, per pair (i, j), i < j: Conover's t with (b−1)(k−1) degrees
@@ -186,10 +232,11 @@ pub struct Friedman {
     pub pairs: Vec<(usize, usize, Test)>,
 }
 
-/// The Friedman test over `blocks` (each a full ranking of the same treatments, ties as mean
-/// ranks), with the tie correction SciPy's `friedmanchisquare` applies, and Fisher's LSD
-/// post-hoc on rank sums. `None` below two blocks or two treatments, rows of unequal length,
-/// or when every block ranks alike (no variance).
+/// The Friedman test over `blocks`, each block's values ranked within it (ties as mean ranks,
+/// so a block that is already a ranking is its own ranks), with the tie correction SciPy's
+/// `friedmanchisquare` applies, and Fisher's LSD post-hoc on rank sums. `None` below two blocks
+/// or two treatments, rows of unequal length, or when every block ties throughout (no
+/// variance).
 pub fn friedman(blocks: &[Vec<f64>]) -> Option<Friedman> {
     let b = blocks.len();
     let k = blocks.first()?.len();
@@ -200,23 +247,20 @@ pub fn friedman(blocks: &[Vec<f64>]) -> Option<Friedman> {
     let mut sums = vec![0.0; k];
     let mut a = 0.0;
     let mut ties = 0.0;
+    let mut ranks = Vec::with_capacity(k);
     for row in blocks {
-        for (j, r) in row.iter().enumerate() {
+        rank_into(row, &mut ranks);
+        for (j, r) in ranks.iter().enumerate() {
             sums[j] += r;
             a += r * r;
         }
-        // Σ (t³ − t) over groups of tied ranks in the block.
-        let mut sorted = row.clone();
-        sorted.sort_by(f64::total_cmp);
-        let mut i = 0;
-        while i < k {
-            let mut j = i;
-            while j + 1 < k && sorted[j + 1] == sorted[i] {
-                j += 1;
+        // Σ (t³ − t) over groups of tied values in the block, each group counted once.
+        for (i, x) in row.iter().enumerate() {
+            if row[..i].iter().any(|y| y.total_cmp(x).is_eq()) {
+                continue;
             }
-            let t = (j - i + 1) as f64;
+            let t = row.iter().filter(|y| y.total_cmp(x).is_eq()).count() as f64;
             ties += t * t * t - t;
-            i = j + 1;
         }
     }
     let ss: f64 = sums.iter().map(|s| s * s).sum();
@@ -371,5 +415,40 @@ mod tests {
         let half = 4.302_652_729_749_462 / 3f64.sqrt();
         assert!(close(m.ci_high - m.mean, half, 1e-9 * half), "{m:?}");
         assert!(mean_ci(&[4.0]).is_none());
+    }
+
+    #[test]
+    fn friedman_ranks_raw_values_within_blocks_as_scipy_does() {
+        // scipy.stats.friedmanchisquare([1.5, 2, 1, 3], [2.5, 2, 2, 1], [2, 2, 3, 2])
+        // → statistic 0.6666666666666666, p 0.7165313105737892 (block 2 ties throughout).
+        let blocks = vec![
+            vec![1.5, 2.5, 2.0],
+            vec![2.0, 2.0, 2.0],
+            vec![1.0, 2.0, 3.0],
+            vec![3.0, 1.0, 2.0],
+        ];
+        let f = friedman(&blocks).unwrap();
+        assert!(close(f.test.statistic, 2.0 / 3.0, 1e-12), "{f:?}");
+        assert!(close(f.test.p_two_sided, 0.716_531_310_573_789_2, 1e-12));
+        assert_eq!(f.rank_sums, vec![7.0, 8.0, 9.0]);
+        let mut r = Vec::new();
+        rank_into(&[3.0, 1.0, 3.0, 2.0], &mut r);
+        assert_eq!(r, vec![3.5, 1.0, 3.5, 2.0]);
+    }
+
+    #[test]
+    fn paired_t_matches_scipy() {
+        // scipy.stats.ttest_rel([1, 2, 4, 7], [0.5, 2.5, 2, 3])
+        // → statistic 1.5322617553657474, pvalue 0.22298109525521062.
+        let t = paired_t(&[1.0, 2.0, 4.0, 7.0], &[0.5, 2.5, 2.0, 3.0]).unwrap();
+        assert!(close(t.statistic, 1.532_261_755_365_747_4, 1e-12), "{t:?}");
+        assert!(
+            close(t.p_two_sided, 0.222_981_095_255_210_62, 1e-12),
+            "{t:?}"
+        );
+        assert_eq!(t.df, 3.0);
+        assert!(paired_t(&[1.0, 2.0], &[0.0, 1.0]).is_none());
+        assert!(paired_t(&[1.0], &[0.0]).is_none());
+        assert!(paired_t(&[1.0, 2.0], &[0.0]).is_none());
     }
 }

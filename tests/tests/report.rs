@@ -32,16 +32,21 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
         python.display()
     );
     let check = telestudy_tests::harness::workspace_root().join("tests/py/report_check.py");
-    for (flag, sided) in [(None, "two"), (Some("--one-sided"), "one")] {
+    for (flags, sided, unit) in [
+        (&[][..], "two", "evaluator"),
+        (&["--one-sided"][..], "one", "evaluator"),
+        (&["--unit", "ranking"][..], "two", "ranking"),
+    ] {
         let mut args = vec!["report", "--db", s(&db), "--format", "json"];
-        args.extend(flag);
-        let json = dir.path().join(format!("report-{sided}.json"));
+        args.extend(flags);
+        let json = dir.path().join(format!("report-{sided}-{unit}.json"));
         std::fs::write(&json, ok(&args)).unwrap();
         let out = Command::new(&python)
             .arg(&check)
             .arg(&db)
             .arg(&json)
             .arg(sided)
+            .arg(unit)
             .output()
             .unwrap();
         let said = String::from_utf8_lossy(&out.stdout);
@@ -68,6 +73,8 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
             "likert_tests",
             "rankings",
             "ranking_tests",
+            "operators",
+            "operator_tests",
             "divergence",
         ] {
             assert!(
@@ -112,6 +119,9 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
         r["task"] == "all" && r["a"] == "mimic" && r["b"] == "knitro"
     });
     assert_eq!(mk["paper_p"], serde_json::json!(0.002));
+    // Beside the published p, its sidedness: Table II's are one-sided, ours two-sided.
+    assert_eq!(mk["paper_sided"], "one");
+    assert_eq!(mk["sided"], "two");
     let intent_handover = row("time", &|r| {
         r["subject"] == "handover" && r["controller"] == "intent"
     });
@@ -127,7 +137,7 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
     );
     // The CSV and Markdown forms carry the same records: every field of every JSON record,
     // the numbers exactly (Python's csv and float read them back).
-    let json_path = dir.path().join("report-two.json");
+    let json_path = dir.path().join("report-two-evaluator.json");
     let csv_path = dir.path().join("report.csv");
     std::fs::write(
         &csv_path,
@@ -170,6 +180,7 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
             && r["b"] == "knitro"
     });
     assert_eq!(lsd["paper_p"], serde_json::json!(4.18e-2));
+    assert_eq!(lsd["paper_sided"], "unstated");
     let kl = row("divergence", &|r| {
         r["scope"] == "overall" && r["hand_p"] == "hand5" && r["hand_q"] == "human"
     });

@@ -210,6 +210,10 @@ pub enum Command {
         /// One-sided p-values (the paper's convention in Table II); default two-sided.
         #[arg(long)]
         one_sided: bool,
+        /// The rank tests' blocks: each evaluator's mean ranks (the design's unit), or each
+        /// ranking (counts one person's rankings as independent: for comparison only).
+        #[arg(long, value_enum, default_value_t = orchestrator::report::RankUnit::Evaluator)]
+        unit: orchestrator::report::RankUnit,
         /// The published values of Tables I-VIII beside ours, for a replication.
         #[arg(long)]
         paper: bool,
@@ -308,9 +312,10 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             db,
             format,
             one_sided,
+            unit,
             paper,
             plots,
-        } => report::run(&db, format, one_sided, paper, plots.as_deref()),
+        } => report::run(&db, format, one_sided, unit, paper, plots.as_deref()),
         Command::Log { command } => data::log(command),
         Command::Demo { db, args } => demo::run(&db, args),
     }

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use orchestrator::report::{self, Sided};
+use orchestrator::report::{self, RankUnit, ReportOptions, Sided};
 use store::{Access, Store};
 
 use crate::cli::DbArg;
@@ -24,12 +24,13 @@ pub fn run(
     db: &DbArg,
     format: ReportFormat,
     one_sided: bool,
+    rank_unit: RankUnit,
     paper: bool,
     plots: Option<&Path>,
 ) -> anyhow::Result<()> {
     let store = Store::open(&db.path, Access::ReadOnly)?;
     let sided = if one_sided { Sided::One } else { Sided::Two };
-    let mut r = report::report(&store, sided)?;
+    let mut r = report::report(&store, ReportOptions { sided, rank_unit })?;
     if paper {
         r = r.with_paper();
     }

@@ -8,15 +8,20 @@
 //! paper's published values, put beside ours by `--paper`; in `render.rs` the forms (text,
 //! Markdown, CSV, JSON), every one from the same titled tables; in [`plots`] the figures.
 
+pub mod analysis;
 mod paper;
 pub mod plots;
 mod render;
 
-use std::collections::BTreeMap;
-
 use planner::{Controller, Task};
 use serde::Serialize;
-use store::{Polarity, Store, StoreError};
+use store::{Store, StoreError};
+
+use analysis::{
+    operator_tests, ranking_tests, scope_name, scopes, trial_tests, Family, Measure, Sample,
+    Tested, CONTROLLERS, PAIRS,
+};
+pub use analysis::{RankUnit, Unit};
 
 use crate::planning::model_show::divergence_matrix;
 use crate::planning::models::ModelsError;
@@ -47,23 +52,84 @@ pub struct SuccessRow {
     pub paper_ci_high: Option<f64>,
 }
 
-/// One pairwise test.
+/// One test.
 #[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct TestRow {
-    /// The task, the Likert item or the criterion the test is for.
+    /// The task, the Likert item, the operator-level measure or the criterion the test is for.
     pub subject: String,
     /// "all" or a task, where the subject is not itself the task.
     pub task: String,
     pub test: &'static str,
+    /// The compared controllers ("all" and "all" for an omnibus test).
     pub a: String,
     pub b: String,
+    /// What one observation is: trial, ranking, operator or evaluator.
+    pub unit: Unit,
+    /// How many observations the test used.
+    pub n_units: usize,
     pub statistic: Option<f64>,
     pub df: Option<f64>,
     pub p: Option<f64>,
     pub sided: Sided,
     pub note: Option<String>,
-    /// With `--paper`: the published p (Tables II and IV, as printed there).
+    /// With `--paper`: the published p (Tables II and IV–VII, as printed there) …
     pub paper_p: Option<f64>,
+    /// … and its sidedness: "one" (Table II, reproduced from its counts), "two" (Table IV,
+    /// reproduced from Tables I and III) or "unstated" (Tables V–VII).
+    pub paper_sided: Option<&'static str>,
+}
+
+impl TestRow {
+    fn of(t: &Tested, sided: Sided) -> TestRow {
+        // Omnibus tests (Friedman) have one tail; so do the rank tests, as the paper ran them.
+        let sided = if t.pair.is_none() || t.family == Family::Ranking {
+            Sided::Two
+        } else {
+            sided
+        };
+        let name = |i: Option<usize>| i.map_or("all", |i| CONTROLLERS[i].name()).to_string();
+        TestRow {
+            subject: t.subject.clone(),
+            task: t.task.clone(),
+            test: t.test,
+            a: name(t.pair.map(|p| p.0)),
+            b: name(t.pair.map(|p| p.1)),
+            unit: t.unit,
+            n_units: t.n_units,
+            statistic: t.result.map(|r| r.statistic),
+            df: t.result.map(|r| r.df),
+            p: t.result.map(|r| match sided {
+                Sided::Two => r.p_two_sided,
+                Sided::One => r.p_one_sided,
+            }),
+            sided,
+            note: t.result.is_none().then(|| {
+                if t.test == "friedman" {
+                    "too little data for a Friedman test".to_string()
+                } else {
+                    "too little data (or no variation) for this test".to_string()
+                }
+            }),
+            paper_p: None,
+            paper_sided: None,
+        }
+    }
+}
+
+/// One operator-level measure of a controller: the mean over operators of each operator's
+/// value, with its t interval.
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct OperatorRow {
+    /// "success" (rate), "log_time" (mean ln s of successes) or a Likert item (mean answer).
+    pub measure: String,
+    /// "all" or a task.
+    pub task: String,
+    pub controller: String,
+    /// Operators with a value.
+    pub operators: usize,
+    pub mean: Option<f64>,
+    pub ci_low: Option<f64>,
+    pub ci_high: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Default)]
@@ -117,7 +183,14 @@ pub struct Report {
     pub likert_tests: Vec<TestRow>,
     pub rankings: Vec<RankCountRow>,
     pub ranking_tests: Vec<TestRow>,
+    /// The within-subject analysis: each operator's value per controller, summarised …
+    pub operators: Vec<OperatorRow>,
+    /// … and compared (unit: operator).
+    pub operator_tests: Vec<TestRow>,
     pub divergence: Vec<DivergenceRow>,
+    /// The unit the rank tests blocked on (their title says it; each row's `unit` too).
+    #[serde(skip)]
+    pub rank_unit: RankUnit,
     /// The questionnaire's items (key, text), for the readers of the text, Markdown and plots
     /// (not a table: the JSON holds the tables only).
     #[serde(skip)]
@@ -132,251 +205,24 @@ pub enum ReportError {
     Divergence(#[from] ModelsError),
 }
 
-/// The controllers in the paper's order.
-const CONTROLLERS: [Controller; 3] = [Controller::Mimic, Controller::Knitro, Controller::Intent];
-
+/// The controllers' pairs, in the paper's order.
 fn pairs() -> [(Controller, Controller); 3] {
-    [
-        (Controller::Mimic, Controller::Knitro),
-        (Controller::Mimic, Controller::Intent),
-        (Controller::Knitro, Controller::Intent),
-    ]
+    PAIRS.map(|(a, b)| (CONTROLLERS[a], CONTROLLERS[b]))
 }
 
-fn scopes() -> Vec<Option<Task>> {
-    Task::ALL.iter().copied().map(Some).chain([None]).collect()
-}
-
-fn scope_name(t: Option<Task>) -> String {
-    t.map_or("all".to_string(), |t| t.name().to_string())
-}
-
-fn test_row(
-    subject: String,
-    task: String,
-    test: &'static str,
-    (a, b): (Controller, Controller),
-    t: Option<stats::Test>,
-    sided: Sided,
-) -> TestRow {
-    TestRow {
-        subject,
-        task,
-        test,
-        a: a.name().to_string(),
-        b: b.name().to_string(),
-        statistic: t.map(|t| t.statistic),
-        df: t.map(|t| t.df),
-        p: t.map(|t| match sided {
-            Sided::Two => t.p_two_sided,
-            Sided::One => t.p_one_sided,
-        }),
-        sided,
-        note: t
-            .is_none()
-            .then(|| "too little data (or no variation) for this test".to_string()),
-        paper_p: None,
-    }
+/// How the report is computed: its p-values' sides and the rank tests' unit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ReportOptions {
+    pub sided: Sided,
+    pub rank_unit: RankUnit,
 }
 
 /// Every table from `store`.
-pub fn report(store: &Store, sided: Sided) -> Result<Report, ReportError> {
-    let trials = store.analysed_trial_rows()?;
-    let mut success = Vec::new();
-    let mut success_tests = Vec::new();
-    let mut time = Vec::new();
-    let mut time_tests = Vec::new();
-    for scope in scopes() {
-        let of = |c: Controller| {
-            trials
-                .iter()
-                .filter(move |t| t.controller == c && scope.is_none_or(|s| s == t.task))
-        };
-        let counts = |c: Controller| {
-            let n = of(c).count() as u32;
-            let x = of(c).filter(|t| t.success).count() as u32;
-            (x, n)
-        };
-        let times = |c: Controller| -> Vec<f64> {
-            of(c)
-                .filter(|t| t.success)
-                .filter_map(|t| t.completion_s)
-                .collect()
-        };
-        for c in CONTROLLERS {
-            let (x, n) = counts(c);
-            let p = stats::proportion(x, n);
-            success.push(SuccessRow {
-                task: scope_name(scope),
-                controller: c.name().to_string(),
-                n,
-                successes: x,
-                laplace: p.map(|p| p.laplace),
-                ci_low: p.map(|p| p.ci_low),
-                ci_high: p.map(|p| p.ci_high),
-                paper_laplace: None,
-                paper_ci_low: None,
-                paper_ci_high: None,
-            });
-            let t = times(c);
-            let g = stats::geometric_mean_ci(&t);
-            time.push(MeanRow {
-                subject: scope_name(scope),
-                controller: c.name().to_string(),
-                n: t.len(),
-                mean: g.map(|g| g.mean),
-                ci_low: g.map(|g| g.ci_low),
-                ci_high: g.map(|g| g.ci_high),
-                kind: "seconds (geometric mean of successes)".into(),
-                paper_mean: None,
-                paper_ci_low: None,
-                paper_ci_high: None,
-            });
-        }
-        for (a, b) in pairs() {
-            let ((xa, na), (xb, nb)) = (counts(a), counts(b));
-            success_tests.push(test_row(
-                scope_name(scope),
-                scope_name(scope),
-                "n-1 chi-squared",
-                (a, b),
-                stats::n_minus_one_chi2(xa, na, xb, nb),
-                sided,
-            ));
-            time_tests.push(test_row(
-                scope_name(scope),
-                scope_name(scope),
-                "welch t on log times",
-                (a, b),
-                stats::log_time_t(&times(a), &times(b)),
-                sided,
-            ));
-        }
-    }
-    // Likert, per item (negative items as answered, marked), all tasks.
-    let answers = store.likert_rows()?;
-    let mut items: Vec<(String, Polarity)> = Vec::new();
-    for a in &answers {
-        if !items.iter().any(|(i, _)| *i == a.item) {
-            items.push((a.item.clone(), a.polarity));
-        }
-    }
-    let mut likert = Vec::new();
-    let mut likert_tests = Vec::new();
-    for (item, pol) in &items {
-        let values = |c: Controller| -> Vec<f64> {
-            answers
-                .iter()
-                .filter(|a| a.controller == c && a.item == *item)
-                .map(|a| f64::from(a.value))
-                .collect()
-        };
-        for c in CONTROLLERS {
-            let v = values(c);
-            let m = stats::mean_ci(&v);
-            likert.push(MeanRow {
-                subject: item.clone(),
-                controller: c.name().to_string(),
-                n: v.len(),
-                mean: m.map(|m| m.mean),
-                ci_low: m.map(|m| m.ci_low),
-                ci_high: m.map(|m| m.ci_high),
-                kind: pol.name().to_string(),
-                paper_mean: None,
-                paper_ci_low: None,
-                paper_ci_high: None,
-            });
-        }
-        for pair in pairs() {
-            likert_tests.push(test_row(
-                item.clone(),
-                "all".into(),
-                "welch t",
-                pair,
-                stats::welch_t(&values(pair.0), &values(pair.1)),
-                sided,
-            ));
-        }
-    }
-    // Rankings: counts of first/second/third choices, Friedman over (evaluator, set) blocks,
-    // Fisher's LSD on rank sums.
+pub fn report(store: &Store, opts: ReportOptions) -> Result<Report, ReportError> {
     let ranks = store.rank_rows()?;
-    let mut criteria: Vec<String> = Vec::new();
-    for r in &ranks {
-        if !criteria.contains(&r.criterion) {
-            criteria.push(r.criterion.clone());
-        }
-    }
-    let mut rankings = Vec::new();
-    let mut ranking_tests = Vec::new();
-    for crit in &criteria {
-        for scope in scopes() {
-            let mut blocks: BTreeMap<(&str, i64), [Option<f64>; 3]> = BTreeMap::new();
-            let mut counts = [[0u32; 3]; 3];
-            for r in ranks
-                .iter()
-                .filter(|r| r.criterion == *crit && scope.is_none_or(|s| s == r.task))
-            {
-                let Some(ci) = CONTROLLERS.iter().position(|c| *c == r.controller) else {
-                    continue;
-                };
-                if (1..=3).contains(&r.rank) {
-                    counts[ci][usize::from(r.rank) - 1] += 1;
-                }
-                blocks.entry((&r.evaluator, r.set_id)).or_default()[ci] = Some(f64::from(r.rank));
-            }
-            for (ci, c) in CONTROLLERS.iter().enumerate() {
-                rankings.push(RankCountRow {
-                    criterion: crit.clone(),
-                    task: scope_name(scope),
-                    controller: c.name().to_string(),
-                    first: counts[ci][0],
-                    second: counts[ci][1],
-                    third: counts[ci][2],
-                });
-            }
-            let full: Vec<Vec<f64>> = blocks
-                .values()
-                .filter_map(|b| b.iter().copied().collect::<Option<Vec<f64>>>())
-                .collect();
-            let f = stats::friedman(&full);
-            ranking_tests.push(TestRow {
-                subject: crit.clone(),
-                task: scope_name(scope),
-                test: "friedman",
-                a: "all".into(),
-                b: "all".into(),
-                statistic: f.as_ref().map(|f| f.test.statistic),
-                df: f.as_ref().map(|f| f.test.df),
-                p: f.as_ref().map(|f| f.test.p_two_sided),
-                sided: Sided::Two,
-                note: f
-                    .is_none()
-                    .then(|| "too little data for a Friedman test".into()),
-                paper_p: None,
-            });
-            for pair in pairs().iter() {
-                let (i, j) = (
-                    CONTROLLERS.iter().position(|c| *c == pair.0).unwrap_or(0),
-                    CONTROLLERS.iter().position(|c| *c == pair.1).unwrap_or(0),
-                );
-                let t = f.as_ref().and_then(|f| {
-                    f.pairs
-                        .iter()
-                        .find(|(a, b, _)| (*a, *b) == (i.min(j), i.max(j)))
-                        .map(|(_, _, t)| *t)
-                });
-                ranking_tests.push(test_row(
-                    crit.clone(),
-                    scope_name(scope),
-                    "fisher lsd on rank sums",
-                    *pair,
-                    t,
-                    Sided::Two,
-                ));
-            }
-        }
-    }
+    let sample = Sample::from_rows(&store.analysed_trial_rows()?, &store.likert_rows()?, &ranks);
+    let mut r = tables_of(&sample, opts);
+    r.rankings = rank_counts(&ranks);
     let m = divergence_matrix()?;
     let mut divergence = Vec::new();
     for (block, name) in std::iter::once((None, "overall".to_string()))
@@ -395,20 +241,167 @@ pub fn report(store: &Store, sided: Sided) -> Result<Report, ReportError> {
             }
         }
     }
-    Ok(Report {
+    r.divergence = divergence;
+    r.items = store
+        .likert_items()?
+        .into_iter()
+        .map(|i| (i.item, i.text))
+        .collect();
+    Ok(r)
+}
+
+/// The first, second and third choices per criterion, scope and controller, of every rank
+/// given.
+fn rank_counts(ranks: &[store::RankRow]) -> Vec<RankCountRow> {
+    let mut criteria: Vec<&str> = Vec::new();
+    for r in ranks {
+        if !criteria.contains(&r.criterion.as_str()) {
+            criteria.push(&r.criterion);
+        }
+    }
+    let mut out = Vec::new();
+    for crit in criteria {
+        for scope in scopes() {
+            let mut counts = [[0u32; 3]; 3];
+            for r in ranks
+                .iter()
+                .filter(|r| r.criterion == crit && scope.is_none_or(|s| s == r.task))
+            {
+                let Some(ci) = CONTROLLERS.iter().position(|c| *c == r.controller) else {
+                    continue;
+                };
+                if (1..=3).contains(&r.rank) {
+                    counts[ci][usize::from(r.rank) - 1] += 1;
+                }
+            }
+            for (ci, c) in CONTROLLERS.iter().enumerate() {
+                out.push(RankCountRow {
+                    criterion: crit.to_string(),
+                    task: scope_name(scope),
+                    controller: c.name().to_string(),
+                    first: counts[ci][0],
+                    second: counts[ci][1],
+                    third: counts[ci][2],
+                });
+            }
+        }
+    }
+    out
+}
+
+fn mean_row(
+    subject: String,
+    c: Controller,
+    kind: &str,
+    v: &[f64],
+    m: Option<stats::Mean>,
+) -> MeanRow {
+    MeanRow {
+        subject,
+        controller: c.name().to_string(),
+        n: v.len(),
+        mean: m.map(|m| m.mean),
+        ci_low: m.map(|m| m.ci_low),
+        ci_high: m.map(|m| m.ci_high),
+        kind: kind.to_string(),
+        paper_mean: None,
+        paper_ci_low: None,
+        paper_ci_high: None,
+    }
+}
+
+/// The tables that come from the sample (all but the rank counts, the divergence and the
+/// items' texts).
+fn tables_of(s: &Sample, opts: ReportOptions) -> Report {
+    let mut success = Vec::new();
+    let mut time = Vec::new();
+    for scope in scopes() {
+        for (ci, c) in CONTROLLERS.iter().enumerate() {
+            let (x, n) = s.operators.iter().fold((0, 0), |(x, n), o| {
+                let (a, b) = o.counts(ci, scope);
+                (x + a, n + b)
+            });
+            let p = stats::proportion(x, n);
+            success.push(SuccessRow {
+                task: scope_name(scope),
+                controller: c.name().to_string(),
+                n,
+                successes: x,
+                laplace: p.map(|p| p.laplace),
+                ci_low: p.map(|p| p.ci_low),
+                ci_high: p.map(|p| p.ci_high),
+                paper_laplace: None,
+                paper_ci_low: None,
+                paper_ci_high: None,
+            });
+            let t: Vec<f64> = s
+                .operators
+                .iter()
+                .flat_map(|o| o.times(ci, scope))
+                .collect();
+            time.push(mean_row(
+                scope_name(scope),
+                *c,
+                "seconds (geometric mean of successes)",
+                &t,
+                stats::geometric_mean_ci(&t),
+            ));
+        }
+    }
+    let mut likert = Vec::new();
+    for (item, (key, pol)) in s.items.iter().enumerate() {
+        for (ci, c) in CONTROLLERS.iter().enumerate() {
+            let v: Vec<f64> = s
+                .operators
+                .iter()
+                .flat_map(|o| o.answers[item][ci].iter().copied())
+                .collect();
+            likert.push(mean_row(
+                key.clone(),
+                *c,
+                pol.name(),
+                &v,
+                stats::mean_ci(&v),
+            ));
+        }
+    }
+    let mut operators = Vec::new();
+    for m in Measure::all(s) {
+        for (ci, c) in CONTROLLERS.iter().enumerate() {
+            let v: Vec<f64> = s.operators.iter().filter_map(|o| o.value(m, ci)).collect();
+            let mc = stats::mean_ci(&v);
+            operators.push(OperatorRow {
+                measure: m.subject(s),
+                task: m.task(),
+                controller: c.name().to_string(),
+                operators: v.len(),
+                mean: mc.map(|m| m.mean),
+                ci_low: mc.map(|m| m.ci_low),
+                ci_high: mc.map(|m| m.ci_high),
+            });
+        }
+    }
+    let rows = |tests: &[Tested], family: &dyn Fn(Family) -> bool| -> Vec<TestRow> {
+        tests
+            .iter()
+            .filter(|t| family(t.family))
+            .map(|t| TestRow::of(t, opts.sided))
+            .collect()
+    };
+    let trial = trial_tests(s);
+    Report {
         success,
-        success_tests,
+        success_tests: rows(&trial, &|f| f == Family::Success),
         time,
-        time_tests,
+        time_tests: rows(&trial, &|f| f == Family::Time),
         likert,
-        likert_tests,
-        rankings,
-        ranking_tests,
-        divergence,
-        items: store
-            .likert_items()?
-            .into_iter()
-            .map(|i| (i.item, i.text))
-            .collect(),
-    })
+        likert_tests: rows(&trial, &|f| f == Family::Likert),
+        rankings: Vec::new(),
+        ranking_tests: rows(&ranking_tests(s, opts.rank_unit), &|_| true),
+        operators,
+        operator_tests: rows(&operator_tests(s), &|_| true),
+        divergence: Vec::new(),
+        rank_unit: opts.rank_unit,
+        items: Vec::new(),
+    }
 }

@@ -152,13 +152,16 @@ impl Report {
             let v = row.zip(ci(&r.controller)).map(|((_, v), i)| v[i]);
             [r.paper_mean, r.paper_ci_low, r.paper_ci_high] = v.map_or([None; 3], |v| v.map(Some));
         }
-        for (rows, table) in [
-            (&mut self.success_tests, &PAPER_II),
-            (&mut self.time_tests, &PAPER_IV),
+        // Table II's p are one-sided (its counts give them so), Table IV's two-sided (Welch's
+        // t on the log times that Tables I and III imply gives them so, to ±0.004).
+        for (rows, table, sided) in [
+            (&mut self.success_tests, &PAPER_II, "one"),
+            (&mut self.time_tests, &PAPER_IV, "two"),
         ] {
             for r in rows.iter_mut() {
                 let row = table.iter().find(|(t, _)| *t == r.task);
                 r.paper_p = row.zip(pair(&r.a, &r.b)).map(|((_, v), i)| v[i]);
+                r.paper_sided = r.paper_p.map(|_| sided);
             }
         }
         for r in &mut self.ranking_tests {
@@ -176,6 +179,8 @@ impl Report {
                 .and_then(|(_, rows)| rows.iter().find(|(t, _)| *t == r.task));
             if r.test == "fisher lsd on rank sums" {
                 r.paper_p = row.zip(column).map(|((_, v), i)| v[i]);
+                // The paper does not say (Fisher's LSD is usually two-sided).
+                r.paper_sided = r.paper_p.map(|_| "unstated");
             }
         }
         let hands = PAPER_VIII.map(|(h, _)| h);
@@ -193,7 +198,7 @@ impl Report {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::{DivergenceRow, MeanRow, SuccessRow, TestRow};
+    use crate::report::{DivergenceRow, MeanRow, RankUnit, SuccessRow, TestRow};
 
     #[test]
     fn the_published_values_land_in_their_rows_and_nowhere_else() {
@@ -228,6 +233,8 @@ mod tests {
             likert: Vec::new(),
             likert_tests: Vec::new(),
             rankings: Vec::new(),
+            operators: Vec::new(),
+            operator_tests: Vec::new(),
             ranking_tests: vec![
                 row(
                     "preference",
@@ -239,6 +246,7 @@ mod tests {
                 row("preference", "handover", "friedman", "all", "all"),
             ],
             divergence: vec![kl("overall"), kl("use")],
+            rank_unit: RankUnit::Evaluator,
             items: Vec::new(),
         }
         .with_paper();
@@ -248,13 +256,16 @@ mod tests {
             [Some(0.588), Some(0.516), Some(0.658)]
         );
         assert_eq!(r.success_tests[0].paper_p, Some(0.002));
+        assert_eq!(r.success_tests[0].paper_sided, Some("one"));
         let t = &r.time[0];
         assert_eq!(
             [t.paper_mean, t.paper_ci_low, t.paper_ci_high],
             [Some(20.01), Some(17.00), Some(23.55)]
         );
         assert_eq!(r.ranking_tests[0].paper_p, Some(4.18e-2));
+        assert_eq!(r.ranking_tests[0].paper_sided, Some("unstated"));
         assert_eq!(r.ranking_tests[1].paper_p, None);
+        assert_eq!(r.ranking_tests[1].paper_sided, None);
         assert_eq!(r.divergence[0].paper_kl, Some(14.14));
         assert_eq!(r.divergence[1].paper_kl, None);
     }

@@ -4,7 +4,7 @@
 
 use serde::Serialize;
 
-use super::{Report, Sided};
+use super::{RankUnit, Report, Sided};
 
 /// One table of the report: its key (in the JSON and the CSV's `table` column), its title, its
 /// records as columns and rows, and the (key, text) lines that explain it, listed under it.
@@ -142,8 +142,21 @@ impl Report {
             ),
             t(
                 "ranking_tests",
-                "Tables V-VII: Friedman tests and Fisher's LSD on rank sums (two-sided p)".into(),
+                match self.rank_unit {
+                    RankUnit::Evaluator => "Tables V-VII: Friedman tests and Fisher's LSD on rank sums over evaluators (each one's mean rank per controller, ranked; two-sided p)".into(),
+                    RankUnit::Ranking => "Tables V-VII: Friedman tests and Fisher's LSD on rank sums over rankings (each ranking a block: one person's rankings counted as independent, p too small; two-sided p)".into(),
+                },
                 records(&self.ranking_tests),
+            ),
+            t(
+                "operators",
+                "Within subjects: each operator's success rate, mean log time of successes (ln s) and mean answer per controller (Mimic's blocks pooled); mean over operators, 95 % t CI".into(),
+                records(&self.operators),
+            ),
+            t(
+                "operator_tests",
+                format!("Within subjects: Friedman tests and paired t-tests over operators (Friedman upper tail; pairs {side})"),
+                records(&self.operator_tests),
             ),
             t(
                 "divergence",
@@ -258,6 +271,8 @@ mod tests {
             likert_tests: Vec::new(),
             rankings: Vec::new(),
             ranking_tests: Vec::new(),
+            operators: Vec::new(),
+            operator_tests: Vec::new(),
             divergence: vec![DivergenceRow {
                 scope: "overall".into(),
                 hand_p: "human, a".into(),
@@ -265,6 +280,7 @@ mod tests {
                 kl: 0.25,
                 paper_kl: None,
             }],
+            rank_unit: RankUnit::Evaluator,
             items: vec![("q1".into(), "I felt in control of the robot.".into())],
         }
     }
@@ -277,10 +293,11 @@ mod tests {
         assert_eq!(
             lines[0],
             "table,task,controller,n,successes,laplace,ci_low,ci_high,paper_laplace,\
-             paper_ci_low,paper_ci_high,subject,test,a,b,statistic,df,p,sided,note,paper_p,\
-             mean,kind,paper_mean,criterion,first,second,third,scope,hand_p,hand_q,kl,paper_kl"
+             paper_ci_low,paper_ci_high,subject,test,a,b,unit,n_units,statistic,df,p,sided,note,\
+             paper_p,paper_sided,mean,kind,paper_mean,criterion,first,second,third,measure,\
+             operators,scope,hand_p,hand_q,kl,paper_kl"
         );
-        let empty = ",".repeat(25);
+        let empty = ",".repeat(30);
         assert_eq!(
             lines[1],
             format!("success,use,mimic,10,5,0.5,0.4,0.6{empty}")
@@ -292,7 +309,7 @@ mod tests {
             "{}",
             lines[3]
         );
-        assert_eq!(lines[3].matches(',').count(), 33, "{}", lines[3]);
+        assert_eq!(lines[3].matches(',').count(), 38, "{}", lines[3]);
         assert_eq!(lines.len(), 4);
     }
 
@@ -303,7 +320,7 @@ mod tests {
         assert!(md.contains("| task | controller | n | successes | laplace | ci_low | ci_high |\n"));
         assert!(md.contains("| all | mimic | 10 | 5 | – | – | – |\n"));
         assert!(!md.contains("paper_"));
-        assert_eq!(md.matches("\n## ").count(), 9);
+        assert_eq!(md.matches("\n## ").count(), 11);
         assert!(md.contains("`time`\n\nno data\n"));
         // The items only under a Likert table that has rows.
         assert!(!md.contains("q1"));
@@ -315,7 +332,7 @@ mod tests {
         let text = r.render(Sided::Two);
         let md = r.markdown(Sided::Two);
         let titles: Vec<&str> = md.lines().filter_map(|l| l.strip_prefix("## ")).collect();
-        assert_eq!(titles.len(), 9);
+        assert_eq!(titles.len(), 11);
         for title in titles {
             assert!(text.contains(&format!("{title}\n")), "{title}: {text}");
         }
