@@ -75,13 +75,14 @@ if [ "$mode" = test ]; then
   else
     say ".venv has Python lcm"
   fi
-  # SciPy in a virtualenv of its own (the planner's benchmark peer uses the same): the report's
-  # statistics are recomputed with it.
-  if ! bench/.venv/bin/python -c 'import numpy, scipy' >/dev/null 2>&1; then
-    say "creating bench/.venv with numpy and scipy (report check, planner benchmark)"
-    python3 -m venv bench/.venv
-    bench/.venv/bin/pip install --quiet --disable-pip-version-check numpy scipy
+  # SciPy and statsmodels in a virtualenv of its own (the planner's benchmark peer uses the
+  # same): the report's statistics are recomputed with SciPy, `power` is checked against
+  # statsmodels' closed form.
+  if ! bench/.venv/bin/python -c 'import numpy, scipy, statsmodels' >/dev/null 2>&1; then
+    say "installing numpy, scipy and statsmodels into bench/.venv (report and power checks, planner benchmark)"
+    [ -x bench/.venv/bin/python ] || python3 -m venv bench/.venv
+    bench/.venv/bin/pip install --quiet --disable-pip-version-check numpy scipy statsmodels
   else
-    say "bench/.venv has numpy and scipy"
+    say "bench/.venv has numpy, scipy and statsmodels"
   fi
 fi

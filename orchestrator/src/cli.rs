@@ -73,3 +73,72 @@ pub fn positive_rate(s: &str) -> Result<f64, String> {
         _ => Err(format!("{s:?} is not a rate in (0, 100000] Hz")),
     }
 }
+
+/// Numbers of participants, ascending without repeats, each 2 to 10,000.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Grid(pub Vec<usize>);
+
+/// A [`Grid`]: `A..B` (8 values evenly spaced, rounded), `A..B:STEP`, or a list `A,B,C`.
+pub fn parse_grid(s: &str) -> Result<Grid, String> {
+    let bad = || {
+        format!("{s:?} is not a grid of participants (A..B, A..B:STEP or A,B,C; each 2 to 10000)")
+    };
+    let num = |x: &str| {
+        x.trim()
+            .parse::<usize>()
+            .ok()
+            .filter(|n| (2..=10_000).contains(n))
+    };
+    let v: Vec<usize> = if let Some((a, rest)) = s.split_once("..") {
+        let (b, step) = match rest.split_once(':') {
+            Some((b, st)) => (
+                b,
+                Some(
+                    st.trim()
+                        .parse::<usize>()
+                        .ok()
+                        .filter(|x| *x > 0)
+                        .ok_or_else(bad)?,
+                ),
+            ),
+            None => (rest, None),
+        };
+        let (a, b) = (num(a).ok_or_else(bad)?, num(b).ok_or_else(bad)?);
+        if a > b {
+            return Err(bad());
+        }
+        match step {
+            Some(st) => (a..=b).step_by(st).collect(),
+            None => {
+                let mut v: Vec<usize> = (0..8)
+                    .map(|k| a + ((b - a) as f64 * k as f64 / 7.0).round() as usize)
+                    .collect();
+                v.dedup();
+                v
+            }
+        }
+    } else {
+        s.split(',')
+            .map(|x| num(x).ok_or_else(bad))
+            .collect::<Result<_, _>>()?
+    };
+    if v.is_empty() || v.windows(2).any(|w| w[0] >= w[1]) {
+        return Err(bad());
+    }
+    Ok(Grid(v))
+}
+
+/// A test's level: strictly between 0 and 1 (checked as a probability).
+pub fn parse_level(s: &str) -> Result<f64, String> {
+    let p = s
+        .parse::<f64>()
+        .ok()
+        .and_then(|v| planner::Probability::new(v).ok())
+        .map(planner::Probability::get);
+    match p {
+        Some(v) if v > 0.0 && v < 1.0 => Ok(v),
+        _ => Err(format!(
+            "{s:?} is not a level (a number strictly between 0 and 1)"
+        )),
+    }
+}

@@ -21,7 +21,8 @@ impl StudyKind {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Polarity {
     /// Agreeing is good (e.g. "I felt in control").
     Positive,

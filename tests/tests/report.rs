@@ -83,6 +83,41 @@ fn the_report_is_scipys_from_the_views_alone_and_every_trial_replans_as_recorded
             );
         }
     }
+    // The pilot's effects for `power`: every test of the report, the Likert ones too.
+    let power: serde_json::Value = serde_json::from_str(&ok(&[
+        "power",
+        "--from",
+        s(&db),
+        "--replicates",
+        "20",
+        "--operators",
+        "3,4",
+        "--bystanders",
+        "4,6",
+        "--format",
+        "json",
+    ]))
+    .unwrap();
+    assert!(power["effects"]["source"]
+        .as_str()
+        .unwrap()
+        .starts_with("pilot: 3 operators, 4 evaluators"));
+    for table in [
+        "success_tests",
+        "time_tests",
+        "likert_tests",
+        "ranking_tests",
+        "operator_tests",
+    ] {
+        assert!(
+            power["smallest_n"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|r| r["table"] == table),
+            "{table}"
+        );
+    }
     // --paper: the published values beside ours, in the right rows.
     let with_paper: serde_json::Value = serde_json::from_str(&ok(&[
         "report",

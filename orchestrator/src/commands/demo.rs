@@ -104,6 +104,9 @@ pub fn run(db: &DbArg, a: DemoArgs) -> anyhow::Result<()> {
     );
     let d = db.path.display();
     outln!("\nnext:");
+    outln!("  telestudy report --db {d} --paper");
+    outln!("  telestudy report --db {d} --plots figs/");
+    outln!("  telestudy power --from {d}");
     outln!("  telestudy sql --db {d} \"SELECT controller, task, avg(success), count(*) FROM trial_results WHERE training = 0 GROUP BY 1, 2\"");
     outln!("  telestudy export --db {d} --csv results/");
     outln!("  telestudy session status --db {d}");

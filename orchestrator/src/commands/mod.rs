@@ -26,6 +26,7 @@ mod demo;
 mod model;
 mod node;
 mod participant;
+mod power;
 mod replay;
 mod report;
 mod rig;
@@ -221,6 +222,12 @@ pub enum Command {
         #[arg(long)]
         plots: Option<PathBuf>,
     },
+    /// How many operators and bystanders a study needs: the power of every test of the
+    /// report, by simulating the design from a pilot's effects or the paper's.
+    Power {
+        #[command(flatten)]
+        args: power::PowerArgs,
+    },
     /// The whole simulated study: operators, their questionnaires, bystanders' rankings.
     Demo {
         #[command(flatten)]
@@ -317,6 +324,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
             plots,
         } => report::run(&db, format, one_sided, unit, paper, plots.as_deref()),
         Command::Log { command } => data::log(command),
+        Command::Power { args } => power::run(args),
         Command::Demo { db, args } => demo::run(&db, args),
     }
 }

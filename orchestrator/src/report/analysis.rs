@@ -53,6 +53,17 @@ pub enum Unit {
     Evaluator,
 }
 
+impl Unit {
+    pub fn name(self) -> &'static str {
+        match self {
+            Unit::Trial => "trial",
+            Unit::Ranking => "ranking",
+            Unit::Operator => "operator",
+            Unit::Evaluator => "evaluator",
+        }
+    }
+}
+
 /// The unit the rank tests block on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum RankUnit {
@@ -342,16 +353,20 @@ pub fn trial_tests(s: &Sample) -> Vec<Tested> {
     let mut success = Vec::new();
     let mut time = Vec::new();
     for scope in scopes() {
-        let counts = |c: usize| {
+        // Each controller's counts and times once, for the three pairs.
+        let counts: [(u32, u32); 3] = [0, 1, 2].map(|c| {
             s.operators.iter().fold((0, 0), |(x, n), o| {
                 let (a, b) = o.counts(c, scope);
                 (x + a, n + b)
             })
-        };
-        let times =
-            |c: usize| -> Vec<f64> { s.operators.iter().flat_map(|o| o.times(c, scope)).collect() };
+        });
+        let times: [Vec<f64>; 3] =
+            [0, 1, 2].map(|c| s.operators.iter().flat_map(|o| o.times(c, scope)).collect());
+        let log_means = times
+            .each_ref()
+            .map(|v| mean(&v.iter().map(|t| t.ln()).collect::<Vec<f64>>()));
         for (a, b) in PAIRS {
-            let ((xa, na), (xb, nb)) = (counts(a), counts(b));
+            let ((xa, na), (xb, nb)) = (counts[a], counts[b]);
             success.push(Tested {
                 family: Family::Success,
                 subject: scope_name(scope),
@@ -364,8 +379,6 @@ pub fn trial_tests(s: &Sample) -> Vec<Tested> {
                 diff: (na > 0 && nb > 0)
                     .then(|| f64::from(xa) / f64::from(na) - f64::from(xb) / f64::from(nb)),
             });
-            let (ta, tb) = (times(a), times(b));
-            let log_mean = |v: &[f64]| mean(&v.iter().map(|t| t.ln()).collect::<Vec<f64>>());
             time.push(Tested {
                 family: Family::Time,
                 subject: scope_name(scope),
@@ -373,22 +386,22 @@ pub fn trial_tests(s: &Sample) -> Vec<Tested> {
                 test: "welch t on log times",
                 pair: Some((a, b)),
                 unit: Unit::Trial,
-                n_units: ta.len() + tb.len(),
-                result: stats::log_time_t(&ta, &tb),
-                diff: log_mean(&ta).zip(log_mean(&tb)).map(|(x, y)| x - y),
+                n_units: times[a].len() + times[b].len(),
+                result: stats::log_time_t(&times[a], &times[b]),
+                diff: log_means[a].zip(log_means[b]).map(|(x, y)| x - y),
             });
         }
     }
     let mut likert = Vec::new();
     for (item, (key, _)) in s.items.iter().enumerate() {
-        let values = |c: usize| -> Vec<f64> {
+        let values: [Vec<f64>; 3] = [0, 1, 2].map(|c| {
             s.operators
                 .iter()
                 .flat_map(|o| o.answers[item][c].iter().copied())
                 .collect()
-        };
+        });
         for (a, b) in PAIRS {
-            let (va, vb) = (values(a), values(b));
+            let (va, vb) = (&values[a], &values[b]);
             likert.push(Tested {
                 family: Family::Likert,
                 subject: key.clone(),
@@ -397,8 +410,8 @@ pub fn trial_tests(s: &Sample) -> Vec<Tested> {
                 pair: Some((a, b)),
                 unit: Unit::Trial,
                 n_units: va.len() + vb.len(),
-                result: stats::welch_t(&va, &vb),
-                diff: mean(&va).zip(mean(&vb)).map(|(x, y)| x - y),
+                result: stats::welch_t(va, vb),
+                diff: mean(va).zip(mean(vb)).map(|(x, y)| x - y),
             });
         }
     }
@@ -453,20 +466,22 @@ pub fn operator_tests(s: &Sample) -> Vec<Tested> {
     out
 }
 
+/// An evaluator's rankings by criterion `k` in a scope.
+fn rankings_in(e: &Evaluator, k: usize, scope: Option<Task>) -> impl Iterator<Item = &[f64; 3]> {
+    e.rankings[k]
+        .iter()
+        .enumerate()
+        .filter(move |(t, _)| scope.is_none_or(|s| s.index() == *t))
+        .flat_map(|(_, r)| r.iter())
+}
+
 /// The rank tests per criterion and scope: the Friedman test, then Fisher's LSD per pair, over
 /// evaluators (each one's mean rank per controller) or over rankings.
 pub fn ranking_tests(s: &Sample, unit: RankUnit) -> Vec<Tested> {
     let mut out = Vec::new();
     for (k, criterion) in s.criteria.iter().enumerate() {
         for scope in scopes() {
-            let in_scope = |e: &Evaluator| -> Vec<[f64; 3]> {
-                e.rankings[k]
-                    .iter()
-                    .enumerate()
-                    .filter(|(t, _)| scope.is_none_or(|s| s.index() == *t))
-                    .flat_map(|(_, r)| r.iter().copied())
-                    .collect()
-            };
+            let in_scope = |e| rankings_in(e, k, scope);
             let blocks: Vec<Vec<f64>> = match unit {
                 RankUnit::Ranking => s
                     .evaluators
@@ -477,13 +492,15 @@ pub fn ranking_tests(s: &Sample, unit: RankUnit) -> Vec<Tested> {
                 RankUnit::Evaluator => s
                     .evaluators
                     .iter()
-                    .map(in_scope)
-                    .filter(|r| !r.is_empty())
-                    .map(|r| {
-                        let n = r.len() as f64;
-                        (0..3)
-                            .map(|c| r.iter().map(|x| x[c]).sum::<f64>() / n)
-                            .collect()
+                    .filter_map(|e| {
+                        let (mut sum, mut n) = ([0.0; 3], 0usize);
+                        for r in in_scope(e) {
+                            for c in 0..3 {
+                                sum[c] += r[c];
+                            }
+                            n += 1;
+                        }
+                        (n > 0).then(|| sum.iter().map(|x| x / n as f64).collect())
                     })
                     .collect(),
             };

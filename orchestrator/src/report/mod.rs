@@ -9,9 +9,9 @@
 //! Markdown, CSV, JSON), every one from the same titled tables; in [`plots`] the figures.
 
 pub mod analysis;
-mod paper;
+pub(crate) mod paper;
 pub mod plots;
-mod render;
+pub(crate) mod render;
 
 use planner::{Controller, Task};
 use serde::Serialize;

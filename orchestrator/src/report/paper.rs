@@ -132,15 +132,71 @@ const PAPER_VIII: [(&str, [Option<f64>; 4]); 4] = [
     ("hand5", [Some(14.14), Some(1.14e6), Some(9.0e5), None]),
 ];
 
+/// Table I's Laplace estimates per scope, (mimic, knitro, intent).
+pub(crate) fn table_i() -> impl Iterator<Item = (&'static str, [f64; 3])> {
+    PAPER_I.iter().map(|(t, v)| (*t, v.map(|r| r[0])))
+}
+
+/// Table III's geometric mean and interval of a scope and controller (index into CONTROLLERS).
+pub(crate) fn table_iii(task: &str, c: usize) -> (f64, f64, f64) {
+    let v = PAPER_III
+        .iter()
+        .find(|(t, _)| *t == task)
+        .map_or([f64::NAN; 3], |(_, v)| v[c]);
+    (v[0], v[1], v[2])
+}
+
+/// Tables V–VII per criterion: per scope, the LSD p of (intent, mimic), (intent, knitro),
+/// (mimic, knitro).
+pub(crate) fn tables_v_vii() -> impl Iterator<Item = (&'static str, &'static PaperPs)> {
+    PAPER_V_VII.iter().map(|(c, rows)| (*c, rows))
+}
+
+/// The published p of a test and its sidedness (`None`: the paper has no such number). The
+/// rank tables order their columns (intent, mimic), (intent, knitro), (mimic, knitro).
+pub(crate) fn published_p(
+    table: &str,
+    subject: &str,
+    task: &str,
+    a: &str,
+    b: &str,
+) -> Option<(f64, &'static str)> {
+    let pair = pairs()
+        .iter()
+        .position(|(x, y)| x.name() == a && y.name() == b);
+    match table {
+        // Table II's p are one-sided (its counts give them so), Table IV's two-sided (Welch's
+        // t on the log times that Tables I and III imply gives them so, to ±0.004).
+        "success_tests" => {
+            let row = PAPER_II.iter().find(|(t, _)| *t == task)?;
+            Some((row.1[pair?], "one"))
+        }
+        "time_tests" => {
+            let row = PAPER_IV.iter().find(|(t, _)| *t == task)?;
+            Some((row.1[pair?], "two"))
+        }
+        "ranking_tests" => {
+            let columns = [
+                ("intent", "mimic"),
+                ("intent", "knitro"),
+                ("mimic", "knitro"),
+            ];
+            let column = columns
+                .iter()
+                .position(|(x, y)| (a == *x && b == *y) || (a == *y && b == *x))?;
+            let rows = PAPER_V_VII.iter().find(|(c, _)| *c == subject)?;
+            let row = rows.1.iter().find(|(t, _)| *t == task)?;
+            // The paper does not say (Fisher's LSD is usually two-sided).
+            Some((row.1[column], "unstated"))
+        }
+        _ => None,
+    }
+}
+
 impl Report {
     /// The published values of Tables I–VIII beside ours (`--paper`).
     pub fn with_paper(mut self) -> Report {
         let ci = |c: &str| CONTROLLERS.iter().position(|x| x.name() == c);
-        let pair = |a: &str, b: &str| {
-            pairs()
-                .iter()
-                .position(|(x, y)| x.name() == a && y.name() == b)
-        };
         for r in &mut self.success {
             let row = PAPER_I.iter().find(|(t, _)| *t == r.task);
             let v = row.zip(ci(&r.controller)).map(|((_, v), i)| v[i]);
@@ -152,35 +208,19 @@ impl Report {
             let v = row.zip(ci(&r.controller)).map(|((_, v), i)| v[i]);
             [r.paper_mean, r.paper_ci_low, r.paper_ci_high] = v.map_or([None; 3], |v| v.map(Some));
         }
-        // Table II's p are one-sided (its counts give them so), Table IV's two-sided (Welch's
-        // t on the log times that Tables I and III imply gives them so, to ±0.004).
-        for (rows, table, sided) in [
-            (&mut self.success_tests, &PAPER_II, "one"),
-            (&mut self.time_tests, &PAPER_IV, "two"),
+        for (table, rows) in [
+            ("success_tests", &mut self.success_tests),
+            ("time_tests", &mut self.time_tests),
+            ("ranking_tests", &mut self.ranking_tests),
         ] {
             for r in rows.iter_mut() {
-                let row = table.iter().find(|(t, _)| *t == r.task);
-                r.paper_p = row.zip(pair(&r.a, &r.b)).map(|((_, v), i)| v[i]);
-                r.paper_sided = r.paper_p.map(|_| sided);
-            }
-        }
-        for r in &mut self.ranking_tests {
-            let pairs = [
-                ("intent", "mimic"),
-                ("intent", "knitro"),
-                ("mimic", "knitro"),
-            ];
-            let column = pairs
-                .iter()
-                .position(|(x, y)| (r.a == *x && r.b == *y) || (r.a == *y && r.b == *x));
-            let row = PAPER_V_VII
-                .iter()
-                .find(|(c, _)| *c == r.subject)
-                .and_then(|(_, rows)| rows.iter().find(|(t, _)| *t == r.task));
-            if r.test == "fisher lsd on rank sums" {
-                r.paper_p = row.zip(column).map(|((_, v), i)| v[i]);
-                // The paper does not say (Fisher's LSD is usually two-sided).
-                r.paper_sided = r.paper_p.map(|_| "unstated");
+                // The rank tables publish Fisher's LSD only, not the Friedman test.
+                if table == "ranking_tests" && r.test != "fisher lsd on rank sums" {
+                    continue;
+                }
+                let published = published_p(table, &r.subject, &r.task, &r.a, &r.b);
+                r.paper_p = published.map(|p| p.0);
+                r.paper_sided = published.map(|p| p.1);
             }
         }
         let hands = PAPER_VIII.map(|(h, _)| h);

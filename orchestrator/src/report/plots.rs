@@ -406,3 +406,126 @@ pub fn write(report: &Report, dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
     }
     Ok(written)
 }
+
+/// The colours of a panel's lines: the omnibus test, then the three pairs.
+const LINES: [RGBColor; 4] = [
+    RGBColor(0, 0, 0),
+    RGBColor(0, 114, 178),
+    RGBColor(213, 94, 0),
+    RGBColor(0, 158, 115),
+];
+
+/// `telestudy power --plot FILE`: power against n, one panel per (table, subject, task), one
+/// line per comparison in it (the omnibus test and the pairs), the 80 % and 90 % levels dashed.
+pub fn power(report: &crate::power::PowerReport, path: &Path) -> Result<(), PlotError> {
+    font()?;
+    let err = |why: String| PlotError::Draw {
+        path: path.to_owned(),
+        why,
+    };
+    // Panels in the order the tests come.
+    let mut panels: Vec<(&str, &str, &str)> = Vec::new();
+    for s in &report.smallest_n {
+        let key = (s.table, s.subject.as_str(), s.task.as_str());
+        if !panels.contains(&key) {
+            panels.push(key);
+        }
+    }
+    const COLS: usize = 4;
+    let (w, h) = (420u32, 300u32);
+    let rows = panels.len().div_ceil(COLS).max(1);
+    let root = BitMapBackend::new(path, (w * COLS as u32, h * rows as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let areas = root.split_evenly((rows, COLS));
+    for ((table, subject, task), area) in panels.iter().zip(areas) {
+        let lines: Vec<&crate::power::SmallestRow> = report
+            .smallest_n
+            .iter()
+            .filter(|s| (s.table, s.subject.as_str(), s.task.as_str()) == (*table, *subject, *task))
+            .collect();
+        let points = |s: &crate::power::SmallestRow| -> Vec<(f64, f64)> {
+            report
+                .power
+                .iter()
+                .filter(|p| crate::power::same_test(p, s))
+                .map(|p| (p.n as f64, p.power))
+                .collect()
+        };
+        let xs: Vec<f64> = lines.iter().flat_map(|s| points(s)).map(|p| p.0).collect();
+        let (lo, hi) = xs
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                (a.min(*x), b.max(*x))
+            });
+        let (lo, hi) = if lo < hi {
+            (lo, hi)
+        } else {
+            (lo - 1.0, lo + 1.0)
+        };
+        let mut chart = ChartBuilder::on(&area)
+            .caption(
+                if subject == task {
+                    format!("{table}: {task}")
+                } else {
+                    format!("{table}: {subject}, {task}")
+                },
+                ("sans-serif", 15),
+            )
+            .margin(8)
+            .x_label_area_size(28)
+            .y_label_area_size(36)
+            .build_cartesian_2d(lo..hi, 0f64..1f64)
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc(if *table == "ranking_tests" {
+                "evaluators"
+            } else {
+                "operators"
+            })
+            .y_labels(6)
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        for level in [0.8, 0.9] {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(lo, level), (hi, level)],
+                    4,
+                    4,
+                    RGBColor(150, 150, 150).into(),
+                ))
+                .map_err(|e| err(e.to_string()))?;
+        }
+        for s in &lines {
+            // One colour per comparison in every panel: the omnibus test black, each pair its own.
+            let k = [("mimic", "knitro"), ("mimic", "intent"), ("knitro", "intent")]
+                .iter()
+                .position(|p| *p == (s.a.as_str(), s.b.as_str()))
+                .map_or(0, |i| i + 1);
+            let color = LINES[k];
+            let label = if s.a == "all" {
+                s.test.to_string()
+            } else {
+                format!("{}-{}", s.a, s.b)
+            };
+            chart
+                .draw_series(LineSeries::new(points(s), color.stroke_width(2)))
+                .map_err(|e| err(e.to_string()))?
+                .label(label)
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 14, y)], color.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .label_font(("sans-serif", 11))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+    }
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}

@@ -17,7 +17,7 @@ struct Table<'a> {
 
 /// Flat records (the contract's) as columns and rows; the columns are the record's fields
 /// whatever the data (an empty table has them too).
-fn records<T: Serialize + Default>(rows: &[T]) -> store::QueryResult {
+pub(crate) fn records<T: Serialize + Default>(rows: &[T]) -> store::QueryResult {
     let columns: Vec<String> = match serde_json::to_value(T::default()) {
         Ok(serde_json::Value::Object(m)) => m.keys().cloned().collect(),
         _ => Vec::new(),
@@ -59,7 +59,7 @@ fn kept<T>(v: Vec<T>, keep: &[bool]) -> Vec<T> {
 
 /// `q` without the columns that are empty throughout (the published values without
 /// `--paper`, notes where none is needed): what a reader is shown.
-fn shown(mut q: store::QueryResult) -> store::QueryResult {
+pub(crate) fn shown(mut q: store::QueryResult) -> store::QueryResult {
     let keep: Vec<bool> = (0..q.columns.len())
         .map(|i| q.rows.iter().any(|r| r[i] != store::Value::Null))
         .collect();
@@ -73,7 +73,7 @@ fn shown(mut q: store::QueryResult) -> store::QueryResult {
 
 /// `q` in aligned columns, two spaces apart, the numeric ones to the right; numbers as in
 /// the Markdown, a missing one `-`.
-fn aligned(q: &store::QueryResult) -> String {
+pub(crate) fn aligned(q: &store::QueryResult) -> String {
     let cells: Vec<Vec<String>> = q
         .rows
         .iter()
