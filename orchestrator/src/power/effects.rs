@@ -244,7 +244,16 @@ impl Effects {
                 }
             }
         }
-        let pooled = mean_var(&all_logs).map_or((3.0, 0.4), |(m, v)| (m, v.sqrt()));
+        let pooled = mean_var(&all_logs).map_or_else(
+            || {
+                assumptions.push(
+                    "fewer than 2 timed successes in the whole pilot: log times of mean 3 (20 s) and SD 0.4"
+                        .into(),
+                );
+                (3.0, 0.4)
+            },
+            |(m, v)| (m, v.sqrt()),
+        );
         for c in 0..3 {
             for t in 0..3 {
                 let (x, n) = s.operators.iter().fold((0, 0), |(x, n), o| {

@@ -12,8 +12,6 @@ pub mod draw;
 pub mod effects;
 mod render;
 
-pub(crate) use render::same_test;
-
 use serde::Serialize;
 
 use crate::report::analysis::{
@@ -115,6 +113,18 @@ pub struct SmallestRow {
     pub paper_p: Option<f64>,
     pub paper_sided: Option<&'static str>,
     pub note: Option<String>,
+}
+
+impl SmallestRow {
+    /// Is `p` a point of the test this row summarises?
+    pub fn summarises(&self, p: &PowerRow) -> bool {
+        p.table == self.table
+            && p.subject == self.subject
+            && p.task == self.task
+            && p.test == self.test
+            && p.a == self.a
+            && p.b == self.b
+    }
 }
 
 /// Everything `telestudy power` prints.

@@ -76,7 +76,7 @@ impl PowerReport {
                     text(s.unit.name()),
                 ];
                 for n in side_n {
-                    let p = self.power.iter().find(|p| same_test(p, s) && p.n == *n);
+                    let p = self.power.iter().find(|p| p.n == *n && s.summarises(p));
                     row.push(p.map_or(store::Value::Null, |p| store::Value::Real(p.power)));
                 }
                 row.push(opt_n(s.n_80));
@@ -152,14 +152,4 @@ impl PowerReport {
         }
         crate::tables::csv(&store::QueryResult { columns, rows })
     }
-}
-
-/// Is `p` a point of the test `s` summarises?
-pub(crate) fn same_test(p: &PowerRow, s: &SmallestRow) -> bool {
-    p.table == s.table
-        && p.subject == s.subject
-        && p.task == s.task
-        && p.test == s.test
-        && p.a == s.a
-        && p.b == s.b
 }

@@ -447,7 +447,7 @@ pub fn power(report: &crate::power::PowerReport, path: &Path) -> Result<(), Plot
             report
                 .power
                 .iter()
-                .filter(|p| crate::power::same_test(p, s))
+                .filter(|p| s.summarises(p))
                 .map(|p| (p.n as f64, p.power))
                 .collect()
         };
@@ -499,10 +499,14 @@ pub fn power(report: &crate::power::PowerReport, path: &Path) -> Result<(), Plot
         }
         for s in &lines {
             // One colour per comparison in every panel: the omnibus test black, each pair its own.
-            let k = [("mimic", "knitro"), ("mimic", "intent"), ("knitro", "intent")]
-                .iter()
-                .position(|p| *p == (s.a.as_str(), s.b.as_str()))
-                .map_or(0, |i| i + 1);
+            let k = [
+                ("mimic", "knitro"),
+                ("mimic", "intent"),
+                ("knitro", "intent"),
+            ]
+            .iter()
+            .position(|p| *p == (s.a.as_str(), s.b.as_str()))
+            .map_or(0, |i| i + 1);
             let color = LINES[k];
             let label = if s.a == "all" {
                 s.test.to_string()
