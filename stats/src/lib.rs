@@ -237,10 +237,10 @@ pub struct Friedman {
 /// `friedmanchisquare` applies, and Fisher's LSD post-hoc on rank sums. `None` below two blocks
 /// or two treatments, rows of unequal length, or when every block ties throughout (no
 /// variance).
-pub fn friedman(blocks: &[Vec<f64>]) -> Option<Friedman> {
+pub fn friedman<B: AsRef<[f64]>>(blocks: &[B]) -> Option<Friedman> {
     let b = blocks.len();
-    let k = blocks.first()?.len();
-    if b < 2 || k < 2 || blocks.iter().any(|r| r.len() != k) {
+    let k = blocks.first()?.as_ref().len();
+    if b < 2 || k < 2 || blocks.iter().any(|r| r.as_ref().len() != k) {
         return None;
     }
     let (bf, kf) = (b as f64, k as f64);
@@ -249,6 +249,7 @@ pub fn friedman(blocks: &[Vec<f64>]) -> Option<Friedman> {
     let mut ties = 0.0;
     let mut ranks = Vec::with_capacity(k);
     for row in blocks {
+        let row = row.as_ref();
         rank_into(row, &mut ranks);
         for (j, r) in ranks.iter().enumerate() {
             sums[j] += r;

@@ -136,7 +136,7 @@ for scope in SCOPES:
         if len(la) >= 2 and len(lb) >= 2 and (la.var(ddof=1) + lb.var(ddof=1)) > 0:
             w = stats.ttest_ind(la, lb, equal_var=False)
             same(f"time test {scope} {a}-{b} statistic", r["statistic"], float(w.statistic))
-            same(f"time test {scope} {c} {a}-{b} df", r["df"], float(w.df))
+            same(f"time test {scope} {a}-{b} df", r["df"], float(w.df))
             same(f"time test {scope} {a}-{b} p", r["p"], p_of(float(w.pvalue)))
         else:
             same(f"time test {scope} {a}-{b} statistic", r["statistic"], None)

@@ -65,19 +65,20 @@ fn the_paper_at_five_operators_is_mostly_under_powered_and_the_seed_decides_the_
     let other = ok(&[&args[..], &["--seed", "2"]].concat());
     assert_ne!(one, other);
     let r: serde_json::Value = serde_json::from_str(&one).unwrap();
-    let at = |table: &str, task: &str, a: &str, b: &str, n: u64| -> f64 {
+    let at = |table: &str, subject: &str, task: &str, a: &str, b: &str, n: u64| -> f64 {
         r["power"]
             .as_array()
             .unwrap()
             .iter()
             .find(|p| {
                 p["table"] == table
+                    && p["subject"] == subject
                     && p["task"] == task
                     && p["a"] == a
                     && p["b"] == b
                     && p["n"] == n
             })
-            .unwrap_or_else(|| panic!("{table} {task} {a} {b} {n}"))["power"]
+            .unwrap_or_else(|| panic!("{table} {subject} {task} {a} {b} {n}"))["power"]
             .as_f64()
             .unwrap()
     };
@@ -91,18 +92,40 @@ fn the_paper_at_five_operators_is_mostly_under_powered_and_the_seed_decides_the_
                 ("mimic", "intent"),
                 ("knitro", "intent"),
             ]
-            .map(|(a, b)| at("success_tests", t, a, b, 5))
+            .map(|(a, b)| at("success_tests", t, t, a, b, 5))
         })
         .collect();
     assert!(
         per_task.iter().filter(|p| **p < 0.8).count() >= 7,
         "{per_task:?}"
     );
-    assert!(at("success_tests", "handover", "mimic", "knitro", 5) > 0.6);
+    assert!(
+        at(
+            "success_tests",
+            "handover",
+            "handover",
+            "mimic",
+            "knitro",
+            5
+        ) > 0.6
+    );
     // More operators, more power (the same effect).
     assert!(
-        at("operator_tests", "handover", "mimic", "knitro", 10)
-            > at("operator_tests", "handover", "mimic", "knitro", 5)
+        at(
+            "operator_tests",
+            "success",
+            "handover",
+            "mimic",
+            "knitro",
+            10
+        ) > at(
+            "operator_tests",
+            "success",
+            "handover",
+            "mimic",
+            "knitro",
+            5
+        )
     );
     // Beside each test the paper has a p for: that p and its sidedness.
     let small = r["smallest_n"].as_array().unwrap();

@@ -34,7 +34,8 @@ pub struct PowerArgs {
     /// Draw from the paper's published Tables I, III and V-VII instead.
     #[arg(long)]
     pub paper: bool,
-    /// Numbers of operators: A..B (8 values, evenly spaced), A..B:STEP, or a list A,B,C.
+    /// Numbers of operators: A..B (8 values, evenly spaced), A..B:STEP (A, A+STEP, … up to B),
+    /// or a list A,B,C.
     #[arg(long, default_value = "5..40", value_parser = parse_grid)]
     pub operators: Grid,
     /// Numbers of bystanders (evaluators), as --operators.
@@ -115,6 +116,22 @@ pub fn run(a: PowerArgs) -> anyhow::Result<()> {
         None => pilot_protocol,
     };
     let design = Design::of(&protocol);
+    let mut effects = effects;
+    // A cell the design runs that the source has nothing for gets no trials: said.
+    for (c, ctrl) in orchestrator::report::analysis::CONTROLLERS
+        .iter()
+        .enumerate()
+    {
+        for t in &design.tasks {
+            if design.trials[c] > 0 && effects.success[c][t.index()].is_none() {
+                effects.assumptions.push(format!(
+                    "no {} trials of {} in the source: none drawn",
+                    ctrl.name(),
+                    t.name()
+                ));
+            }
+        }
+    }
     let cfg = PowerConfig {
         operators: a.operators.0,
         bystanders: a.bystanders.0,

@@ -111,36 +111,47 @@ impl Latent {
 /// `n` operators, each running the design's analysed trials and answering every item after
 /// each.
 pub fn operators(e: &Effects, d: &Design, n: usize, g: &mut Gauss) -> Sample {
-    let cut: Vec<Vec<Option<f64>>> = e
+    let mut s = Sample::default();
+    operators_into(e, d, n, g, &mut s);
+    s
+}
+
+/// [`operators`] into `s`, its buffers reused (a replicate allocates nothing once warm).
+pub fn operators_into(e: &Effects, d: &Design, n: usize, g: &mut Gauss, s: &mut Sample) {
+    let cut: [[Option<f64>; 3]; 3] = e
         .success
-        .iter()
-        .map(|row| row.iter().map(|p| p.map(stats::normal_quantile)).collect())
-        .collect();
-    let mut ops = Vec::with_capacity(n);
-    for _ in 0..n {
+        .map(|row| row.map(|p| p.map(stats::normal_quantile)));
+    if s.items.len() != e.likert.len() {
+        s.items = e
+            .likert
+            .iter()
+            .map(|i| (i.key.clone(), i.polarity))
+            .collect();
+    }
+    s.criteria.clear();
+    s.evaluators.clear();
+    s.operators.truncate(n);
+    s.operators.resize_with(n, Operator::default);
+    for o in &mut s.operators {
         let success = Latent::draw(g, e.success_shares);
         let time = Latent::draw(g, e.time_shares);
         let attitude = Latent::draw(g, e.likert_shares);
-        // Sized once: the draws push without growing.
-        let per = |c: usize| d.trials[c] as usize * d.tasks.len();
-        let mut o = Operator {
-            cells: std::array::from_fn(|c| {
-                std::array::from_fn(|_| Cell {
-                    times: Vec::with_capacity(d.trials[c] as usize),
-                    ..Cell::default()
-                })
-            }),
-            answers: (0..e.likert.len())
-                .map(|_| std::array::from_fn(|c| Vec::with_capacity(per(c))))
-                .collect(),
-        };
+        o.answers.resize_with(e.likert.len(), Default::default);
         for c in 0..3 {
             for t in 0..3 {
+                let cell: &mut Cell = &mut o.cells[c][t];
+                cell.trials = 0;
+                cell.successes = 0;
+                cell.times.clear();
+                if t == 0 {
+                    for a in &mut o.answers {
+                        a[c].clear();
+                    }
+                }
                 let Some(cut) = cut[c][t].filter(|_| d.has(t)) else {
                     continue;
                 };
                 let (mu, sd) = e.log_time[c][t];
-                let cell: &mut Cell = &mut o.cells[c][t];
                 let m = d.trials[c];
                 for _ in 0..m {
                     cell.trials += 1;
@@ -167,33 +178,32 @@ pub fn operators(e: &Effects, d: &Design, n: usize, g: &mut Gauss) -> Sample {
                 }
             }
         }
-        ops.push(o);
-    }
-    Sample {
-        items: e
-            .likert
-            .iter()
-            .map(|i| (i.key.clone(), i.polarity))
-            .collect(),
-        criteria: Vec::new(),
-        operators: ops,
-        evaluators: Vec::new(),
     }
 }
 
 /// `n` evaluators, each ranking the design's sets of every task by every criterion.
 pub fn evaluators(e: &Effects, d: &Design, n: usize, g: &mut Gauss) -> Sample {
-    let mut evs = Vec::with_capacity(n);
-    for _ in 0..n {
-        let sets = d.sets_per_task as usize;
-        let mut ev = Evaluator {
-            rankings: (0..e.ranks.len())
-                .map(|_| std::array::from_fn(|_| Vec::with_capacity(sets)))
-                .collect(),
-        };
+    let mut s = Sample::default();
+    evaluators_into(e, d, n, g, &mut s);
+    s
+}
+
+/// [`evaluators`] into `s`, its buffers reused.
+pub fn evaluators_into(e: &Effects, d: &Design, n: usize, g: &mut Gauss, s: &mut Sample) {
+    if s.criteria.len() != e.ranks.len() {
+        s.criteria = e.ranks.iter().map(|r| r.criterion.clone()).collect();
+    }
+    s.items.clear();
+    s.operators.clear();
+    s.evaluators.truncate(n);
+    s.evaluators.resize_with(n, Evaluator::default);
+    for ev in &mut s.evaluators {
+        ev.rankings.resize_with(e.ranks.len(), Default::default);
         for (k, crit) in e.ranks.iter().enumerate() {
             let taste = [0, 1, 2].map(|_| crit.sigma_v * g.draw());
             for t in 0..3 {
+                let out = &mut ev.rankings[k][t];
+                out.clear();
                 if !d.has(t) {
                     continue;
                 }
@@ -203,17 +213,10 @@ pub fn evaluators(e: &Effects, d: &Design, n: usize, g: &mut Gauss) -> Sample {
                     // Rank 1: the highest utility.
                     let rank =
                         [0, 1, 2].map(|c| 1.0 + u.iter().filter(|x| **x > u[c]).count() as f64);
-                    ev.rankings[k][t].push(rank);
+                    out.push(rank);
                 }
             }
         }
-        evs.push(ev);
-    }
-    Sample {
-        items: Vec::new(),
-        criteria: e.ranks.iter().map(|r| r.criterion.clone()).collect(),
-        operators: Vec::new(),
-        evaluators: evs,
     }
 }
 

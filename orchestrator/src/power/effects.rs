@@ -42,8 +42,12 @@ impl Shares {
 pub struct ItemEffect {
     pub key: String,
     pub polarity: Polarity,
-    /// Per controller, the latent thresholds Φ⁻¹(P(answer ≤ k)), k = 1 … points − 1 (`None`: no
-    /// answers in the source, none drawn).
+    /// Per controller, the source's cumulative answer distribution P(answer ≤ k), k = 1 …
+    /// points − 1 (`None`: no answers in the source, none drawn) …
+    pub cumulative: [Option<Vec<f64>>; 3],
+    /// … and the latent thresholds Φ⁻¹ of it (±∞ for a category never used: not in the JSON,
+    /// which has no infinities).
+    #[serde(skip)]
     pub thresholds: [Option<Vec<f64>>; 3],
 }
 
@@ -86,8 +90,6 @@ pub struct Design {
     pub tasks: Vec<Task>,
     /// Sets per task each evaluator ranks.
     pub sets_per_task: u32,
-    /// The questionnaire's scale.
-    pub points: u8,
 }
 
 impl Design {
@@ -97,7 +99,6 @@ impl Design {
             trials: CONTROLLERS.map(|c| blocks(c) * p.design.trials_per_task),
             tasks: p.design.tasks.clone(),
             sets_per_task: p.bystanders.sets_per_task,
-            points: p.questionnaire.points,
         }
     }
 
@@ -125,7 +126,8 @@ type Obs = (usize, usize, usize, f64);
 /// (operator, controller, cell); per operator and controller the mean residual from the cell
 /// means, R_ic; σₒ² the mean covariance across operators of R_ic and R_ic' (c ≠ c'); σ_g² the
 /// mean variance of R_ic less σₒ² and σ_e²'s share of it. Negative estimates are 0. On the
-/// observed scale, used for the latent one (for 0/1 outcomes this understates it a little).
+/// observed scale: for 0/1 outcomes see [`latent_of_binary`]; for answers on 7 points it is
+/// used for the latent scale as it is (it understates that a little).
 fn shares(obs: &[Obs], operators: usize) -> Shares {
     let cells = obs.iter().map(|o| o.2).max().map_or(0, |m| m + 1);
     let mut cell_sum = vec![[(0.0, 0usize); 3]; cells];
@@ -200,6 +202,30 @@ fn shares(obs: &[Obs], operators: usize) -> Shares {
     Shares {
         operator: o2 / total,
         operator_controller: g2 / total,
+    }
+}
+
+/// Observed-scale shares of 0/1 outcomes on the probit scale the draws use: two trials of one
+/// operator covary by φ(Φ⁻¹(π))²·ρ on the observed scale (to first order in the latent share
+/// ρ), of a variance π(1 − π); so ρ ≈ ρ_observed·π(1 − π)/φ(Φ⁻¹(π))², averaged over the
+/// observations' cells. The two shares keep their ratio and sum to at most 0.9.
+fn latent_of_binary(s: Shares, obs: &[Obs], rates: &[[Option<f64>; 3]; 3]) -> Shares {
+    let phi = |z: f64| (-z * z / 2.0).exp() / (2.0 * std::f64::consts::PI).sqrt();
+    let factors: Vec<f64> = obs
+        .iter()
+        .filter_map(|&(_, c, t, _)| rates[c][t])
+        .filter(|p| *p > 0.0 && *p < 1.0)
+        .map(|p| p * (1.0 - p) / phi(stats::normal_quantile(p)).powi(2))
+        .collect();
+    if factors.is_empty() {
+        return s;
+    }
+    let f = factors.iter().sum::<f64>() / factors.len() as f64;
+    let (o, g) = (s.operator * f, s.operator_controller * f);
+    let cap = if o + g > 0.9 { 0.9 / (o + g) } else { 1.0 };
+    Shares {
+        operator: o * cap,
+        operator_controller: g * cap,
     }
 }
 
@@ -285,8 +311,8 @@ impl Effects {
         let mut likert = Vec::new();
         let mut likert_obs = Vec::new();
         for (j, (key, polarity)) in s.items.iter().enumerate() {
-            let mut thresholds: [Option<Vec<f64>>; 3] = [None, None, None];
-            for (c, th) in thresholds.iter_mut().enumerate() {
+            let mut cumulative: [Option<Vec<f64>>; 3] = [None, None, None];
+            for (c, cum_c) in cumulative.iter_mut().enumerate() {
                 let mut counts = vec![0usize; usize::from(points)];
                 for (i, o) in s.operators.iter().enumerate() {
                     for a in &o.answers[j][c] {
@@ -302,32 +328,50 @@ impl Effects {
                 let n: usize = counts.iter().sum();
                 if n > 0 {
                     let mut cum = 0usize;
-                    *th = Some(
+                    *cum_c = Some(
                         counts[..counts.len() - 1]
                             .iter()
                             .map(|k| {
                                 cum += k;
-                                stats::normal_quantile(cum as f64 / n as f64)
+                                cum as f64 / n as f64
                             })
                             .collect(),
                     );
                 }
             }
+            let thresholds = cumulative.each_ref().map(|f| {
+                f.as_ref()
+                    .map(|f| f.iter().map(|p| stats::normal_quantile(*p)).collect())
+            });
             likert.push(ItemEffect {
                 key: key.clone(),
                 polarity: *polarity,
+                cumulative,
                 thresholds,
             });
         }
         let (success_shares, time_shares, likert_shares) = match icc {
             Some(r) => (Shares::split(r), Shares::split(r), Shares::split(r)),
-            None => (
-                shares(&success_obs, n_ops),
-                shares(&time_obs, n_ops),
-                shares(&likert_obs, n_ops),
-            ),
+            None => {
+                if n_ops < 3 {
+                    assumptions.push(format!(
+                        "{n_ops} operators: too few to estimate their spread (0 here); give --icc"
+                    ));
+                }
+                (
+                    latent_of_binary(shares(&success_obs, n_ops), &success_obs, &success),
+                    shares(&time_obs, n_ops),
+                    shares(&likert_obs, n_ops),
+                )
+            }
         };
         let mut ranks = Vec::new();
+        if icc.is_none() && s.evaluators.len() < 3 && !s.criteria.is_empty() {
+            assumptions.push(format!(
+                "{} evaluators: too few to estimate their spread (0 here); give --icc",
+                s.evaluators.len()
+            ));
+        }
         for (k, criterion) in s.criteria.iter().enumerate() {
             let sigma_v = match icc {
                 Some(r) => (r / (1.0 - r)).sqrt(),
@@ -433,43 +477,90 @@ impl Effects {
                 "rank orders per criterion as the paper describes them: task completion and \
                  preference intent, knitro, mimic; following mimic, knitro, intent"
                     .into(),
+                "Tables V-VII's p read as two-sided evaluator-level LSD p (the paper does not say)"
+                    .into(),
             ],
         }
     }
 }
 
-/// The evaluators' σ_v for criterion `k`: per task and pair, the spread across evaluators of
-/// √2·Φ⁻¹(the share of their rankings with c above d), less its binomial part (delta method),
-/// halved; averaged, 0 if negative.
+/// The variance across evaluators of q = Φ((δ + w)/√2), w ~ N(0, 2σ²), δ such that the mean
+/// of q is `mean`: an evaluator's chance of ranking c above d when its own tastes differ by w.
+fn spread_of_q(mean: f64, sigma: f64) -> f64 {
+    if sigma <= 0.0 {
+        return 0.0;
+    }
+    let delta = (2.0 + 2.0 * sigma * sigma).sqrt() * stats::normal_quantile(mean);
+    let sd_w = std::f64::consts::SQRT_2 * sigma;
+    // The trapezoid rule over ±8 SD of w.
+    let steps = 400;
+    let (mut m1, mut m2, mut wsum) = (0.0, 0.0, 0.0);
+    for i in 0..=steps {
+        let x = -8.0 + 16.0 * f64::from(i) / f64::from(steps);
+        let weight = (-x * x / 2.0).exp() * if i == 0 || i == steps { 0.5 } else { 1.0 };
+        let q = stats::normal_cdf((delta + sd_w * x) / std::f64::consts::SQRT_2);
+        m1 += weight * q;
+        m2 += weight * q * q;
+        wsum += weight;
+    }
+    let (m1, m2) = (m1 / wsum, m2 / wsum);
+    (m2 - m1 * m1).max(0.0)
+}
+
+/// The evaluators' σ_v for criterion `k`, by moments on the proportion scale: per task and
+/// pair, the variance across evaluators of their own share of rankings with c above d, less its
+/// binomial part (E[q̂(1 − q̂)]/(n − 1)), is the spread of their true shares; the σ_v whose
+/// model gives that spread at the observed mean share ([`spread_of_q`], bisection); the mean
+/// of σ_v² over tasks and pairs.
 fn evaluator_sd(s: &Sample, k: usize) -> f64 {
     let mut est = Vec::new();
     for t in 0..3 {
         for (c, d) in PAIRS {
-            let mut w = Vec::new();
-            let mut noise = Vec::new();
+            let mut q = Vec::new();
+            let mut binomial = Vec::new();
             for e in &s.evaluators {
                 let r = &e.rankings[k][t];
-                if r.is_empty() {
+                if r.len() < 2 {
                     continue;
                 }
                 let n = r.len() as f64;
-                let q = r.iter().filter(|x| x[c] < x[d]).count() as f64 / n;
-                let z = probit(q, n);
-                let qc = stats::normal_cdf(z);
-                let phi = (-z * z / 2.0).exp() / (2.0 * std::f64::consts::PI).sqrt();
-                w.push(std::f64::consts::SQRT_2 * z);
-                noise.push(2.0 * qc * (1.0 - qc) / (n * phi * phi));
+                let x = r.iter().filter(|x| x[c] < x[d]).count() as f64 / n;
+                q.push(x);
+                binomial.push(x * (1.0 - x) / (n - 1.0));
             }
-            if let Some((_, var)) = mean_var(&w) {
-                let avg = noise.iter().sum::<f64>() / noise.len() as f64;
-                est.push((var - avg) / 2.0);
+            let Some((mean, var)) = mean_var(&q) else {
+                continue;
+            };
+            let target = var - binomial.iter().sum::<f64>() / binomial.len() as f64;
+            // A mean share of 0 or 1 says nothing about the spread.
+            if !(mean > 0.0 && mean < 1.0) {
+                continue;
             }
+            if target <= 0.0 {
+                est.push(0.0);
+                continue;
+            }
+            let (mut lo, mut hi) = (0.0, 6.0);
+            if spread_of_q(mean, hi) < target {
+                est.push(hi * hi);
+                continue;
+            }
+            for _ in 0..50 {
+                let mid = (lo + hi) / 2.0;
+                if spread_of_q(mean, mid) < target {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let sigma: f64 = (lo + hi) / 2.0;
+            est.push(sigma * sigma);
         }
     }
     if est.is_empty() {
         return 0.0;
     }
-    (est.iter().sum::<f64>() / est.len() as f64).max(0.0).sqrt()
+    (est.iter().sum::<f64>() / est.len() as f64).sqrt()
 }
 
 /// The order the paper describes per criterion, best first, as indices into [`CONTROLLERS`].
@@ -571,6 +662,30 @@ mod tests {
             .collect();
         let s = shares(&obs, 6);
         assert!(s.operator > 0.8 && s.operator_controller < 0.05, "{s:?}");
+    }
+
+    #[test]
+    fn the_spreads_of_a_large_drawn_pilot_come_back() {
+        use crate::power::draw::{evaluators, operators, Gauss};
+        let mut e = Effects::paper(0.2);
+        e.success_shares = Shares::split(0.3);
+        let d = Design::of(&study::protocol::Protocol::paper());
+        let mut g = Gauss::new(9);
+        let pilot = Effects::from_pilot(&operators(&e, &d, 600, &mut g), None, 7);
+        // Latent 0.15 + 0.15, back within a few hundredths (the first-order scaling).
+        let s = pilot.success_shares;
+        assert!((s.operator - 0.15).abs() < 0.05, "{s:?}");
+        assert!((s.operator_controller - 0.15).abs() < 0.05, "{s:?}");
+        // σ_v 0.5 under the paper's strong rank preferences.
+        let pilot = Effects::from_pilot(&evaluators(&e, &d, 600, &mut g), None, 7);
+        for r in &pilot.ranks {
+            assert!(
+                (r.sigma_v - 0.5).abs() < 0.08,
+                "{}: {}",
+                r.criterion,
+                r.sigma_v
+            );
+        }
     }
 
     #[test]

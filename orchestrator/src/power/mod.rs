@@ -15,7 +15,7 @@ mod render;
 use serde::Serialize;
 
 use crate::report::analysis::{
-    operator_tests, ranking_tests, trial_tests, RankUnit, Sample, Tested, Unit, CONTROLLERS,
+    operator_tests, ranking_tests, trial_tests, Family, RankUnit, Sample, Tested, Unit, CONTROLLERS,
 };
 use crate::report::Sided;
 use draw::Gauss;
@@ -165,10 +165,11 @@ fn tests_of(side: Side, s: &Sample) -> Vec<Tested> {
     }
 }
 
-fn sample(side: Side, e: &Effects, d: &Design, n: usize, g: &mut Gauss) -> Sample {
+/// A study of `n` participants of a side into `s` (its buffers reused).
+fn sample(side: Side, e: &Effects, d: &Design, n: usize, g: &mut Gauss, s: &mut Sample) {
     match side {
-        Side::Operators => draw::operators(e, d, n, g),
-        Side::Bystanders => draw::evaluators(e, d, n, g),
+        Side::Operators => draw::operators_into(e, d, n, g, s),
+        Side::Bystanders => draw::evaluators_into(e, d, n, g, s),
     }
 }
 
@@ -183,14 +184,17 @@ fn replicate_seed(seed: u64, side: Side, n: usize, r: usize) -> u64 {
 
 /// Does `t` reject? Two-sided: p < α. One-sided (pairs): half the two-sided p < α and the
 /// estimate in the hypothesised direction (`dir`, the sign a − b has in a very large study).
-/// An omnibus test has one tail either way. A test the data cannot give does not reject.
+/// As in the report, an omnibus test has one tail either way and the rank tests are always
+/// two-sided. A test the data cannot give does not reject.
 fn rejects(t: &Tested, alpha: f64, sided: Sided, dir: f64) -> bool {
     let Some(r) = t.result else {
         return false;
     };
-    match (sided, t.pair) {
-        (Sided::One, Some(_)) => r.p_one_sided < alpha && t.diff.is_some_and(|d| d * dir > 0.0),
-        _ => r.p_two_sided < alpha,
+    let one_sided = sided == Sided::One && t.pair.is_some() && t.family != Family::Ranking;
+    if one_sided {
+        r.p_one_sided < alpha && t.diff.is_some_and(|d| d * dir > 0.0)
+    } else {
+        r.p_two_sided < alpha
     }
 }
 
@@ -215,16 +219,10 @@ pub fn simulate(
             Sided::One => 2_000,
             Sided::Two => 2,
         };
-        let probe = tests_of(
-            side,
-            &sample(
-                side,
-                e,
-                d,
-                big,
-                &mut Gauss::new(replicate_seed(cfg.seed, side, 0, 0)),
-            ),
-        );
+        let mut probe_sample = Sample::default();
+        let mut g = Gauss::new(replicate_seed(cfg.seed, side, 0, 0));
+        sample(side, e, d, big, &mut g, &mut probe_sample);
+        let probe = tests_of(side, &probe_sample);
         let dirs: Vec<f64> = probe
             .iter()
             .map(|t| t.diff.map_or(1.0, |d| if d < 0.0 { -1.0 } else { 1.0 }))
@@ -240,9 +238,10 @@ pub fn simulate(
                         let probe = &probe;
                         scope.spawn(move || {
                             let mut c = vec![0u32; probe.len()];
+                            let mut s = Sample::default();
                             for r in (w * per)..((w + 1) * per).min(cfg.replicates) {
                                 let mut g = Gauss::new(replicate_seed(cfg.seed, side, n, r + 1));
-                                let s = sample(side, e, d, n, &mut g);
+                                sample(side, e, d, n, &mut g, &mut s);
                                 for (i, t) in tests_of(side, &s).iter().enumerate() {
                                     if rejects(t, cfg.alpha, cfg.sided, dirs[i]) {
                                         c[i] += 1;
@@ -256,7 +255,9 @@ pub fn simulate(
                     .collect();
                 handles
                     .into_iter()
-                    .map(|h| h.join().unwrap_or_default())
+                    // A worker that panicked is a bug: its share is not counted as "did not
+                    // reject", the panic goes on.
+                    .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
                     .collect()
             });
             let mut total = vec![0u32; probe.len()];
@@ -314,6 +315,9 @@ pub fn simulate(
                 paper_p: None,
                 paper_sided: None,
                 note: reach[0].is_none().then(|| {
+                    if t.n_units == 0 {
+                        return "the source has no data for this test".to_string();
+                    }
                     format!(
                         "under 80 % up to {} {}",
                         grid.iter().max().copied().unwrap_or(0),

@@ -338,13 +338,9 @@ pub struct Tested {
     /// The observations the test used.
     pub n_units: usize,
     pub result: Option<stats::Test>,
-    /// The estimated difference a − b in the test's own terms (rates, mean logs, means, rank
-    /// sums): the direction a one-sided test looks in.
+    /// A number with the sign of the estimated difference a − b (of rates, mean logs, means or
+    /// rank sums; the t statistics have it): the direction a one-sided test looks in.
     pub diff: Option<f64>,
-}
-
-fn mean(v: &[f64]) -> Option<f64> {
-    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
 /// The paper's pooled tests (unit: trial): success (N−1 χ²) and log time (Welch) per scope
@@ -362,9 +358,6 @@ pub fn trial_tests(s: &Sample) -> Vec<Tested> {
         });
         let times: [Vec<f64>; 3] =
             [0, 1, 2].map(|c| s.operators.iter().flat_map(|o| o.times(c, scope)).collect());
-        let log_means = times
-            .each_ref()
-            .map(|v| mean(&v.iter().map(|t| t.ln()).collect::<Vec<f64>>()));
         for (a, b) in PAIRS {
             let ((xa, na), (xb, nb)) = (counts[a], counts[b]);
             success.push(Tested {
@@ -379,6 +372,7 @@ pub fn trial_tests(s: &Sample) -> Vec<Tested> {
                 diff: (na > 0 && nb > 0)
                     .then(|| f64::from(xa) / f64::from(na) - f64::from(xb) / f64::from(nb)),
             });
+            let t = stats::log_time_t(&times[a], &times[b]);
             time.push(Tested {
                 family: Family::Time,
                 subject: scope_name(scope),
@@ -387,8 +381,8 @@ pub fn trial_tests(s: &Sample) -> Vec<Tested> {
                 pair: Some((a, b)),
                 unit: Unit::Trial,
                 n_units: times[a].len() + times[b].len(),
-                result: stats::log_time_t(&times[a], &times[b]),
-                diff: log_means[a].zip(log_means[b]).map(|(x, y)| x - y),
+                result: t,
+                diff: t.map(|t| t.statistic),
             });
         }
     }
@@ -401,7 +395,7 @@ pub fn trial_tests(s: &Sample) -> Vec<Tested> {
                 .collect()
         });
         for (a, b) in PAIRS {
-            let (va, vb) = (&values[a], &values[b]);
+            let t = stats::welch_t(&values[a], &values[b]);
             likert.push(Tested {
                 family: Family::Likert,
                 subject: key.clone(),
@@ -409,9 +403,9 @@ pub fn trial_tests(s: &Sample) -> Vec<Tested> {
                 test: "welch t",
                 pair: Some((a, b)),
                 unit: Unit::Trial,
-                n_units: va.len() + vb.len(),
-                result: stats::welch_t(va, vb),
-                diff: mean(va).zip(mean(vb)).map(|(x, y)| x - y),
+                n_units: values[a].len() + values[b].len(),
+                result: t,
+                diff: t.map(|t| t.statistic),
             });
         }
     }
@@ -431,9 +425,9 @@ pub fn operator_tests(s: &Sample) -> Vec<Tested> {
             .iter()
             .map(|o| [0, 1, 2].map(|c| o.value(m, c)))
             .collect();
-        let blocks: Vec<Vec<f64>> = values
+        let blocks: Vec<[f64; 3]> = values
             .iter()
-            .filter_map(|v| v.iter().copied().collect::<Option<Vec<f64>>>())
+            .filter_map(|v| Some([v[0]?, v[1]?, v[2]?]))
             .collect();
         let f = stats::friedman(&blocks);
         out.push(Tested {
@@ -450,6 +444,7 @@ pub fn operator_tests(s: &Sample) -> Vec<Tested> {
         for (a, b) in PAIRS {
             let (va, vb): (Vec<f64>, Vec<f64>) =
                 values.iter().filter_map(|v| v[a].zip(v[b])).unzip();
+            let t = stats::paired_t(&va, &vb);
             out.push(Tested {
                 family: m.family(),
                 subject: m.subject(s),
@@ -458,8 +453,8 @@ pub fn operator_tests(s: &Sample) -> Vec<Tested> {
                 pair: Some((a, b)),
                 unit: Unit::Operator,
                 n_units: va.len(),
-                result: stats::paired_t(&va, &vb),
-                diff: mean(&va).zip(mean(&vb)).map(|(x, y)| x - y),
+                result: t,
+                diff: t.map(|t| t.statistic),
             });
         }
     }
@@ -482,13 +477,8 @@ pub fn ranking_tests(s: &Sample, unit: RankUnit) -> Vec<Tested> {
     for (k, criterion) in s.criteria.iter().enumerate() {
         for scope in scopes() {
             let in_scope = |e| rankings_in(e, k, scope);
-            let blocks: Vec<Vec<f64>> = match unit {
-                RankUnit::Ranking => s
-                    .evaluators
-                    .iter()
-                    .flat_map(in_scope)
-                    .map(|r| r.to_vec())
-                    .collect(),
+            let blocks: Vec<[f64; 3]> = match unit {
+                RankUnit::Ranking => s.evaluators.iter().flat_map(in_scope).copied().collect(),
                 RankUnit::Evaluator => s
                     .evaluators
                     .iter()
@@ -500,7 +490,7 @@ pub fn ranking_tests(s: &Sample, unit: RankUnit) -> Vec<Tested> {
                             }
                             n += 1;
                         }
-                        (n > 0).then(|| sum.iter().map(|x| x / n as f64).collect())
+                        (n > 0).then(|| sum.map(|x| x / n as f64))
                     })
                     .collect(),
             };
@@ -650,10 +640,9 @@ mod tests {
         assert_eq!((f.unit, f.n_units), (Unit::Operator, 2));
         let mk = find("success", "use", Some((0, 1)));
         assert_eq!(mk.n_units, 3);
-        // Differences 1/4 − 2/4, 0 − 2/4, 1/4 − 3/4: mean −1/2·(1/2 + 1 + 1)/… as ttest_rel.
-        let d = [-0.25, -0.5, -0.5];
-        let m = d.iter().sum::<f64>() / 3.0;
-        assert!((mk.diff.unwrap() - m).abs() < 1e-15);
+        // Differences 1/4 − 2/4, 0 − 2/4, 1/4 − 3/4: Mimic below KNITRO, the direction
+        // negative.
+        assert!(mk.diff.unwrap() < 0.0);
         assert_eq!(
             mk.result,
             stats::paired_t(&[0.25, 0.0, 0.25], &[0.5, 0.5, 0.75])
