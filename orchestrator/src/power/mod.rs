@@ -213,15 +213,11 @@ pub fn simulate(
         (Side::Operators, &cfg.operators),
         (Side::Bystanders, &cfg.bystanders),
     ] {
-        // The tests (their list depends on the effects only), and for one-sided tests the
-        // direction of each in a very large study.
-        let big = match cfg.sided {
-            Sided::One => 2_000,
-            Sided::Two => 2,
-        };
+        // The tests (their list depends on the effects only) in a very large study: the
+        // direction of each (for one-sided tests), and whether the source gives it any data.
         let mut probe_sample = Sample::default();
         let mut g = Gauss::new(replicate_seed(cfg.seed, side, 0, 0));
-        sample(side, e, d, big, &mut g, &mut probe_sample);
+        sample(side, e, d, 2_000, &mut g, &mut probe_sample);
         let probe = tests_of(side, &probe_sample);
         let dirs: Vec<f64> = probe
             .iter()
