@@ -694,7 +694,7 @@ mod tests {
         // Table I: handover Mimic 27 of 60, KNITRO 24 of 30.
         assert_eq!(e.success[0][Task::Handover.index()], Some(27.0 / 60.0));
         assert_eq!(e.success[1][Task::Handover.index()], Some(24.0 / 30.0));
-        // Table III, all tasks are not a cell; use Mimic: ln 24.31, SD ≈ 0.37.
+        // Table III, use, Mimic: ln 24.31; the SD its interval and 28 successes imply, 0.37.
         let (m, sd) = e.log_time[0][Task::Use.index()];
         assert!((m - 24.31f64.ln()).abs() < 1e-12);
         assert!((sd - 0.370).abs() < 0.005, "{sd}");
