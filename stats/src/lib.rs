@@ -78,7 +78,8 @@ pub fn n_minus_one_chi2(x1: u32, n1: u32, x2: u32, n2: u32) -> Option<Test> {
     chi2_test(pearson * (n - 1.0) / n, 1.0)
 }
 
-fn mean_sd(v: &[f64]) -> Option<(f64, f64)> {
+/// The mean and the sample standard deviation (n − 1) of `v` (`None` below two values).
+pub fn mean_sd(v: &[f64]) -> Option<(f64, f64)> {
     if v.len() < 2 {
         return None;
     }

@@ -143,7 +143,7 @@ fn the_paper_at_five_operators_is_mostly_under_powered_and_the_seed_decides_the_
         (Some(0.002), Some("one"))
     );
     // The text and the CSV carry the same tests.
-    let text = ok(&[
+    let quick = [
         "power",
         "--paper",
         "--replicates",
@@ -152,23 +152,13 @@ fn the_paper_at_five_operators_is_mostly_under_powered_and_the_seed_decides_the_
         "5,10",
         "--bystanders",
         "20",
-    ]);
+    ];
+    let text = ok(&quick);
     assert!(
         text.contains("n=5") && text.contains("n_80") && text.contains("assumed: --icc 0.2"),
         "{text}"
     );
-    let csv = ok(&[
-        "power",
-        "--paper",
-        "--replicates",
-        "20",
-        "--operators",
-        "5,10",
-        "--bystanders",
-        "20",
-        "--format",
-        "csv",
-    ]);
+    let csv = ok(&[&quick[..], &["--format", "csv"]].concat());
     assert!(
         csv.starts_with("section,table,subject,task,test,a,b,unit,n,"),
         "{csv}"

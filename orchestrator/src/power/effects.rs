@@ -107,16 +107,9 @@ impl Design {
     }
 }
 
+/// The mean and the sample variance of `v` (`None` below two values).
 fn mean_var(v: &[f64]) -> Option<(f64, f64)> {
-    if v.len() < 2 {
-        return None;
-    }
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    Some((
-        m,
-        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0),
-    ))
+    stats::mean_sd(v).map(|(m, s)| (m, s * s))
 }
 
 /// One observation of a measure: operator, controller, cell (task or item), value.
@@ -352,21 +345,21 @@ impl Effects {
         }
         let (success_shares, time_shares, likert_shares) = match icc {
             Some(r) => (Shares::split(r), Shares::split(r), Shares::split(r)),
-            None => {
-                if n_ops < 3 {
-                    assumptions.push(format!(
-                        "{n_ops} operators: too few to estimate their spread (0 here); give --icc"
-                    ));
-                }
-                (
-                    latent_of_binary(shares(&success_obs, n_ops), &success_obs, &success),
-                    shares(&time_obs, n_ops),
-                    shares(&likert_obs, n_ops),
-                )
+            None if n_ops < 3 => {
+                assumptions.push(format!(
+                    "{n_ops} operators: too few to estimate their spread (0 here); give --icc"
+                ));
+                (Shares::default(), Shares::default(), Shares::default())
             }
+            None => (
+                latent_of_binary(shares(&success_obs, n_ops), &success_obs, &success),
+                shares(&time_obs, n_ops),
+                shares(&likert_obs, n_ops),
+            ),
         };
         let mut ranks = Vec::new();
-        if icc.is_none() && s.evaluators.len() < 3 && !s.criteria.is_empty() {
+        let few_evaluators = s.evaluators.len() < 3;
+        if icc.is_none() && few_evaluators && !s.criteria.is_empty() {
             assumptions.push(format!(
                 "{} evaluators: too few to estimate their spread (0 here); give --icc",
                 s.evaluators.len()
@@ -375,6 +368,7 @@ impl Effects {
         for (k, criterion) in s.criteria.iter().enumerate() {
             let sigma_v = match icc {
                 Some(r) => (r / (1.0 - r)).sqrt(),
+                None if few_evaluators => 0.0,
                 None => evaluator_sd(s, k),
             };
             let mut utility = [[0.0; 3]; 3];

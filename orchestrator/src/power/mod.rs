@@ -75,9 +75,9 @@ pub enum Side {
     Bystanders,
 }
 
-/// A test's power at one n.
-#[derive(Debug, Clone, PartialEq, Serialize, Default)]
-pub struct PowerRow {
+/// Which test of the report a row is of.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Default)]
+pub struct TestKey {
     /// The report's table the test is in.
     pub table: &'static str,
     pub subject: String,
@@ -86,6 +86,27 @@ pub struct PowerRow {
     pub a: String,
     pub b: String,
     pub unit: Unit,
+}
+
+impl TestKey {
+    fn of(t: &Tested) -> TestKey {
+        TestKey {
+            table: table(t),
+            subject: t.subject.clone(),
+            task: t.task.clone(),
+            test: t.test,
+            a: name(t.pair.map(|p| p.0)),
+            b: name(t.pair.map(|p| p.1)),
+            unit: t.unit,
+        }
+    }
+}
+
+/// A test's power at one n.
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct PowerRow {
+    #[serde(flatten)]
+    pub key: TestKey,
     /// Operators or evaluators.
     pub n: usize,
     pub replicates: usize,
@@ -99,13 +120,8 @@ pub struct PowerRow {
 /// A test's smallest n of the grid that reaches 80 % and 90 % power.
 #[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct SmallestRow {
-    pub table: &'static str,
-    pub subject: String,
-    pub task: String,
-    pub test: &'static str,
-    pub a: String,
-    pub b: String,
-    pub unit: Unit,
+    #[serde(flatten)]
+    pub key: TestKey,
     pub n_80: Option<usize>,
     pub n_90: Option<usize>,
     /// With `--paper`: the published p of this test and its sidedness, for comparison with
@@ -113,18 +129,6 @@ pub struct SmallestRow {
     pub paper_p: Option<f64>,
     pub paper_sided: Option<&'static str>,
     pub note: Option<String>,
-}
-
-impl SmallestRow {
-    /// Is `p` a point of the test this row summarises?
-    pub fn summarises(&self, p: &PowerRow) -> bool {
-        p.table == self.table
-            && p.subject == self.subject
-            && p.task == self.task
-            && p.test == self.test
-            && p.a == self.a
-            && p.b == self.b
-    }
 }
 
 /// Everything `telestudy power` prints.
@@ -265,15 +269,7 @@ pub fn simulate(
             counts.push(total);
         }
         for (i, t) in probe.iter().enumerate() {
-            let key = |row: &mut PowerRow| {
-                row.table = table(t);
-                row.subject = t.subject.clone();
-                row.task = t.task.clone();
-                row.test = t.test;
-                row.a = name(t.pair.map(|p| p.0));
-                row.b = name(t.pair.map(|p| p.1));
-                row.unit = t.unit;
-            };
+            let key = TestKey::of(t);
             let mut reach = [None, None];
             for (k, &n) in grid.iter().enumerate() {
                 let x = counts[k][i];
@@ -284,28 +280,18 @@ pub fn simulate(
                         *slot = Some(n);
                     }
                 }
-                let mut row = PowerRow {
+                power.push(PowerRow {
+                    key: key.clone(),
                     n,
                     replicates: cfg.replicates,
                     rejected: x,
                     power: p,
                     ci_low: ci.map_or(0.0, |c| c.ci_low),
                     ci_high: ci.map_or(1.0, |c| c.ci_high),
-                    ..PowerRow::default()
-                };
-                key(&mut row);
-                power.push(row);
+                });
             }
-            let mut row = PowerRow::default();
-            key(&mut row);
             smallest.push(SmallestRow {
-                table: row.table,
-                subject: row.subject,
-                task: row.task,
-                test: row.test,
-                a: row.a,
-                b: row.b,
-                unit: row.unit,
+                key,
                 n_80: reach[0],
                 n_90: reach[1],
                 paper_p: None,
@@ -339,8 +325,9 @@ impl PowerReport {
     /// The published p beside each test the paper has one for (`--paper`).
     pub fn with_paper(mut self) -> PowerReport {
         for r in &mut self.smallest_n {
-            let p = crate::report::paper::published_p(r.table, &r.subject, &r.task, &r.a, &r.b)
-                .filter(|_| r.test != "friedman");
+            let k = &r.key;
+            let p = crate::report::paper::published_p(k.table, &k.subject, &k.task, &k.a, &k.b)
+                .filter(|_| k.test != "friedman");
             r.paper_p = p.map(|p| p.0);
             r.paper_sided = p.map(|p| p.1);
         }
@@ -382,7 +369,7 @@ mod tests {
     fn power_of<'a>(r: &'a PowerReport, table: &str, test: &str, task: &str) -> Vec<&'a PowerRow> {
         r.power
             .iter()
-            .filter(|p| p.table == table && p.test == test && p.task == task)
+            .filter(|p| p.key.table == table && p.key.test == test && p.key.task == task)
             .collect()
     }
 

@@ -3,7 +3,7 @@
 //! rows and the smallest n in one file, a leading `section` column saying which).
 
 use super::{PowerReport, PowerRow, SmallestRow};
-use crate::report::render::{aligned, records, shown};
+use crate::report::render::{aligned, records, shown, union_csv};
 use crate::report::Sided;
 
 impl PowerReport {
@@ -66,17 +66,18 @@ impl PowerReport {
         let out = rows
             .iter()
             .map(|s| {
+                let k = &s.key;
                 let mut row = vec![
-                    text(s.table),
-                    text(&s.subject),
-                    text(&s.task),
-                    text(s.test),
-                    text(&s.a),
-                    text(&s.b),
-                    text(s.unit.name()),
+                    text(k.table),
+                    text(&k.subject),
+                    text(&k.task),
+                    text(k.test),
+                    text(&k.a),
+                    text(&k.b),
+                    text(k.unit.name()),
                 ];
                 for n in side_n {
-                    let p = self.power.iter().find(|p| p.n == *n && s.summarises(p));
+                    let p = self.power.iter().find(|p| p.n == *n && p.key == s.key);
                     row.push(p.map_or(store::Value::Null, |p| store::Value::Real(p.power)));
                 }
                 row.push(opt_n(s.n_80));
@@ -108,7 +109,7 @@ impl PowerReport {
             let rows: Vec<&SmallestRow> = self
                 .smallest_n
                 .iter()
-                .filter(|s| (s.table != "ranking_tests") == operators)
+                .filter(|s| (s.key.table != "ranking_tests") == operators)
                 .collect();
             out.push_str(&format!(
                 "\n{title}: power at each n, smallest n for 80 % and 90 %\n"
@@ -125,31 +126,10 @@ impl PowerReport {
     /// The CSV form: a `section` column ("power" or "smallest_n"), then the union of the
     /// fields.
     pub fn csv(&self) -> String {
-        let parts = [
-            ("power", records::<PowerRow>(&self.power)),
-            ("smallest_n", records::<SmallestRow>(&self.smallest_n)),
-        ];
-        let mut columns = vec!["section".to_string()];
-        for (_, q) in &parts {
-            for c in &q.columns {
-                if !columns.contains(c) {
-                    columns.push(c.clone());
-                }
-            }
-        }
-        let mut rows = Vec::new();
-        for (key, q) in &parts {
-            for r in &q.rows {
-                let mut row = vec![store::Value::Null; columns.len()];
-                row[0] = store::Value::Text((*key).into());
-                for (c, v) in q.columns.iter().zip(r) {
-                    if let Some(i) = columns.iter().position(|x| x == c) {
-                        row[i] = v.clone();
-                    }
-                }
-                rows.push(row);
-            }
-        }
-        crate::tables::csv(&store::QueryResult { columns, rows })
+        let (power, smallest) = (
+            records::<PowerRow>(&self.power),
+            records::<SmallestRow>(&self.smallest_n),
+        );
+        union_csv("section", &[("power", &power), ("smallest_n", &smallest)])
     }
 }

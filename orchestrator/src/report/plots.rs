@@ -426,7 +426,7 @@ pub fn power(report: &crate::power::PowerReport, path: &Path) -> Result<(), Plot
     // Panels in the order the tests come.
     let mut panels: Vec<(&str, &str, &str)> = Vec::new();
     for s in &report.smallest_n {
-        let key = (s.table, s.subject.as_str(), s.task.as_str());
+        let key = (s.key.table, s.key.subject.as_str(), s.key.task.as_str());
         if !panels.contains(&key) {
             panels.push(key);
         }
@@ -441,13 +441,16 @@ pub fn power(report: &crate::power::PowerReport, path: &Path) -> Result<(), Plot
         let lines: Vec<&crate::power::SmallestRow> = report
             .smallest_n
             .iter()
-            .filter(|s| (s.table, s.subject.as_str(), s.task.as_str()) == (*table, *subject, *task))
+            .filter(|s| {
+                (s.key.table, s.key.subject.as_str(), s.key.task.as_str())
+                    == (*table, *subject, *task)
+            })
             .collect();
         let points = |s: &crate::power::SmallestRow| -> Vec<(f64, f64)> {
             report
                 .power
                 .iter()
-                .filter(|p| s.summarises(p))
+                .filter(|p| p.key == s.key)
                 .map(|p| (p.n as f64, p.power))
                 .collect()
         };
@@ -505,13 +508,13 @@ pub fn power(report: &crate::power::PowerReport, path: &Path) -> Result<(), Plot
                 ("knitro", "intent"),
             ]
             .iter()
-            .position(|p| *p == (s.a.as_str(), s.b.as_str()))
+            .position(|p| *p == (s.key.a.as_str(), s.key.b.as_str()))
             .map_or(0, |i| i + 1);
             let color = LINES[k];
-            let label = if s.a == "all" {
-                s.test.to_string()
+            let label = if s.key.a == "all" {
+                s.key.test.to_string()
             } else {
-                format!("{}-{}", s.a, s.b)
+                format!("{}-{}", s.key.a, s.key.b)
             };
             chart
                 .draw_series(LineSeries::new(points(s), color.stroke_width(2)))

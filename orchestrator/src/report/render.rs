@@ -48,6 +48,33 @@ pub(crate) fn records<T: Serialize + Default>(rows: &[T]) -> store::QueryResult 
     store::QueryResult { columns, rows: out }
 }
 
+/// Several tables as one CSV: a leading column `lead` (each row's part), then the union of
+/// the parts' columns, empty where a part has no such column.
+pub(crate) fn union_csv(lead: &str, parts: &[(&str, &store::QueryResult)]) -> String {
+    let mut columns = vec![lead.to_string()];
+    for (_, q) in parts {
+        for c in &q.columns {
+            if !columns.contains(c) {
+                columns.push(c.clone());
+            }
+        }
+    }
+    let mut rows = Vec::new();
+    for (key, q) in parts {
+        for r in &q.rows {
+            let mut row = vec![store::Value::Null; columns.len()];
+            row[0] = store::Value::Text((*key).into());
+            for (c, v) in q.columns.iter().zip(r) {
+                if let Some(i) = columns.iter().position(|x| x == c) {
+                    row[i] = v.clone();
+                }
+            }
+            rows.push(row);
+        }
+    }
+    crate::tables::csv(&store::QueryResult { columns, rows })
+}
+
 /// The items of `v` where `keep` says so.
 fn kept<T>(v: Vec<T>, keep: &[bool]) -> Vec<T> {
     v.into_iter()
@@ -213,28 +240,9 @@ impl Report {
     /// tables' fields, empty where a table has no such field: one file, one read in R or pandas.
     pub fn csv(&self, sided: Sided) -> String {
         let tables = self.tables(sided);
-        let mut columns = vec!["table".to_string()];
-        for t in &tables {
-            for c in &t.rows.columns {
-                if !columns.contains(c) {
-                    columns.push(c.clone());
-                }
-            }
-        }
-        let mut rows = Vec::new();
-        for t in &tables {
-            for r in &t.rows.rows {
-                let mut row = vec![store::Value::Null; columns.len()];
-                row[0] = store::Value::Text(t.key.into());
-                for (c, v) in t.rows.columns.iter().zip(r) {
-                    if let Some(i) = columns.iter().position(|x| x == c) {
-                        row[i] = v.clone();
-                    }
-                }
-                rows.push(row);
-            }
-        }
-        crate::tables::csv(&store::QueryResult { columns, rows })
+        let parts: Vec<(&str, &store::QueryResult)> =
+            tables.iter().map(|t| (t.key, &t.rows)).collect();
+        union_csv("table", &parts)
     }
 
     /// The JSON contract: one key per table, each a list of the flat records (pretty printed,
