@@ -11,6 +11,7 @@
 #![forbid(unsafe_code)]
 
 pub mod console;
+pub mod export;
 pub mod planning;
 pub mod power;
 pub mod replay;

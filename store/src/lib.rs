@@ -38,7 +38,7 @@ pub use log::{
     Decoded, HandRow, LogStats, LoggedMessage, MessageScope, NodeLoss, PlanRow, PublisherLoss,
     RunSpan, StoredMessage,
 };
-pub use query::{QueryResult, Value, VIEWS};
+pub use query::{view_query, Cell, QueryResult, RowSink, Value, VIEWS};
 pub use runs::{
     Attempt, AttemptResult, ChannelStat, Decider, EventKind, Grasp, NodeHealth, Outcome, RunCommit,
     RunRow, RunState, SessionMode,
@@ -183,7 +183,8 @@ impl Store {
         let pool = rt
             .block_on(
                 SqlitePoolOptions::new()
-                    .max_connections(if access == Access::ReadOnly { 1 } else { 2 })
+                    // Read-only: two readers (an export streams two views at once).
+                    .max_connections(2)
                     .connect_with(opts),
             )
             .map_err(open_err)?;

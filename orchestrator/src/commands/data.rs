@@ -6,11 +6,16 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Subcommand;
-use orchestrator::planning::models;
-use orchestrator::tables;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+
+use orchestrator::export;
+use orchestrator::tables::{Format, RowWriter, WriteError};
+use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
 use store::{Access, MessageScope, Store};
 use study::{lcmlog, session};
 
+use super::StdoutClosed;
 use crate::cli::{positive_seconds, DbArg};
 
 #[derive(Debug, Subcommand)]
@@ -72,32 +77,56 @@ pub enum LogCommand {
 
 pub fn sql(db: &DbArg, statement: &str, csv: bool, json: bool) -> anyhow::Result<()> {
     let store = Store::open(&db.path, Access::ReadOnly)?;
-    let q = store.query_read_only(statement)?;
-    let out = if csv {
-        tables::csv(&q)
-    } else if json {
-        tables::json(&q)
-    } else {
-        tables::table(&q)
+    let format = match (csv, json) {
+        (true, _) => Format::Csv,
+        (_, true) => Format::Json,
+        _ => Format::Table,
     };
-    out!("{out}");
-    Ok(())
+    let stdout = std::io::stdout().lock();
+    let mut w = RowWriter::new(std::io::BufWriter::with_capacity(1 << 16, stdout), format);
+    let written = match format {
+        Format::Csv => store.stream_csv(statement, &mut w),
+        _ => store.stream_read_only(statement, &mut w),
+    }
+    .and_then(|_| w.finish().map(drop));
+    match written {
+        // A reader that stopped reading (`| head`): the output ends quietly.
+        Err(WriteError::Io(e)) if e.kind() == std::io::ErrorKind::BrokenPipe => {
+            Err(StdoutClosed.into())
+        }
+        Err(WriteError::Io(e)) => Err(e).context("writing to standard output"),
+        r => Ok(r?),
+    }
 }
 
 pub fn export(db: &DbArg, dir: &Path) -> anyhow::Result<()> {
     let store = Store::open(&db.path, Access::ReadOnly)?;
-    std::fs::create_dir(dir).with_context(|| {
-        format!(
-            "{}: cannot create the export directory (it must not exist: nothing is overwritten)",
-            dir.display()
-        )
-    })?;
-    for view in store::VIEWS {
-        let q = store.view_rows(view)?;
-        let path = dir.join(format!("{view}.csv"));
-        models::write_new(&path, &tables::csv(&q))?;
-        outln!("{}: {} rows", path.display(), q.rows.len());
+    let signal = Arc::new(AtomicUsize::new(0));
+    for sig in [SIGINT, SIGTERM, SIGHUP] {
+        signal_hook::flag::register_usize(sig, Arc::clone(&signal), sig as usize)
+            .context("cannot handle signals")?;
     }
+    let stop = || match signal.load(Ordering::Relaxed) {
+        0 => None,
+        s if s == SIGINT as usize => Some("SIGINT"),
+        s if s == SIGHUP as usize => Some("SIGHUP"),
+        _ => Some("SIGTERM"),
+    };
+    eprintln!(
+        "export: writing into {} (renamed to {} once complete)",
+        export::partial_dir(dir).display(),
+        dir.display()
+    );
+    // Progress: a reader that went away does not stop the export.
+    let counts = export::export_csv(&store, dir, &stop, |view, rows| {
+        say!("{view}.csv: {rows} rows");
+    })?;
+    let rows: u64 = counts.iter().map(|(_, n)| n).sum();
+    outln!(
+        "exported {} views ({rows} rows) to {}",
+        counts.len(),
+        dir.display()
+    );
     Ok(())
 }
 
