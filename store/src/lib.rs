@@ -35,8 +35,8 @@ pub use bystanders::{
     EvaluatorProgress, NewSet, Presentation, RankingRow, SetCandidate, SetMember,
 };
 pub use log::{
-    Decoded, HandRow, LogStats, LoggedMessage, MessageScope, NodeLoss, PlanRow, PublisherLoss,
-    RunSpan, StoredMessage,
+    Decoded, Encode, HandRow, LogStats, LoggedMessage, MessageScope, NodeLoss, PlanRow,
+    PublisherLoss, RunSpan, StoredMessage,
 };
 pub use query::{view_query, Cell, QueryResult, RowSink, Value, VIEWS};
 pub use runs::{
@@ -177,7 +177,11 @@ impl Store {
             // Belt and braces: even an ATTACHed file cannot be written.
             opts.pragma("query_only", "ON")
         } else {
-            opts.journal_mode(SqliteJournalMode::Wal)
+            // 16 KiB pages: a new file's B-trees of ~100-byte rows are 3 % smaller than at the
+            // default 4 KiB (a page size is fixed when the first table is made: an existing
+            // file keeps its own).
+            opts.page_size(16384)
+                .journal_mode(SqliteJournalMode::Wal)
                 .synchronous(SqliteSynchronous::Normal)
         };
         let pool = rt

@@ -1,6 +1,9 @@
 //! The message log: every LCM message of a session, as received, written in batches of
 //! multi-row INSERTs (one transaction per batch); HAND_POSE and GRASP_PLAN during runs are
-//! also decoded into rows (the `hand_samples` and `plans` views).
+//! also decoded into rows (the `hand_samples` and `plans` views). A message whose row
+//! re-encodes to exactly its payload (the writer checks, byte for byte) is stored once, as
+//! the row, with an empty payload: readers get the bytes back through the caller's
+//! [`Encode`], which is where the LCM types live (the store knows none).
 
 use sqlx::QueryBuilder;
 
@@ -21,7 +24,13 @@ pub struct LoggedMessage {
     pub channel: String,
     pub payload: Vec<u8>,
     pub decoded: Option<Decoded>,
+    /// `decoded` re-encodes to exactly `payload` (checked by whoever set it): the payload is
+    /// stored as the row alone (ignored without a `decoded` row).
+    pub payload_in_row: bool,
 }
+
+/// Re-encodes a decoded row into the message it came from (`None`: this row cannot be).
+pub type Encode = fn(&Decoded) -> Option<Vec<u8>>;
 
 /// Which messages: every one, a session's, or a run's.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -35,7 +44,7 @@ pub enum MessageScope {
 pub type RunSpan = (i64, i64, Option<i64>);
 
 /// A message as stored.
-#[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct StoredMessage {
     pub id: i64,
     pub session_id: i64,
@@ -124,6 +133,11 @@ pub struct PlanRow {
     pub human: [Option<f64>; 9],
     /// P^R per task combination.
     pub p_robot: [Option<f64>; 8],
+    /// The hand sample's own utime, the arbitration weights and the status text: only what
+    /// it takes to re-encode the message (NULL in rows logged before schema 3).
+    pub hand_utime: Option<i64>,
+    pub weights: [Option<f64>; 9],
+    pub status_text: Option<String>,
 }
 
 impl LoggedMessage {
@@ -134,6 +148,26 @@ impl LoggedMessage {
             .and_then(|b| b.try_into().ok())
             .map(i64::from_be_bytes)
     }
+}
+
+/// A message with, where its payload is stored as its row alone, that row (columns 6 on: the
+/// hand's 16, then the plan's 50, in the order [`stored_message`] reads them). A macro, so that
+/// every query of it is one static string.
+macro_rules! message {
+    ($where:literal) => {
+        concat!("SELECT m.id, m.session_id, m.run_id, m.recv_utime, m.channel, m.payload, \
+     h.utime, h.seq, h.tracking, h.confidence, h.x, h.y, h.z, h.qw, h.qx, h.qy, h.qz, \
+     h.thumb, h.index_finger, h.middle, h.ring, h.little, \
+     g.utime, g.seq, g.hand_seq, g.controller, g.status, g.objective, g.iterations, g.solve_us, \
+     g.gamma, g.p_use, g.p_transfer, g.p_handover, \
+     g.r_x, g.r_y, g.r_z, g.r_rx, g.r_ry, g.r_rz, g.r_f1, g.r_f2, g.r_f3, \
+     g.h_x, g.h_y, g.h_z, g.h_rx, g.h_ry, g.h_rz, g.h_f1, g.h_f2, g.h_f3, \
+     g.pr_0, g.pr_1, g.pr_2, g.pr_3, g.pr_4, g.pr_5, g.pr_6, g.pr_7, g.hand_utime, g.status_text, \
+     g.w_0, g.w_1, g.w_2, g.w_3, g.w_4, g.w_5, g.w_6, g.w_7, g.w_8 \
+     FROM messages m \
+     LEFT JOIN hand_pose_rows h ON length(m.payload) = 0 AND h.message_id = m.id \
+     LEFT JOIN plan_rows g ON length(m.payload) = 0 AND g.message_id = m.id ", $where)
+    };
 }
 
 impl Store {
@@ -166,7 +200,11 @@ impl Store {
                         .push_bind(m.utime)
                         .push_bind(m.channel.clone())
                         .push_bind(m.fingerprint())
-                        .push_bind(m.payload.clone());
+                        .push_bind(if m.payload_in_row && m.decoded.is_some() {
+                            Vec::new()
+                        } else {
+                            m.payload.clone()
+                        });
                 });
                 q.build().execute(&mut *tx).await?;
                 let hands: Vec<(i64, i64, &HandRow)> = chunk
@@ -209,7 +247,8 @@ impl Store {
                          status, objective, iterations, solve_us, gamma, p_use, p_transfer, p_handover, \
                          r_x, r_y, r_z, r_rx, r_ry, r_rz, r_f1, r_f2, r_f3, \
                          h_x, h_y, h_z, h_rx, h_ry, h_rz, h_f1, h_f2, h_f3, \
-                         pr_0, pr_1, pr_2, pr_3, pr_4, pr_5, pr_6, pr_7) ",
+                         pr_0, pr_1, pr_2, pr_3, pr_4, pr_5, pr_6, pr_7, hand_utime, status_text, \
+                         w_0, w_1, w_2, w_3, w_4, w_5, w_6, w_7, w_8) ",
                     );
                     q.push_values(plans, |mut b, (id, run, p)| {
                         b.push_bind(id)
@@ -230,6 +269,10 @@ impl Store {
                             .chain(&p.human)
                             .chain(&p.p_robot)
                         {
+                            b.push_bind(*v);
+                        }
+                        b.push_bind(p.hand_utime).push_bind(p.status_text.clone());
+                        for v in &p.weights {
                             b.push_bind(*v);
                         }
                     });
@@ -335,18 +378,23 @@ impl Store {
         recv_utime: i64,
         channel: &str,
         payload: &[u8],
+        encode: Encode,
     ) -> Result<bool> {
-        let n: i64 = self.block_on(
-            sqlx::query_scalar(
-                "SELECT count(*) FROM messages WHERE session_id = ? AND recv_utime = ? AND channel = ? AND payload = ?",
-            )
+        let rows = self.block_on(
+            sqlx::query(message!(
+                "WHERE m.session_id = ? AND m.recv_utime = ? AND m.channel = ?"
+            ))
             .bind(session_id)
             .bind(recv_utime)
             .bind(channel)
-            .bind(payload)
-            .fetch_one(&self.pool),
+            .fetch_all(&self.pool),
         )?;
-        Ok(n > 0)
+        for row in &rows {
+            if stored_message(row, encode)?.payload == payload {
+                return Ok(true);
+            }
+        }
+        Ok(false)
     }
 
     /// The committed run of a trial (`trial_results.trial_id`), if it has one.
@@ -360,60 +408,257 @@ impl Store {
         )?)
     }
 
+    /// Up to `limit` messages with ids above `after` (in id order: the order received),
+    /// restricted to one session or one run, each with its payload byte for byte (re-encoded
+    /// by `encode` where only its row is stored): for reading a log of any size page by page.
     pub fn messages_after(
         &self,
         scope: MessageScope,
         after: i64,
         limit: u32,
+        encode: Encode,
     ) -> Result<Vec<StoredMessage>> {
         let (sql, value) = match scope {
-            MessageScope::All => (
-                "SELECT id, session_id, run_id, recv_utime, channel, payload FROM messages \
-                 WHERE id > ? ORDER BY id LIMIT ?",
-                None,
-            ),
+            MessageScope::All => (message!("WHERE m.id > ? ORDER BY m.id LIMIT ?"), None),
             MessageScope::Session(s) => (
-                "SELECT id, session_id, run_id, recv_utime, channel, payload FROM messages \
-                 WHERE id > ? AND session_id = ? ORDER BY id LIMIT ?",
+                message!("WHERE m.id > ? AND m.session_id = ? ORDER BY m.id LIMIT ?"),
                 Some(s),
             ),
             MessageScope::Run(r) => (
-                "SELECT id, session_id, run_id, recv_utime, channel, payload FROM messages \
-                 WHERE id > ? AND run_id = ? ORDER BY id LIMIT ?",
+                message!("WHERE m.id > ? AND m.run_id = ? ORDER BY m.id LIMIT ?"),
                 Some(r),
             ),
         };
-        let mut q = sqlx::query_as::<_, StoredMessage>(sql).bind(after);
+        let mut q = sqlx::query(sql).bind(after);
         if let Some(v) = value {
             q = q.bind(v);
         }
-        Ok(self.block_on(q.bind(i64::from(limit)).fetch_all(&self.pool))?)
+        let rows = self.block_on(q.bind(i64::from(limit)).fetch_all(&self.pool))?;
+        rows.iter().map(|r| stored_message(r, encode)).collect()
     }
+}
 
-    /// The raw messages of a run (or of a session between runs when `run_id` is `None`), in the
-    /// order received: (recv_utime, channel, payload).
-    pub fn messages(
-        &self,
-        session_id: i64,
-        run_id: Option<i64>,
-    ) -> Result<Vec<(i64, String, Vec<u8>)>> {
-        Ok(self.block_on(
-            sqlx::query_as(
-                "SELECT recv_utime, channel, payload FROM messages \
-                 WHERE session_id = ? AND run_id IS ? ORDER BY id",
-            )
-            .bind(session_id)
-            .bind(run_id)
-            .fetch_all(&self.pool),
-        )?)
+fn stored_message(row: &sqlx::sqlite::SqliteRow, encode: Encode) -> Result<StoredMessage> {
+    use sqlx::Row;
+    let mut m = StoredMessage {
+        id: row.try_get(0)?,
+        session_id: row.try_get(1)?,
+        run_id: row.try_get(2)?,
+        recv_utime: row.try_get(3)?,
+        channel: row.try_get(4)?,
+        payload: row.try_get(5)?,
+    };
+    if !m.payload.is_empty() {
+        return Ok(m);
     }
+    // A row exists only for a payload that decoded (8 bytes of fingerprint at least): an
+    // empty payload with a row is one stored as its row, one without is an empty message.
+    let row_of = if let Some(utime) = row.try_get::<Option<i64>, _>(6)? {
+        let v: [_; 12] = reals(row, 10)?;
+        Decoded::Hand(Box::new(HandRow {
+            utime,
+            seq: row.try_get(7)?,
+            tracking: row.try_get(8)?,
+            confidence: row.try_get(9)?,
+            position: [v[0], v[1], v[2]],
+            orientation: [v[3], v[4], v[5], v[6]],
+            fingers: [v[7], v[8], v[9], v[10], v[11]],
+        }))
+    } else if let Some(utime) = row.try_get::<Option<i64>, _>(22)? {
+        Decoded::Plan(Box::new(PlanRow {
+            utime,
+            seq: row.try_get(23)?,
+            hand_seq: row.try_get(24)?,
+            controller: row.try_get(25)?,
+            status: row.try_get(26)?,
+            objective: row.try_get(27)?,
+            iterations: row.try_get(28)?,
+            solve_us: row.try_get(29)?,
+            gamma: row.try_get(30)?,
+            p_task: reals(row, 31)?,
+            robot: reals(row, 34)?,
+            human: reals(row, 43)?,
+            p_robot: reals(row, 52)?,
+            hand_utime: row.try_get(60)?,
+            status_text: row.try_get(61)?,
+            weights: reals(row, 62)?,
+        }))
+    } else {
+        return Ok(m);
+    };
+    m.payload = encode(&row_of).ok_or_else(|| {
+        crate::StoreError::Corrupt(format!(
+            "message {} ({}) has an empty payload and no row that re-encodes it",
+            m.id, m.channel
+        ))
+    })?;
+    Ok(m)
+}
+
+/// `N` nullable REAL columns from `from` on.
+fn reals<const N: usize>(
+    row: &sqlx::sqlite::SqliteRow,
+    from: usize,
+) -> Result<[Option<f64>; N], sqlx::Error> {
+    use sqlx::Row;
+    let mut a = [None; N];
+    for (k, v) in a.iter_mut().enumerate() {
+        *v = row.try_get(from + k)?;
+    }
+    Ok(a)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::tests::fresh;
-    use crate::{NewParticipant, Role};
+    use crate::{NewParticipant, PlannedBlock, PlannedTrial, Role};
+    use planner::{Controller, Gain, Task};
+
+    fn no_rows(_: &Decoded) -> Option<Vec<u8>> {
+        None
+    }
+
+    /// A stand-in codec: what matters is that the store hands back what it gives.
+    fn toy(d: &Decoded) -> Option<Vec<u8>> {
+        Some(
+            match d {
+                Decoded::Hand(h) => format!(
+                    "hand {} {} {:?} {:?}",
+                    h.utime, h.seq, h.position, h.fingers
+                ),
+                Decoded::Plan(p) => format!(
+                    "plan {} {:?} {:?} {:?} {:?}",
+                    p.utime, p.hand_utime, p.weights, p.status_text, p.p_robot
+                ),
+            }
+            .into_bytes(),
+        )
+    }
+
+    #[test]
+    fn rows_stand_in_for_their_payloads_and_come_back_byte_for_byte() {
+        let (_d, s) = fresh();
+        s.init_study(&crate::tests::study()).unwrap();
+        let trial = PlannedTrial {
+            task: Task::Use,
+            trial: 1,
+            training: false,
+        };
+        let p = s
+            .add_participant(
+                &NewParticipant {
+                    code: "P".into(),
+                    role: Role::Operator,
+                    position: 0,
+                    gain: None,
+                    sim_seed: None,
+                    enrolled_utime: 0,
+                },
+                &[PlannedBlock {
+                    controller: Controller::Knitro,
+                    trials: vec![trial],
+                }],
+            )
+            .unwrap();
+        let sess = s
+            .begin_session(p, crate::SessionMode::Lockstep, "h", 1, 0)
+            .unwrap();
+        let trial_id = s.schedule(p).unwrap()[0].id;
+        let run = s
+            .begin_run(
+                sess,
+                trial_id,
+                (Controller::Knitro, Task::Use, Gain::ONE),
+                1,
+            )
+            .unwrap();
+        let hand = Decoded::Hand(Box::new(HandRow {
+            utime: 7,
+            seq: 3,
+            tracking: true,
+            confidence: 0.5,
+            position: [Some(0.1), Some(-0.2), Some(1e-300)],
+            orientation: [Some(1.0), Some(0.0), Some(0.0), Some(0.0)],
+            fingers: [Some(0.25); 5],
+        }));
+        let plan = |hand_utime| {
+            Decoded::Plan(Box::new(PlanRow {
+                utime: 9,
+                seq: 4,
+                hand_seq: 3,
+                controller: Some("knitro".into()),
+                status: 0,
+                objective: 0.125,
+                iterations: 12,
+                solve_us: 300,
+                gamma: 0.3,
+                p_task: [Some(0.8), Some(0.1), Some(0.1)],
+                robot: [Some(1.0 / 3.0); 9],
+                human: [Some(2.0); 9],
+                p_robot: [Some(0.125); 8],
+                hand_utime,
+                weights: [Some(0.9); 9],
+                status_text: Some("ok".into()),
+            }))
+        };
+        let message = |channel: &str, decoded: Option<Decoded>, in_row: bool| {
+            let payload = decoded
+                .as_ref()
+                .and_then(toy)
+                .unwrap_or_else(|| b"raw bytes".to_vec());
+            LoggedMessage {
+                session_id: sess,
+                run_id: Some(run),
+                recv_utime: 100,
+                utime: None,
+                channel: channel.into(),
+                payload,
+                decoded,
+                payload_in_row: in_row,
+            }
+        };
+        let batch = vec![
+            message("HAND_POSE", Some(hand.clone()), true),
+            message("GRASP_PLAN", Some(plan(Some(7))), true),
+            message("GRASP_PLAN", Some(plan(None)), false),
+            // Without a row there is nothing to stand in: the payload is kept.
+            message("OTHER", None, true),
+        ];
+        s.insert_messages(&batch).unwrap();
+        let q = s
+            .query_read_only("SELECT length(payload) FROM messages ORDER BY id")
+            .unwrap();
+        let lengths: Vec<_> = q.rows.iter().map(|r| r[0].clone()).collect();
+        use crate::Value::Integer;
+        let len = |m: &LoggedMessage| Integer(m.payload.len() as i64);
+        assert_eq!(
+            lengths,
+            vec![Integer(0), Integer(0), len(&batch[2]), len(&batch[3])]
+        );
+        let back = s
+            .messages_after(MessageScope::Run(run), 0, 10, toy)
+            .unwrap();
+        assert_eq!(back.len(), 4);
+        for (m, b) in batch.iter().zip(&back) {
+            assert_eq!((&m.channel, &m.payload), (&b.channel, &b.payload));
+        }
+        assert!(s
+            .holds_message(sess, 100, "HAND_POSE", &batch[0].payload, toy)
+            .unwrap());
+        assert!(!s
+            .holds_message(sess, 100, "HAND_POSE", b"other bytes", toy)
+            .unwrap());
+        // A codec that cannot re-encode the row: a clear error, not made-up bytes.
+        let e = s
+            .messages_after(MessageScope::Run(run), 0, 10, no_rows)
+            .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("message 1 (HAND_POSE) has an empty payload"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn messages_come_back_byte_for_byte() {
@@ -444,20 +689,16 @@ mod tests {
                 channel: if i % 2 == 0 { "A" } else { "B" }.into(),
                 payload: (0..(i % 300)).map(|b| (b * 7 + i) as u8).collect(),
                 decoded: None,
+                payload_in_row: false,
             })
             .collect();
         assert_eq!(s.insert_messages(&batch[..600]).unwrap(), 600);
         assert_eq!(s.insert_messages(&batch[600..]).unwrap(), 400);
-        let back = s.messages(sess, None).unwrap();
-        assert_eq!(back.len(), 1000);
-        for (m, (t, ch, payload)) in batch.iter().zip(&back) {
-            assert_eq!((m.recv_utime, &m.channel, &m.payload), (*t, ch, payload));
-        }
         // Page by page, for an export: the same messages, none twice, none missed.
         for scope in [MessageScope::All, MessageScope::Session(sess)] {
             let (mut after, mut paged) = (0, Vec::new());
             loop {
-                let page = s.messages_after(scope, after, 333).unwrap();
+                let page = s.messages_after(scope, after, 333, no_rows).unwrap();
                 let Some(last) = page.last() else { break };
                 after = last.id;
                 paged.extend(page);
@@ -471,11 +712,11 @@ mod tests {
             }
         }
         assert!(s
-            .messages_after(MessageScope::Session(sess + 1), 0, 10)
+            .messages_after(MessageScope::Session(sess + 1), 0, 10, no_rows)
             .unwrap()
             .is_empty());
         assert!(s
-            .messages_after(MessageScope::Run(1), 0, 10)
+            .messages_after(MessageScope::Run(1), 0, 10, no_rows)
             .unwrap()
             .is_empty());
         let stats = |logged, dropped, batches| LogStats {

@@ -49,7 +49,7 @@ pub fn export(store: &Store, scope: MessageScope, out: &Path) -> Result<u64, Log
     let mut log = EventLogWriter::create(out)?;
     let (mut after, mut n) = (0, 0u64);
     loop {
-        let page = store.messages_after(scope, after, 10_000)?;
+        let page = store.messages_after(scope, after, 10_000, crate::rows::encode)?;
         let Some(last) = page.last() else {
             break;
         };
@@ -77,7 +77,13 @@ pub fn import(db: &Path, session: i64, file: &Path) -> Result<u64, LogError> {
         .ok_or_else(|| LogError::Refused(format!("no session {session} in {}", db.display())))?;
     let mut events = lcm::EventLogReader::open(file)?.peekable();
     if let Some(first) = events.peek() {
-        if store.holds_message(session, first.timestamp, &first.channel, &first.data)? {
+        if store.holds_message(
+            session,
+            first.timestamp,
+            &first.channel,
+            &first.data,
+            crate::rows::encode,
+        )? {
             return Err(LogError::Refused(format!(
                 "{}: session {session} already holds this log's first message: imported already?",
                 file.display()
@@ -340,7 +346,12 @@ fn bench_rate(c: &BenchConfig, rate: u32) -> Result<BenchRow, LogError> {
     // Count and check what each kept.
     let (mut stored, mut intact, mut after) = (0u64, true, 0);
     loop {
-        let page = store.messages_after(MessageScope::Session(session), after, 50_000)?;
+        let page = store.messages_after(
+            MessageScope::Session(session),
+            after,
+            50_000,
+            crate::rows::encode,
+        )?;
         let Some(l) = page.last() else {
             break;
         };

@@ -22,5 +22,6 @@ pub mod logger;
 pub mod loss;
 pub mod participants;
 pub mod protocol;
+pub mod rows;
 pub mod schedule;
 pub mod session;

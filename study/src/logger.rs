@@ -1,6 +1,7 @@
 //! The message log writer: off the control path. Sessions hand every received message to a
 //! [`LogSink`] (a bounded queue); one writer thread drains it in batches, decodes HAND_POSE and
-//! GRASP_PLAN of runs into rows, and appends each batch to `study.db` in one transaction of
+//! GRASP_PLAN of runs into rows ([`crate::rows`]: a row that gives back its payload byte for
+//! byte stands in for it), and appends each batch to `study.db` in one transaction of
 //! multi-row INSERTs. Live, a full queue drops the message and counts it (the control loop
 //! never waits on the disk); in lockstep the sender waits instead (virtual time can). Drops are
 //! reported per session in `log_stats` and at the end of the session, never silent; so is what
@@ -15,12 +16,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use lcm::Message;
-use lcmtypes::channels;
-use lcmtypes::telestudy::{GraspPlanT, HandPoseT};
-use planner::Controller;
-use rig::wire::Code;
-use store::{Access, Decoded, HandRow, LogStats, LoggedMessage, PlanRow, Store, StoreError};
+use store::{Access, LogStats, LoggedMessage, Store, StoreError};
 
 use crate::loss::LossLedger;
 
@@ -69,6 +65,7 @@ impl LogSink {
             channel: channel.to_string(),
             payload: data.to_vec(),
             decoded: None,
+            payload_in_row: false,
         };
         match self.mode {
             Backpressure::Block => {
@@ -229,7 +226,7 @@ fn write_loop(store: &Store, rx: &Receiver<Item>) -> Result<WriterStats, StoreEr
         }
         if !batch.is_empty() {
             for m in &mut batch {
-                decode(m);
+                crate::rows::decode(m);
                 *per_session.entry(m.session_id).or_default() += 1;
             }
             store.insert_messages(&batch)?;
@@ -257,55 +254,4 @@ fn write_loop(store: &Store, rx: &Receiver<Item>) -> Result<WriterStats, StoreEr
         }
     }
     Ok(stats)
-}
-
-fn arr<const N: usize>(v: &[f64]) -> [Option<f64>; N] {
-    std::array::from_fn(|i| v.get(i).copied())
-}
-
-/// The message's own utime and, during a run, its decoded columns.
-fn decode(m: &mut LoggedMessage) {
-    m.utime = m
-        .payload
-        .get(8..16)
-        .and_then(|b| b.try_into().ok())
-        .map(i64::from_be_bytes)
-        .filter(|_| rig::monitor::catalogue_type(&m.channel).is_some());
-    if m.run_id.is_none() {
-        return;
-    }
-    if m.channel == channels::HAND_POSE {
-        if let Ok(h) = HandPoseT::decode(&m.payload) {
-            let fingers: Vec<f64> = h.fingers.iter().map(|f| f64::from(*f)).collect();
-            m.decoded = Some(Decoded::Hand(Box::new(HandRow {
-                utime: h.utime,
-                seq: h.seq,
-                tracking: h.tracking,
-                confidence: f64::from(h.confidence),
-                position: arr(&h.position),
-                orientation: arr(&h.orientation),
-                fingers: arr(&fingers),
-            })));
-        }
-    } else if m.channel == channels::GRASP_PLAN {
-        if let Ok(p) = GraspPlanT::decode(&m.payload) {
-            m.decoded = Some(Decoded::Plan(Box::new(PlanRow {
-                utime: p.utime,
-                seq: p.seq,
-                hand_seq: p.hand_seq,
-                controller: Controller::from_code(p.controller)
-                    .ok()
-                    .map(|c| c.name().to_string()),
-                status: p.status,
-                objective: p.objective,
-                iterations: p.iterations,
-                solve_us: p.solve_us,
-                gamma: p.gamma,
-                p_task: arr(&p.p_task),
-                robot: arr(&p.robot_features),
-                human: arr(&p.human_features),
-                p_robot: arr(&p.p_robot),
-            })));
-        }
-    }
 }

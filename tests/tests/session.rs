@@ -26,14 +26,6 @@ fn publisher(channel: &str, data: &[u8]) -> Option<String> {
 /// Not a telestudy channel: the test's own probe of lcm-logger.
 const MARKER: &str = "TEST_MARKER";
 
-/// The bytes a string of hex digits (`hex(...)` in SQLite) spells.
-fn unhex(h: &str) -> Vec<u8> {
-    (0..h.len())
-        .step_by(2)
-        .map(|i| u8::from_str_radix(&h[i..i + 2], 16).unwrap())
-        .collect()
-}
-
 #[test]
 fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
     multicast_test!(|net| {
@@ -134,14 +126,24 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
             first: Option<(i64, i64, i64)>,
             last: Option<(i64, HeartbeatT)>,
         }
+        // The log as exported from the database: every message in the order received (a run's
+        // hand samples and plans re-encoded from their rows, byte for byte: compared with
+        // lcm-logger's below).
+        let export = dir.path().join("export.lcmlog");
+        ok(&[
+            "log",
+            "export",
+            "--db",
+            s(&db),
+            "--session",
+            "1",
+            "--out",
+            s(&export),
+        ]);
         let mut seen: BTreeMap<String, i64> = BTreeMap::new();
         let mut beats: BTreeMap<String, Beats> = BTreeMap::new();
-        for row in sql(
-            &db,
-            "SELECT channel, hex(payload) FROM messages ORDER BY id",
-        ) {
-            let (channel, hex) = row.split_once(',').unwrap();
-            let data = unhex(hex);
+        for e in lcm::EventLogReader::open(&export).unwrap() {
+            let (channel, data) = (e.channel.as_str(), e.data);
             let Some(node) = publisher(channel, &data) else {
                 continue;
             };
@@ -200,17 +202,6 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
         // the same bus, each publisher's messages in the same order (two sockets may interleave
         // different senders differently), for every node that neither lost a message of:
         // UDP may drop a datagram at either socket, and that is counted, not compared.
-        let export = dir.path().join("export.lcmlog");
-        ok(&[
-            "log",
-            "export",
-            "--db",
-            s(&db),
-            "--session",
-            "1",
-            "--out",
-            s(&export),
-        ]);
         kids.interrupt("lcm-logger");
         let streams = |f: &Path| -> BTreeMap<String, Vec<Vec<u8>>> {
             let mut by_sender: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();

@@ -109,7 +109,8 @@ impl Replay {
         let lcm = lcm::Lcm::new(c.url.as_ref().map(lcm::Url::as_str))?;
         let (mut messages, mut after, mut base) = (Vec::new(), 0, None);
         loop {
-            let page = store.messages_after(MessageScope::Run(run), after, PAGE)?;
+            let page =
+                store.messages_after(MessageScope::Run(run), after, PAGE, study::rows::encode)?;
             let Some(last) = page.last() else { break };
             after = last.id;
             base = base.or(page.first().map(|m| m.recv_utime));

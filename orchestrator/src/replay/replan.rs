@@ -84,7 +84,8 @@ pub fn replan(
     let (mut task, mut recorded_controller) = (None, None);
     let mut after = 0;
     loop {
-        let page = store.messages_after(MessageScope::Run(run), after, 10_000)?;
+        let page =
+            store.messages_after(MessageScope::Run(run), after, 10_000, study::rows::encode)?;
         let Some(last) = page.last() else { break };
         after = last.id;
         for m in &page {
