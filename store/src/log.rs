@@ -5,9 +5,10 @@
 //! the row, with an empty payload: readers get the bytes back through the caller's
 //! [`Encode`], which is where the LCM types live (the store knows none).
 
-use sqlx::QueryBuilder;
+use sqlx::sqlite::SqliteRow;
+use sqlx::{QueryBuilder, Row};
 
-use crate::{Result, Store};
+use crate::{Result, Store, StoreError};
 
 /// Rows per INSERT statement: well below SQLite's 32 766 bound variables for the widest table.
 const ROWS_PER_STATEMENT: usize = 400;
@@ -44,7 +45,7 @@ pub enum MessageScope {
 pub type RunSpan = (i64, i64, Option<i64>);
 
 /// A message as stored.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
 pub struct StoredMessage {
     pub id: i64,
     pub session_id: i64,
@@ -148,26 +149,6 @@ impl LoggedMessage {
             .and_then(|b| b.try_into().ok())
             .map(i64::from_be_bytes)
     }
-}
-
-/// A message with, where its payload is stored as its row alone, that row (columns 6 on: the
-/// hand's 16, then the plan's 50, in the order [`stored_message`] reads them). A macro, so that
-/// every query of it is one static string.
-macro_rules! message {
-    ($where:literal) => {
-        concat!("SELECT m.id, m.session_id, m.run_id, m.recv_utime, m.channel, m.payload, \
-     h.utime, h.seq, h.tracking, h.confidence, h.x, h.y, h.z, h.qw, h.qx, h.qy, h.qz, \
-     h.thumb, h.index_finger, h.middle, h.ring, h.little, \
-     g.utime, g.seq, g.hand_seq, g.controller, g.status, g.objective, g.iterations, g.solve_us, \
-     g.gamma, g.p_use, g.p_transfer, g.p_handover, \
-     g.r_x, g.r_y, g.r_z, g.r_rx, g.r_ry, g.r_rz, g.r_f1, g.r_f2, g.r_f3, \
-     g.h_x, g.h_y, g.h_z, g.h_rx, g.h_ry, g.h_rz, g.h_f1, g.h_f2, g.h_f3, \
-     g.pr_0, g.pr_1, g.pr_2, g.pr_3, g.pr_4, g.pr_5, g.pr_6, g.pr_7, g.hand_utime, g.status_text, \
-     g.w_0, g.w_1, g.w_2, g.w_3, g.w_4, g.w_5, g.w_6, g.w_7, g.w_8 \
-     FROM messages m \
-     LEFT JOIN hand_pose_rows h ON length(m.payload) = 0 AND h.message_id = m.id \
-     LEFT JOIN plan_rows g ON length(m.payload) = 0 AND g.message_id = m.id ", $where)
-    };
 }
 
 impl Store {
@@ -348,8 +329,6 @@ impl Store {
         Ok(())
     }
 
-    /// Up to `limit` messages with ids above `after` (in id order: the order received),
-    /// restricted to one session or one run: for exporting a log of any size page by page.
     /// A session's runs, by start; `None` for no such session.
     pub fn session_runs(&self, session_id: i64) -> Result<Option<Vec<RunSpan>>> {
         let exists: Option<i64> = self.block_on(
@@ -380,21 +359,18 @@ impl Store {
         payload: &[u8],
         encode: Encode,
     ) -> Result<bool> {
-        let rows = self.block_on(
-            sqlx::query(message!(
-                "WHERE m.session_id = ? AND m.recv_utime = ? AND m.channel = ?"
-            ))
+        let mut found: Vec<StoredMessage> = self.block_on(
+            sqlx::query_as(
+                "SELECT id, session_id, run_id, recv_utime, channel, payload FROM messages \
+                 WHERE session_id = ? AND recv_utime = ? AND channel = ?",
+            )
             .bind(session_id)
             .bind(recv_utime)
             .bind(channel)
             .fetch_all(&self.pool),
         )?;
-        for row in &rows {
-            if stored_message(row, encode)?.payload == payload {
-                return Ok(true);
-            }
-        }
-        Ok(false)
+        self.give_back_payloads(&mut found, encode)?;
+        Ok(found.iter().any(|m| m.payload == payload))
     }
 
     /// The committed run of a trial (`trial_results.trial_id`), if it has one.
@@ -419,88 +395,127 @@ impl Store {
         encode: Encode,
     ) -> Result<Vec<StoredMessage>> {
         let (sql, value) = match scope {
-            MessageScope::All => (message!("WHERE m.id > ? ORDER BY m.id LIMIT ?"), None),
+            MessageScope::All => (
+                "SELECT id, session_id, run_id, recv_utime, channel, payload FROM messages \
+                 WHERE id > ? ORDER BY id LIMIT ?",
+                None,
+            ),
             MessageScope::Session(s) => (
-                message!("WHERE m.id > ? AND m.session_id = ? ORDER BY m.id LIMIT ?"),
+                "SELECT id, session_id, run_id, recv_utime, channel, payload FROM messages \
+                 WHERE id > ? AND session_id = ? ORDER BY id LIMIT ?",
                 Some(s),
             ),
             MessageScope::Run(r) => (
-                message!("WHERE m.id > ? AND m.run_id = ? ORDER BY m.id LIMIT ?"),
+                "SELECT id, session_id, run_id, recv_utime, channel, payload FROM messages \
+                 WHERE id > ? AND run_id = ? ORDER BY id LIMIT ?",
                 Some(r),
             ),
         };
-        let mut q = sqlx::query(sql).bind(after);
+        let mut q = sqlx::query_as::<_, StoredMessage>(sql).bind(after);
         if let Some(v) = value {
             q = q.bind(v);
         }
-        let rows = self.block_on(q.bind(i64::from(limit)).fetch_all(&self.pool))?;
-        rows.iter().map(|r| stored_message(r, encode)).collect()
+        let mut page = self.block_on(q.bind(i64::from(limit)).fetch_all(&self.pool))?;
+        self.give_back_payloads(&mut page, encode)?;
+        Ok(page)
+    }
+
+    /// Fills in the payloads that are stored as their rows: the rows of those messages alone,
+    /// looked up by id (a JSON array bound as one value, so the statement stays static) and
+    /// re-encoded as they stream.
+    fn give_back_payloads(&self, page: &mut [StoredMessage], encode: Encode) -> Result<()> {
+        use futures_util::TryStreamExt;
+        let held: Vec<i64> = page
+            .iter()
+            .filter(|m| m.payload.is_empty())
+            .map(|m| m.id)
+            .collect();
+        if held.is_empty() {
+            return Ok(());
+        }
+        let ids = serde_json::to_string(&held).map_err(|e| StoreError::Corrupt(e.to_string()))?;
+        let mut bytes: std::collections::HashMap<i64, Option<Vec<u8>>> =
+            std::collections::HashMap::with_capacity(held.len());
+        self.block_on(async {
+            for (sql, row_of) in [
+                (
+                    HAND_ROWS,
+                    hand_row as fn(&SqliteRow) -> Result<Decoded, sqlx::Error>,
+                ),
+                (PLAN_ROWS, plan_row),
+            ] {
+                let mut rows = sqlx::query(sql).bind(&ids).fetch(&self.pool);
+                while let Some(row) = rows.try_next().await? {
+                    bytes.insert(row.try_get(0)?, encode(&row_of(&row)?));
+                }
+            }
+            Ok::<_, StoreError>(())
+        })?;
+        // A row exists only for a payload that decoded (8 bytes of fingerprint at least): an
+        // empty payload without one is an empty message, as received.
+        for m in page.iter_mut().filter(|m| m.payload.is_empty()) {
+            if let Some(again) = bytes.remove(&m.id) {
+                m.payload = again.ok_or_else(|| {
+                    StoreError::Corrupt(format!(
+                        "message {} ({}) is stored as a row that does not re-encode",
+                        m.id, m.channel
+                    ))
+                })?;
+            }
+        }
+        Ok(())
     }
 }
 
-fn stored_message(row: &sqlx::sqlite::SqliteRow, encode: Encode) -> Result<StoredMessage> {
-    use sqlx::Row;
-    let mut m = StoredMessage {
-        id: row.try_get(0)?,
-        session_id: row.try_get(1)?,
-        run_id: row.try_get(2)?,
-        recv_utime: row.try_get(3)?,
-        channel: row.try_get(4)?,
-        payload: row.try_get(5)?,
-    };
-    if !m.payload.is_empty() {
-        return Ok(m);
-    }
-    // A row exists only for a payload that decoded (8 bytes of fingerprint at least): an
-    // empty payload with a row is one stored as its row, one without is an empty message.
-    let row_of = if let Some(utime) = row.try_get::<Option<i64>, _>(6)? {
-        let v: [_; 12] = reals(row, 10)?;
-        Decoded::Hand(Box::new(HandRow {
-            utime,
-            seq: row.try_get(7)?,
-            tracking: row.try_get(8)?,
-            confidence: row.try_get(9)?,
-            position: [v[0], v[1], v[2]],
-            orientation: [v[3], v[4], v[5], v[6]],
-            fingers: [v[7], v[8], v[9], v[10], v[11]],
-        }))
-    } else if let Some(utime) = row.try_get::<Option<i64>, _>(22)? {
-        Decoded::Plan(Box::new(PlanRow {
-            utime,
-            seq: row.try_get(23)?,
-            hand_seq: row.try_get(24)?,
-            controller: row.try_get(25)?,
-            status: row.try_get(26)?,
-            objective: row.try_get(27)?,
-            iterations: row.try_get(28)?,
-            solve_us: row.try_get(29)?,
-            gamma: row.try_get(30)?,
-            p_task: reals(row, 31)?,
-            robot: reals(row, 34)?,
-            human: reals(row, 43)?,
-            p_robot: reals(row, 52)?,
-            hand_utime: row.try_get(60)?,
-            status_text: row.try_get(61)?,
-            weights: reals(row, 62)?,
-        }))
-    } else {
-        return Ok(m);
-    };
-    m.payload = encode(&row_of).ok_or_else(|| {
-        crate::StoreError::Corrupt(format!(
-            "message {} ({}) has an empty payload and no row that re-encodes it",
-            m.id, m.channel
-        ))
-    })?;
-    Ok(m)
+/// The rows of the messages whose ids are in the JSON array bound, in the order
+/// [`hand_row`] and [`plan_row`] read them (the message id first).
+const HAND_ROWS: &str = "SELECT message_id, utime, seq, tracking, confidence, x, y, z, \
+     qw, qx, qy, qz, thumb, index_finger, middle, ring, little \
+     FROM hand_pose_rows WHERE message_id IN (SELECT value FROM json_each(?))";
+const PLAN_ROWS: &str = "SELECT message_id, utime, seq, hand_seq, controller, status, \
+     objective, iterations, solve_us, gamma, p_use, p_transfer, p_handover, \
+     r_x, r_y, r_z, r_rx, r_ry, r_rz, r_f1, r_f2, r_f3, \
+     h_x, h_y, h_z, h_rx, h_ry, h_rz, h_f1, h_f2, h_f3, \
+     pr_0, pr_1, pr_2, pr_3, pr_4, pr_5, pr_6, pr_7, hand_utime, status_text, \
+     w_0, w_1, w_2, w_3, w_4, w_5, w_6, w_7, w_8 \
+     FROM plan_rows WHERE message_id IN (SELECT value FROM json_each(?))";
+
+fn hand_row(row: &SqliteRow) -> Result<Decoded, sqlx::Error> {
+    let v: [_; 12] = reals(row, 5)?;
+    Ok(Decoded::Hand(Box::new(HandRow {
+        utime: row.try_get(1)?,
+        seq: row.try_get(2)?,
+        tracking: row.try_get(3)?,
+        confidence: row.try_get(4)?,
+        position: [v[0], v[1], v[2]],
+        orientation: [v[3], v[4], v[5], v[6]],
+        fingers: [v[7], v[8], v[9], v[10], v[11]],
+    })))
+}
+
+fn plan_row(row: &SqliteRow) -> Result<Decoded, sqlx::Error> {
+    Ok(Decoded::Plan(Box::new(PlanRow {
+        utime: row.try_get(1)?,
+        seq: row.try_get(2)?,
+        hand_seq: row.try_get(3)?,
+        controller: row.try_get(4)?,
+        status: row.try_get(5)?,
+        objective: row.try_get(6)?,
+        iterations: row.try_get(7)?,
+        solve_us: row.try_get(8)?,
+        gamma: row.try_get(9)?,
+        p_task: reals(row, 10)?,
+        robot: reals(row, 13)?,
+        human: reals(row, 22)?,
+        p_robot: reals(row, 31)?,
+        hand_utime: row.try_get(39)?,
+        status_text: row.try_get(40)?,
+        weights: reals(row, 41)?,
+    })))
 }
 
 /// `N` nullable REAL columns from `from` on.
-fn reals<const N: usize>(
-    row: &sqlx::sqlite::SqliteRow,
-    from: usize,
-) -> Result<[Option<f64>; N], sqlx::Error> {
-    use sqlx::Row;
+fn reals<const N: usize>(row: &SqliteRow, from: usize) -> Result<[Option<f64>; N], sqlx::Error> {
     let mut a = [None; N];
     for (k, v) in a.iter_mut().enumerate() {
         *v = row.try_get(from + k)?;
@@ -514,6 +529,28 @@ mod tests {
     use crate::tests::fresh;
     use crate::{NewParticipant, PlannedBlock, PlannedTrial, Role};
     use planner::{Controller, Gain, Task};
+
+    /// A study with one operator planned `blocks`, and a session of theirs: (participant, session).
+    fn session(s: &Store, blocks: &[PlannedBlock]) -> (i64, i64) {
+        s.init_study(&crate::tests::study()).unwrap();
+        let p = s
+            .add_participant(
+                &NewParticipant {
+                    code: "P".into(),
+                    role: Role::Operator,
+                    position: 0,
+                    gain: None,
+                    sim_seed: None,
+                    enrolled_utime: 0,
+                },
+                blocks,
+            )
+            .unwrap();
+        let sess = s
+            .begin_session(p, crate::SessionMode::Lockstep, "h", 1, 0)
+            .unwrap();
+        (p, sess)
+    }
 
     fn no_rows(_: &Decoded) -> Option<Vec<u8>> {
         None
@@ -539,31 +576,17 @@ mod tests {
     #[test]
     fn rows_stand_in_for_their_payloads_and_come_back_byte_for_byte() {
         let (_d, s) = fresh();
-        s.init_study(&crate::tests::study()).unwrap();
-        let trial = PlannedTrial {
-            task: Task::Use,
-            trial: 1,
-            training: false,
-        };
-        let p = s
-            .add_participant(
-                &NewParticipant {
-                    code: "P".into(),
-                    role: Role::Operator,
-                    position: 0,
-                    gain: None,
-                    sim_seed: None,
-                    enrolled_utime: 0,
-                },
-                &[PlannedBlock {
-                    controller: Controller::Knitro,
-                    trials: vec![trial],
+        let (p, sess) = session(
+            &s,
+            &[PlannedBlock {
+                controller: Controller::Knitro,
+                trials: vec![PlannedTrial {
+                    task: Task::Use,
+                    trial: 1,
+                    training: false,
                 }],
-            )
-            .unwrap();
-        let sess = s
-            .begin_session(p, crate::SessionMode::Lockstep, "h", 1, 0)
-            .unwrap();
+            }],
+        );
         let trial_id = s.schedule(p).unwrap()[0].id;
         let run = s
             .begin_run(
@@ -655,7 +678,7 @@ mod tests {
             .unwrap_err();
         assert!(
             e.to_string()
-                .contains("message 1 (HAND_POSE) has an empty payload"),
+                .contains("message 1 (HAND_POSE) is stored as a row that does not re-encode"),
             "{e}"
         );
     }
@@ -663,23 +686,7 @@ mod tests {
     #[test]
     fn messages_come_back_byte_for_byte() {
         let (_d, s) = fresh();
-        s.init_study(&crate::tests::study()).unwrap();
-        let p = s
-            .add_participant(
-                &NewParticipant {
-                    code: "P".into(),
-                    role: Role::Operator,
-                    position: 0,
-                    gain: None,
-                    sim_seed: None,
-                    enrolled_utime: 0,
-                },
-                &[],
-            )
-            .unwrap();
-        let sess = s
-            .begin_session(p, crate::SessionMode::Lockstep, "h", 1, 0)
-            .unwrap();
+        let (_, sess) = session(&s, &[]);
         let batch: Vec<LoggedMessage> = (0..1000u32)
             .map(|i| LoggedMessage {
                 session_id: sess,
