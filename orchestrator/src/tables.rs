@@ -178,34 +178,50 @@ impl<W: std::io::Write> store::RowSink for RowWriter<'_, W> {
                 }
                 self.out.write_all(self.line.as_bytes())?;
             }
-            Format::Table => {
-                let r: Vec<String> = cells
-                    .iter()
-                    .map(|c| match c {
-                        Cell::Null => "NULL".into(),
-                        c => {
-                            let mut s = String::new();
-                            push_text(&mut s, *c);
-                            s
+            Format::Table => match &self.width {
+                // Past the sample: straight into the line, laid out as `line` does (left
+                // aligned, two spaces apart, no trailing blanks), with no String per cell.
+                Some(width) => {
+                    for (i, (c, w)) in cells.iter().zip(width).enumerate() {
+                        if i > 0 {
+                            self.line.push_str("  ");
                         }
-                    })
-                    .collect();
-                match &self.width {
-                    Some(w) => {
-                        let right = vec![false; w.len()];
-                        self.out.write_all(line(&r, w, &right).as_bytes())?;
+                        let start = self.line.len();
+                        table_cell(&mut self.line, *c);
+                        let n = self.line[start..].chars().count();
+                        self.line
+                            .extend(std::iter::repeat_n(' ', w.saturating_sub(n)));
                     }
-                    None => {
-                        self.held.push(r);
-                        if self.held.len() == TABLE_SAMPLE {
-                            self.release()?;
-                        }
+                    self.line.truncate(self.line.trim_end().len());
+                    self.line.push('\n');
+                    self.out.write_all(self.line.as_bytes())?;
+                }
+                None => {
+                    let r: Vec<String> = cells
+                        .iter()
+                        .map(|c| {
+                            let mut s = String::new();
+                            table_cell(&mut s, *c);
+                            s
+                        })
+                        .collect();
+                    self.held.push(r);
+                    if self.held.len() == TABLE_SAMPLE {
+                        self.release()?;
                     }
                 }
-            }
+            },
         }
         self.rows += 1;
         Ok(())
+    }
+}
+
+/// A table's cell: NULL spelled out (an empty cell would read as an empty text).
+fn table_cell(buf: &mut String, c: Cell<'_>) {
+    match c {
+        Cell::Null => buf.push_str("NULL"),
+        c => push_text(buf, c),
     }
 }
 
@@ -497,6 +513,40 @@ mod tests {
         assert_eq!(lines[0], "v");
         assert_eq!(lines[TABLE_SAMPLE + 1], "wider than the rest");
         assert_eq!(lines.last(), Some(&"(1001 rows)"));
+    }
+
+    #[test]
+    fn a_streamed_table_row_is_laid_out_as_a_held_one() {
+        use store::RowSink as _;
+        let cols: Vec<String> = ["n", "x", "name", "maybe"].map(String::from).to_vec();
+        let cell = |i: usize, k: usize| match k {
+            0 => Cell::Integer((i % 100) as i64 - 7),
+            1 => Cell::Real((i % 300) as f64 / 3.0),
+            2 => Cell::Text(["é", "tab\t", "trailing  ", ""][i % 4]),
+            _ => [Cell::Null, Cell::Blob(&[0xab, 1])][i % 2],
+        };
+        let n = TABLE_SAMPLE + 50;
+        let mut w = RowWriter::new(Vec::new(), Format::Table);
+        w.columns(&cols).unwrap();
+        let mut held = Vec::new();
+        for i in 0..n {
+            let cells: Vec<Cell<'_>> = (0..4).map(|k| cell(i, k)).collect();
+            w.row(&cells).unwrap();
+            held.push(
+                cells
+                    .iter()
+                    .map(|c| {
+                        let mut s = String::new();
+                        table_cell(&mut s, *c);
+                        s
+                    })
+                    .collect::<Vec<_>>(),
+            );
+        }
+        // The rows past the sample are no wider, so one layout of all of them is the same.
+        let mut want = aligned(&cols, &held, &[false; 4], 60);
+        want.push_str(&format!("({n} rows)\n"));
+        assert_eq!(String::from_utf8(w.finish().unwrap()).unwrap(), want);
     }
 
     #[test]

@@ -188,7 +188,7 @@ impl Store {
             .block_on(
                 SqlitePoolOptions::new()
                     // Read-only: two readers (an export streams two views at once).
-                    .max_connections(2)
+                    .max_connections(query::READERS as u32)
                     .connect_with(opts),
             )
             .map_err(open_err)?;

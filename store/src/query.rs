@@ -134,10 +134,24 @@ impl Store {
         &self,
         jobs: &mut [(String, S)],
     ) -> Result<Vec<u64>, S::Error> {
-        self.block_on(futures_util::future::try_join_all(
-            jobs.iter_mut()
-                .map(|(sql, sink)| self.read_only_job(sql, sink, true)),
-        ))
+        let mut rows = Vec::with_capacity(jobs.len());
+        for pair in jobs.chunks_mut(READERS) {
+            rows.extend(self.block_on(async {
+                // Both connections first: a statement waiting for its connection while the
+                // other streams would time out (the pool's 30 s) on a large study.
+                let mut conns = Vec::with_capacity(pair.len());
+                for _ in 0..pair.len() {
+                    conns.push(self.pool.acquire().await.map_err(refused_write)?);
+                }
+                futures_util::future::try_join_all(
+                    pair.iter_mut()
+                        .zip(conns)
+                        .map(|((sql, sink), conn)| self.job_on(conn, sql, sink, true)),
+                )
+                .await
+            })?);
+        }
+        Ok(rows)
     }
 
     async fn read_only_job<S: RowSink>(
@@ -146,7 +160,17 @@ impl Store {
         sink: &mut S,
         csv: bool,
     ) -> Result<u64, S::Error> {
-        let mut conn = self.pool.acquire().await.map_err(refused_write)?;
+        let conn = self.pool.acquire().await.map_err(refused_write)?;
+        self.job_on(conn, sql, sink, csv).await
+    }
+
+    async fn job_on<S: RowSink>(
+        &self,
+        mut conn: sqlx::pool::PoolConnection<sqlx::Sqlite>,
+        sql: &str,
+        sink: &mut S,
+        csv: bool,
+    ) -> Result<u64, S::Error> {
         sqlx::query("PRAGMA query_only = ON")
             .execute(&mut *conn)
             .await
@@ -170,6 +194,13 @@ impl Store {
         Ok(n)
     }
 }
+
+/// Connections a read-only store streams on at once (its pool's size).
+pub(crate) const READERS: usize = 2;
+
+/// Rows a stream takes before it lets the other stream of [`Store::stream_csv_all`] run: on
+/// the store's one thread, a stream whose rows are always ready would otherwise never yield.
+const FAIR_SHARE: u64 = 256;
 
 /// The statement's columns and the statement that writes its rows as CSV lines, if it can
 /// be wrapped (one SELECT, VALUES or WITH statement).
@@ -236,6 +267,9 @@ async fn each_line<S: RowSink>(
         let line: &str = r.try_get(0).map_err(refused_write)?;
         sink.csv_line(line)?;
         n += 1;
+        if n % FAIR_SHARE == 0 {
+            tokio::task::yield_now().await;
+        }
     }
     Ok(n)
 }
@@ -328,6 +362,9 @@ async fn each_row<S: RowSink>(
             .map_err(refused_write)?;
         sink.row(&cells)?;
         n += 1;
+        if n % FAIR_SHARE == 0 {
+            tokio::task::yield_now().await;
+        }
     }
     Ok(n)
 }
