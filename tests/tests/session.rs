@@ -140,6 +140,18 @@ fn a_live_simulated_session_records_every_trial_answer_and_published_message() {
             "--out",
             s(&export),
         ]);
+        // The trials' hand samples and plans are held by their rows alone, so the comparison
+        // below is of bytes re-encoded from rows (all of them but any holding a -0.0 or a NaN,
+        // which keep their payloads).
+        let held = count(
+            &db,
+            "SELECT count(*) FROM messages WHERE length(payload) = 0",
+        );
+        let rows = count(
+            &db,
+            "SELECT (SELECT count(*) FROM hand_pose_rows) + (SELECT count(*) FROM plan_rows)",
+        );
+        assert!(held > 0 && held <= rows, "{held} held of {rows}");
         let mut seen: BTreeMap<String, i64> = BTreeMap::new();
         let mut beats: BTreeMap<String, Beats> = BTreeMap::new();
         for e in lcm::EventLogReader::open(&export).unwrap() {
