@@ -22,6 +22,7 @@ pub mod affordance;
 pub mod bus;
 pub mod clock;
 pub mod demonstrator;
+pub mod depth;
 pub mod geometry;
 pub mod landmarks;
 pub mod mico;
