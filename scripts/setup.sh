@@ -1,13 +1,17 @@
 #!/usr/bin/env bash
 # Installs what telestudy needs, only when it is missing, and says what it does.
 #   scripts/setup.sh demo   system packages to build and run telestudy
-#   scripts/setup.sh test   the above, plus what the test suite drives (reference tools)
+#   scripts/setup.sh test   the above, plus what the test suite drives (reference tools and
+#                           the camera bridge's venv)
+#   scripts/setup.sh camera the camera bridge's venv (.venv-camera: MediaPipe, OpenCV,
+#                           pyrealsense2, pinned in scripts/camera/requirements.txt) and the
+#                           system library pyrealsense2 needs (libusb-1.0-0)
 # Debian/Ubuntu: apt-get (via sudo when not root). Elsewhere: checks and explains.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 mode=${1:-demo}
-case "$mode" in demo|test) ;; *) echo "usage: $0 demo|test" >&2; exit 2 ;; esac
+case "$mode" in demo|test|camera) ;; *) echo "usage: $0 demo|test|camera" >&2; exit 2 ;; esac
 
 say() { printf 'setup: %s\n' "$*"; }
 
@@ -26,6 +30,10 @@ if [ "$mode" = test ]; then
   # tmux: the console's end-to-end test drives it as an experimenter's terminal.
   packages+=(liblcm-java default-jdk-headless python3 python3-venv gcc tmux)
 fi
+if [ "$mode" = test ] || [ "$mode" = camera ]; then
+  # pyrealsense2 links libusb-1.0 (it does not import without it).
+  packages+=(libusb-1.0-0 python3 python3-venv)
+fi
 
 if command -v dpkg-query >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1; then
   missing=()
@@ -33,7 +41,7 @@ if command -v dpkg-query >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1; 
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
   done
   # Java and a venv-capable Python may come from elsewhere (a JDK, pyenv): accept those.
-  if [ "$mode" = test ]; then
+  if [ "$mode" != demo ]; then
     keep=()
     for p in "${missing[@]}"; do
       case "$p" in
@@ -84,5 +92,18 @@ if [ "$mode" = test ]; then
     bench/.venv/bin/pip install --quiet --disable-pip-version-check numpy scipy statsmodels
   else
     say "bench/.venv has numpy, scipy and statsmodels"
+  fi
+fi
+
+if [ "$mode" = test ] || [ "$mode" = camera ]; then
+  # The camera bridge's own venv, every package pinned (nothing is fetched when it runs).
+  if ! .venv-camera/bin/python -c 'import cv2, mediapipe, pyrealsense2' >/dev/null 2>&1 \
+      || ! cmp -s scripts/camera/requirements.txt .venv-camera/requirements.txt; then
+    say "installing the camera bridge's venv .venv-camera (scripts/camera/requirements.txt)"
+    [ -x .venv-camera/bin/python ] || python3 -m venv .venv-camera
+    .venv-camera/bin/pip install --quiet --disable-pip-version-check -r scripts/camera/requirements.txt
+    cp scripts/camera/requirements.txt .venv-camera/requirements.txt
+  else
+    say ".venv-camera has the camera bridge's packages"
   fi
 fi

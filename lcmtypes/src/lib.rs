@@ -40,4 +40,40 @@ pub mod channels {
         (HEARTBEAT, "telestudy.heartbeat_t"),
         (WORLD_STATE, "telestudy.world_state_t"),
     ];
+
+    /// Earlier versions of a channel's type, still found in recorded studies and logs: a
+    /// reader of recorded messages accepts them (see [`crate::decode_hand_pose`]).
+    pub const LEGACY: [(&str, &str); 1] = [(HAND_POSE, "telestudy.hand_pose_v1_t")];
+}
+
+/// A HAND_POSE payload of either version: version 1 (recorded before `lost` existed) comes
+/// back as version 2, a sample that is not tracking marked `LOST_NO_HAND` (the only reason
+/// version 1 had).
+pub fn decode_hand_pose(bytes: &[u8]) -> Result<telestudy::HandPoseT, lcm::DecodeError> {
+    use lcm::Message;
+    telestudy::HandPoseT::decode(bytes).or_else(|e| {
+        telestudy::HandPoseV1T::decode(bytes)
+            .map(telestudy::HandPoseT::from)
+            .map_err(|_| e)
+    })
+}
+
+impl From<telestudy::HandPoseV1T> for telestudy::HandPoseT {
+    /// Version 1's only reason for not tracking was "no hand".
+    fn from(v1: telestudy::HandPoseV1T) -> Self {
+        telestudy::HandPoseT {
+            lost: if v1.tracking {
+                telestudy::HandPoseT::LOST_NONE
+            } else {
+                telestudy::HandPoseT::LOST_NO_HAND
+            },
+            utime: v1.utime,
+            seq: v1.seq,
+            tracking: v1.tracking,
+            confidence: v1.confidence,
+            position: v1.position,
+            orientation: v1.orientation,
+            fingers: v1.fingers,
+        }
+    }
 }

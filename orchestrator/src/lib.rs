@@ -10,6 +10,7 @@
 //! Every SQL statement is in the `store` crate.
 #![forbid(unsafe_code)]
 
+pub mod camera;
 pub mod console;
 pub mod export;
 pub mod planning;

@@ -6,14 +6,16 @@
 //! - [`Intrinsics::deproject`]: pixel (u, v) at depth z to the camera frame (x right, y down,
 //!   z forward, metres), as `rs2_deproject_pixel_to_point` does for an undistorted model. A
 //!   model with distortion coefficients is refused rather than silently treated as pinhole.
-//! - [`palm_depth`]: holes (0) and samples outside the sensor's range are dropped; the median
-//!   of the rest is taken, and every sample farther from it than [`PALM_BAND`] is dropped as a
-//!   flying pixel (a pixel at the hand's edge that mixes hand and background) or background
-//!   seen through the fingers; the median of what remains is the palm's depth. Too few samples,
-//!   or a patch with no dominant surface, is an error with its reason: never a made-up depth.
+//! - [`palm_depth`]: holes (0) and samples outside the sensor's range are dropped; a plane is
+//!   fitted robustly to the rest (a seeded consensus of three-sample planes, then least
+//!   squares on its inliers), so flying pixels (at the hand's edge, mixing hand and
+//!   background) and background seen through the fingers drop out, and a palm seen at a slant
+//!   keeps its depth; the plane's depth along the palm pixel's ray is the palm's. Too few
+//!   samples, a patch with no dominant surface, or a palm seen edge-on is an error with its
+//!   reason: never a made-up depth.
 
-/// Samples within this distance of the patch's median are the palm (a palm facing the camera
-/// is within a centimetre of flat; a finger's width in front of it still counts).
+/// Samples within half this distance of the fitted plane are the palm (a palm is within a
+/// centimetre of flat).
 pub const PALM_BAND: f64 = 0.015;
 /// At least this share of a patch must be valid depth.
 pub const MIN_VALID_SHARE: f64 = 0.3;
@@ -34,6 +36,8 @@ pub enum DepthError {
         "no dominant surface in the palm's patch: {kept} of {valid} valid samples near its median"
     )]
     Scattered { kept: usize, valid: usize },
+    #[error("the palm is seen edge-on: its depth along the palm pixel's ray is not known")]
+    EdgeOn,
     #[error("pixel ({0}, {1}) is outside the {2}x{3} image")]
     OutsideImage(f64, f64, u32, u32),
 }
@@ -111,58 +115,97 @@ impl Intrinsics {
     }
 }
 
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
+/// How many planes through three samples the palm's fit tries (a fixed, seeded draw: the same
+/// patch gives the same depth).
+const PLANE_TRIALS: usize = 64;
 
-/// The palm's depth (metres) from the raw samples of its patch.
-pub fn palm_depth(samples: &[u16], depth_scale: f64) -> Result<f64, DepthError> {
+/// The palm's depth (metres) along the ray of pixel `centre`, from the raw samples of its
+/// patch (each with its pixel). Holes and samples out of range are dropped; a plane is fitted
+/// to the rest robustly (the plane through three samples that most samples lie within
+/// [`PALM_BAND`] / 2 of, refitted by least squares to those), so a palm seen at a slant keeps
+/// its depth and the table seen through the fingers, or a flying pixel at the hand's edge,
+/// does not pull it. The palm must be most of what the patch sees, and not seen edge-on.
+pub fn palm_depth(
+    k: &Intrinsics,
+    centre: (f64, f64),
+    samples: &[((f64, f64), u16)],
+) -> Result<f64, DepthError> {
+    use nalgebra::{Matrix3, Vector3};
     if samples.is_empty() {
         return Err(DepthError::NoSamples);
     }
-    let mut valid: Vec<f64> = samples
-        .iter()
-        .filter(|s| **s != 0)
-        .map(|s| f64::from(*s) * depth_scale)
-        .filter(|z| (RANGE.0..=RANGE.1).contains(z))
-        .collect();
-    let total = samples.len();
-    if valid.len() < MIN_SAMPLES || (valid.len() as f64) < MIN_VALID_SHARE * total as f64 {
-        return Err(DepthError::TooFewValid {
-            valid: valid.len(),
-            total,
-        });
+    let mut points = Vec::new();
+    for (pixel, raw) in samples {
+        let z = f64::from(*raw) * k.depth_scale;
+        if *raw != 0 && (RANGE.0..=RANGE.1).contains(&z) {
+            points.push(Vector3::from(k.deproject(*pixel, z)?));
+        }
     }
-    let centre = median(&mut valid);
-    let mut near: Vec<f64> = valid
-        .iter()
-        .copied()
-        .filter(|z| (z - centre).abs() <= PALM_BAND)
-        .collect();
-    // The palm must be most of what the patch sees: otherwise the median fell between two
-    // surfaces (a hand over the table's edge) and no depth is trustworthy.
-    if 2 * near.len() <= valid.len() {
+    let (valid, total) = (points.len(), samples.len());
+    if valid < MIN_SAMPLES || (valid as f64) < MIN_VALID_SHARE * total as f64 {
+        return Err(DepthError::TooFewValid { valid, total });
+    }
+    let near = |n: &Vector3<f64>, c: &Vector3<f64>, p: &Vector3<f64>| {
+        n.dot(&(p - c)).abs() <= PALM_BAND / 2.0
+    };
+    let mut rng = crate::random::SplitMix64::new(0x9a1b);
+    let mut best: Option<(usize, Vector3<f64>, Vector3<f64>)> = None;
+    for _ in 0..PLANE_TRIALS {
+        let pick = |rng: &mut crate::random::SplitMix64| (rng.next_u64() % valid as u64) as usize;
+        let (a, b, c) = (
+            points[pick(&mut rng)],
+            points[pick(&mut rng)],
+            points[pick(&mut rng)],
+        );
+        let n = (b - a).cross(&(c - a));
+        if n.norm() < 1e-9 {
+            continue;
+        }
+        let n = n.normalize();
+        let count = points.iter().filter(|p| near(&n, &a, p)).count();
+        if best.as_ref().is_none_or(|(k, ..)| count > *k) {
+            best = Some((count, n, a));
+        }
+    }
+    let Some((_, n, a)) = best else {
+        return Err(DepthError::Scattered { kept: 0, valid });
+    };
+    let inliers: Vec<Vector3<f64>> = points.iter().filter(|p| near(&n, &a, p)).copied().collect();
+    // The palm must be most of what the patch sees: otherwise no surface is the palm (a hand
+    // over the table's edge, a patch mostly background).
+    if 2 * inliers.len() <= valid {
         return Err(DepthError::Scattered {
-            kept: near.len(),
-            valid: valid.len(),
+            kept: inliers.len(),
+            valid,
         });
     }
-    Ok(median(&mut near))
-}
-
-/// The palm centre in the camera frame: its pixel deprojected at the patch's robust depth.
-pub fn palm_point(
-    k: &Intrinsics,
-    pixel: (f64, f64),
-    patch: &[u16],
-) -> Result<[f64; 3], DepthError> {
-    k.deproject(pixel, palm_depth(patch, k.depth_scale)?)
+    let c = inliers.iter().sum::<Vector3<f64>>() / inliers.len() as f64;
+    let cov = inliers
+        .iter()
+        .map(|p| (p - c) * (p - c).transpose())
+        .sum::<Matrix3<f64>>();
+    let eig = cov.symmetric_eigen();
+    let (i, _) = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .min_by(|x, y| x.1.total_cmp(y.1))
+        .ok_or(DepthError::NoSamples)?;
+    let normal = eig.eigenvectors.column(i).into_owned();
+    let ray = Vector3::new((centre.0 - k.cx) / k.fx, (centre.1 - k.cy) / k.fy, 1.0);
+    let den = normal.dot(&ray);
+    // Seen within 15° of edge-on, the plane's depth along the ray is not to be trusted.
+    if den.abs() < 0.26 * ray.norm() {
+        return Err(DepthError::EdgeOn);
+    }
+    let z = normal.dot(&c) / den;
+    if !(RANGE.0..=RANGE.1).contains(&z) {
+        return Err(DepthError::Scattered {
+            kept: inliers.len(),
+            valid,
+        });
+    }
+    Ok(z)
 }
 
 #[cfg(test)]
@@ -221,66 +264,108 @@ mod tests {
         }
     }
 
+    /// A 20 x 20 patch around (u0, v0), each pixel's raw sample from `f(i, u, v)`.
+    fn patch(u0: f64, v0: f64, f: impl Fn(usize, f64, f64) -> u16) -> Vec<((f64, f64), u16)> {
+        (0..400)
+            .map(|i| {
+                let (u, v) = (u0 - 10.0 + (i % 20) as f64, v0 - 10.0 + (i / 20) as f64);
+                ((u, v), f(i, u, v))
+            })
+            .collect()
+    }
+
     #[test]
     fn holes_and_flying_pixels_do_not_move_the_palm() {
+        let k = d435();
         let palm = 0.6;
-        let mut patch: Vec<u16> = (0..200).map(|i| mm(palm + wobble(i, 0.002))).collect();
-        for i in (0..200).step_by(5) {
-            patch[i] = 0; // holes
-        }
-        for i in (1..200).step_by(11) {
-            patch[i] = mm(1.4); // the table behind, through the fingers
-        }
-        for i in (2..200).step_by(13) {
-            patch[i] = mm(0.6 + 0.05 + wobble(i, 0.03)); // flying pixels at the edge
-        }
-        let z = palm_depth(&patch, 0.001).unwrap();
+        let centre = (k.cx, k.cy + k.fy * 0.25);
+        let p = patch(centre.0, centre.1, |i, _, _| {
+            if i % 5 == 0 {
+                0 // holes
+            } else if i % 11 == 1 {
+                mm(1.4) // the table behind, through the fingers
+            } else if i % 13 == 2 {
+                mm(0.6 + 0.05 + wobble(i, 0.03)) // flying pixels at the edge
+            } else {
+                mm(palm + wobble(i, 0.002))
+            }
+        });
+        let z = palm_depth(&k, centre, &p).unwrap();
         assert!((z - palm).abs() < 0.001, "{z}");
-        // The mean would have been pulled far off: the median and the band are what hold.
-        let valid: Vec<f64> = patch
+        // The mean would have been pulled far off: the fit's inliers are what hold.
+        let valid: Vec<f64> = p
             .iter()
-            .filter(|s| **s != 0)
-            .map(|s| f64::from(*s) * 0.001)
+            .filter(|s| s.1 != 0)
+            .map(|s| f64::from(s.1) * 0.001)
             .collect();
         let mean = valid.iter().sum::<f64>() / valid.len() as f64;
         assert!((mean - palm).abs() > 0.05, "{mean}");
+        let point = k.deproject(centre, z).unwrap();
+        assert!((point[1] - 0.25 * z).abs() < 1e-12 && point[0].abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_palm_seen_at_a_slant_keeps_its_depth_at_the_centre() {
         let k = d435();
-        let p = palm_point(&k, (k.cx, k.cy + k.fy * 0.25), &patch).unwrap();
-        assert!((p[1] - 0.25 * z).abs() < 1e-12 && p[0].abs() < 1e-12);
+        // The plane z = 0.7 + 0.8 x (about 39° from facing the camera), with noise and
+        // a third of the patch on the table 40 cm behind.
+        let depth_at = |u: f64, v: f64| {
+            let (rx, _ry) = ((u - k.cx) / k.fx, (v - k.cy) / k.fy);
+            0.7 / (1.0 - 0.8 * rx)
+        };
+        let centre = (k.cx + 40.0, k.cy - 20.0);
+        let p = patch(centre.0, centre.1, |i, u, v| {
+            if i % 3 == 0 {
+                mm(depth_at(u, v) + 0.4)
+            } else {
+                mm(depth_at(u, v) + wobble(i, 0.0015))
+            }
+        });
+        let z = palm_depth(&k, centre, &p).unwrap();
+        assert!((z - depth_at(centre.0, centre.1)).abs() < 0.001, "{z}");
+        // A median-and-band rule would have called this patch scattered: its depth spans
+        // more than the band.
+        let span = depth_at(centre.0 + 10.0, centre.1) - depth_at(centre.0 - 10.0, centre.1);
+        assert!(span > PALM_BAND, "{span}");
     }
 
     #[test]
     fn missing_or_ambiguous_depth_is_an_error_never_a_depth() {
-        assert_eq!(palm_depth(&[], 0.001), Err(DepthError::NoSamples));
+        let k = d435();
+        let c = (k.cx, k.cy);
+        assert_eq!(palm_depth(&k, c, &[]), Err(DepthError::NoSamples));
         assert_eq!(
-            palm_depth(&[0; 50], 0.001),
+            palm_depth(&k, c, &patch(c.0, c.1, |_, _, _| 0)),
             Err(DepthError::TooFewValid {
                 valid: 0,
-                total: 50
+                total: 400
             })
         );
         // Out of range counts as missing (a sample at 5 cm is the sensor's minimum-range noise).
-        let mut mostly_holes = vec![0u16; 100];
-        mostly_holes[..20].fill(600);
-        mostly_holes[20..40].fill(50);
+        let mostly_holes = patch(c.0, c.1, |i, _, _| match i % 10 {
+            0 | 1 => 600,
+            2 | 3 => 50,
+            _ => 0,
+        });
         assert_eq!(
-            palm_depth(&mostly_holes, 0.001),
+            palm_depth(&k, c, &mostly_holes),
             Err(DepthError::TooFewValid {
-                valid: 20,
-                total: 100
+                valid: 80,
+                total: 400
             })
         );
+        let four: Vec<((f64, f64), u16)> = (0..4).map(|i| ((c.0 + i as f64, c.1), 600)).collect();
         assert!(matches!(
-            palm_depth(&[600, 601, 602, 0], 0.001),
-            Err(DepthError::TooFewValid { valid: 3, .. })
+            palm_depth(&k, c, &four),
+            Err(DepthError::TooFewValid { valid: 4, .. })
         ));
-        // Half on the hand, half on the floor beyond it: no dominant surface.
-        let split: Vec<u16> = (0..100)
-            .map(|i| if i % 2 == 0 { 500 } else { 900 })
-            .collect();
-        assert!(matches!(
-            palm_depth(&split, 0.001),
-            Err(DepthError::Scattered { .. })
-        ));
+        // Half on the hand, half on the floor beyond its edge: no dominant surface (or, what
+        // the fit may find instead, a plane through both seen edge-on).
+        let split = patch(c.0, c.1, |_, u, _| if u < c.0 { 500 } else { 900 });
+        let r = palm_depth(&k, c, &split);
+        assert!(
+            matches!(r, Err(DepthError::Scattered { .. } | DepthError::EdgeOn)),
+            "{r:?}"
+        );
     }
 }

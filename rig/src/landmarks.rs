@@ -32,7 +32,7 @@ use crate::node_core::NodeCore;
 use crate::role::Role;
 
 use crate::bus::Node;
-use crate::geometry::{cross, dot3, norm3, quat_from_columns, scale3, sub3, Quat};
+use crate::geometry::{cross, dot3, norm3, quat_from_columns, rotate, scale3, sub3, Quat};
 use crate::outbox::Outbox;
 
 /// Summed flexion of a finger in a full fist: MCP 90°, PIP 110°, DIP 80° (radians).
@@ -197,6 +197,7 @@ impl LandmarksTracker {
                 position: p.position.to_vec(),
                 orientation: p.orientation.to_vec(),
                 fingers: p.fingers.map(|f| f as f32).to_vec(),
+                lost: HandPoseT::LOST_NONE,
             },
             None => HandPoseT {
                 utime: frame.utime.unwrap_or(now),
@@ -206,6 +207,7 @@ impl LandmarksTracker {
                 position: vec![0.0; 3],
                 orientation: vec![1.0, 0.0, 0.0, 0.0],
                 fingers: vec![0.0; 5],
+                lost: HandPoseT::LOST_NO_HAND,
             },
         })
     }
@@ -266,58 +268,59 @@ impl Node for LandmarksTracker {
     }
 }
 
+/// A model hand's 21 landmarks (for tests and synthetic clips): a right hand in its own frame (x toward the thumb side, y toward the fingers, z out of
+/// the palm), each finger bent by `bend` radians at each of its joints, then rotated by `q`
+/// and moved to `at`.
+pub fn model_hand(q: Quat, at: [f64; 3], bend: f64, left: bool) -> Vec<[f64; 3]> {
+    let mut pts = vec![[0.0; 3]; 21];
+    // MCPs across the palm, 8 cm from the wrist; thumb from the side.
+    let mcp_x = [0.03, 0.01, -0.01, -0.03];
+    for (f, x) in mcp_x.iter().enumerate() {
+        let base = 5 + 4 * f;
+        let mut p = [*x, 0.08, 0.0];
+        pts[base] = p;
+        // Straight, a finger goes on along its metacarpal (wrist → MCP); it curls toward
+        // the palm side (+z) by `bend` at each joint.
+        let m = scale3(p, 1.0 / norm3(p));
+        for j in 1..4 {
+            let a = bend * j as f64;
+            let dir = [m[0] * a.cos(), m[1] * a.cos(), a.sin()];
+            p = [
+                p[0] + 0.03 * dir[0],
+                p[1] + 0.03 * dir[1],
+                p[2] + 0.03 * dir[2],
+            ];
+            pts[base + j] = p;
+        }
+    }
+    pts[1] = [0.03, 0.02, 0.0];
+    let mut p = [0.05, 0.04, 0.0];
+    pts[2] = p;
+    for (j, slot) in pts.iter_mut().enumerate().take(5).skip(3) {
+        let a = bend * (j - 2) as f64;
+        let d = [a.cos() * 0.7, 0.7, a.sin()];
+        p = [
+            p[0] + 0.025 * d[0],
+            p[1] + 0.025 * d[1],
+            p[2] + 0.025 * d[2],
+        ];
+        *slot = p;
+    }
+    pts.iter()
+        .map(|v| {
+            // A left hand is the mirror image across the palm's y–z plane.
+            let v = if left { [-v[0], v[1], v[2]] } else { *v };
+            let r = rotate(q, v);
+            [r[0] + at[0], r[1] + at[1], r[2] + at[2]]
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
+    use super::model_hand as hand;
     use super::*;
     use crate::geometry::{angle_between, rotate};
-
-    /// A right hand in its own frame (x toward the thumb side, y toward the fingers, z out of
-    /// the palm), each finger bent by `bend` radians at each of its joints, then rotated by `q`
-    /// and moved to `at`.
-    fn hand(q: Quat, at: [f64; 3], bend: f64, left: bool) -> Vec<[f64; 3]> {
-        let mut pts = vec![[0.0; 3]; 21];
-        // MCPs across the palm, 8 cm from the wrist; thumb from the side.
-        let mcp_x = [0.03, 0.01, -0.01, -0.03];
-        for (f, x) in mcp_x.iter().enumerate() {
-            let base = 5 + 4 * f;
-            let mut p = [*x, 0.08, 0.0];
-            pts[base] = p;
-            // Straight, a finger goes on along its metacarpal (wrist → MCP); it curls toward
-            // the palm side (+z) by `bend` at each joint.
-            let m = scale3(p, 1.0 / norm3(p));
-            for j in 1..4 {
-                let a = bend * j as f64;
-                let dir = [m[0] * a.cos(), m[1] * a.cos(), a.sin()];
-                p = [
-                    p[0] + 0.03 * dir[0],
-                    p[1] + 0.03 * dir[1],
-                    p[2] + 0.03 * dir[2],
-                ];
-                pts[base + j] = p;
-            }
-        }
-        pts[1] = [0.03, 0.02, 0.0];
-        let mut p = [0.05, 0.04, 0.0];
-        pts[2] = p;
-        for (j, slot) in pts.iter_mut().enumerate().take(5).skip(3) {
-            let a = bend * (j - 2) as f64;
-            let d = [a.cos() * 0.7, 0.7, a.sin()];
-            p = [
-                p[0] + 0.025 * d[0],
-                p[1] + 0.025 * d[1],
-                p[2] + 0.025 * d[2],
-            ];
-            *slot = p;
-        }
-        pts.iter()
-            .map(|v| {
-                // A left hand is the mirror image across the palm's y–z plane.
-                let v = if left { [-v[0], v[1], v[2]] } else { *v };
-                let r = rotate(q, v);
-                [r[0] + at[0], r[1] + at[1], r[2] + at[2]]
-            })
-            .collect()
-    }
 
     fn frame(l: Vec<[f64; 3]>, handedness: &str) -> Frame {
         Frame {

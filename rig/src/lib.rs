@@ -20,6 +20,8 @@
 
 pub mod affordance;
 pub mod bus;
+pub mod calibration;
+pub mod camera;
 pub mod clock;
 pub mod demonstrator;
 pub mod depth;
@@ -35,6 +37,7 @@ pub mod random;
 pub mod role;
 pub mod sim;
 pub mod supervisor;
+pub mod synthetic_camera;
 pub mod topology;
 pub mod trials;
 pub mod wire;

@@ -125,7 +125,13 @@ impl BusMonitor {
         let Some(ty) = catalogue_type(channel) else {
             return Verdict::Foreign;
         };
-        if !matches!(lcmtypes::reencode(ty, data), Some(Ok(_))) {
+        let legacy = || {
+            channels::LEGACY
+                .iter()
+                .filter(|(ch, _)| *ch == channel)
+                .any(|(_, t)| matches!(lcmtypes::reencode(t, data), Some(Ok(_))))
+        };
+        if !matches!(lcmtypes::reencode(ty, data), Some(Ok(_))) && !legacy() {
             c.decode_errors += 1;
             return Verdict::DecodeError;
         }

@@ -588,6 +588,7 @@ impl Operator {
                 position: vec![0.0; 3],
                 orientation: vec![1.0, 0.0, 0.0, 0.0],
                 fingers: vec![0.0; 5],
+                lost: HandPoseT::LOST_NO_HAND,
             };
         }
         HandPoseT {
@@ -598,6 +599,7 @@ impl Operator {
             position: shaky.to_vec(),
             orientation: rotvec_to_quaternion(rot).to_vec(),
             fingers,
+            lost: HandPoseT::LOST_NONE,
         }
     }
 }

@@ -185,7 +185,8 @@ impl PlannerNode {
         let tolerance = i64::try_from(self.config.stale_after.as_micros()).unwrap_or(i64::MAX);
         let age = now.saturating_sub(m.utime);
         let stale = age > tolerance || age < -tolerance;
-        let hold = !m.tracking || stale;
+        // A sample that says why it is lost is not data, whatever its `tracking` claims.
+        let hold = !m.tracking || m.lost != HandPoseT::LOST_NONE || stale;
         // A hold is not solved (its plan is the clipped human input, and nothing moves): an
         // overloaded node that falls behind catches up instead of solving stale samples.
         let req = PlanRequest {
@@ -308,7 +309,7 @@ impl Node for PlannerNode {
 
     fn on_message(&mut self, channel: &str, data: &[u8], now: i64, out: &mut Outbox) {
         if channel == channels::HAND_POSE {
-            match HandPoseT::decode(data) {
+            match lcmtypes::decode_hand_pose(data) {
                 Ok(m) => {
                     if let Some(o) = self.on_hand_pose(&m, now) {
                         out.publish(channels::GRASP_PLAN, &o.plan);
@@ -372,6 +373,7 @@ mod tests {
             position: vec![-0.06, 0.45, 0.06],
             orientation: vec![0.8253, 0.0, 0.5646, 0.0],
             fingers: vec![0.8; 5],
+            lost: HandPoseT::LOST_NONE,
         }
     }
 

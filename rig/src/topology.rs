@@ -16,6 +16,8 @@ use std::time::Duration;
 use planner::Planner;
 
 use crate::bus::{Lockstep, LockstepError, Node};
+use crate::calibration::Rigid;
+use crate::camera::CameraTracker;
 use crate::clock::{Clock, ManualClock};
 use crate::landmarks::LandmarksTracker;
 use crate::mico::{MicoConfig, MicoNode, SimArm, HOME};
@@ -32,6 +34,9 @@ pub enum TrackerSource {
     Sim { participant_seed: u64 },
     /// MediaPipe-Hands-style landmarks as JSON lines on stdin.
     Landmarks,
+    /// The depth camera bridge's lines (its input, calibration and process are the camera
+    /// node's own options: `rig up` does not start it).
+    Camera,
 }
 
 /// The settings of one node: what `telestudy node …` takes, and what [`NodeSpec::build`]
@@ -142,6 +147,7 @@ impl NodeSpec {
                         push("--participant-seed", participant_seed.to_string());
                     }
                     TrackerSource::Landmarks => push("--source", "landmarks".into()),
+                    TrackerSource::Camera => push("--source", "camera".into()),
                 }
                 push("--rate-hz", rate_hz.to_string());
             }
@@ -202,6 +208,14 @@ impl NodeSpec {
                 let lines = deps.lines.ok_or(TopologyError::NoLandmarks)?;
                 Box::new(LandmarksTracker::new(lines, now))
             }
+            NodeSpec::Tracker {
+                source: TrackerSource::Camera,
+                ..
+            } => {
+                let lines = deps.lines.ok_or(TopologyError::NoLandmarks)?;
+                let cal = deps.camera_to_table.ok_or(TopologyError::NoCalibration)?;
+                Box::new(CameraTracker::new(lines, cal, now))
+            }
         })
     }
 }
@@ -213,16 +227,20 @@ pub struct Deps {
     pub planner: Option<Planner>,
     /// The clock that times the planner's solves (default: the wall clock).
     pub stopwatch: Option<Arc<dyn Clock>>,
-    /// The landmark tracker's input lines.
+    /// The landmark or camera tracker's input lines.
     pub lines: Option<Receiver<String>>,
+    /// The camera tracker's calibration (camera → table).
+    pub camera_to_table: Option<Rigid>,
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum TopologyError {
     #[error("the planner node needs a planner")]
     NoPlanner,
-    #[error("the landmarks tracker needs its input lines")]
+    #[error("the landmarks or camera tracker needs its input lines")]
     NoLandmarks,
+    #[error("the camera tracker needs its calibration")]
+    NoCalibration,
     #[error("planner node")]
     Planner(#[from] PlannerNodeError),
     #[error("lockstep rig")]
@@ -284,6 +302,7 @@ impl Topology {
                 },
                 stopwatch: Some(stopwatch),
                 lines: None,
+                camera_to_table: None,
             };
             nodes.push((spec.role(), spec.build(now, deps)?));
         }
@@ -355,6 +374,7 @@ mod tests {
                 planner: Some(planner.clone()),
                 stopwatch: None,
                 lines: if landmarks { lines.take() } else { None },
+                camera_to_table: None,
             };
             let node = spec.build(0, deps).unwrap();
             assert_eq!(node.name(), spec.role().name());

@@ -327,7 +327,7 @@ impl Node for World {
                     false
                 }
             },
-            c if c == channels::HAND_POSE => match HandPoseT::decode(data) {
+            c if c == channels::HAND_POSE => match lcmtypes::decode_hand_pose(data) {
                 Ok(m) => {
                     self.core.observe_seq(channel, m.seq);
                     self.hand(&m);

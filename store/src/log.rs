@@ -116,6 +116,8 @@ pub struct HandRow {
     pub position: [Option<f64>; 3],
     pub orientation: [Option<f64>; 4],
     pub fingers: [Option<f64>; 5],
+    /// `hand_pose_t.lost`; `None` for a version-1 message (schema 4 on), which had no reason.
+    pub lost: Option<i64>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -199,7 +201,7 @@ impl Store {
                 if !hands.is_empty() {
                     let mut q = QueryBuilder::new(
                         "INSERT INTO hand_pose_rows (message_id, run_id, utime, seq, tracking, confidence, \
-                         x, y, z, qw, qx, qy, qz, thumb, index_finger, middle, ring, little) ",
+                         x, y, z, qw, qx, qy, qz, thumb, index_finger, middle, ring, little, lost) ",
                     );
                     q.push_values(hands, |mut b, (id, run, h)| {
                         b.push_bind(id)
@@ -211,6 +213,7 @@ impl Store {
                         for v in h.position.iter().chain(&h.orientation).chain(&h.fingers) {
                             b.push_bind(*v);
                         }
+                        b.push_bind(h.lost);
                     });
                     q.build().execute(&mut *tx).await?;
                 }
@@ -470,7 +473,7 @@ impl Store {
 /// The rows of the messages whose ids are in the JSON array bound, in the order
 /// [`hand_row`] and [`plan_row`] read them (the message id first).
 const HAND_ROWS: &str = "SELECT message_id, utime, seq, tracking, confidence, x, y, z, \
-     qw, qx, qy, qz, thumb, index_finger, middle, ring, little \
+     qw, qx, qy, qz, thumb, index_finger, middle, ring, little, lost \
      FROM hand_pose_rows WHERE message_id IN (SELECT value FROM json_each(?))";
 const PLAN_ROWS: &str = "SELECT message_id, utime, seq, hand_seq, controller, status, \
      objective, iterations, solve_us, gamma, p_use, p_transfer, p_handover, \
@@ -490,6 +493,7 @@ fn hand_row(row: &SqliteRow) -> Result<Decoded, sqlx::Error> {
         position: [v[0], v[1], v[2]],
         orientation: [v[3], v[4], v[5], v[6]],
         fingers: [v[7], v[8], v[9], v[10], v[11]],
+        lost: row.try_get(17)?,
     })))
 }
 
@@ -604,6 +608,7 @@ mod tests {
             position: [Some(0.1), Some(-0.2), Some(1e-300)],
             orientation: [Some(1.0), Some(0.0), Some(0.0), Some(0.0)],
             fingers: [Some(0.25); 5],
+            lost: Some(0),
         }));
         let plan = |hand_utime| {
             Decoded::Plan(Box::new(PlanRow {

@@ -39,7 +39,9 @@ impl Live {
     /// Keeps the latest of the streams the console shows.
     pub fn observe(&mut self, channel: &str, data: &[u8]) {
         match channel {
-            channels::HAND_POSE => self.hand = HandPoseT::decode(data).ok().or(self.hand.take()),
+            channels::HAND_POSE => {
+                self.hand = lcmtypes::decode_hand_pose(data).ok().or(self.hand.take())
+            }
             channels::GRASP_PLAN => self.plan = GraspPlanT::decode(data).ok().or(self.plan.take()),
             channels::MICO_STATUS => self.arm = ArmStatusT::decode(data).ok().or(self.arm.take()),
             channels::WORLD_STATE => {

@@ -6,7 +6,7 @@
 
 use lcm::Message;
 use lcmtypes::channels;
-use lcmtypes::telestudy::{GraspPlanT, HandPoseT};
+use lcmtypes::telestudy::{GraspPlanT, HandPoseT, HandPoseV1T};
 use planner::{Controller, Probability};
 use rig::wire::Code;
 use store::{Decoded, HandRow, LoggedMessage, PlanRow};
@@ -34,10 +34,16 @@ pub fn decode(m: &mut LoggedMessage) {
         return;
     }
     m.decoded = if m.channel == channels::HAND_POSE {
+        // Version 2, or version 1 (recorded before `lost`): the row says which (`lost` NULL).
         HandPoseT::decode(&m.payload)
-            .ok()
-            .filter(|h| !h.confidence.is_nan())
             .map(|h| {
+                let lost = Some(i64::from(h.lost));
+                (h, lost)
+            })
+            .or_else(|_| HandPoseV1T::decode(&m.payload).map(|h| (HandPoseT::from(h), None)))
+            .ok()
+            .filter(|(h, _)| !h.confidence.is_nan())
+            .map(|(h, lost)| {
                 let fingers: Vec<f64> = h.fingers.iter().map(|f| f64::from(*f)).collect();
                 Decoded::Hand(Box::new(HandRow {
                     utime: h.utime,
@@ -47,6 +53,7 @@ pub fn decode(m: &mut LoggedMessage) {
                     position: arr(&h.position),
                     orientation: arr(&h.orientation),
                     fingers: arr(&fingers),
+                    lost,
                 }))
             })
     } else if m.channel == channels::GRASP_PLAN {
@@ -106,17 +113,26 @@ fn floats<const N: usize>(v: &[Option<f64>; N]) -> Option<Vec<f32>> {
 /// SQLite does not keep exactly, a shape other than the study's, a row logged before schema 3).
 pub fn encode(d: &Decoded) -> Option<Vec<u8>> {
     match d {
-        Decoded::Hand(h) => HandPoseT {
-            utime: h.utime,
-            seq: h.seq,
-            tracking: h.tracking,
-            confidence: stored(h.confidence)? as f32,
-            position: all(&h.position)?,
-            orientation: all(&h.orientation)?,
-            fingers: floats(&h.fingers)?,
+        Decoded::Hand(h) => {
+            let v1 = HandPoseV1T {
+                utime: h.utime,
+                seq: h.seq,
+                tracking: h.tracking,
+                confidence: stored(h.confidence)? as f32,
+                position: all(&h.position)?,
+                orientation: all(&h.orientation)?,
+                fingers: floats(&h.fingers)?,
+            };
+            match h.lost {
+                None => v1.encode().ok(),
+                Some(lost) => HandPoseT {
+                    lost: i8::try_from(lost).ok()?,
+                    ..HandPoseT::from(v1)
+                }
+                .encode()
+                .ok(),
+            }
         }
-        .encode()
-        .ok(),
         Decoded::Plan(p) => {
             let p_task = all(&p.p_task)?;
             let tasks: Vec<Probability> = p_task
@@ -169,6 +185,7 @@ mod tests {
             position: vec![0.12, -0.3, 1.0 / 3.0],
             orientation: vec![0.5, 0.5, -0.5, 0.5],
             fingers: vec![0.0, 0.1, 0.7, 1.0, 0.333],
+            lost: HandPoseT::LOST_NONE,
         }
     }
 

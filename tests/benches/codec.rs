@@ -12,6 +12,7 @@ fn hand() -> HandPoseT {
         position: vec![0.05, 0.4, 0.12],
         orientation: vec![0.9, 0.1, 0.3, 0.2],
         fingers: vec![0.1, 0.2, 0.3, 0.4, 0.5],
+        lost: HandPoseT::LOST_NONE,
     }
 }
 

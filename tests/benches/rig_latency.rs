@@ -121,6 +121,7 @@ fn run(lcm: &Lcm, rate: f64, seconds: f64, first_seq: i64) -> Run {
             ],
             orientation: vec![0.8253, 0.0, 0.5646, 0.0],
             fingers: vec![0.7; 5],
+            lost: HandPoseT::LOST_NONE,
         };
         sent_at.lock().unwrap().insert(seq, now_us(t0));
         lcm.publish(channels::HAND_POSE, &m).unwrap();

@@ -27,6 +27,7 @@ fn pose(seq: i64) -> HandPoseT {
         position: vec![0.0; 3],
         orientation: vec![1.0, 0.0, 0.0, 0.0],
         fingers: vec![0.5; 5],
+        lost: HandPoseT::LOST_NONE,
         ..Default::default()
     }
 }

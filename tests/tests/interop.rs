@@ -22,6 +22,11 @@ fn pose(seq: i64) -> HandPoseT {
         position: vec![0.5, 0.25 * seq as f64, 0.125],
         orientation: vec![0.0, 1.0, 0.0, 0.0],
         fingers: vec![1.0, 0.5, 0.25, 0.0, 0.75],
+        lost: if seq % 2 == 0 {
+            HandPoseT::LOST_NONE
+        } else {
+            HandPoseT::LOST_NO_HAND
+        },
     }
 }
 

@@ -20,6 +20,7 @@ fn pose(seq: i64, utime: i64) -> HandPoseT {
         position: vec![-0.06, 0.45, 0.06],
         orientation: vec![0.8253, 0.0, 0.5646, 0.0],
         fingers: vec![0.8; 5],
+        lost: HandPoseT::LOST_NONE,
     }
 }
 

@@ -34,6 +34,7 @@ fn pose(seq: i64) -> HandPoseT {
         position: vec![0.1, 0.2, 0.3],
         orientation: vec![1.0, 0.0, 0.0, 0.0],
         fingers: vec![0.0, 0.2, 0.4, 0.6, 0.8],
+        lost: HandPoseT::LOST_NONE,
     }
 }
 

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
+use anyhow::Context as _;
 use clap::{Subcommand, ValueEnum};
 use orchestrator::planning::models;
 use planner::Hand;
@@ -81,15 +82,36 @@ pub enum NodeCommand {
         /// HAND_POSE rate, Hz.
         #[arg(long, default_value_t = 30.0, value_parser = positive_rate)]
         rate_hz: f64,
+        #[command(flatten)]
+        camera: CameraArgs,
     },
+}
+
+/// The depth camera's options (`--source camera`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct CameraArgs {
+    /// realsense (a live camera), a recorded .bag, or a recorded folder (`tracker record`).
+    #[arg(long, required_if_eq("source", "camera"))]
+    pub input: Option<String>,
+    /// The calibration file `tracker calibrate` wrote (camera → table).
+    #[arg(long, required_if_eq("source", "camera"))]
+    pub calibration: Option<PathBuf>,
+    /// Landmarks per frame instead of MediaPipe's (JSON lines; tests and re-runs).
+    #[arg(long)]
+    pub landmarks: Option<PathBuf>,
+    /// The camera venv's Python; default $TELESTUDY_CAMERA_PYTHON, else ./.venv-camera/bin/python.
+    #[arg(long)]
+    pub python: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Source {
     /// The simulated operator.
     Sim,
-    /// MediaPipe-Hands-style landmarks as JSON lines on stdin (scripts/camera_landmarks.py).
+    /// MediaPipe-Hands-style landmarks as JSON lines on stdin, metres, table frame.
     Landmarks,
+    /// A depth camera (RealSense) or its recording, through the camera bridge.
+    Camera,
 }
 
 impl NodeArgs {
@@ -160,10 +182,12 @@ pub fn spec(node: NodeCommand) -> (NodeArgs, NodeSpec) {
             source,
             participant_seed,
             rate_hz,
+            camera: _,
         } => {
             let source = match source {
                 Source::Sim => TrackerSource::Sim { participant_seed },
                 Source::Landmarks => TrackerSource::Landmarks,
+                Source::Camera => TrackerSource::Camera,
             };
             (common, NodeSpec::Tracker { source, rate_hz })
         }
@@ -171,6 +195,14 @@ pub fn spec(node: NodeCommand) -> (NodeArgs, NodeSpec) {
 }
 
 pub fn run(node: NodeCommand) -> anyhow::Result<()> {
+    let camera = match &node {
+        NodeCommand::Tracker {
+            source: Source::Camera,
+            camera,
+            ..
+        } => Some(camera.clone()),
+        _ => None,
+    };
     let (common, spec) = spec(node);
     let clock = common.clock()?;
     let mut deps = Deps::default();
@@ -202,6 +234,27 @@ pub fn run(node: NodeCommand) -> anyhow::Result<()> {
         });
         deps.lines = Some(rx);
     }
+    let mut bridge = None;
+    if let Some(c) = camera {
+        let (input, cal) = c
+            .input
+            .zip(c.calibration)
+            .ok_or_else(|| anyhow::anyhow!("--source camera needs --input and --calibration"))?;
+        let text = std::fs::read_to_string(&cal)
+            .with_context(|| format!("reading the calibration {}", cal.display()))?;
+        let rigid = rig::calibration::Calibration::parse(&text)
+            .and_then(|c| c.rigid())
+            .with_context(|| format!("the calibration {}", cal.display()))?;
+        let python = orchestrator::camera::python(c.python.as_deref())?;
+        let mut args = vec!["track".to_string(), "--input".into(), input];
+        if let Some(l) = c.landmarks {
+            args.extend(["--landmarks".into(), l.display().to_string()]);
+        }
+        let (b, rx) = orchestrator::camera::Bridge::spawn(&python, &args)?;
+        bridge = Some(b);
+        deps.lines = Some(rx);
+        deps.camera_to_table = Some(rigid);
+    }
     let mut node = spec.build(clock.now_utime(), deps)?;
     rig::supervisor::run_node(
         node.as_mut(),
@@ -209,5 +262,8 @@ pub fn run(node: NodeCommand) -> anyhow::Result<()> {
         clock.as_ref(),
         common.exit_with_parent,
     )?;
+    if let Some(b) = bridge {
+        b.wait()?;
+    }
     Ok(())
 }

@@ -646,6 +646,7 @@ mod tests {
                 confidence: 0.5,
                 position: vec![0.125, 0.25, 0.5],
                 fingers: vec![0.25; 5],
+                lost: HandPoseT::LOST_NONE,
                 ..HandPoseT::default()
             }),
             ..Live::default()

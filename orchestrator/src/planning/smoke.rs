@@ -152,6 +152,7 @@ fn samples(utime: i64) -> Result<Vec<(&'static str, Vec<u8>)>, lcm::EncodeError>
         position: vec![0.05, 0.40, 0.12],
         orientation: vec![1.0, 0.0, 0.0, 0.0],
         fingers: vec![0.1, 0.2, 0.2, 0.3, 0.3],
+        lost: HandPoseT::LOST_NONE,
     };
     let plan = GraspPlanT {
         utime,

@@ -6,7 +6,7 @@
 
 use lcm::Message;
 use lcmtypes::channels;
-use lcmtypes::telestudy::{GraspPlanT, HandPoseT, TrialControlT};
+use lcmtypes::telestudy::{GraspPlanT, TrialControlT};
 use planner::{Controller, Gain, Planner, Task};
 use rig::planner_node::{NodeConfig, PlannerNode};
 use rig::wire::Code;
@@ -102,7 +102,7 @@ pub fn replan(
                     }
                 }
                 channels::HAND_POSE => {
-                    if let Ok(h) = HandPoseT::decode(&m.payload) {
+                    if let Ok(h) = lcmtypes::decode_hand_pose(&m.payload) {
                         if let Some(out) = node.on_hand_pose(&h, m.recv_utime) {
                             frames.push(Frame {
                                 hand_seq: h.seq,

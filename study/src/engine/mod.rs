@@ -17,7 +17,7 @@
 
 use lcm::Message;
 use lcmtypes::channels;
-use lcmtypes::telestudy::{ArmStatusT, EstopT, GraspPlanT, HandPoseT, TrialControlT, WorldStateT};
+use lcmtypes::telestudy::{ArmStatusT, EstopT, GraspPlanT, TrialControlT, WorldStateT};
 use rig::monitor::{BusMonitor, Verdict};
 use rig::outbox::Outbox;
 use rig::wire::{self, Code, ObjectState};
@@ -114,7 +114,7 @@ impl<R: Recorder> Engine<R> {
                 }
             }
             c if c == channels::HAND_POSE => {
-                if let Ok(h) = HandPoseT::decode(data) {
+                if let Ok(h) = lcmtypes::decode_hand_pose(data) {
                     r.measures.hand(&h.position, h.tracking);
                 }
             }

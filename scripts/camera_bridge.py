@@ -1,0 +1,308 @@
+#!/usr/bin/env python3
+"""telestudy's camera bridge: sensor I/O only. Every number it prints is read off the camera,
+the recording or MediaPipe; all geometry (depth, deprojection, the table frame, orientation,
+closures, the marker's pose) is telestudy's, in Rust. Run by `telestudy node tracker --source
+camera` and `telestudy tracker ...`; its venv is made by `scripts/setup.sh camera`.
+
+    track   --input realsense|DIR|FILE.db3|FILE.bag [--landmarks FILE.jsonl] [--frames N]
+    record  --out DIR [--frames N]            (a live RealSense into a recorded folder)
+    detect  --input ... --dictionary NAME --id N [--frames N]   (ArUco corners, for calibration)
+    marker  --dictionary NAME --id N --pixels N --out FILE.png
+
+Lines on stdout (JSON): one "intrinsics" line, then one line per frame (see rig/src/camera.rs).
+A recorded folder: intrinsics.json, frames.csv (frame,utime), color/NNNNNN.png (8-bit),
+depth/NNNNNN.png (16-bit, depth units of intrinsics.json's depth_scale, aligned to colour).
+--landmarks replaces MediaPipe by recorded or synthetic landmarks (one JSON object per frame:
+{"frame": n, "hand": null | {"label", "score", "pixels", "world"}}), for tests: MediaPipe's
+detector needs a real hand.
+"""
+import argparse
+import csv
+import json
+import os
+import sys
+import time
+
+PALM = (0, 1, 5, 9, 13, 17)  # the landmarks whose bounding box is the depth crop
+
+
+def now_us():
+    return time.time_ns() // 1000
+
+
+def emit(obj):
+    sys.stdout.write(json.dumps(obj, separators=(",", ":")) + "\n")
+    sys.stdout.flush()
+
+
+def intrinsics_line(width, height, fx, fy, cx, cy, depth_scale, coeffs):
+    return {"type": "intrinsics", "width": width, "height": height, "fx": fx, "fy": fy,
+            "cx": cx, "cy": cy, "depth_scale": depth_scale, "coeffs": list(coeffs)}
+
+
+class Folder:
+    """A recorded folder, frame by frame (colour BGR uint8, depth uint16)."""
+
+    def __init__(self, path):
+        import cv2
+        self.cv2, self.path = cv2, path
+        with open(os.path.join(path, "intrinsics.json")) as f:
+            i = json.load(f)
+        self.intrinsics = intrinsics_line(i["width"], i["height"], i["fx"], i["fy"], i["cx"],
+                                          i["cy"], i["depth_scale"], i.get("coeffs", []))
+        with open(os.path.join(path, "frames.csv")) as f:
+            self.rows = [(int(r["frame"]), int(r["utime"])) for r in csv.DictReader(f)]
+
+    def frames(self):
+        start, first = None, None
+        for n, recorded in self.rows:
+            # Played at the recorded pace, as the camera delivered it.
+            if start is None:
+                start, first = time.monotonic(), recorded
+            wait = start + (recorded - first) / 1e6 - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            colour = self.cv2.imread(os.path.join(self.path, "color", f"{n:06d}.png"),
+                                     self.cv2.IMREAD_COLOR)
+            depth = self.cv2.imread(os.path.join(self.path, "depth", f"{n:06d}.png"),
+                                    self.cv2.IMREAD_UNCHANGED)
+            if depth is not None and depth.dtype.name != "uint16":
+                sys.exit(f"camera_bridge: {self.path}: depth/{n:06d}.png is not 16-bit")
+            # A recorded frame is stamped when it is read: it is fresh to the planner.
+            yield n, now_us(), colour, depth
+
+
+class RealSense:
+    """A live camera, or a .bag played back, with depth aligned to colour."""
+
+    def __init__(self, bag=None, width=640, height=480, fps=30):
+        import numpy as np
+        import pyrealsense2 as rs
+        self.np, self.rs = np, rs
+        self.pipe = rs.pipeline()
+        cfg = rs.config()
+        if bag:
+            cfg.enable_device_from_file(bag, repeat_playback=False)
+        else:
+            cfg.enable_stream(rs.stream.depth, width, height, rs.format.z16, fps)
+            cfg.enable_stream(rs.stream.color, width, height, rs.format.bgr8, fps)
+        profile = self.pipe.start(cfg)
+        self.bag = bag
+        if bag:
+            # Every recorded frame, in order: played without dropping any, at the recorded
+            # pace (kept by frames() from the recorded timestamps).
+            profile.get_device().as_playback().set_real_time(False)
+        self.align = rs.align(rs.stream.color)
+        depth_sensor = profile.get_device().first_depth_sensor()
+        self.scale = depth_sensor.get_depth_scale()
+        vp = profile.get_stream(rs.stream.color).as_video_stream_profile()
+        k = vp.get_intrinsics()
+        self.intrinsics = intrinsics_line(k.width, k.height, k.fx, k.fy, k.ppx, k.ppy,
+                                          self.scale, k.coeffs)
+
+    def frames(self):
+        rs, np = self.rs, self.np
+        start, first = None, None
+        while True:
+            try:
+                fs = self.pipe.wait_for_frames(5000)
+            except RuntimeError:
+                return  # the end of a recording, or a camera that stopped delivering
+            fs = self.align.process(fs)
+            c, d = fs.get_color_frame(), fs.get_depth_frame()
+            if not c:
+                continue
+            if self.bag:
+                recorded = c.get_timestamp() / 1000.0
+                if start is None:
+                    start, first = time.monotonic(), recorded
+                wait = start + (recorded - first) - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
+                stamp = now_us()
+            elif c.get_frame_timestamp_domain() == rs.timestamp_domain.global_time:
+                stamp = int(c.get_timestamp() * 1000)
+            else:
+                stamp = now_us()
+            colour = np.asanyarray(c.get_data())
+            depth = np.asanyarray(d.get_data()) if d else None
+            yield c.get_frame_number(), stamp, colour, depth
+
+    def close(self):
+        self.pipe.stop()
+
+
+def open_input(spec):
+    if spec == "realsense":
+        return RealSense()
+    # librealsense 2.59 records rosbag2 (.db3); the RealSense Viewer's older .bag too.
+    if spec.endswith(".bag") or spec.endswith(".db3"):
+        return RealSense(bag=spec)
+    return Folder(spec)
+
+
+class Landmarks:
+    """MediaPipe Hands (the paper's tracker), or landmarks read from a file."""
+
+    def __init__(self, path):
+        self.table = None
+        if path:
+            self.table = {}
+            with open(path) as f:
+                for line in f:
+                    if line.strip():
+                        o = json.loads(line)
+                        self.table[o["frame"]] = o["hand"]
+        else:
+            import cv2
+            import mediapipe as mp
+            self.cv2 = cv2
+            self.hands = mp.solutions.hands.Hands(max_num_hands=1, model_complexity=1)
+
+    def find(self, n, colour):
+        if self.table is not None:
+            return self.table.get(n)
+        h, w = colour.shape[:2]
+        r = self.hands.process(self.cv2.cvtColor(colour, self.cv2.COLOR_BGR2RGB))
+        if not r.multi_hand_landmarks:
+            return None
+        image = r.multi_hand_landmarks[0].landmark
+        world = r.multi_hand_world_landmarks[0].landmark
+        side = r.multi_handedness[0].classification[0]
+        # MediaPipe's image landmarks are normalised to the image size: pixels are x*w, y*h.
+        return {"label": side.label, "score": side.score,
+                "pixels": [[p.x * w, p.y * h] for p in image],
+                "world": [[p.x, p.y, p.z] for p in world]}
+
+
+def crop(depth, pixels):
+    """The depth image's samples in the bounding box of the palm's landmarks."""
+    if depth is None:
+        return None
+    h, w = depth.shape[:2]
+    us = [pixels[i][0] for i in PALM]
+    vs = [pixels[i][1] for i in PALM]
+    x0, x1 = max(0, int(min(us))), min(w, int(max(us)) + 2)
+    y0, y1 = max(0, int(min(vs))), min(h, int(max(vs)) + 2)
+    if x0 >= x1 or y0 >= y1:
+        return {"x0": 0, "y0": 0, "width": 0, "height": 0, "data": []}
+    box = depth[y0:y1, x0:x1]
+    return {"x0": x0, "y0": y0, "width": x1 - x0, "height": y1 - y0,
+            "data": box.reshape(-1).tolist()}
+
+
+def track(args):
+    source = open_input(args.input)
+    finder = Landmarks(args.landmarks)
+    emit(source.intrinsics)
+    for count, (n, stamp, colour, depth) in enumerate(source.frames()):
+        if args.frames and count >= args.frames:
+            break
+        hand = finder.find(n, colour)
+        emit({"type": "frame", "frame": n, "capture_utime": stamp, "hand": hand,
+              "depth": crop(depth, hand["pixels"]) if hand else None})
+
+
+def record(args):
+    import cv2
+    cam = RealSense()
+    os.makedirs(os.path.join(args.out, "color"))
+    os.makedirs(os.path.join(args.out, "depth"))
+    k = dict(cam.intrinsics)
+    del k["type"]
+    with open(os.path.join(args.out, "intrinsics.json"), "w") as f:
+        json.dump(k, f, indent=1)
+    with open(os.path.join(args.out, "frames.csv"), "w", newline="") as f:
+        out = csv.writer(f)
+        out.writerow(["frame", "utime"])
+        for i, (_n, stamp, colour, depth) in enumerate(cam.frames()):
+            if args.frames and i >= args.frames:
+                break
+            cv2.imwrite(os.path.join(args.out, "color", f"{i:06d}.png"), colour)
+            cv2.imwrite(os.path.join(args.out, "depth", f"{i:06d}.png"), depth)
+            out.writerow([i, stamp])
+            print(f"record: frame {i}", file=sys.stderr, flush=True)
+    cam.close()
+
+
+def aruco(name):
+    import cv2
+    d = getattr(cv2.aruco, "DICT_" + name, None)
+    if d is None:
+        sys.exit(f"camera_bridge: no ArUco dictionary {name!r} (e.g. 4X4_50, 5X5_100)")
+    return cv2.aruco.getPredefinedDictionary(d)
+
+
+def detect(args):
+    import cv2
+    source = open_input(args.input)
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    detector = cv2.aruco.ArucoDetector(aruco(args.dictionary), params)
+    emit(source.intrinsics)
+    for count, (n, _stamp, colour, depth) in enumerate(source.frames()):
+        if args.frames and count >= args.frames:
+            break
+        grey = cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY)
+        corners, ids, rejected = detector.detectMarkers(grey)
+        found = []
+        for c, i in zip(corners, [] if ids is None else ids.reshape(-1)):
+            if int(i) == args.id:
+                found.append([[float(x), float(y)] for x, y in c.reshape(4, 2)])
+        line = {"type": "markers", "frame": n, "id": args.id, "found": found,
+                "rejected": len(rejected),
+                # Sharpness: the variance of the Laplacian (low when blurred).
+                "sharpness": float(cv2.Laplacian(grey, cv2.CV_64F).var()),
+                "depth": None}
+        if found and depth is not None:
+            pixels = found[0]
+            h, w = depth.shape[:2]
+            x0, x1 = max(0, int(min(p[0] for p in pixels))), min(w, int(max(p[0] for p in pixels)) + 2)
+            y0, y1 = max(0, int(min(p[1] for p in pixels))), min(h, int(max(p[1] for p in pixels)) + 2)
+            line["depth"] = {"x0": x0, "y0": y0, "width": x1 - x0, "height": y1 - y0,
+                             "data": depth[y0:y1, x0:x1].reshape(-1).tolist()}
+        emit(line)
+
+
+def marker(args):
+    import cv2
+    image = cv2.aruco.generateImageMarker(aruco(args.dictionary), args.id, args.pixels)
+    # A white margin of one module's width all round: the detector needs the quiet zone.
+    margin = args.pixels // 6
+    image = cv2.copyMakeBorder(image, margin, margin, margin, margin, cv2.BORDER_CONSTANT,
+                               value=255)
+    if not cv2.imwrite(args.out, image):
+        sys.exit(f"camera_bridge: cannot write {args.out}")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("track")
+    t.add_argument("--input", required=True)
+    t.add_argument("--landmarks")
+    t.add_argument("--frames", type=int)
+    r = sub.add_parser("record")
+    r.add_argument("--out", required=True)
+    r.add_argument("--frames", type=int)
+    d = sub.add_parser("detect")
+    d.add_argument("--input", required=True)
+    d.add_argument("--dictionary", default="4X4_50")
+    d.add_argument("--id", type=int, default=0)
+    d.add_argument("--frames", type=int, default=30)
+    m = sub.add_parser("marker")
+    m.add_argument("--dictionary", default="4X4_50")
+    m.add_argument("--id", type=int, default=0)
+    m.add_argument("--pixels", type=int, required=True)
+    m.add_argument("--out", required=True)
+    args = ap.parse_args()
+    try:
+        {"track": track, "record": record, "detect": detect, "marker": marker}[args.command](args)
+    except BrokenPipeError:
+        pass  # telestudy stopped reading: it is ending
+    except (OSError, RuntimeError, ValueError, KeyError) as e:
+        sys.exit(f"camera_bridge: {args.command}: {e}")
+
+
+if __name__ == "__main__":
+    main()
