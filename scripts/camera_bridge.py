@@ -5,7 +5,7 @@ closures, the marker's pose) is telestudy's, in Rust. Run by `telestudy node tra
 camera` and `telestudy tracker ...`; its venv is made by `scripts/setup.sh camera`.
 
     track   --input realsense|DIR|FILE.db3|FILE.bag [--landmarks FILE.jsonl] [--frames N]
-    record  --out DIR [--frames N]            (a live RealSense into a recorded folder)
+    record  --out DIR [--input realsense|FILE.db3|FILE.bag] [--frames N]   (into a folder)
     detect  --input ... --dictionary NAME --id N [--frames N]   (ArUco corners, for calibration)
     marker  --dictionary NAME --id N --pixels N --out FILE.png
 
@@ -96,7 +96,15 @@ class RealSense:
         depth_sensor = profile.get_device().first_depth_sensor()
         self.scale = depth_sensor.get_depth_scale()
         vp = profile.get_stream(rs.stream.color).as_video_stream_profile()
+        dp = profile.get_stream(rs.stream.depth).as_video_stream_profile()
         k = vp.get_intrinsics()
+        # A recording whose depth already is the colour camera's (same model, no offset
+        # between them) is used as it is: aligning it again would punch holes in it.
+        e, kd = dp.get_extrinsics_to(vp), dp.get_intrinsics()
+        self.aligned = (list(e.rotation) == [1, 0, 0, 0, 1, 0, 0, 0, 1]
+                        and list(e.translation) == [0, 0, 0]
+                        and (kd.width, kd.height, kd.fx, kd.fy, kd.ppx, kd.ppy)
+                        == (k.width, k.height, k.fx, k.fy, k.ppx, k.ppy))
         self.intrinsics = intrinsics_line(k.width, k.height, k.fx, k.fy, k.ppx, k.ppy,
                                           self.scale, k.coeffs)
 
@@ -108,7 +116,8 @@ class RealSense:
                 fs = self.pipe.wait_for_frames(5000)
             except RuntimeError:
                 return  # the end of a recording, or a camera that stopped delivering
-            fs = self.align.process(fs)
+            if not self.aligned:
+                fs = self.align.process(fs)
             c, d = fs.get_color_frame(), fs.get_depth_frame()
             if not c:
                 continue
@@ -205,7 +214,7 @@ def track(args):
 
 def record(args):
     import cv2
-    cam = RealSense()
+    cam = open_input(args.input)
     os.makedirs(os.path.join(args.out, "color"))
     os.makedirs(os.path.join(args.out, "depth"))
     k = dict(cam.intrinsics)
@@ -215,14 +224,18 @@ def record(args):
     with open(os.path.join(args.out, "frames.csv"), "w", newline="") as f:
         out = csv.writer(f)
         out.writerow(["frame", "utime"])
-        for i, (_n, stamp, colour, depth) in enumerate(cam.frames()):
+        # Frames keep the camera's (or the recording's) frame numbers.
+        for i, (n, stamp, colour, depth) in enumerate(cam.frames()):
             if args.frames and i >= args.frames:
                 break
-            cv2.imwrite(os.path.join(args.out, "color", f"{i:06d}.png"), colour)
-            cv2.imwrite(os.path.join(args.out, "depth", f"{i:06d}.png"), depth)
-            out.writerow([i, stamp])
-            print(f"record: frame {i}", file=sys.stderr, flush=True)
-    cam.close()
+            if depth is None:
+                print(f"record: frame {n} has no depth: left out", file=sys.stderr, flush=True)
+                continue
+            cv2.imwrite(os.path.join(args.out, "color", f"{n:06d}.png"), colour)
+            cv2.imwrite(os.path.join(args.out, "depth", f"{n:06d}.png"), depth)
+            out.writerow([n, stamp])
+            if i % 30 == 0:
+                print(f"record: frame {i}", file=sys.stderr, flush=True)
 
 
 def aruco(name):
@@ -244,13 +257,24 @@ def detect(args):
         if args.frames and count >= args.frames:
             break
         grey = cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY)
-        corners, ids, rejected = detector.detectMarkers(grey)
-        found = []
+        # Detected on the image padded with white, so that a marker cut by the image's edge
+        # still closes into a candidate (telestudy tells the user it is cut off); corners are
+        # given back in the image's own pixels.
+        pad = 40
+        padded = cv2.copyMakeBorder(grey, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=255)
+        corners, ids, rejected = detector.detectMarkers(padded)
+
+        def quad(c):
+            return [[float(x) - pad, float(y) - pad] for x, y in c.reshape(4, 2)]
+
+        found, others = [], []
         for c, i in zip(corners, [] if ids is None else ids.reshape(-1)):
             if int(i) == args.id:
-                found.append([[float(x), float(y)] for x, y in c.reshape(4, 2)])
+                found.append(quad(c))
+            else:
+                others.append(int(i))
         line = {"type": "markers", "frame": n, "id": args.id, "found": found,
-                "rejected": len(rejected),
+                "other_ids": others, "rejected": [quad(c) for c in rejected],
                 # Sharpness: the variance of the Laplacian (low when blurred).
                 "sharpness": float(cv2.Laplacian(grey, cv2.CV_64F).var()),
                 "depth": None}
@@ -284,6 +308,7 @@ def main():
     t.add_argument("--frames", type=int)
     r = sub.add_parser("record")
     r.add_argument("--out", required=True)
+    r.add_argument("--input", default="realsense")
     r.add_argument("--frames", type=int)
     d = sub.add_parser("detect")
     d.add_argument("--input", required=True)

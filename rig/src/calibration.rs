@@ -14,7 +14,7 @@
 //! corners in ArUco's order (top-left, top-right, bottom-right, bottom-left). Lying face up on
 //! the table, its z is the table's z (up); `--marker-yaw` turns its x from the table's x.
 
-use nalgebra::{DMatrix, Matrix3, Rotation3, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::depth::Intrinsics;
@@ -42,6 +42,180 @@ pub enum CalibrationError {
     Plane { median_mm: f64 },
     #[error("the calibration file {0}")]
     File(String),
+    #[error("the bridge sent no intrinsics before its frames")]
+    NoIntrinsics,
+    #[error("no frames from the camera")]
+    NoFrames,
+    #[error(
+        "marker {id} is cut off by the image's edge: move the camera or the marker until all of it is in view"
+    )]
+    CutOff { id: i64 },
+    #[error(
+        "no marker {id} found in {frames} frames, but a square that could be it cannot be read: the image is blurred (sharpness {sharpness:.1}) or the print is of another dictionary; focus the camera, light the table, hold it still"
+    )]
+    Blurred {
+        id: i64,
+        frames: usize,
+        sharpness: f64,
+    },
+    #[error(
+        "no marker {id} in view in {frames} frames{}: is it printed from `telestudy tracker marker` with the same dictionary and id, flat and whole in view?",
+        if others.is_empty() { String::new() } else { format!(" (markers {others:?} are)") }
+    )]
+    NotInView {
+        id: i64,
+        frames: usize,
+        others: Vec<i64>,
+    },
+    #[error("marker {id} appears {count} times in one frame: show one")]
+    Twice { id: i64, count: usize },
+}
+
+/// A square candidate the detector could not read, at least this large (pixels²), is taken
+/// for the marker blurred (or of another dictionary); smaller ones are the scene's clutter.
+pub const MIN_CANDIDATE_PX2: f64 = 400.0;
+/// A corner this close to the image's edge (pixels) is of a marker the edge may cut.
+pub const EDGE_PX: f64 = 3.0;
+
+/// One frame of `bridge detect`: the marker's corners where found, the other markers' ids,
+/// the detector's rejected square candidates, the image's sharpness, the depth of the
+/// marker's bounding box.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+pub struct MarkerFrame {
+    pub frame: u64,
+    pub id: i64,
+    pub found: Vec<[[f64; 2]; 4]>,
+    #[serde(default)]
+    pub other_ids: Vec<i64>,
+    #[serde(default)]
+    pub rejected: Vec<[[f64; 2]; 4]>,
+    pub sharpness: f64,
+    pub depth: Option<crate::depth::DepthCrop>,
+}
+
+/// What [`calibrate`] found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Calibrated {
+    pub camera_to_table: Rigid,
+    /// Frames the marker was found in, of all.
+    pub used: usize,
+    pub frames: usize,
+    pub reprojection_rms_px: f64,
+    pub plane: PlaneCheck,
+}
+
+fn near_edge(k: &Intrinsics, q: &[[f64; 2]; 4]) -> bool {
+    q.iter().any(|[u, v]| {
+        *u < EDGE_PX
+            || *v < EDGE_PX
+            || *u > f64::from(k.width) - 1.0 - EDGE_PX
+            || *v > f64::from(k.height) - 1.0 - EDGE_PX
+    })
+}
+
+/// The camera in the table frame from the detector's frames: the marker's corners (median
+/// over the frames it was found in) give its pose; a cut, blurred or missing marker, a
+/// reprojection error above [`MAX_REPROJECTION_PX`] or depth off the marker's plane by more
+/// than [`MAX_PLANE_M`] is an error saying which.
+pub fn calibrate(
+    k: &Intrinsics,
+    frames: &[MarkerFrame],
+    size: f64,
+    on_table: &Rigid,
+) -> Result<Calibrated, CalibrationError> {
+    let id = frames.first().ok_or(CalibrationError::NoFrames)?.id;
+    let mut seen = Vec::new();
+    for f in frames {
+        match f.found.len() {
+            0 => {}
+            1 => seen.push(f),
+            count => return Err(CalibrationError::Twice { id, count }),
+        }
+    }
+    // A square candidate touching the edge that is not the image's own outline: the marker
+    // (or part of it) lies across the edge.
+    let area = |q: &[[f64; 2]; 4]| {
+        (0..4)
+            .map(|i| q[i][0] * q[(i + 1) % 4][1] - q[(i + 1) % 4][0] * q[i][1])
+            .sum::<f64>()
+            .abs()
+            / 2.0
+    };
+    let outline = |q: &[[f64; 2]; 4]| area(q) > 0.8 * f64::from(k.width) * f64::from(k.height);
+    let cut = |f: &MarkerFrame| {
+        f.found.iter().any(|q| near_edge(k, q))
+            || f.rejected.iter().any(|q| near_edge(k, q) && !outline(q))
+    };
+    if seen.is_empty() {
+        if frames.iter().any(cut) {
+            return Err(CalibrationError::CutOff { id });
+        }
+        let mut sharp: Vec<f64> = frames.iter().map(|f| f.sharpness).collect();
+        sharp.sort_by(f64::total_cmp);
+        let sharpness = sharp[sharp.len() / 2];
+        let unreadable = frames.iter().any(|f| {
+            f.rejected
+                .iter()
+                .any(|q| !outline(q) && area(q) >= MIN_CANDIDATE_PX2)
+        });
+        if unreadable {
+            return Err(CalibrationError::Blurred {
+                id,
+                frames: frames.len(),
+                sharpness,
+            });
+        }
+        let mut others: Vec<i64> = frames.iter().flat_map(|f| f.other_ids.clone()).collect();
+        others.sort_unstable();
+        others.dedup();
+        return Err(CalibrationError::NotInView {
+            id,
+            frames: frames.len(),
+            others,
+        });
+    }
+    if seen.iter().any(|f| cut(f)) {
+        return Err(CalibrationError::CutOff { id });
+    }
+    let corners: [[f64; 2]; 4] = std::array::from_fn(|c| {
+        std::array::from_fn(|x| {
+            let mut v: Vec<f64> = seen.iter().map(|f| f.found[0][c][x]).collect();
+            v.sort_by(f64::total_cmp);
+            let n = v.len();
+            if n % 2 == 1 {
+                v[n / 2]
+            } else {
+                0.5 * (v[n / 2 - 1] + v[n / 2])
+            }
+        })
+    });
+    let (pose, rms_px) = marker_pose(k, size, &corners)?;
+    if rms_px > MAX_REPROJECTION_PX {
+        return Err(CalibrationError::Reprojection { rms_px });
+    }
+    let plane = seen
+        .iter()
+        .find_map(|f| f.depth.as_ref())
+        .map(|d| plane_check(k, &pose, &corners, (d.x0, d.y0, d.width, &d.data)))
+        .unwrap_or(PlaneCheck {
+            samples: 0,
+            total: 0,
+            median: None,
+        });
+    if let Some(m) = plane.median {
+        if m > MAX_PLANE_M {
+            return Err(CalibrationError::Plane {
+                median_mm: m * 1000.0,
+            });
+        }
+    }
+    Ok(Calibrated {
+        camera_to_table: camera_to_table(&pose, on_table),
+        used: seen.len(),
+        frames: frames.len(),
+        reprojection_rms_px: rms_px,
+        plane,
+    })
 }
 
 /// A rigid transform `p ↦ R p + t`.
@@ -127,29 +301,26 @@ pub fn marker_pose(
     if area.is_nan() || area.abs() < 25.0 || !(size.is_finite() && size > 0.0) {
         return Err(CalibrationError::Degenerate);
     }
-    // DLT: normalised image point ~ H (X, Y, 1) for the marker-plane point (X, Y).
+    // The plane-to-image homography: normalised image point ~ H (X, Y, 1) for the
+    // marker-plane point (X, Y), from the four correspondences exactly (H's last entry fixed
+    // at 1: the marker's centre, at the plane's origin, is in front of the camera).
     let m = marker_corners(size);
-    let mut a = DMatrix::<f64>::zeros(8, 9);
+    let mut a = nalgebra::SMatrix::<f64, 8, 8>::zeros();
+    let mut b = nalgebra::SVector::<f64, 8>::zeros();
     for (i, (p, c)) in m.iter().zip(corners).enumerate() {
         let (x, y) = ((c[0] - k.cx) / k.fx, (c[1] - k.cy) / k.fy);
         let (px, py) = (p[0], p[1]);
-        let r0 = [px, py, 1.0, 0.0, 0.0, 0.0, -x * px, -x * py, -x];
-        let r1 = [0.0, 0.0, 0.0, px, py, 1.0, -y * px, -y * py, -y];
-        for j in 0..9 {
+        let r0 = [px, py, 1.0, 0.0, 0.0, 0.0, -x * px, -x * py];
+        let r1 = [0.0, 0.0, 0.0, px, py, 1.0, -y * px, -y * py];
+        for j in 0..8 {
             a[(2 * i, j)] = r0[j];
             a[(2 * i + 1, j)] = r1[j];
         }
+        b[2 * i] = x;
+        b[2 * i + 1] = y;
     }
-    // The null vector of A: the eigenvector of AᵀA with the smallest eigenvalue.
-    let ata = a.transpose() * &a;
-    let eig = ata.symmetric_eigen();
-    let (imin, _) = eig
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .min_by(|a, b| a.1.total_cmp(b.1))
-        .ok_or(CalibrationError::Degenerate)?;
-    let h = eig.eigenvectors.column(imin);
+    let h8 = a.lu().solve(&b).ok_or(CalibrationError::Degenerate)?;
+    let h: Vec<f64> = h8.iter().copied().chain([1.0]).collect();
     let hm = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
     let (h1, h2, h3) = (hm.column(0), hm.column(1), hm.column(2));
     let scale = 2.0 / (h1.norm() + h2.norm());
@@ -508,5 +679,88 @@ mod tests {
         broken.camera_to_table.rotation[0][0] = 2.0;
         assert!(Calibration::parse(&broken.to_toml()).is_err());
         assert!(Calibration::parse("camera_to_table = 3").is_err());
+    }
+
+    #[test]
+    fn what_the_detector_saw_decides_the_error() {
+        let kk = k();
+        let truth = looking_down(15.0, [0.0, 0.0, 0.7]);
+        let good = corners_of(&truth, 0.1);
+        let frame =
+            |found: Vec<[[f64; 2]; 4]>, rejected: Vec<[[f64; 2]; 4]>, sharpness| MarkerFrame {
+                frame: 0,
+                id: 0,
+                found,
+                other_ids: vec![],
+                rejected,
+                sharpness,
+                depth: None,
+            };
+        let table = Rigid::on_table(0.0, 0.3, 0.0);
+        // Found in two of three frames: calibrated, depth not checked (none sent).
+        let ok = calibrate(
+            &kk,
+            &[
+                frame(vec![good], vec![], 300.0),
+                frame(vec![], vec![], 300.0),
+                frame(vec![good], vec![], 300.0),
+            ],
+            0.1,
+            &table,
+        )
+        .unwrap();
+        assert_eq!((ok.used, ok.frames, ok.plane.median), (2, 3, None));
+        let small = [
+            [300.0, 200.0],
+            [330.0, 200.0],
+            [330.0, 230.0],
+            [300.0, 230.0],
+        ];
+        let at_edge = [
+            [620.0, 200.0],
+            [639.0, 200.0],
+            [639.0, 230.0],
+            [620.0, 230.0],
+        ];
+        let outline = [[-1.0, -1.0], [640.0, -1.0], [640.0, 480.0], [-1.0, 480.0]];
+        let err = |frames: &[MarkerFrame]| calibrate(&kk, frames, 0.1, &table).unwrap_err();
+        assert_eq!(
+            err(&[frame(vec![at_edge], vec![], 300.0)]),
+            CalibrationError::CutOff { id: 0 }
+        );
+        assert_eq!(
+            err(&[frame(vec![], vec![at_edge, outline], 300.0)]),
+            CalibrationError::CutOff { id: 0 }
+        );
+        assert!(matches!(
+            err(&[frame(vec![], vec![small, outline], 2.0)]),
+            CalibrationError::Blurred { .. }
+        ));
+        // Only clutter too small to be the marker, or the image's own outline: not in view.
+        let clutter = [
+            [300.0, 200.0],
+            [310.0, 200.0],
+            [310.0, 210.0],
+            [300.0, 210.0],
+        ];
+        assert!(matches!(
+            err(&[frame(vec![], vec![clutter], 300.0)]),
+            CalibrationError::NotInView { .. }
+        ));
+        let mut other = frame(vec![], vec![outline], 1.0);
+        other.other_ids = vec![3, 3];
+        assert_eq!(
+            err(&[other]),
+            CalibrationError::NotInView {
+                id: 0,
+                frames: 1,
+                others: vec![3]
+            }
+        );
+        assert_eq!(
+            err(&[frame(vec![good, good], vec![], 300.0)]),
+            CalibrationError::Twice { id: 0, count: 2 }
+        );
+        assert_eq!(err(&[]), CalibrationError::NoFrames);
     }
 }

@@ -28,7 +28,7 @@
 //! ([`crate::landmarks::pose`]). A sample that cannot be made is published as not tracking,
 //! with its reason in `lost` (and on stderr), never as a made-up position.
 
-use std::sync::mpsc::{Receiver, TryRecvError};
+use std::sync::mpsc::Receiver;
 
 use lcmtypes::channels;
 use lcmtypes::telestudy::HandPoseT;
@@ -36,8 +36,8 @@ use serde::Deserialize;
 
 use crate::bus::Node;
 use crate::calibration::Rigid;
-use crate::depth::{palm_depth, DepthError, Intrinsics};
-use crate::landmarks::{self, LandmarkError};
+use crate::depth::{palm_depth, DepthCrop, DepthError, Intrinsics};
+use crate::landmarks::{self, LandmarkError, LineInput};
 use crate::node_core::NodeCore;
 use crate::outbox::Outbox;
 use crate::role::Role;
@@ -53,23 +53,43 @@ pub const REPORT_EVERY: i64 = 5_000_000;
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum BridgeLine {
-    Intrinsics {
-        width: u32,
-        height: u32,
-        fx: f64,
-        fy: f64,
-        cx: f64,
-        cy: f64,
-        depth_scale: f64,
-        #[serde(default)]
-        coeffs: Vec<f64>,
-    },
+    Intrinsics(IntrinsicsLine),
     Frame {
         frame: u64,
         capture_utime: i64,
         hand: Option<BridgeHand>,
         depth: Option<DepthCrop>,
     },
+    /// What the ArUco detector saw in one frame (`bridge detect`, for calibration).
+    Markers(crate::calibration::MarkerFrame),
+}
+
+/// The camera's model as the bridge reads it (RealSense's `rs2_intrinsics`, the folder's
+/// `intrinsics.json`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct IntrinsicsLine {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub depth_scale: f64,
+    #[serde(default)]
+    pub coeffs: Vec<f64>,
+}
+
+impl IntrinsicsLine {
+    /// The checked model (see [`Intrinsics::new`]).
+    pub fn check(&self) -> Result<Intrinsics, DepthError> {
+        Intrinsics::new(
+            (self.width, self.height),
+            (self.fx, self.fy),
+            (self.cx, self.cy),
+            self.depth_scale,
+            &self.coeffs,
+        )
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -78,15 +98,6 @@ pub struct BridgeHand {
     pub score: f64,
     pub pixels: Vec<[f64; 2]>,
     pub world: Vec<[f64; 3]>,
-}
-
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-pub struct DepthCrop {
-    pub x0: u32,
-    pub y0: u32,
-    pub width: u32,
-    pub height: u32,
-    pub data: Vec<u16>,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -273,11 +284,10 @@ impl Window {
 /// The camera tracker: bridge lines in (read on another thread, handed over by `lines`),
 /// `HAND_POSE` out, one per frame.
 pub struct CameraTracker {
-    lines: Receiver<String>,
+    input: LineInput,
+    reported_end: bool,
     camera_to_table: Rigid,
     intrinsics: Option<Intrinsics>,
-    line_no: u64,
-    ended: bool,
     seq: i64,
     core: NodeCore,
     next_poll: i64,
@@ -294,11 +304,10 @@ const POLL: i64 = 2_000;
 impl CameraTracker {
     pub fn new(lines: Receiver<String>, camera_to_table: Rigid, now: i64) -> CameraTracker {
         CameraTracker {
-            lines,
+            input: LineInput::new(lines),
+            reported_end: false,
             camera_to_table,
             intrinsics: None,
-            line_no: 0,
-            ended: false,
             seq: 0,
             core: NodeCore::new(Role::Tracker.name(), now, std::time::Duration::from_secs(1)),
             next_poll: now,
@@ -331,19 +340,8 @@ impl CameraTracker {
         let parsed: BridgeLine =
             serde_json::from_str(line).map_err(|e| BridgeError::Json(e.to_string()))?;
         match parsed {
-            BridgeLine::Intrinsics {
-                width,
-                height,
-                fx,
-                fy,
-                cx,
-                cy,
-                depth_scale,
-                coeffs,
-            } => {
-                let k = Intrinsics::new((width, height), (fx, fy), (cx, cy), depth_scale, &coeffs)
-                    .map_err(BridgeError::Intrinsics)?;
-                self.intrinsics = Some(k);
+            BridgeLine::Intrinsics(line) => {
+                self.intrinsics = Some(line.check().map_err(BridgeError::Intrinsics)?);
                 Ok(None)
             }
             BridgeLine::Frame {
@@ -397,6 +395,9 @@ impl CameraTracker {
                 self.total.add(now, capture_utime, m.lost);
                 Ok(Some(m))
             }
+            BridgeLine::Markers(_) => Err(BridgeError::Json(
+                "a marker line: the bridge runs `detect`, not `track`".into(),
+            )),
         }
     }
 
@@ -429,39 +430,31 @@ impl Node for CameraTracker {
         // One frame per wake-up, then straight back: each frame is stamped with the time it
         // is published (latency is measured on it), not with the time a backlog began.
         let mut more = false;
-        loop {
-            match self.lines.try_recv() {
-                Ok(line) => {
-                    self.line_no += 1;
-                    self.core.received();
-                    if line.trim().is_empty() {
-                        continue;
-                    }
-                    match self.line(&line, now) {
-                        Ok(Some(m)) => {
-                            out.publish(channels::HAND_POSE, &m);
-                            more = true;
-                            break;
-                        }
-                        Ok(None) => {}
-                        Err(e) => {
-                            self.core.rejected();
-                            eprintln!("tracker: line {}: {e}", self.line_no);
-                        }
-                    }
-                }
-                Err(TryRecvError::Empty) => break,
-                Err(TryRecvError::Disconnected) => {
-                    self.ended = true;
-                    eprintln!("tracker: input ended: {}", self.totals(now));
+        while let Some(line) = self.input.next(&mut self.core) {
+            match self.line(&line, now) {
+                Ok(Some(m)) => {
+                    out.publish(channels::HAND_POSE, &m);
+                    more = true;
                     break;
                 }
+                Ok(None) => {}
+                Err(e) => {
+                    self.core.rejected();
+                    eprintln!("tracker: line {}: {e}", self.input.line_no);
+                }
             }
+        }
+        if self.input.ended && !self.reported_end {
+            self.reported_end = true;
+            eprintln!("tracker: input ended: {}", self.totals(now));
         }
         // The camera went quiet: say so (the planner would hold on age alone, the console
         // would not know why).
         let quiet_since = self.last_frame.unwrap_or(self.last_stale);
-        if !self.ended && now - quiet_since > STALE_AFTER && now - self.last_stale > STALE_AFTER {
+        if !self.input.ended
+            && now - quiet_since > STALE_AFTER
+            && now - self.last_stale > STALE_AFTER
+        {
             self.last_stale = now;
             let m = self.lost_sample(now, HandPoseT::LOST_STALE);
             out.publish(channels::HAND_POSE, &m);
@@ -480,7 +473,7 @@ impl Node for CameraTracker {
     }
 
     fn finished(&self) -> bool {
-        self.ended
+        self.input.ended
     }
 }
 

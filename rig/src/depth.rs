@@ -42,6 +42,17 @@ pub enum DepthError {
     OutsideImage(f64, f64, u32, u32),
 }
 
+/// A crop of the aligned depth image, as the bridge sends it: raw units, row-major, its
+/// top-left pixel at (x0, y0).
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+pub struct DepthCrop {
+    pub x0: u32,
+    pub y0: u32,
+    pub width: u32,
+    pub height: u32,
+    pub data: Vec<u16>,
+}
+
 /// A pinhole camera, as the bridge reports it (RealSense's `rs2_intrinsics`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Intrinsics {

@@ -151,13 +151,52 @@ pub fn parse(line: &str) -> Result<Frame, LandmarkError> {
     serde_json::from_str(line).map_err(|e| LandmarkError::Json(e.to_string()))
 }
 
+/// Lines handed over by a reader thread (stdin, the camera bridge), counted as they are
+/// taken; the end of the input is remembered.
+pub struct LineInput {
+    lines: Receiver<String>,
+    /// Lines taken so far (the number of the last one).
+    pub line_no: u64,
+    /// The input has ended.
+    pub ended: bool,
+}
+
+impl LineInput {
+    pub fn new(lines: Receiver<String>) -> LineInput {
+        LineInput {
+            lines,
+            line_no: 0,
+            ended: false,
+        }
+    }
+
+    /// The next line that is not blank, each line counted as received by `core`; `None`
+    /// when no line is waiting, or the input has ended (`ended`).
+    pub fn next(&mut self, core: &mut NodeCore) -> Option<String> {
+        loop {
+            match self.lines.try_recv() {
+                Ok(line) => {
+                    self.line_no += 1;
+                    core.received();
+                    if !line.trim().is_empty() {
+                        return Some(line);
+                    }
+                }
+                Err(TryRecvError::Empty) => return None,
+                Err(TryRecvError::Disconnected) => {
+                    self.ended = true;
+                    return None;
+                }
+            }
+        }
+    }
+}
+
 /// The tracker fed by landmark lines (read on another thread, handed over by `lines`). A line
 /// that is not valid is counted as rejected and reported on stderr with its number; the
 /// tracker goes on. At the end of the input the node is finished.
 pub struct LandmarksTracker {
-    lines: Receiver<String>,
-    line_no: u64,
-    ended: bool,
+    input: LineInput,
     seq: i64,
     core: NodeCore,
     next_poll: i64,
@@ -169,9 +208,7 @@ const POLL: i64 = 2_000;
 impl LandmarksTracker {
     pub fn new(lines: Receiver<String>, now: i64) -> LandmarksTracker {
         LandmarksTracker {
-            lines,
-            line_no: 0,
-            ended: false,
+            input: LineInput::new(lines),
             seq: 0,
             core: NodeCore::new(Role::Tracker.name(), now, std::time::Duration::from_secs(1)),
             next_poll: now,
@@ -233,38 +270,31 @@ impl Node for LandmarksTracker {
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
-        loop {
-            match self.lines.try_recv() {
-                Ok(line) => {
-                    self.line_no += 1;
-                    self.core.received();
-                    if line.trim().is_empty() {
-                        continue;
-                    }
-                    match self.sample(&line, now) {
-                        Ok(m) => out.publish(channels::HAND_POSE, &m),
-                        Err(e) => {
-                            self.core.rejected();
-                            eprintln!("tracker: line {}: {e}", self.line_no);
-                        }
-                    }
-                }
-                Err(TryRecvError::Empty) => break,
-                Err(TryRecvError::Disconnected) => {
-                    self.ended = true;
+        // One sample per wake-up, then straight back: each is stamped with the time it is
+        // made, not the time a backlog began.
+        let mut more = false;
+        while let Some(line) = self.input.next(&mut self.core) {
+            match self.sample(&line, now) {
+                Ok(m) => {
+                    out.publish(channels::HAND_POSE, &m);
+                    more = true;
                     break;
+                }
+                Err(e) => {
+                    self.core.rejected();
+                    eprintln!("tracker: line {}: {e}", self.input.line_no);
                 }
             }
         }
-        self.next_poll = now + POLL;
-        let lines = self.line_no;
+        self.next_poll = if more { now } else { now + POLL };
+        let lines = self.input.line_no;
         self.core.beat_if_due(now, out, |c| {
             format!("source=landmarks lines={lines} rejected={}", c.rejected)
         });
     }
 
     fn finished(&self) -> bool {
-        self.ended
+        self.input.ended
     }
 }
 

@@ -337,6 +337,12 @@ mod tests {
             m.observe(channels::HAND_POSE, b"junk", 1_400_000),
             Verdict::DecodeError
         );
+        // A replayed sample recorded before HAND_POSE had `lost` is its channel's type.
+        let v1 = encoded(lcmtypes::telestudy::HandPoseV1T::default(), |p| p.seq = 7);
+        assert_eq!(
+            BusMonitor::default().observe(channels::HAND_POSE, &v1, 1_400_000),
+            Verdict::Decoded
+        );
         assert_eq!(m.observe("OTHER", b"x", 1_400_000), Verdict::Foreign);
         // Heartbeats: gaps per node, not per channel.
         for (node, seq) in [("a", 1), ("b", 1), ("a", 2), ("b", 2)] {

@@ -56,6 +56,31 @@ impl SyntheticCamera {
         }
     }
 
+    /// The D435-like camera at `eye` (table frame) looking at `target`, image rows downward.
+    pub fn looking_at(eye: [f64; 3], target: [f64; 3]) -> SyntheticCamera {
+        let z = (Vector3::from(target) - Vector3::from(eye)).normalize();
+        let x = z.cross(&Vector3::z()).normalize();
+        let y = z.cross(&x);
+        SyntheticCamera {
+            camera_to_table: Rigid {
+                rotation: Rotation3::from_matrix(&Matrix3::from_columns(&[x, y, z])),
+                translation: Vector3::from(eye),
+            },
+            ..SyntheticCamera::over_table()
+        }
+    }
+
+    /// The table point (z = 0) seen at pixel (u, v), if the ray meets the table.
+    pub fn table_point(&self, (u, v): (f64, f64)) -> Option<[f64; 3]> {
+        let k = &self.k;
+        let d = self
+            .camera_to_table
+            .rotate([(u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0]);
+        let o = self.camera_to_table.apply([0.0; 3]);
+        let t = -o[2] / d[2];
+        (d[2].abs() > 1e-9 && t > 0.0).then(|| [o[0] + t * d[0], o[1] + t * d[1], 0.0])
+    }
+
     /// A hand orientation with its palm (z) toward the camera, turned by `turn` about the
     /// view and tilted by `tilt` from it (radians).
     pub fn facing(&self, turn: f64, tilt: f64) -> Quat {
@@ -89,6 +114,25 @@ impl SyntheticCamera {
                 .collect(),
             world: cam.iter().map(|p| sub3(*p, centre)).collect(),
         }
+    }
+
+    /// [`SyntheticCamera::hand`] as a detector reports it: Gaussian noise on every pixel
+    /// landmark (`pixel_sd`, pixels) and world landmark (`world_sd`, metres).
+    pub fn noisy_hand(
+        &self,
+        table: &[[f64; 3]],
+        left: bool,
+        (pixel_sd, world_sd): (f64, f64),
+        rng: &mut SplitMix64,
+    ) -> BridgeHand {
+        let mut h = self.hand(table, left);
+        for p in h.pixels.iter_mut().flatten() {
+            *p += pixel_sd * normal(rng);
+        }
+        for p in h.world.iter_mut().flatten() {
+            *p += world_sd * normal(rng);
+        }
+        h
     }
 
     /// The aligned depth image (raw units, row-major) of the table (z = 0) with the hand's

@@ -247,6 +247,48 @@ mod tests {
         assert!(between.decoded.is_none() && !between.payload_in_row);
     }
 
+    /// A study recorded before HAND_POSE had `lost`: its samples are rows too, and come back
+    /// as they were recorded (version 1), byte for byte; version 2 keeps its reason.
+    #[test]
+    fn a_version_1_hand_sample_comes_back_as_version_1() {
+        let h = hand();
+        let v1 = HandPoseV1T {
+            utime: h.utime,
+            seq: h.seq,
+            tracking: false,
+            confidence: h.confidence,
+            position: h.position.clone(),
+            orientation: h.orientation.clone(),
+            fingers: h.fingers.clone(),
+        };
+        let bytes = v1.encode().unwrap();
+        assert!(
+            HandPoseT::decode(&bytes).is_err(),
+            "the versions differ on the wire"
+        );
+        let m = logged(channels::HAND_POSE, bytes.clone(), Some(1));
+        assert!(m.payload_in_row);
+        let Some(Decoded::Hand(row)) = &m.decoded else {
+            panic!("not rowed: {:?}", m.decoded)
+        };
+        assert_eq!(row.lost, None);
+        assert_eq!(encode(m.decoded.as_ref().unwrap()).unwrap(), bytes);
+        // Readers see it as version 2, its only reason "no hand".
+        assert_eq!(
+            lcmtypes::decode_hand_pose(&bytes).unwrap().lost,
+            HandPoseT::LOST_NO_HAND
+        );
+        let mut v2 = hand();
+        v2.tracking = false;
+        v2.lost = HandPoseT::LOST_NO_DEPTH;
+        let m = logged(channels::HAND_POSE, v2.encode().unwrap(), Some(1));
+        assert!(m.payload_in_row);
+        assert_eq!(
+            encode(m.decoded.as_ref().unwrap()).unwrap(),
+            v2.encode().unwrap()
+        );
+    }
+
     #[test]
     fn a_message_its_row_cannot_give_back_keeps_its_payload() {
         let keeps = |channel: &str, bytes: Vec<u8>| {

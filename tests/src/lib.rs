@@ -12,6 +12,7 @@
 //!   with a clean environment, a small study, its sessions, a tmux terminal.
 #![forbid(unsafe_code)]
 
+pub mod camera;
 pub mod fixtures;
 pub mod harness;
 pub mod reference;

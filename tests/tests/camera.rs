@@ -4,10 +4,10 @@
 //! lost and frames with no depth) is written as a recorded folder and, through pyrealsense2's
 //! software_device and recorder, as a real `.bag`; each goes through the camera bridge and
 //! `telestudy node tracker --source camera` onto HAND_POSE over multicast, and must give the
-//! known hand back. MediaPipe's detector needs a real hand, so the clip carries its landmarks.
+//! known hand back. MediaPipe's detector needs a real hand, so the clip carries its landmarks
+//! (with noise: 0.3 px on the image, 0.3 mm on the metric landmarks).
 
 use std::fs;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
@@ -21,6 +21,7 @@ use rig::geometry::{add3, angle_between, norm3, rotate, sub3, Quat};
 use rig::landmarks::{model_hand, FIST_FINGER};
 use rig::random::SplitMix64;
 use rig::synthetic_camera::{Faults, SyntheticCamera};
+use telestudy_tests::camera::{camera_python, new_folder, read_png, write_frame};
 use telestudy_tests::harness::{telestudy_bin, workspace_root};
 use telestudy_tests::multicast_test;
 
@@ -40,15 +41,6 @@ fn path(cam: &SyntheticCamera, i: usize) -> (Quat, [f64; 3], f64) {
     (q, at, 0.45 * t)
 }
 
-fn png(path: &Path, (w, h): (u32, u32), colour: png::ColorType, depth: png::BitDepth, data: &[u8]) {
-    let file = BufWriter::new(fs::File::create(path).unwrap());
-    let mut e = png::Encoder::new(file, w, h);
-    e.set_color(colour);
-    e.set_depth(depth);
-    e.set_compression(png::Compression::Fast);
-    e.write_header().unwrap().write_image_data(data).unwrap();
-}
-
 /// The clip as a recorded folder, its landmarks file and the calibration; the truth per frame
 /// (`None` where the hand is lost or the depth missing).
 struct Clip {
@@ -62,15 +54,7 @@ fn write_clip(root: &Path) -> Clip {
     let cam = SyntheticCamera::over_table();
     let k = cam.k;
     let dir = root.join("clip");
-    fs::create_dir_all(dir.join("color")).unwrap();
-    fs::create_dir_all(dir.join("depth")).unwrap();
-    fs::write(
-        dir.join("intrinsics.json"),
-        serde_json::json!({"width": k.width, "height": k.height, "fx": k.fx, "fy": k.fy,
-            "cx": k.cx, "cy": k.cy, "depth_scale": k.depth_scale, "coeffs": [0, 0, 0, 0, 0]})
-        .to_string(),
-    )
-    .unwrap();
+    new_folder(&dir, &k);
     let mut frames = String::from("frame,utime\n");
     let mut landmarks = String::new();
     let mut truth = Vec::new();
@@ -84,7 +68,10 @@ fn write_clip(root: &Path) -> Clip {
             depth.fill(0);
         }
         let hand = seen.then(|| {
-            let h = cam.hand(&table, false);
+            // Landmarks are not exact: 0.3 px on the image, 0.3 mm in the world (enough to
+            // see that nothing depends on exact ones; at 1 mm, the worst single frame of the
+            // clip is 4° and 0.12 off: the tracker does not smooth).
+            let h = cam.noisy_hand(&table, false, (0.3, 0.0003), &mut rng);
             serde_json::json!({"label": h.label, "score": h.score, "pixels": h.pixels, "world": h.world})
         });
         landmarks.push_str(&serde_json::json!({"frame": i, "hand": hand}).to_string());
@@ -93,24 +80,9 @@ fn write_clip(root: &Path) -> Clip {
             "{i},{}\n",
             1_700_000_000_000_000i64 + i as i64 * 33_333
         ));
-        let bytes: Vec<u8> = depth.iter().flat_map(|d| d.to_be_bytes()).collect();
-        let size = (k.width, k.height);
-        png(
-            &dir.join(format!("depth/{i:06}.png")),
-            size,
-            png::ColorType::Grayscale,
-            png::BitDepth::Sixteen,
-            &bytes,
-        );
         // The colour image is not looked at (the landmarks are given): the depth as grey.
-        let grey: Vec<u8> = depth.iter().flat_map(|d| [(*d / 8) as u8; 3]).collect();
-        png(
-            &dir.join(format!("color/{i:06}.png")),
-            size,
-            png::ColorType::Rgb,
-            png::BitDepth::Eight,
-            &grey,
-        );
+        let grey: Vec<u8> = depth.iter().map(|d| (*d / 8) as u8).collect();
+        write_frame(&dir, i, &k, &grey, &depth);
         let palm = add3(at, rotate(q, [0.0, 0.064, 0.0]));
         truth.push((seen && !NO_DEPTH.contains(&i)).then_some((palm, q, 3.0 * bend / FIST_FINGER)));
     }
@@ -129,16 +101,6 @@ fn write_clip(root: &Path) -> Clip {
         calibration,
         truth,
     }
-}
-
-fn camera_python() -> PathBuf {
-    let p = workspace_root().join(".venv-camera/bin/python");
-    assert!(
-        p.exists(),
-        "{} is missing: `make test` (scripts/setup.sh test) creates .venv-camera",
-        p.display()
-    );
-    p
 }
 
 /// Runs the camera tracker on `input` and returns its HAND_POSE samples (what it says of the
@@ -270,5 +232,28 @@ fn a_realsense_bag_gives_the_known_hand_on_hand_pose() {
         );
         let (got, stderr) = track(&net.url, &clip, &bag);
         check(&clip, &got, &stderr);
+        // `tracker record` turns the recording back into a folder: the same depth frames.
+        let again = tmp.path().join("again");
+        let out = telestudy_tests::fixtures::telestudy(&["tracker", "record", "--input"])
+            .arg(&bag)
+            .arg("--out")
+            .arg(&again)
+            .arg("--python")
+            .arg(camera_python())
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let frames = fs::read_to_string(again.join("frames.csv")).unwrap();
+        assert_eq!(frames.lines().count(), FRAMES + 1, "{frames}");
+        for i in [0, NO_HAND.start, NO_DEPTH.start, FRAMES - 1] {
+            let name = format!("depth/{i:06}.png");
+            // (Compared whole, reported briefly: a frame is 600 kB.)
+            let same = read_png(&again.join(&name)) == read_png(&clip.dir.join(&name));
+            assert!(same, "{name} differs from the frame recorded");
+        }
     });
 }

@@ -1,6 +1,6 @@
 //! The command line and one function per subcommand. [`Cli`] and its [`Command`]s are the top
 //! level; a group's clap types stand beside the function that runs them, one file per group:
-//! `model` (model, plan), `node`, `rig`, `participant` (init, protocol, participant,
+//! `model` (model, plan), `node`, `rig`, `tracker`, `participant` (init, protocol, participant,
 //! schedule), `session`, `bystander`, `data` (sql, export, log), `replay`, `report` and `demo`;
 //! the smoke run is here. Each turns its parsed arguments into typed configurations and calls
 //! the library (`orchestrator`, `study`, `rig`).
@@ -31,6 +31,7 @@ mod replay;
 mod report;
 mod rig;
 mod session;
+mod tracker;
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -73,6 +74,11 @@ pub enum Command {
     Node {
         #[command(subcommand)]
         node: node::NodeCommand,
+    },
+    /// The depth camera: the marker to print, the camera's calibration, recordings.
+    Tracker {
+        #[command(subcommand)]
+        command: tracker::TrackerCommand,
     },
     /// The rig as a whole: start it, watch the bus, run trials without the orchestrator.
     Rig {
@@ -259,6 +265,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Plan { planner } => model::plan(&planner),
         Command::Node { node } => node::run(node),
         Command::Rig { command } => rig::run(command),
+        Command::Tracker { command } => tracker::run(command),
         Command::Init { db, protocol } => participant::init(&db, protocol.as_deref()),
         Command::Protocol { command } => participant::protocol(command),
         Command::Participant { command } => participant::run(command),

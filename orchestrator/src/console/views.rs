@@ -214,7 +214,11 @@ pub(super) fn session_view(
         .collect();
     if let Some(b) = &live.bus {
         for n in &b.nodes {
-            let detail = n.state.map_or("?", |s| s.name()).to_string();
+            let state = n.state.map_or("?", |s| s.name());
+            let detail = match camera_numbers(&n.heartbeat.detail) {
+                Some(numbers) => format!("{state} {numbers}"),
+                None => state.to_string(),
+            };
             match nodes.iter_mut().find(|r| r.name == n.node) {
                 Some(r) => r.detail = detail,
                 None if n.node != rig::role::Role::Orchestrator.name() => nodes.push(NodeRow {
@@ -542,6 +546,25 @@ fn played_view(
         arm: live.arm.as_ref().map(arm_view),
         world: live.world.as_ref().map(world_view),
     }
+}
+
+/// The camera tracker's numbers from its heartbeat's detail (`source=camera … fps=…
+/// latency_ms_p50=… lost=…%`), short enough for the nodes panel: "29.8 fps · 12.3 ms · lost 3.2%".
+fn camera_numbers(detail: &str) -> Option<String> {
+    if !detail.starts_with("source=camera") {
+        return None;
+    }
+    let get = |key: &str| {
+        detail
+            .split_whitespace()
+            .find_map(|t| t.strip_prefix(key)?.strip_prefix('='))
+    };
+    Some(format!(
+        "{} fps · {} ms · lost {}",
+        get("fps")?,
+        get("latency_ms_p50")?,
+        get("lost")?
+    ))
 }
 
 #[cfg(test)]
@@ -945,5 +968,17 @@ mod tests {
         assert_eq!(h.position, [0.25, 0.0, 0.0]);
         assert_eq!(h.rate_hz, 2.0, "hand poses in the last second shown");
         assert!(v.plan.is_none() && v.arm.is_none() && v.world.is_none());
+    }
+
+    #[test]
+    fn the_camera_tracker_shows_its_rate_latency_and_losses() {
+        let d = "source=camera frames=150 fps=29.8 latency_ms_p50=12.3 latency_ms_max=20.1 lost=3.2% (no_hand=5) rejected=0";
+        assert_eq!(
+            camera_numbers(d).as_deref(),
+            Some("29.8 fps · 12.3 ms · lost 3.2%")
+        );
+        // Before its first report, and for every other node: nothing added.
+        assert_eq!(camera_numbers("source=camera  rejected=0"), None);
+        assert_eq!(camera_numbers("source=landmarks lines=3 rejected=0"), None);
     }
 }
