@@ -66,6 +66,8 @@ class Folder:
                                      self.cv2.IMREAD_COLOR)
             depth = self.cv2.imread(os.path.join(self.path, "depth", f"{n:06d}.png"),
                                     self.cv2.IMREAD_UNCHANGED)
+            if colour is None:
+                sys.exit(f"camera_bridge: {self.path}: color/{n:06d}.png is missing or not an image")
             if depth is not None and depth.dtype.name != "uint16":
                 sys.exit(f"camera_bridge: {self.path}: depth/{n:06d}.png is not 16-bit")
             # A recorded frame is stamped when it is read: it is fresh to the planner.
@@ -325,6 +327,8 @@ def main():
         {"track": track, "record": record, "detect": detect, "marker": marker}[args.command](args)
     except BrokenPipeError:
         pass  # telestudy stopped reading: it is ending
+    except KeyboardInterrupt:
+        pass  # Ctrl-C: how a live recording ends (what was written is kept)
     except (OSError, RuntimeError, ValueError, KeyError) as e:
         sys.exit(f"camera_bridge: {args.command}: {e}")
 
