@@ -277,8 +277,9 @@ def detect(args):
                 others.append(int(i))
         line = {"type": "markers", "frame": n, "id": args.id, "found": found,
                 "other_ids": others, "rejected": [quad(c) for c in rejected],
-                # Sharpness: the variance of the Laplacian (low when blurred).
-                "sharpness": float(cv2.Laplacian(grey, cv2.CV_64F).var()),
+                # Sharpness: the variance of the Laplacian of the image at half size (low
+                # when blurred; halving first keeps the sensor's noise from counting as detail).
+                "sharpness": float(cv2.Laplacian(cv2.pyrDown(grey), cv2.CV_64F).var()),
                 "depth": None}
         if found and depth is not None:
             pixels = found[0]

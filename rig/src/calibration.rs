@@ -51,9 +51,17 @@ pub enum CalibrationError {
     )]
     CutOff { id: i64 },
     #[error(
-        "no marker {id} found in {frames} frames, but a square that could be it cannot be read: the image is blurred (sharpness {sharpness:.1}) or the print is of another dictionary; focus the camera, light the table, hold it still"
+        "no marker {id} found in {frames} frames, and a square that could be it cannot be read: the image is blurred (sharpness {sharpness:.1}, a focused view is above {MIN_SHARPNESS}); focus the camera, light the table, hold it still"
     )]
     Blurred {
+        id: i64,
+        frames: usize,
+        sharpness: f64,
+    },
+    #[error(
+        "no marker {id} found in {frames} frames, but a square that could be it cannot be read in a sharp view (sharpness {sharpness:.1}): is the print of another dictionary or id, damaged or glossy, or seen too obliquely?"
+    )]
+    Unreadable {
         id: i64,
         frames: usize,
         sharpness: f64,
@@ -71,9 +79,13 @@ pub enum CalibrationError {
     Twice { id: i64, count: usize },
 }
 
-/// A square candidate the detector could not read, at least this large (pixels²), is taken
-/// for the marker blurred (or of another dictionary); smaller ones are the scene's clutter.
+/// A square candidate the detector could not read, at least this large (pixels²), may be the
+/// marker; smaller ones are the scene's clutter.
 pub const MIN_CANDIDATE_PX2: f64 = 400.0;
+/// Below this sharpness (the bridge's: variance of the Laplacian of the grey image at half
+/// size) a view is blurred. Measured on synthetic views with sensor noise (σ 1.5 and 3 grey
+/// levels): a focused marker 190, blurred by σ = 3 px 15–19, by 6 px 5–10.
+pub const MIN_SHARPNESS: f64 = 50.0;
 /// A corner this close to the image's edge (pixels) is of a marker the edge may cut.
 pub const EDGE_PX: f64 = 3.0;
 
@@ -158,8 +170,15 @@ pub fn calibrate(
                 .iter()
                 .any(|q| !outline(q) && area(q) >= MIN_CANDIDATE_PX2)
         });
-        if unreadable {
+        if unreadable && sharpness < MIN_SHARPNESS {
             return Err(CalibrationError::Blurred {
+                id,
+                frames: frames.len(),
+                sharpness,
+            });
+        }
+        if unreadable {
+            return Err(CalibrationError::Unreadable {
                 id,
                 frames: frames.len(),
                 sharpness,
@@ -524,8 +543,8 @@ impl Calibration {
     /// Parses and checks a calibration file's text: R must be a rotation (orthonormal within
     /// 1e-6, determinant +1), t finite and within 10 m.
     pub fn parse(text: &str) -> Result<Calibration, CalibrationError> {
-        let c: Calibration =
-            toml::from_str(text).map_err(|e| CalibrationError::File(e.to_string()))?;
+        let c: Calibration = toml::from_str(text)
+            .map_err(|e| CalibrationError::File(format!("is not a calibration: {e}")))?;
         c.rigid()?;
         Ok(c)
     }
@@ -735,6 +754,11 @@ mod tests {
         assert!(matches!(
             err(&[frame(vec![], vec![small, outline], 2.0)]),
             CalibrationError::Blurred { .. }
+        ));
+        // The same square in a sharp view: not blur, the print.
+        assert!(matches!(
+            err(&[frame(vec![], vec![small, outline], 300.0)]),
+            CalibrationError::Unreadable { .. }
         ));
         // Only clutter too small to be the marker, or the image's own outline: not in view.
         let clutter = [

@@ -90,7 +90,8 @@ pub enum NodeCommand {
 /// The depth camera's options (`--source camera`).
 #[derive(Debug, Clone, clap::Args)]
 pub struct CameraArgs {
-    /// realsense (a live camera), a recorded .bag, or a recorded folder (`tracker record`).
+    /// realsense (a live camera), a RealSense recording (.db3 / .bag), or a recorded folder
+    /// (`tracker record`).
     #[arg(long, required_if_eq("source", "camera"))]
     pub input: Option<String>,
     /// The calibration file `tracker calibrate` wrote (camera → table).
