@@ -117,7 +117,13 @@ class RealSense:
             try:
                 fs = self.pipe.wait_for_frames(5000)
             except RuntimeError:
-                return  # the end of a recording, or a camera that stopped delivering
+                if self.bag:
+                    return  # the end of the recording
+                # A live camera that stalls (a USB hiccup) is waited for; meanwhile the
+                # tracker publishes that the camera is quiet.
+                print("camera_bridge: no frame from the camera for 5 s", file=sys.stderr,
+                      flush=True)
+                continue
             if not self.aligned:
                 fs = self.align.process(fs)
             c, d = fs.get_color_frame(), fs.get_depth_frame()
