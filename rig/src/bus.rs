@@ -50,6 +50,10 @@ pub trait Node: Send {
     fn finished(&self) -> bool {
         false
     }
+    /// The node cannot go on (its hardware failed): the process stops with this error.
+    fn failure(&self) -> Option<String> {
+        None
+    }
     /// The process is about to stop (a signal, or its parent died): a last word, a heartbeat
     /// in state STOPPING, so watchers know the node left on purpose.
     fn stopping(&mut self, now: i64, out: &mut Outbox) {
@@ -94,7 +98,7 @@ pub fn run_process(
     loop {
         let stopped = stop.flag.as_ref().is_some_and(|f| f.load(Ordering::SeqCst))
             || (stop.parent_exits && std::os::unix::process::parent_id() != parent);
-        if stopped || node.finished() {
+        if stopped || node.finished() || node.failure().is_some() {
             node.stopping(clock.now_utime(), &mut out);
             flush(lcm, node, &mut out);
             return Ok(());
@@ -138,6 +142,8 @@ pub enum LockstepError {
     Lcm(#[from] lcm::Error),
     #[error("the nodes kept publishing without letting time move ({0} messages at one instant)")]
     Storm(usize),
+    #[error("node {name} stopped: {why}")]
+    NodeFailed { name: String, why: String },
 }
 
 /// Every node in one process on `memq://`, driven by a virtual clock.
@@ -193,6 +199,14 @@ impl Lockstep {
     pub fn run_until(&mut self, until: i64) -> Result<(), LockstepError> {
         loop {
             self.settle()?;
+            // A node that cannot go on stops the whole in-process rig, as it stops its process.
+            if let Some((name, why)) = self
+                .nodes
+                .iter()
+                .find_map(|n| n.failure().map(|w| (n.name().to_string(), w)))
+            {
+                return Err(LockstepError::NodeFailed { name, why });
+            }
             let Some(t) = self.nodes.iter().map(|n| n.next_wake()).min() else {
                 return Ok(());
             };
@@ -265,5 +279,62 @@ impl Lockstep {
 
     pub fn nodes(&self) -> &[Box<dyn Node>] {
         &self.nodes
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mico::{ArmTarget, DriverError, MicoConfig, MicoNode, SimArm};
+
+    /// The simulated arm whose state reads fail from `at` on.
+    struct Unplugged {
+        arm: SimArm,
+        at: i64,
+    }
+
+    impl crate::mico::Driver for Unplugged {
+        fn set_target(&mut self, t: &ArmTarget, now: i64) -> Result<(), DriverError> {
+            self.arm.set_target(t, now)
+        }
+        fn halt(&mut self, now: i64) -> Result<(), DriverError> {
+            self.arm.halt(now)
+        }
+        fn step(&mut self, now: i64) -> Result<(), DriverError> {
+            if now >= self.at {
+                return Err(DriverError::Lost("USB unplugged".into()));
+            }
+            self.arm.step(now)
+        }
+        fn state(&self) -> crate::mico::ArmState {
+            self.arm.state()
+        }
+    }
+
+    fn mico(at: i64) -> MicoNode<Unplugged> {
+        let arm = Unplugged {
+            arm: SimArm::new(crate::mico::HOME),
+            at,
+        };
+        MicoNode::new(arm, MicoConfig::default(), 0)
+    }
+
+    #[test]
+    fn a_node_that_fails_stops_its_process_and_the_lockstep_rig() {
+        // A process: the loop ends by itself (no signal), the failure there to report.
+        let clock = ManualClock::new(0);
+        let lcm = Lcm::new(Some("memq://")).unwrap();
+        let mut node = mico(0);
+        run_process(&mut node, &lcm, &clock, &StopWhen::default()).unwrap();
+        assert!(node.failure().unwrap().contains("USB unplugged"));
+        // In one process with the others: the run ends with the node's error.
+        let clock = Arc::new(ManualClock::new(0));
+        let mut rig = Lockstep::new(vec![Box::new(mico(500_000))], Arc::clone(&clock)).unwrap();
+        rig.run_until(400_000).unwrap();
+        let e = rig.run_until(1_000_000).unwrap_err();
+        assert!(
+            matches!(&e, LockstepError::NodeFailed { name, why } if name == "mico" && why.contains("USB unplugged")),
+            "{e}"
+        );
     }
 }

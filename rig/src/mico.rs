@@ -62,14 +62,36 @@ pub struct ArmState {
     pub moving: bool,
 }
 
-/// The seam to the arm: the simulated MICO here, the Kinova SDK on the robot PC.
+/// What an arm's driver reports when it cannot do what it was asked: said so that a person
+/// can act on it (which call, the library's code and its name, what to check).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DriverError {
+    #[error("{call} failed with {code} ({name}){}", if hint.is_empty() { String::new() } else { format!(": {hint}") })]
+    Call {
+        call: &'static str,
+        code: i64,
+        name: String,
+        hint: String,
+    },
+    #[error("the arm stopped answering: {0}")]
+    Lost(String),
+}
+
+/// The seam to the arm: the simulated MICO here, the Kinova SDK on the robot PC. Every
+/// operation that talks to the arm can fail; the node above it (e-stop latch, watchdog,
+/// workspace clamp) is the same for every driver, and an error stops the arm and the node.
 pub trait Driver: Send {
-    fn set_target(&mut self, target: &ArmTarget, now: i64);
+    fn set_target(&mut self, target: &ArmTarget, now: i64) -> Result<(), DriverError>;
     /// Stop where the arm is, fingers included.
-    fn halt(&mut self, now: i64);
+    fn halt(&mut self, now: i64) -> Result<(), DriverError>;
     /// Advance to `now` (the simulation integrates; hardware reads its state).
-    fn step(&mut self, now: i64);
+    fn step(&mut self, now: i64) -> Result<(), DriverError>;
+    /// The state the last `step` found (no call to the arm).
     fn state(&self) -> ArmState;
+    /// Let go of the arm (the node is stopping); called once, after a halt.
+    fn close(&mut self) -> Result<(), DriverError> {
+        Ok(())
+    }
 }
 
 /// The simulated MICO: the hand moves in a straight line toward its target at no more than the
@@ -104,19 +126,32 @@ impl SimArm {
 }
 
 impl Driver for SimArm {
-    fn set_target(&mut self, target: &ArmTarget, now: i64) {
-        self.step(now);
+    fn set_target(&mut self, target: &ArmTarget, now: i64) -> Result<(), DriverError> {
+        self.step(now)?;
         self.target = Some(*target);
         self.state.moving = true;
+        Ok(())
     }
 
-    fn halt(&mut self, now: i64) {
-        self.step(now);
+    fn halt(&mut self, now: i64) -> Result<(), DriverError> {
+        self.step(now)?;
         self.target = None;
         self.state.moving = false;
+        Ok(())
     }
 
-    fn step(&mut self, now: i64) {
+    fn step(&mut self, now: i64) -> Result<(), DriverError> {
+        self.integrate(now);
+        Ok(())
+    }
+
+    fn state(&self) -> ArmState {
+        self.state
+    }
+}
+
+impl SimArm {
+    fn integrate(&mut self, now: i64) {
         let dt = self
             .last_step
             .map_or(0.0, |t| (now - t).max(0) as f64 * 1e-6);
@@ -146,10 +181,6 @@ impl Driver for SimArm {
         s.moving = norm3(sub3(t.position, s.position)) > p
             || angle_between(s.orientation, t.orientation) > o
             || (0..3).any(|i| (t.finger_turns[i] - s.finger_turns[i]).abs() > f);
-    }
-
-    fn state(&self) -> ArmState {
-        self.state
     }
 }
 
@@ -187,6 +218,8 @@ impl Default for MicoConfig {
 pub enum Refusal {
     Invalid(&'static str),
     Latched,
+    /// The driver failed: the node is stopping.
+    Failed,
 }
 
 /// The driver node over any [`Driver`].
@@ -205,6 +238,9 @@ pub struct MicoNode<D: Driver> {
     status_seq: i64,
     next_control: i64,
     next_status: i64,
+    /// What the driver reported that stopped the node (the arm halted, if it still could be).
+    failed: Option<DriverError>,
+    closed: bool,
 }
 
 /// `p` clamped to the workspace: at least `PALM_CLEARANCE` above the table, within `reach`
@@ -240,7 +276,32 @@ impl<D: Driver> MicoNode<D> {
             status_seq: 0,
             next_control: now,
             next_status: now,
+            failed: None,
+            closed: false,
         }
+    }
+
+    /// The driver's error that stopped the node, if one did.
+    pub fn failed(&self) -> Option<&DriverError> {
+        self.failed.as_ref()
+    }
+
+    /// A driver call came back with `result`: on an error, the arm is halted (if it still
+    /// can be), the error becomes the node's fault and the node stops. True when it failed.
+    fn check(&mut self, result: Result<(), DriverError>, now: i64) -> bool {
+        let Err(e) = result else {
+            return false;
+        };
+        if self.failed.is_none() {
+            self.requested = None;
+            let halted = self.driver.halt(now);
+            self.fault = match halted {
+                Ok(()) => format!("driver: {e}"),
+                Err(h) => format!("driver: {e}; halting failed too: {h}"),
+            };
+            self.failed = Some(e);
+        }
+        true
     }
 
     pub fn driver(&self) -> &D {
@@ -259,6 +320,9 @@ impl<D: Driver> MicoNode<D> {
     pub fn command(&mut self, m: &ArmCommandT, now: i64) -> Result<ArmTarget, Refusal> {
         if self.latched.is_some() {
             return Err(Refusal::Latched);
+        }
+        if self.failed.is_some() {
+            return Err(Refusal::Failed);
         }
         let (Ok(p), Ok(q), Ok(f)) = (
             <[f64; 3]>::try_from(m.position.as_slice()),
@@ -289,11 +353,14 @@ impl<D: Driver> MicoNode<D> {
             max_angular_speed: m.max_angular_speed.min(self.config.max_angular_speed),
         };
         self.requested = Some(target);
-        self.give(now, true);
-        self.last_valid = Some(now);
-        self.last_command_seq = m.seq;
         // A watchdog halt ends with the first valid command (the planner is back).
         self.fault.clear();
+        self.give(now, true);
+        if self.failed.is_some() {
+            return Err(Refusal::Failed);
+        }
+        self.last_valid = Some(now);
+        self.last_command_seq = m.seq;
         Ok(target)
     }
 
@@ -313,13 +380,14 @@ impl<D: Driver> MicoNode<D> {
         };
         if always || self.given_fingers != Some(fingers) {
             self.given_fingers = Some(fingers);
-            self.driver.set_target(
+            let r = self.driver.set_target(
                 &ArmTarget {
                     finger_turns: fingers,
                     ..t
                 },
                 now,
             );
+            self.check(r, now);
         }
     }
 
@@ -327,11 +395,12 @@ impl<D: Driver> MicoNode<D> {
     pub fn estop(&mut self, m: &EstopT, now: i64) {
         if m.engage {
             self.requested = None;
-            self.driver.halt(now);
+            let halted = self.driver.halt(now);
             let why = format!("estop from {}: {}", m.source, m.reason);
             self.fault = why.clone();
             self.latched = Some(why);
-        } else if self.latched.take().is_some() {
+            self.check(halted, now);
+        } else if self.latched.take().is_some() && self.failed.is_none() {
             self.fault.clear();
         }
     }
@@ -371,17 +440,24 @@ impl<D: Driver> MicoNode<D> {
 
     /// One control step: advance the arm, and halt it if the watchdog fires. True when it did.
     pub fn control(&mut self, now: i64) -> bool {
-        self.driver.step(now);
+        if self.failed.is_some() {
+            return false;
+        }
+        let stepped = self.driver.step(now);
+        if self.check(stepped, now) {
+            return true;
+        }
         let silent = self
             .last_valid
             .is_none_or(|t| now - t > micros(self.config.watchdog));
         if self.driver.state().moving && silent && self.latched.is_none() {
             self.requested = None;
-            self.driver.halt(now);
+            let halted = self.driver.halt(now);
             self.fault = format!(
                 "watchdog: no valid command for {} ms while moving",
                 self.config.watchdog.as_millis()
             );
+            self.check(halted, now);
             return true;
         }
         // Arrived since the last step: the fingers may close now.
@@ -452,6 +528,31 @@ impl<D: Driver> Node for MicoNode<D> {
         self.core.beat_if_due(now, out, |c| {
             format!("latched={latched} fault={fault:?} rejected={}", c.rejected)
         });
+    }
+
+    fn failure(&self) -> Option<String> {
+        self.failed
+            .as_ref()
+            .map(|e| format!("the arm's driver: {e}"))
+    }
+
+    /// The arm halted (unless the driver already failed) and let go of, the last status
+    /// (with the fault that stopped the node, if one did) and the farewell heartbeat.
+    fn stopping(&mut self, now: i64, out: &mut Outbox) {
+        if !self.closed {
+            self.closed = true;
+            if self.failed.is_none() {
+                let halted = self.driver.halt(now);
+                self.check(halted, now);
+            }
+            if let Err(e) = self.driver.close() {
+                self.fault = format!("{} closing the driver: {e}", self.fault);
+                self.failed.get_or_insert(e);
+            }
+        }
+        let st = self.status(now);
+        out.publish(channels::MICO_STATUS, &st);
+        self.core.farewell(now, out);
     }
 }
 
@@ -608,5 +709,163 @@ mod tests {
         }
         assert_eq!(n.core.counters.decode_errors, 6);
         assert!(!n.latched());
+    }
+
+    /// The simulated arm with calls that fail on purpose, and a record of every call.
+    struct Flaky {
+        arm: SimArm,
+        fail_step_at: Option<i64>,
+        fail_set_target: bool,
+        fail_halt: bool,
+        calls: Vec<&'static str>,
+    }
+
+    impl Flaky {
+        fn new() -> Flaky {
+            Flaky {
+                arm: SimArm::new([0.0, 0.2, 0.3]),
+                fail_step_at: None,
+                fail_set_target: false,
+                fail_halt: false,
+                calls: Vec::new(),
+            }
+        }
+    }
+
+    fn sdk_error(call: &'static str) -> DriverError {
+        DriverError::Call {
+            call,
+            code: 1015,
+            name: "ERROR_NO_DEVICE_FOUND".into(),
+            hint: "is the arm on USB and powered?".into(),
+        }
+    }
+
+    impl Driver for Flaky {
+        fn set_target(&mut self, target: &ArmTarget, now: i64) -> Result<(), DriverError> {
+            self.calls.push("set_target");
+            if self.fail_set_target {
+                return Err(sdk_error("SendBasicTrajectory"));
+            }
+            self.arm.set_target(target, now)
+        }
+
+        fn halt(&mut self, now: i64) -> Result<(), DriverError> {
+            self.calls.push("halt");
+            if self.fail_halt {
+                return Err(DriverError::Lost("USB unplugged".into()));
+            }
+            self.arm.halt(now)
+        }
+
+        fn step(&mut self, now: i64) -> Result<(), DriverError> {
+            self.calls.push("step");
+            if self.fail_step_at.is_some_and(|t| now >= t) {
+                return Err(sdk_error("GetCartesianPosition"));
+            }
+            self.arm.step(now)
+        }
+
+        fn state(&self) -> ArmState {
+            self.arm.state()
+        }
+
+        fn close(&mut self) -> Result<(), DriverError> {
+            self.calls.push("close");
+            Ok(())
+        }
+    }
+
+    fn flaky(edit: impl FnOnce(&mut Flaky)) -> MicoNode<Flaky> {
+        let mut d = Flaky::new();
+        edit(&mut d);
+        MicoNode::new(d, MicoConfig::default(), 0)
+    }
+
+    #[test]
+    fn a_driver_error_halts_the_arm_and_stops_the_node_with_that_error() {
+        let mut n = flaky(|d| d.fail_step_at = Some(50_000));
+        n.command(&cmd(1, [0.0, 0.4, 0.3], 0.0), 0).unwrap();
+        let mut out = Outbox::default();
+        n.on_wake(10_000, &mut out);
+        assert!(n.failure().is_none() && n.driver().state().moving);
+        n.on_wake(60_000, &mut out);
+        // Halted through the driver, right after the failed call, and said at once.
+        assert_eq!(
+            n.driver().calls.iter().rev().take(2).collect::<Vec<_>>(),
+            [&"halt", &"step"]
+        );
+        assert!(!n.driver().state().moving);
+        let why = n.failure().unwrap();
+        assert!(
+            why.contains("GetCartesianPosition failed with 1015 (ERROR_NO_DEVICE_FOUND)"),
+            "{why}"
+        );
+        let statuses: Vec<ArmStatusT> = out
+            .messages()
+            .iter()
+            .filter(|(c, _)| c == channels::MICO_STATUS)
+            .map(|(_, d)| ArmStatusT::decode(d).unwrap())
+            .collect();
+        let last = statuses.last().unwrap();
+        assert_eq!(last.state, ArmStatusT::STATE_FAULT);
+        assert!(
+            last.fault.contains("ERROR_NO_DEVICE_FOUND"),
+            "{}",
+            last.fault
+        );
+        // Nothing more is asked of the arm, and nothing moves it.
+        let calls = n.driver().calls.len();
+        n.on_wake(200_000, &mut out);
+        assert_eq!(
+            n.command(&cmd(2, [0.0, 0.5, 0.3], 0.0), 200_000),
+            Err(Refusal::Failed)
+        );
+        assert_eq!(n.driver().calls.len(), calls);
+        // Stopping lets go of the arm once, without asking the failed driver to halt again.
+        let mut out = Outbox::default();
+        n.stopping(300_000, &mut out);
+        n.stopping(300_000, &mut out);
+        assert_eq!(n.driver().calls[calls..], ["close"]);
+    }
+
+    #[test]
+    fn a_refused_target_or_a_failed_halt_is_the_node_s_fault_too() {
+        let mut n = flaky(|d| d.fail_set_target = true);
+        assert_eq!(
+            n.command(&cmd(1, [0.0, 0.4, 0.3], 0.0), 0),
+            Err(Refusal::Failed)
+        );
+        assert!(n.failure().unwrap().contains("SendBasicTrajectory"));
+        assert_eq!(n.driver().calls.last(), Some(&"halt"));
+        // An e-stop whose halt fails: latched, and the node stops saying both.
+        let mut n = flaky(|d| d.fail_halt = true);
+        n.command(&cmd(1, [0.0, 0.4, 0.3], 0.0), 0).unwrap();
+        n.estop(
+            &EstopT {
+                utime: 0,
+                seq: 1,
+                engage: true,
+                source: "experimenter".into(),
+                reason: "test".into(),
+            },
+            10_000,
+        );
+        assert!(n.latched());
+        let st = n.status(10_000);
+        assert!(st.fault.contains("USB unplugged"), "{}", st.fault);
+        assert!(n
+            .failure()
+            .unwrap()
+            .contains("the arm stopped answering: USB unplugged"));
+        // A healthy stop halts, then closes.
+        let mut n = flaky(|_| {});
+        n.command(&cmd(1, [0.0, 0.4, 0.3], 0.0), 0).unwrap();
+        n.stopping(10_000, &mut Outbox::default());
+        assert_eq!(
+            n.driver().calls[n.driver().calls.len() - 2..],
+            ["halt", "close"]
+        );
+        assert!(n.failure().is_none() && !n.driver().state().moving);
     }
 }

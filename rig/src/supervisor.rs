@@ -34,6 +34,8 @@ pub enum SupervisorError {
     },
     #[error("cannot write the report")]
     Output(#[source] std::io::Error),
+    #[error("node {name} stopped: {why}")]
+    NodeFailed { name: String, why: String },
 }
 
 /// A flag set by SIGINT, SIGTERM or SIGHUP.
@@ -64,7 +66,13 @@ pub fn run_node(
         parent_exits: exit_with_parent,
     };
     run_process(node, &lcm, clock, &stop)?;
-    Ok(())
+    match node.failure() {
+        Some(why) => Err(SupervisorError::NodeFailed {
+            name: node.name().to_string(),
+            why,
+        }),
+        None => Ok(()),
+    }
 }
 
 /// One child of the supervisor: a name and the `telestudy` arguments that start it.
