@@ -536,8 +536,9 @@ impl<D: Driver> Node for MicoNode<D> {
             .map(|e| format!("the arm's driver: {e}"))
     }
 
-    /// The arm halted (unless the driver already failed) and let go of, the last status
-    /// (with the fault that stopped the node, if one did) and the farewell heartbeat.
+    /// The arm halted (unless the driver already failed) and let go of, and the farewell
+    /// heartbeat (whose counters must cover everything the node sent: no status after it is
+    /// counted; a failure's status went out when it happened).
     fn stopping(&mut self, now: i64, out: &mut Outbox) {
         if !self.closed {
             self.closed = true;
@@ -550,8 +551,6 @@ impl<D: Driver> Node for MicoNode<D> {
                 self.failed.get_or_insert(e);
             }
         }
-        let st = self.status(now);
-        out.publish(channels::MICO_STATUS, &st);
         self.core.farewell(now, out);
     }
 }
