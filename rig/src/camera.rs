@@ -221,16 +221,30 @@ pub fn locate(
 }
 
 /// What the tracker measured over a window: frames, rate, latency (capture → `HAND_POSE`),
-/// lost frames by reason.
+/// lost frames by reason. A report window keeps its latencies (for the median: 5 s of
+/// frames); the run's totals keep only their sum and maximum, so that an hour's session does
+/// not grow the tracker.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Window {
     pub frames: u64,
     pub lost: [u64; 6],
     pub latencies_us: Vec<i64>,
+    /// Keep every latency (a report window) or only their sum and maximum (the totals).
+    pub keep: bool,
+    pub latency_sum_us: i64,
+    pub latency_max_us: Option<i64>,
     pub started: Option<i64>,
 }
 
 impl Window {
+    /// A report window (latencies kept for their median).
+    pub fn report() -> Window {
+        Window {
+            keep: true,
+            ..Window::default()
+        }
+    }
+
     pub fn add(&mut self, now: i64, capture: i64, lost: i8) {
         self.started.get_or_insert(now);
         self.frames += 1;
@@ -239,34 +253,43 @@ impl Window {
                 *c += 1;
             }
         }
-        self.latencies_us.push(now - capture);
+        let latency = now.saturating_sub(capture);
+        self.latency_sum_us = self.latency_sum_us.saturating_add(latency);
+        self.latency_max_us = Some(self.latency_max_us.map_or(latency, |m| m.max(latency)));
+        if self.keep {
+            self.latencies_us.push(latency);
+        }
     }
 
-    /// One line: rate, latency p50 / max, share lost and why.
+    /// One line: rate, latency p50 (a report window) or mean (the totals) and max, share
+    /// lost and why.
     pub fn summary(&mut self, now: i64) -> String {
         let secs = self.started.map(|s| (now - s) as f64 / 1e6).unwrap_or(0.0);
         let lost: u64 = self.lost.iter().sum();
         self.latencies_us.sort_unstable();
-        let pick = |q: f64| -> f64 {
-            self.latencies_us
-                .get(((self.latencies_us.len() as f64 - 1.0) * q).round() as usize)
-                .map(|v| *v as f64 / 1000.0)
-                .unwrap_or(f64::NAN)
+        let ms = |us: i64| us as f64 / 1000.0;
+        let (centre, value) = if self.keep {
+            let v = &self.latencies_us;
+            let mid = v.get(v.len().saturating_sub(1) / 2).copied();
+            ("p50", mid.map_or(f64::NAN, ms))
+        } else if self.frames > 0 {
+            ("mean", ms(self.latency_sum_us) / self.frames as f64)
+        } else {
+            ("mean", f64::NAN)
         };
+        let max = self.latency_max_us.map_or(f64::NAN, ms);
         let reasons: Vec<String> = (1..6)
             .filter(|c| self.lost[*c] > 0)
             .map(|c| format!("{}={}", lost_name(c as i8), self.lost[c]))
             .collect();
         format!(
-            "frames={} fps={:.1} latency_ms_p50={:.1} latency_ms_max={:.1} lost={:.1}% ({})",
+            "frames={} fps={:.1} latency_ms_{centre}={value:.1} latency_ms_max={max:.1} lost={:.1}% ({})",
             self.frames,
             if secs > 0.0 {
                 self.frames as f64 / secs
             } else {
                 0.0
             },
-            pick(0.5),
-            pick(1.0),
             if self.frames > 0 {
                 100.0 * lost as f64 / self.frames as f64
             } else {
@@ -313,7 +336,7 @@ impl CameraTracker {
             next_poll: now,
             last_frame: None,
             last_stale: now,
-            window: Window::default(),
+            window: Window::report(),
             total: Window::default(),
             last_report: now,
             last_summary: String::new(),
@@ -463,7 +486,7 @@ impl Node for CameraTracker {
             self.last_report = now;
             self.last_summary = self.window.summary(now);
             eprintln!("tracker: {}", self.last_summary);
-            self.window = Window::default();
+            self.window = Window::report();
         }
         self.next_poll = if more { now } else { now + POLL };
         let summary = self.last_summary.clone();
@@ -647,6 +670,12 @@ mod tests {
             s.contains("frames=7") && s.contains("no_depth=2") && s.contains("bad_hand=2"),
             "{s}"
         );
+        // The run's totals hold no latency list: a session's length does not grow them.
+        assert!(
+            s.contains("latency_ms_mean=") && t.total.latencies_us.is_empty(),
+            "{s}"
+        );
+        assert!(t.window.summary(1_000_020).contains("latency_ms_p50="));
     }
 
     #[test]
