@@ -14,7 +14,8 @@ demo:
 ## Run the whole test suite (unit, property, end-to-end, reference-implementation checks).
 test:
 	@scripts/setup.sh test
-	$(CARGO) build --workspace --bins
+	# Binaries and the stand-in Kinova SDK (cdylibs) the end-to-end tests run.
+	$(CARGO) build --workspace
 	$(CARGO) test --workspace
 
 ## Benchmarks (numbers for the notes; none of them is asserted).
@@ -24,6 +25,8 @@ bench:
 	scripts/multicast.sh $(CARGO) bench -p telestudy-tests --bench transport
 	$(CARGO) bench -p planner --bench solve
 	$(CARGO) bench -p telestudy-tests --bench frames
+	$(CARGO) build --release -p kinova-standin -p kinova-standin-comm
+	$(CARGO) bench -p telestudy-tests --bench arm_feed
 	$(CARGO) build --release -p orchestrator --bin telestudy
 	scripts/multicast.sh $(CARGO) bench -p telestudy-tests --bench rig_latency
 	scripts/multicast.sh target/release/telestudy log bench

@@ -26,6 +26,7 @@ pub mod clock;
 pub mod demonstrator;
 pub mod depth;
 pub mod geometry;
+pub mod kinova_arm;
 pub mod landmarks;
 pub mod mico;
 pub mod monitor;

@@ -75,6 +75,9 @@ pub enum DriverError {
     },
     #[error("the arm stopped answering: {0}")]
     Lost(String),
+    /// The driver could not be set up (its library, its configuration).
+    #[error("{0}")]
+    Setup(String),
 }
 
 /// The seam to the arm: the simulated MICO here, the Kinova SDK on the robot PC. Every
@@ -112,10 +115,15 @@ impl SimArm {
 
     /// The arm at its home pose: above the base, hand pointing forward, fingers open.
     pub fn new(home: [f64; 3]) -> SimArm {
+        SimArm::at(home, [1.0, 0.0, 0.0, 0.0])
+    }
+
+    /// The arm at rest at this pose, fingers open (the Kinova stand-in's home, in its frame).
+    pub fn at(position: [f64; 3], orientation: Quat) -> SimArm {
         SimArm {
             state: ArmState {
-                position: home,
-                orientation: [1.0, 0.0, 0.0, 0.0],
+                position,
+                orientation,
                 finger_turns: [0.0; 3],
                 moving: false,
             },

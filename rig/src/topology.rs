@@ -19,8 +19,9 @@ use crate::bus::{Lockstep, LockstepError, Node};
 use crate::calibration::Rigid;
 use crate::camera::CameraTracker;
 use crate::clock::{Clock, ManualClock};
+use crate::kinova_arm::{Feed, KinovaArm, KinovaConfig};
 use crate::landmarks::LandmarksTracker;
-use crate::mico::{MicoConfig, MicoNode, SimArm, HOME};
+use crate::mico::{DriverError, MicoConfig, MicoNode, SimArm, HOME};
 use crate::operator::{Operator, OperatorConfig, Profile};
 use crate::planner_node::{NodeConfig, PlannerNode, PlannerNodeError};
 use crate::role::Role;
@@ -39,6 +40,26 @@ pub enum TrackerSource {
     Camera,
 }
 
+/// Which arm the MICO driver node drives.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Arm {
+    /// The simulated MICO.
+    Sim,
+    /// The real MICO through Kinova's SDK in this folder (or the stand-in SDK).
+    Kinova {
+        sdk: PathBuf,
+        /// Kinova's base frame turned about the vertical from the table frame, degrees.
+        base_yaw_deg: f64,
+        feed: Feed,
+    },
+}
+
+impl Arm {
+    /// Kinova's base x axis along the table's −x: the MICO's home (Kinova's −y side of its
+    /// base) faces the cup (the table's +y).
+    pub const DEFAULT_BASE_YAW_DEG: f64 = 180.0;
+}
+
 /// The settings of one node: what `telestudy node …` takes, and what [`NodeSpec::build`]
 /// builds from.
 #[derive(Debug, Clone, PartialEq)]
@@ -48,6 +69,7 @@ pub enum NodeSpec {
         status_hz: f64,
         /// Halt when no valid command came for this long while moving.
         watchdog: Duration,
+        arm: Arm,
     },
     World,
     Planner {
@@ -73,6 +95,7 @@ impl NodeSpec {
         NodeSpec::Mico {
             status_hz: 10.0,
             watchdog: MicoConfig::default().watchdog,
+            arm: Arm::Sim,
         }
     }
 
@@ -106,13 +129,27 @@ impl NodeSpec {
     /// `node` command).
     pub fn args(&self) -> Vec<String> {
         let mut a: Vec<String> = vec!["node".into()];
-        let mut push = |k: &str, v: String| a.extend([k.to_string(), v]);
         match self {
             NodeSpec::Mico {
                 status_hz,
                 watchdog,
+                arm,
             } => {
-                push("mico", "--sim".into());
+                a.push("mico".into());
+                let mut push = |k: &str, v: String| a.extend([k.to_string(), v]);
+                match arm {
+                    Arm::Sim => a.push("--sim".into()),
+                    Arm::Kinova {
+                        sdk,
+                        base_yaw_deg,
+                        feed,
+                    } => {
+                        push("--kinova-sdk", sdk.display().to_string());
+                        push("--base-yaw-deg", base_yaw_deg.to_string());
+                        push("--feed", feed.name().to_string());
+                    }
+                }
+                let mut push = |k: &str, v: String| a.extend([k.to_string(), v]);
                 push("--status-hz", status_hz.to_string());
                 push("--watchdog-ms", watchdog.as_millis().to_string());
             }
@@ -162,6 +199,7 @@ impl NodeSpec {
             NodeSpec::Mico {
                 status_hz,
                 watchdog,
+                arm,
             } => {
                 let cfg = MicoConfig {
                     // Whole microseconds, as every utime: 10 Hz is exactly 100 000 µs.
@@ -169,7 +207,25 @@ impl NodeSpec {
                     watchdog: *watchdog,
                     ..Default::default()
                 };
-                Box::new(MicoNode::new(SimArm::new(HOME), cfg, now))
+                match arm {
+                    Arm::Sim => Box::new(MicoNode::new(SimArm::new(HOME), cfg, now)),
+                    Arm::Kinova {
+                        sdk,
+                        base_yaw_deg,
+                        feed,
+                    } => {
+                        let kinova = KinovaConfig {
+                            sdk: sdk.clone(),
+                            frame: kinova::frames::BaseFrame {
+                                origin: cfg.scene.robot_base,
+                                yaw: base_yaw_deg.to_radians(),
+                            },
+                            feed: *feed,
+                        };
+                        let driver = KinovaArm::open(&kinova).map_err(TopologyError::Arm)?;
+                        Box::new(MicoNode::new(driver, cfg, now))
+                    }
+                }
             }
             NodeSpec::World => Box::new(World::new(WorldConfig::default(), now)),
             NodeSpec::Planner {
@@ -243,6 +299,8 @@ pub enum TopologyError {
     NoCalibration,
     #[error("planner node")]
     Planner(#[from] PlannerNodeError),
+    #[error("the MICO")]
+    Arm(#[source] DriverError),
     #[error("lockstep rig")]
     Lockstep(#[from] LockstepError),
 }
@@ -266,6 +324,16 @@ impl Topology {
                 NodeSpec::sim_tracker(participant_seed, tracker_hz),
             ],
         }
+    }
+
+    /// The same rig with the MICO driver on `arm`.
+    pub fn with_arm(mut self, arm: Arm) -> Topology {
+        for n in &mut self.nodes {
+            if let NodeSpec::Mico { arm: a, .. } = n {
+                *a = arm.clone();
+            }
+        }
+        self
     }
 
     /// One supervisor child per node, in start order; `shared` (bus URL, clock) is appended

@@ -240,7 +240,7 @@ pub fn telestudy_bin() -> PathBuf {
         .expect("target layout");
     assert!(
         bin.exists(),
-        "{} is missing: build it first (make test does: cargo build --workspace --bins)",
+        "{} is missing: build it first (make test does: cargo build --workspace)",
         bin.display()
     );
     bin

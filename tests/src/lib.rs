@@ -2,19 +2,23 @@
 //!
 //! - [`harness`]: run a test body, or child processes, in a private network namespace with
 //!   multicast routed to `lo`, each test with its own LCM URL; every child is killed at the end.
+//! - [`bus`]: a tap on the bus and `rig up` as a child, for the rig's tests.
 //! - [`reference`](mod@reference): the installed reference implementation (lcm-gen, Python, C compiler,
 //!   lcm-logger, lcm-logplayer) driven from tests.
 //! - [`torture_types`]: Rust types generated from `tests/lcm/*.lcm`, the generator's torture
 //!   set; [`lcm15_types`]: from `tests/lcm15/*.lcm`, the LCM 1.5 constructs.
+//! - [`kinova`](mod@kinova): the stand-in Kinova SDK laid out for `--kinova-sdk`, its call log.
 //! - [`bench`](mod@bench): what the benchmarks share.
 //! - [`fixtures`]: what the study's end-to-end tests share (`tests/tests/session.rs`,
 //!   `resume.rs`, `console.rs`, `report.rs`, `replay.rs`, `log.rs`, `cli.rs`): the binary run
 //!   with a clean environment, a small study, its sessions, a tmux terminal.
 #![forbid(unsafe_code)]
 
+pub mod bus;
 pub mod camera;
 pub mod fixtures;
 pub mod harness;
+pub mod kinova;
 pub mod reference;
 
 /// What the benchmarks share.

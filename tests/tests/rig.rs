@@ -3,106 +3,17 @@
 //! watchdog after kill -9 of the planner, the e-stop latch, the supervisor's report of the dead
 //! node, and hostile datagrams on every channel.
 
-use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
-use std::sync::{Arc, Mutex};
-use std::time::Duration;
 
-use lcm::{EventLogWriter, Lcm, Message, RawMessage};
+use lcm::{EventLogWriter, RawMessage};
 use lcmtypes::channels;
 use lcmtypes::telestudy::{
     ArmCommandT, ArmStatusT, EstopT, GraspPlanT, HandPoseT, HeartbeatT, TrialControlT,
 };
-use telestudy_tests::harness::{telestudy_bin, Children, TestNet};
+use telestudy_tests::bus::{decoded, pid_of, rig_up, Tap};
+use telestudy_tests::harness::{telestudy_bin, Children};
 use telestudy_tests::multicast_test;
 use telestudy_tests::reference::{self, PyTypes};
-
-/// Everything on the bus, in arrival order.
-struct Tap {
-    lcm: Lcm,
-    seen: Arc<Mutex<Vec<RawMessage>>>,
-    _sub: lcm::Subscription,
-}
-
-impl Tap {
-    fn new(net: &TestNet) -> Tap {
-        let lcm = Lcm::new(Some(&net.url)).unwrap();
-        let seen: Arc<Mutex<Vec<RawMessage>>> = Arc::default();
-        let s = Arc::clone(&seen);
-        let sub = lcm
-            .subscribe_raw(".*", move |m| s.lock().unwrap().push(m))
-            .unwrap();
-        Tap {
-            lcm,
-            seen,
-            _sub: sub,
-        }
-    }
-
-    /// Handles messages until `done` holds (giving up after 120 s: a hang guard, not a
-    /// measurement).
-    fn until(&self, what: &str, done: impl Fn(&[RawMessage]) -> bool) {
-        let give_up = std::time::Instant::now() + Duration::from_secs(120);
-        while std::time::Instant::now() < give_up {
-            if done(&self.seen.lock().unwrap()) {
-                return;
-            }
-            self.lcm.handle_timeout(Duration::from_millis(100)).unwrap();
-        }
-        assert!(
-            done(&self.seen.lock().unwrap()),
-            "timed out waiting for {what}"
-        );
-    }
-
-    fn decoded<T: Message>(&self, channel: &str) -> Vec<T> {
-        self.seen
-            .lock()
-            .unwrap()
-            .iter()
-            .filter(|m| m.channel == channel)
-            .filter_map(|m| T::decode(&m.data).ok())
-            .collect()
-    }
-}
-
-fn decoded<T: Message>(seen: &[RawMessage], channel: &str) -> Vec<T> {
-    seen.iter()
-        .filter(|m| m.channel == channel)
-        .filter_map(|m| T::decode(&m.data).ok())
-        .collect()
-}
-
-/// `rig up --sim` with its stdout collected line by line.
-fn rig_up(kids: &mut Children, net: &TestNet, extra: &[&str]) -> (u32, Arc<Mutex<Vec<String>>>) {
-    let child = kids.spawn(
-        "rig",
-        Command::new(telestudy_bin())
-            .args(["rig", "up", "--sim", "--lcm-url", &net.url])
-            .args(extra)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit()),
-    );
-    let pid = child.id();
-    let lines: Arc<Mutex<Vec<String>>> = Arc::default();
-    let l = Arc::clone(&lines);
-    let stdout = child.stdout.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-            l.lock().unwrap().push(line);
-        }
-    });
-    (pid, lines)
-}
-
-fn pid_of(lines: &Mutex<Vec<String>>, node: &str) -> Option<u32> {
-    let prefix = format!("rig: started {node} (pid ");
-    lines
-        .lock()
-        .unwrap()
-        .iter()
-        .find_map(|l| l.strip_prefix(&prefix)?.strip_suffix(')')?.parse().ok())
-}
 
 /// Decodes every message of the log with lcm-gen's Python classes for its channel's type.
 const PY_DECODE: &str = r#"
@@ -156,7 +67,7 @@ fn rig_up_sim_runs_at_rate_with_one_plan_per_sample_all_decodable_in_python() {
     multicast_test!(|net| {
         let tap = Tap::new(net);
         let mut kids = Children::new();
-        let (_, lines) = rig_up(&mut kids, net, &["--loop-trials"]);
+        let (_, lines) = rig_up(&mut kids, net, &[], &["--loop-trials"]);
         // Three seconds of samples and a finished trial.
         tap.until("90 hand samples and a trial's end", |seen| {
             decoded::<HandPoseT>(seen, channels::HAND_POSE).len() >= 90
@@ -279,7 +190,7 @@ fn a_dead_planner_stops_the_arm_and_the_estop_latches() {
     multicast_test!(|net| {
         let tap = Tap::new(net);
         let mut kids = Children::new();
-        let (rig_pid, lines) = rig_up(&mut kids, net, &["--loop-trials"]);
+        let (rig_pid, lines) = rig_up(&mut kids, net, &[], &["--loop-trials"]);
         tap.until("the arm moving on commands", |seen| {
             decoded::<ArmStatusT>(seen, channels::MICO_STATUS)
                 .iter()
@@ -400,7 +311,7 @@ fn hostile_datagrams_on_every_channel_are_counted_and_survived() {
     multicast_test!(|net| {
         let tap = Tap::new(net);
         let mut kids = Children::new();
-        let (_, _lines) = rig_up(&mut kids, net, &[]);
+        let (_, _lines) = rig_up(&mut kids, net, &[], &[]);
         tap.until("heartbeats of all four nodes", |seen| {
             let nodes: std::collections::BTreeSet<String> =
                 decoded::<HeartbeatT>(seen, channels::HEARTBEAT)
@@ -552,7 +463,7 @@ fn every_node_leaves_when_its_supervisor_is_killed() {
     multicast_test!(|net| {
         let tap = Tap::new(net);
         let mut kids = Children::new();
-        let (rig_pid, lines) = rig_up(&mut kids, net, &[]);
+        let (rig_pid, lines) = rig_up(&mut kids, net, &[], &[]);
         tap.until("all four nodes started", |_| {
             pid_of(&lines, "tracker").is_some()
         });

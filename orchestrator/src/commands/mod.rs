@@ -378,6 +378,11 @@ mod tests {
             NodeSpec::Mico {
                 status_hz: 12.5,
                 watchdog: Duration::from_millis(300),
+                arm: ::rig::topology::Arm::Kinova {
+                    sdk: std::env::temp_dir().canonicalize().unwrap(),
+                    base_yaw_deg: -90.0,
+                    feed: ::rig::kinova_arm::Feed::Velocity,
+                },
             },
         ]);
         for (child, want) in t.children(&[]).iter().zip(&t.nodes) {
@@ -385,7 +390,7 @@ mod tests {
             let Command::Node { node } = Cli::try_parse_from(argv).unwrap().command else {
                 panic!("{:?} is not a node command", child.args);
             };
-            assert_eq!(&super::node::spec(node).1, want, "{}", child.name);
+            assert_eq!(&super::node::spec(node).unwrap().1, want, "{}", child.name);
         }
     }
 }

@@ -9,7 +9,8 @@ use clap::{Subcommand, ValueEnum};
 use orchestrator::planning::models;
 use planner::Hand;
 use rig::clock::{Clock, ScaledClock, WallClock};
-use rig::topology::{Deps, NodeSpec, TrackerSource};
+use rig::kinova_arm::Feed;
+use rig::topology::{Arm, Deps, NodeSpec, TrackerSource};
 
 use crate::cli::{positive_rate, positive_scale};
 
@@ -55,9 +56,15 @@ pub enum NodeCommand {
     Mico {
         #[command(flatten)]
         common: NodeArgs,
-        /// The simulated arm (the only backend built in; hardware implements rig::mico::Driver).
-        #[arg(long, required = true)]
+        /// The simulated arm.
+        #[arg(
+            long,
+            required_unless_present = "kinova_sdk",
+            conflicts_with = "kinova_sdk"
+        )]
         sim: bool,
+        #[command(flatten)]
+        kinova: KinovaArgs,
         /// MICO_STATUS rate, Hz.
         #[arg(long, default_value_t = 10.0, value_parser = positive_rate)]
         status_hz: f64,
@@ -85,6 +92,79 @@ pub enum NodeCommand {
         #[command(flatten)]
         camera: CameraArgs,
     },
+}
+
+/// The real MICO's options.
+#[derive(Debug, Clone, clap::Args)]
+pub struct KinovaArgs {
+    /// The real MICO through Kinova's USB SDK: the folder holding USBCommandLayerUbuntu.so and
+    /// USBCommLayerUbuntu.so (kinova-ros' kinova_driver/lib/x86_64-linux-gnu).
+    #[arg(long)]
+    pub kinova_sdk: Option<PathBuf>,
+    /// Kinova's base frame turned about the vertical from the table frame, degrees (180: the
+    /// arm's home side faces the cup).
+    #[arg(long, default_value_t = Arm::DEFAULT_BASE_YAW_DEG, allow_negative_numbers = true)]
+    pub base_yaw_deg: f64,
+    /// How targets reach the arm's trajectory FIFO: replace (erase, then the target pose) or
+    /// velocity (a velocity toward the target every period).
+    #[arg(long, default_value = "replace", value_parser = parse_feed)]
+    pub feed: Feed,
+}
+
+fn parse_feed(s: &str) -> Result<Feed, String> {
+    Feed::parse(s).ok_or_else(|| format!("unknown feed {s:?} (replace, velocity)"))
+}
+
+impl KinovaArgs {
+    pub fn arm(&self) -> anyhow::Result<Arm> {
+        let Some(sdk) = &self.kinova_sdk else {
+            return Ok(Arm::Sim);
+        };
+        anyhow::ensure!(
+            self.base_yaw_deg.is_finite(),
+            "--base-yaw-deg must be a number of degrees"
+        );
+        // An absolute folder: the node re-executes itself and a supervisor's children may
+        // start elsewhere.
+        let sdk = sdk
+            .canonicalize()
+            .with_context(|| format!("the Kinova SDK folder {}", sdk.display()))?;
+        Ok(Arm::Kinova {
+            sdk,
+            base_yaw_deg: self.base_yaw_deg,
+            feed: self.feed,
+        })
+    }
+}
+
+/// The command layer `dlopen`s the comm layer by bare name, which only the search path the
+/// process started with can satisfy: when `sdk` is not on it, run this command again with it.
+/// Returns only when nothing needs doing (or with the error of the attempt).
+pub fn ensure_search_path(sdk: &std::path::Path) -> anyhow::Result<()> {
+    const MARK: &str = "TELESTUDY_KINOVA_SEARCH_PATH_SET";
+    let current = std::env::var_os("LD_LIBRARY_PATH");
+    if kinova::search_path_holds(sdk, current.as_deref()) {
+        return Ok(());
+    }
+    anyhow::ensure!(
+        std::env::var_os(MARK).is_none(),
+        "LD_LIBRARY_PATH still lacks {} after re-executing with it",
+        sdk.display()
+    );
+    let mut dirs = vec![sdk.to_owned()];
+    dirs.extend(current.iter().flat_map(std::env::split_paths));
+    let path = std::env::join_paths(dirs).context("LD_LIBRARY_PATH")?;
+    let exe = std::env::current_exe().context("this program's path")?;
+    use std::os::unix::process::CommandExt as _;
+    let e = std::process::Command::new(&exe)
+        .args(std::env::args_os().skip(1))
+        .env("LD_LIBRARY_PATH", path)
+        .env(MARK, "1")
+        .exec();
+    Err(anyhow::Error::new(e).context(format!(
+        "re-executing {} with the SDK's folder on LD_LIBRARY_PATH",
+        exe.display()
+    )))
 }
 
 /// The depth camera's options (`--source camera`).
@@ -146,8 +226,8 @@ impl NodeArgs {
 }
 
 /// The node's spec and the options every node takes.
-pub fn spec(node: NodeCommand) -> (NodeArgs, NodeSpec) {
-    match node {
+pub fn spec(node: NodeCommand) -> anyhow::Result<(NodeArgs, NodeSpec)> {
+    Ok(match node {
         NodeCommand::Planner {
             common,
             model,
@@ -168,6 +248,7 @@ pub fn spec(node: NodeCommand) -> (NodeArgs, NodeSpec) {
         NodeCommand::Mico {
             common,
             sim: _,
+            kinova,
             status_hz,
             watchdog_ms,
         } => (
@@ -175,6 +256,7 @@ pub fn spec(node: NodeCommand) -> (NodeArgs, NodeSpec) {
             NodeSpec::Mico {
                 status_hz,
                 watchdog: Duration::from_millis(watchdog_ms),
+                arm: kinova.arm()?,
             },
         ),
         NodeCommand::World { common } => (common, NodeSpec::World),
@@ -192,7 +274,7 @@ pub fn spec(node: NodeCommand) -> (NodeArgs, NodeSpec) {
             };
             (common, NodeSpec::Tracker { source, rate_hz })
         }
-    }
+    })
 }
 
 pub fn run(node: NodeCommand) -> anyhow::Result<()> {
@@ -204,7 +286,14 @@ pub fn run(node: NodeCommand) -> anyhow::Result<()> {
         } => Some(camera.clone()),
         _ => None,
     };
-    let (common, spec) = spec(node);
+    let (common, spec) = spec(node)?;
+    if let NodeSpec::Mico {
+        arm: Arm::Kinova { sdk, .. },
+        ..
+    } = &spec
+    {
+        ensure_search_path(sdk)?;
+    }
     let clock = common.clock()?;
     let mut deps = Deps::default();
     if let NodeSpec::Planner {

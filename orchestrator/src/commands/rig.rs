@@ -32,6 +32,10 @@ pub enum RigCommand {
         /// Stop after this many seconds; default: until Ctrl-C/SIGTERM.
         #[arg(long, value_parser = positive_seconds)]
         duration_s: Option<f64>,
+        /// The MICO driver on Kinova's SDK (the real arm, or the stand-in) instead of the
+        /// simulated arm.
+        #[command(flatten)]
+        kinova: super::node::KinovaArgs,
     },
     /// A live view of the bus, like lcm-spy: per channel rate, bytes/s, last seen, sequence
     /// gaps and decode errors, and the nodes' heartbeats.
@@ -97,10 +101,12 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
             participant_seed,
             tracker_hz,
             duration_s,
+            kinova,
         } => {
             let epoch = common.time_epoch.unwrap_or_else(|| WallClock.now_utime());
-            let mut children =
-                Topology::sim(participant_seed, tracker_hz).children(&common.to_args(epoch));
+            let mut children = Topology::sim(participant_seed, tracker_hz)
+                .with_arm(kinova.arm()?)
+                .children(&common.to_args(epoch));
             if loop_trials {
                 let mut trials = rig::trials::loop_child();
                 trials.args.extend(common.to_args(epoch));
