@@ -111,6 +111,27 @@ impl Url {
         }
     }
 
+    /// The value of option `key` (`?key=value&…`), if the URL sets it.
+    pub fn option(&self, key: &str) -> Option<&str> {
+        let query = self.0.split_once('?').map_or("", |(_, q)| q);
+        query
+            .split('&')
+            .filter_map(|kv| kv.split_once('='))
+            .find(|(k, _)| *k == key)
+            .map(|(_, v)| v)
+    }
+
+    /// The multicast group of a `udpm://` URL (liblcm's 239.255.76.67 when it names none).
+    pub fn udpm_group(&self) -> Option<std::net::Ipv4Addr> {
+        let rest = self.0.strip_prefix("udpm://")?;
+        let network = rest.split('?').next().unwrap_or("");
+        let host = network.rsplit_once(':').map_or(network, |(h, _)| h);
+        if host.is_empty() {
+            return Some(std::net::Ipv4Addr::new(239, 255, 76, 67));
+        }
+        host.parse().ok()
+    }
+
     /// This URL with `key=value` among its options, unless it sets `key` already (the
     /// caller's choice wins).
     pub fn with_default_option(&self, key: &str, value: &str) -> Url {
@@ -162,6 +183,26 @@ mod url_tests {
         assert_eq!(port("udpm://239.255.76.67"), Some(7667));
         assert_eq!(port("udpm://239.255.76.67:x"), None);
         assert_eq!(port("memq://"), None);
+    }
+
+    #[test]
+    fn options_and_groups() {
+        let u = Url::parse("udpm://239.255.76.68:7668?ttl=1&recv_buf_size=9").unwrap();
+        assert_eq!(
+            (u.option("ttl"), u.option("recv_buf_size")),
+            (Some("1"), Some("9"))
+        );
+        assert_eq!(u.option("x"), None);
+        assert_eq!(
+            u.udpm_group(),
+            Some(std::net::Ipv4Addr::new(239, 255, 76, 68))
+        );
+        let bare = Url::parse("udpm://").unwrap();
+        assert_eq!(
+            bare.udpm_group(),
+            Some(std::net::Ipv4Addr::new(239, 255, 76, 67))
+        );
+        assert_eq!(Url::parse("memq://").unwrap().udpm_group(), None);
     }
 
     #[test]

@@ -22,6 +22,7 @@ pub mod affordance;
 pub mod bus;
 pub mod calibration;
 pub mod camera;
+pub mod check;
 pub mod clock;
 pub mod demonstrator;
 pub mod depth;

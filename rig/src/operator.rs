@@ -123,6 +123,9 @@ pub struct OperatorConfig {
     pub heartbeat_period: Duration,
     /// Where the hand comes into view (table frame, m).
     pub rest: [f64; 3],
+    /// Between trials the hand stays in view at `rest` instead of leaving the table: the
+    /// experimenter holding a hand over the table for `rig check`.
+    pub idle_in_view: bool,
 }
 
 impl Default for OperatorConfig {
@@ -132,6 +135,7 @@ impl Default for OperatorConfig {
             rate_hz: 30.0,
             heartbeat_period: Duration::from_secs(1),
             rest: [-0.25, 0.25, 0.30],
+            idle_in_view: false,
         }
     }
 }
@@ -485,6 +489,7 @@ impl Operator {
     pub fn sample(&mut self, now: i64) -> HandPoseT {
         let mut tracking = true;
         match self.motion {
+            Motion::Away if self.config.idle_in_view => self.palm = self.config.rest,
             Motion::Away => tracking = false,
             Motion::Reading { until } => {
                 self.palm = self.config.rest;

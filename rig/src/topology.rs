@@ -31,8 +31,12 @@ use crate::world::{World, WorldConfig};
 /// Where the tracker's hand comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TrackerSource {
-    /// The simulated operator drawn from this seed (the same seed, the same participant).
-    Sim { participant_seed: u64 },
+    /// The simulated operator drawn from this seed (the same seed, the same participant);
+    /// `hand_in_view`: between trials the hand stays over the table (rehearsing `rig check`).
+    Sim {
+        participant_seed: u64,
+        hand_in_view: bool,
+    },
     /// MediaPipe-Hands-style landmarks as JSON lines on stdin.
     Landmarks,
     /// The depth camera bridge's lines (its input, calibration and process are the camera
@@ -111,7 +115,10 @@ impl NodeSpec {
 
     pub fn sim_tracker(participant_seed: u64, rate_hz: f64) -> NodeSpec {
         NodeSpec::Tracker {
-            source: TrackerSource::Sim { participant_seed },
+            source: TrackerSource::Sim {
+                participant_seed,
+                hand_in_view: false,
+            },
             rate_hz,
         }
     }
@@ -179,14 +186,26 @@ impl NodeSpec {
                 a.push("tracker".into());
                 let mut push = |k: &str, v: String| a.extend([k.to_string(), v]);
                 match source {
-                    TrackerSource::Sim { participant_seed } => {
+                    TrackerSource::Sim {
+                        participant_seed,
+                        hand_in_view,
+                    } => {
                         push("--source", "sim".into());
                         push("--participant-seed", participant_seed.to_string());
+                        push("--rate-hz", rate_hz.to_string());
+                        if *hand_in_view {
+                            a.push("--hand-in-view".into());
+                        }
                     }
-                    TrackerSource::Landmarks => push("--source", "landmarks".into()),
-                    TrackerSource::Camera => push("--source", "camera".into()),
+                    TrackerSource::Landmarks => {
+                        push("--source", "landmarks".into());
+                        push("--rate-hz", rate_hz.to_string());
+                    }
+                    TrackerSource::Camera => {
+                        push("--source", "camera".into());
+                        push("--rate-hz", rate_hz.to_string());
+                    }
                 }
-                push("--rate-hz", rate_hz.to_string());
             }
         }
         a
@@ -247,11 +266,16 @@ impl NodeSpec {
                 Box::new(node)
             }
             NodeSpec::Tracker {
-                source: TrackerSource::Sim { participant_seed },
+                source:
+                    TrackerSource::Sim {
+                        participant_seed,
+                        hand_in_view,
+                    },
                 rate_hz,
             } => {
                 let cfg = OperatorConfig {
                     rate_hz: *rate_hz,
+                    idle_in_view: *hand_in_view,
                     ..Default::default()
                 };
                 let profile = Profile::for_participant(*participant_seed);
@@ -331,6 +355,20 @@ impl Topology {
         for n in &mut self.nodes {
             if let NodeSpec::Mico { arm: a, .. } = n {
                 *a = arm.clone();
+            }
+        }
+        self
+    }
+
+    /// The same rig with the simulated operator's hand in view between trials.
+    pub fn with_hand_in_view(mut self) -> Topology {
+        for n in &mut self.nodes {
+            if let NodeSpec::Tracker {
+                source: TrackerSource::Sim { hand_in_view, .. },
+                ..
+            } = n
+            {
+                *hand_in_view = true;
             }
         }
         self

@@ -375,6 +375,13 @@ mod tests {
                 source: TrackerSource::Landmarks,
                 rate_hz: 60.0,
             },
+            NodeSpec::Tracker {
+                source: TrackerSource::Sim {
+                    participant_seed: 7,
+                    hand_in_view: true,
+                },
+                rate_hz: 20.0,
+            },
             NodeSpec::Mico {
                 status_hz: 12.5,
                 watchdog: Duration::from_millis(300),

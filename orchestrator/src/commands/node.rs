@@ -86,6 +86,10 @@ pub enum NodeCommand {
         /// The simulated participant (the same seed, the same participant).
         #[arg(long, default_value_t = 1)]
         participant_seed: u64,
+        /// The simulated operator keeps a hand over the table between trials (rehearsing
+        /// `rig check`, where the experimenter holds one in the camera's view).
+        #[arg(long)]
+        hand_in_view: bool,
         /// HAND_POSE rate, Hz.
         #[arg(long, default_value_t = 30.0, value_parser = positive_rate)]
         rate_hz: f64,
@@ -264,11 +268,15 @@ pub fn spec(node: NodeCommand) -> anyhow::Result<(NodeArgs, NodeSpec)> {
             common,
             source,
             participant_seed,
+            hand_in_view,
             rate_hz,
             camera: _,
         } => {
             let source = match source {
-                Source::Sim => TrackerSource::Sim { participant_seed },
+                Source::Sim => TrackerSource::Sim {
+                    participant_seed,
+                    hand_in_view,
+                },
                 Source::Landmarks => TrackerSource::Landmarks,
                 Source::Camera => TrackerSource::Camera,
             };

@@ -32,6 +32,10 @@ pub enum RigCommand {
         /// Stop after this many seconds; default: until Ctrl-C/SIGTERM.
         #[arg(long, value_parser = positive_seconds)]
         duration_s: Option<f64>,
+        /// The simulated operator keeps a hand over the table between trials (rehearsing
+        /// `rig check`).
+        #[arg(long)]
+        hand_in_view: bool,
         /// The MICO driver on Kinova's SDK (the real arm, or the stand-in) instead of the
         /// simulated arm.
         #[command(flatten)]
@@ -48,6 +52,14 @@ pub enum RigCommand {
         /// Stop after this many seconds; default: until Ctrl-C/SIGTERM.
         #[arg(long, value_parser = positive_seconds)]
         duration_s: Option<f64>,
+    },
+    /// Is the rig fit for a session? Listens, tries the e-stop (latch and reset), and prints
+    /// one line per check: the tracker (rate, latency, lost share, a hand, depth), the arm
+    /// (answers, inside the workspace, e-stop round trip), every node's heartbeat and clock,
+    /// the multicast route and TTL. Exits non-zero when a check fails.
+    Check {
+        #[command(flatten)]
+        check: CheckArgs,
     },
     /// Publish one trial's TRIAL_CONTROL start, wait for the world's verdict, publish the end
     /// and print the outcome as JSON (or, with --loop, trials in turn until stopped).
@@ -101,12 +113,15 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
             participant_seed,
             tracker_hz,
             duration_s,
+            hand_in_view,
             kinova,
         } => {
             let epoch = common.time_epoch.unwrap_or_else(|| WallClock.now_utime());
-            let mut children = Topology::sim(participant_seed, tracker_hz)
-                .with_arm(kinova.arm()?)
-                .children(&common.to_args(epoch));
+            let mut topology = Topology::sim(participant_seed, tracker_hz).with_arm(kinova.arm()?);
+            if hand_in_view {
+                topology = topology.with_hand_in_view();
+            }
+            let mut children = topology.children(&common.to_args(epoch));
             if loop_trials {
                 let mut trials = rig::trials::loop_child();
                 trials.args.extend(common.to_args(epoch));
@@ -134,6 +149,26 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
                     .collect::<Vec<_>>()
                     .join(", ")
             );
+        }
+        RigCommand::Check { check: args } => {
+            eprintln!("rig check: hold a hand over the table, in the camera's view");
+            let lines = check(&args)?;
+            for l in &lines {
+                outln!("{l}");
+            }
+            let failed: Vec<&str> = lines
+                .iter()
+                .filter(|c| !c.pass)
+                .map(|c| c.name.as_str())
+                .collect();
+            anyhow::ensure!(
+                failed.is_empty(),
+                "{} of {} checks failed: {}",
+                failed.len(),
+                lines.len(),
+                failed.join(", ")
+            );
+            outln!("rig check: all {} checks passed", lines.len());
         }
         RigCommand::Status {
             lcm_url,
@@ -226,4 +261,55 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// What `rig check` takes (and `session run` on a live rig).
+#[derive(Debug, Clone, clap::Args)]
+pub struct CheckArgs {
+    /// LCM URL; default: $LCM_DEFAULT_URL, else liblcm's default (udpm, ttl=0).
+    #[arg(long, value_parser = lcm::Url::parse)]
+    pub lcm_url: Option<lcm::Url>,
+    /// How long to listen before judging, seconds.
+    #[arg(long, default_value_t = 3.0, value_parser = positive_seconds)]
+    pub listen_s: f64,
+    /// How many PCs the rig spans (more than one needs a TTL of at least 1).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=64))]
+    pub hosts: u32,
+    /// The nodes that must be there.
+    #[arg(long, value_delimiter = ',', default_value = "mico,planner,tracker")]
+    pub expect: Vec<String>,
+    /// The largest clock difference between a node's host and this one, ms.
+    #[arg(long, default_value_t = rig::check::Bounds::default().max_clock_skew_ms, value_parser = positive_ms)]
+    pub max_clock_skew_ms: f64,
+}
+
+fn positive_ms(s: &str) -> Result<f64, String> {
+    positive_seconds(s)
+}
+
+impl CheckArgs {
+    /// The default check on `url` (what `session run` does before a live session).
+    pub fn on(url: Option<lcm::Url>) -> CheckArgs {
+        CheckArgs {
+            lcm_url: url,
+            listen_s: 3.0,
+            hosts: 1,
+            expect: rig::check::CheckConfig::default().expected_nodes,
+            max_clock_skew_ms: rig::check::Bounds::default().max_clock_skew_ms,
+        }
+    }
+}
+
+/// Runs the rig check on the bus.
+pub fn check(args: &CheckArgs) -> anyhow::Result<Vec<rig::check::Check>> {
+    let url = lcm::Url::effective(args.lcm_url.as_ref())?;
+    let lcm = lcm::Lcm::new(Some(url.as_str()))?;
+    let mut cfg = rig::check::CheckConfig {
+        listen: Duration::from_secs_f64(args.listen_s),
+        expected_nodes: args.expect.clone(),
+        hosts: args.hosts,
+        ..Default::default()
+    };
+    cfg.bounds.max_clock_skew_ms = args.max_clock_skew_ms;
+    Ok(rig::check::run(&lcm, &url, &WallClock, &cfg)?)
 }

@@ -39,6 +39,9 @@ pub enum SessionCommand {
         /// LCM URL; default: $LCM_DEFAULT_URL, else liblcm's default (udpm, ttl=0).
         #[arg(long, value_parser = lcm::Url::parse)]
         lcm_url: Option<lcm::Url>,
+        /// On a live rig: start without `rig check` first.
+        #[arg(long)]
+        skip_rig_check: bool,
         #[command(flatten)]
         console: ConsoleArgs,
     },
@@ -161,6 +164,41 @@ fn console() -> mpsc::Receiver<engine::Command> {
     rx
 }
 
+/// `rig check` before the first trial on a live rig; on a failure, the experimenter decides
+/// (one line on stdin: `y` goes on, anything else, or none, stops before anything is recorded).
+fn preflight(url: Option<lcm::Url>) -> anyhow::Result<()> {
+    use std::io::{BufRead as _, Write as _};
+    eprintln!("rig check: hold a hand over the table, in the camera's view");
+    let lines = super::rig::check(&super::rig::CheckArgs::on(url))?;
+    for l in &lines {
+        outln!("{l}");
+    }
+    let failed: Vec<&str> = lines
+        .iter()
+        .filter(|c| !c.pass)
+        .map(|c| c.name.as_str())
+        .collect();
+    if failed.is_empty() {
+        outln!("rig check: all {} checks passed", lines.len());
+        return Ok(());
+    }
+    out!(
+        "rig check: {} failed ({}). Run the session anyway? [y/N] ",
+        failed.len(),
+        failed.join(", ")
+    );
+    std::io::stdout().flush()?;
+    let mut answer = String::new();
+    std::io::stdin().lock().read_line(&mut answer)?;
+    let answer = answer.trim();
+    anyhow::ensure!(
+        answer.eq_ignore_ascii_case("y") || answer.eq_ignore_ascii_case("yes"),
+        "stopped before the session: rig check failed ({}); fix the rig, or pass --skip-rig-check",
+        failed.join(", ")
+    );
+    Ok(())
+}
+
 pub fn run(c: SessionCommand) -> anyhow::Result<()> {
     match c {
         SessionCommand::Run {
@@ -171,6 +209,7 @@ pub fn run(c: SessionCommand) -> anyhow::Result<()> {
             auto,
             time_scale,
             lcm_url,
+            skip_rig_check,
             console: console_args,
         } => {
             anyhow::ensure!(
@@ -185,6 +224,9 @@ pub fn run(c: SessionCommand) -> anyhow::Result<()> {
                 },
                 (false, _) => {
                     anyhow::ensure!(time_scale == 1.0, "--time-scale is for simulations (--sim)");
+                    if !skip_rig_check {
+                        preflight(lcm_url.clone())?;
+                    }
                     Rig::Live { url: lcm_url }
                 }
             };
