@@ -83,6 +83,15 @@ impl std::fmt::Display for Check {
     }
 }
 
+/// The names of the checks that failed.
+pub fn failed(lines: &[Check]) -> Vec<&str> {
+    lines
+        .iter()
+        .filter(|c| !c.pass)
+        .map(|c| c.name.as_str())
+        .collect()
+}
+
 fn check(name: impl Into<String>, pass: bool, value: String, bound: String) -> Check {
     Check {
         name: name.into(),

@@ -6,6 +6,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use lcm::{Lcm, Message, RawMessage};
+use lcmtypes::channels;
+use lcmtypes::telestudy::ArmStatusT;
 
 use crate::harness::{telestudy_bin, Children, TestNet};
 
@@ -101,4 +103,29 @@ pub fn pid_of(lines: &Mutex<Vec<String>>, node: &str) -> Option<u32> {
         .unwrap()
         .iter()
         .find_map(|l| l.strip_prefix(&prefix)?.strip_suffix(')')?.parse().ok())
+}
+
+/// Once the arm moves on the planner's commands, kills the planner (`kill -9`) and waits for
+/// the MICO driver's watchdog halt. Returns when the kill was sent (µs since the epoch).
+pub fn kill_planner_once_moving(tap: &Tap, lines: &Mutex<Vec<String>>) -> i64 {
+    tap.until("the arm moving on commands", |seen| {
+        decoded::<ArmStatusT>(seen, channels::MICO_STATUS)
+            .iter()
+            .any(|s| s.state == ArmStatusT::STATE_MOVING && s.last_command_seq > 10)
+    });
+    let planner = pid_of(lines, "planner").expect("the supervisor says where the planner is");
+    let killed = Command::new("kill")
+        .args(["-9", &planner.to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let at = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as i64);
+    tap.until("the watchdog's halt", |seen| {
+        decoded::<ArmStatusT>(seen, channels::MICO_STATUS)
+            .iter()
+            .any(|s| s.fault.starts_with("watchdog"))
+    });
+    at
 }

@@ -6,13 +6,15 @@
 //! stop the node with the code or the symbol named.
 
 use std::ffi::OsStr;
+use std::path::PathBuf;
 use std::process::{Command, Stdio};
+use std::sync::{Arc, Mutex};
 
 use lcmtypes::channels;
 use lcmtypes::telestudy::{ArmStatusT, EstopT, HeartbeatT};
 use rig::clock::{Clock, WallClock};
-use telestudy_tests::bus::{decoded, pid_of, rig_up, Tap};
-use telestudy_tests::harness::{telestudy_bin, Children};
+use telestudy_tests::bus::{decoded, kill_planner_once_moving, rig_up, Tap};
+use telestudy_tests::harness::{telestudy_bin, Children, TestNet};
 use telestudy_tests::kinova::{calls, sdk_without_symbols, standin_sdk, Call};
 use telestudy_tests::multicast_test;
 
@@ -42,21 +44,29 @@ fn closes_cleanly(all: &[Call]) {
     assert!(all.iter().rev().take(3).all(|c| c.code == 1));
 }
 
+/// `rig up --kinova-sdk <the stand-in>` with `extra` arguments: its folder (kept while it
+/// lives), the stand-in's call log, the supervisor's pid and its lines.
+fn standin_rig(
+    kids: &mut Children,
+    net: &TestNet,
+    extra: &[&str],
+) -> (tempfile::TempDir, PathBuf, u32, Arc<Mutex<Vec<String>>>) {
+    let dir = tempfile::tempdir().unwrap();
+    let sdk = standin_sdk(dir.path());
+    let log = dir.path().join("calls.log");
+    let sdk_arg = sdk.display().to_string();
+    let mut args = vec!["--kinova-sdk", &sdk_arg];
+    args.extend(extra);
+    let (pid, lines) = rig_up(kids, net, &[("KINOVA_STANDIN_LOG", log.as_os_str())], &args);
+    (dir, log, pid, lines)
+}
+
 #[test]
 fn the_stand_in_sdk_runs_a_whole_trial_and_the_estop_erases_the_queue() {
     multicast_test!(|net| {
-        let dir = tempfile::tempdir().unwrap();
-        let sdk = standin_sdk(dir.path());
-        let log = dir.path().join("calls.log");
         let tap = Tap::new(net);
         let mut kids = Children::new();
-        let sdk_arg = sdk.display().to_string();
-        let (rig_pid, lines) = rig_up(
-            &mut kids,
-            net,
-            &[("KINOVA_STANDIN_LOG", log.as_os_str())],
-            &["--kinova-sdk", &sdk_arg],
-        );
+        let (_dir, log, rig_pid, lines) = standin_rig(&mut kids, net, &[]);
         tap.until("the tracker's heartbeat (every node up)", |seen| {
             decoded::<HeartbeatT>(seen, channels::HEARTBEAT)
                 .iter()
@@ -157,35 +167,10 @@ fn the_stand_in_sdk_runs_a_whole_trial_and_the_estop_erases_the_queue() {
 #[test]
 fn a_killed_planner_halts_the_arm_through_the_sdk() {
     multicast_test!(|net| {
-        let dir = tempfile::tempdir().unwrap();
-        let sdk = standin_sdk(dir.path());
-        let log = dir.path().join("calls.log");
         let tap = Tap::new(net);
         let mut kids = Children::new();
-        let sdk_arg = sdk.display().to_string();
-        let (rig_pid, lines) = rig_up(
-            &mut kids,
-            net,
-            &[("KINOVA_STANDIN_LOG", log.as_os_str())],
-            &["--kinova-sdk", &sdk_arg, "--loop-trials"],
-        );
-        tap.until("the arm moving on commands", |seen| {
-            decoded::<ArmStatusT>(seen, channels::MICO_STATUS)
-                .iter()
-                .any(|s| s.state == ArmStatusT::STATE_MOVING && s.last_command_seq > 10)
-        });
-        let planner = pid_of(&lines, "planner").expect("the supervisor says where the planner is");
-        let killed = Command::new("kill")
-            .args(["-9", &planner.to_string()])
-            .status()
-            .unwrap();
-        assert!(killed.success());
-        let killed_at = WallClock.now_utime();
-        tap.until("the watchdog's halt", |seen| {
-            decoded::<ArmStatusT>(seen, channels::MICO_STATUS)
-                .iter()
-                .any(|s| s.fault.starts_with("watchdog"))
-        });
+        let (_dir, log, rig_pid, lines) = standin_rig(&mut kids, net, &["--loop-trials"]);
+        let killed_at = kill_planner_once_moving(&tap, &lines);
         let mark = tap.seen.lock().unwrap().len();
         tap.until("three status reports after the halt", |seen| {
             decoded::<ArmStatusT>(&seen[mark..], channels::MICO_STATUS).len() >= 3

@@ -10,7 +10,7 @@ use lcmtypes::channels;
 use lcmtypes::telestudy::{
     ArmCommandT, ArmStatusT, EstopT, GraspPlanT, HandPoseT, HeartbeatT, TrialControlT,
 };
-use telestudy_tests::bus::{decoded, pid_of, rig_up, Tap};
+use telestudy_tests::bus::{decoded, kill_planner_once_moving, pid_of, rig_up, Tap};
 use telestudy_tests::harness::{telestudy_bin, Children};
 use telestudy_tests::multicast_test;
 use telestudy_tests::reference::{self, PyTypes};
@@ -191,22 +191,7 @@ fn a_dead_planner_stops_the_arm_and_the_estop_latches() {
         let tap = Tap::new(net);
         let mut kids = Children::new();
         let (rig_pid, lines) = rig_up(&mut kids, net, &[], &["--loop-trials"]);
-        tap.until("the arm moving on commands", |seen| {
-            decoded::<ArmStatusT>(seen, channels::MICO_STATUS)
-                .iter()
-                .any(|s| s.state == ArmStatusT::STATE_MOVING && s.last_command_seq > 10)
-        });
-        let planner = pid_of(&lines, "planner").expect("the supervisor says where the planner is");
-        let killed = Command::new("kill")
-            .args(["-9", &planner.to_string()])
-            .status()
-            .unwrap();
-        assert!(killed.success());
-        tap.until("the watchdog's halt", |seen| {
-            decoded::<ArmStatusT>(seen, channels::MICO_STATUS)
-                .iter()
-                .any(|s| s.fault.starts_with("watchdog"))
-        });
+        kill_planner_once_moving(&tap, &lines);
         let status: Vec<ArmStatusT> = tap.decoded(channels::MICO_STATUS);
         let cmds: Vec<ArmCommandT> = tap.decoded(channels::MICO_COMMAND);
         let halt = status

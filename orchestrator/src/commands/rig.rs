@@ -156,11 +156,7 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
             for l in &lines {
                 outln!("{l}");
             }
-            let failed: Vec<&str> = lines
-                .iter()
-                .filter(|c| !c.pass)
-                .map(|c| c.name.as_str())
-                .collect();
+            let failed = rig::check::failed(&lines);
             anyhow::ensure!(
                 failed.is_empty(),
                 "{} of {} checks failed: {}",

@@ -173,11 +173,7 @@ fn preflight(url: Option<lcm::Url>) -> anyhow::Result<()> {
     for l in &lines {
         outln!("{l}");
     }
-    let failed: Vec<&str> = lines
-        .iter()
-        .filter(|c| !c.pass)
-        .map(|c| c.name.as_str())
-        .collect();
+    let failed = rig::check::failed(&lines);
     if failed.is_empty() {
         outln!("rig check: all {} checks passed", lines.len());
         return Ok(());
