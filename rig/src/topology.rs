@@ -29,7 +29,7 @@ use crate::supervisor::ChildSpec;
 use crate::world::{World, WorldConfig};
 
 /// Where the tracker's hand comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum TrackerSource {
     /// The simulated operator drawn from this seed (the same seed, the same participant);
     /// `hand_in_view`: between trials the hand stays over the table (rehearsing `rig check`).
@@ -39,9 +39,9 @@ pub enum TrackerSource {
     },
     /// MediaPipe-Hands-style landmarks as JSON lines on stdin.
     Landmarks,
-    /// The depth camera bridge's lines (its input, calibration and process are the camera
-    /// node's own options: `rig up` does not start it).
-    Camera,
+    /// The depth camera bridge's lines: the camera (`realsense`, a recording or a recorded
+    /// folder) and the calibration file `tracker calibrate` wrote.
+    Camera { input: String, calibration: PathBuf },
 }
 
 /// Which arm the MICO driver node drives.
@@ -201,9 +201,11 @@ impl NodeSpec {
                         push("--source", "landmarks".into());
                         push("--rate-hz", rate_hz.to_string());
                     }
-                    TrackerSource::Camera => {
+                    TrackerSource::Camera { input, calibration } => {
                         push("--source", "camera".into());
                         push("--rate-hz", rate_hz.to_string());
+                        push("--input", input.clone());
+                        push("--calibration", calibration.display().to_string());
                     }
                 }
             }
@@ -289,7 +291,7 @@ impl NodeSpec {
                 Box::new(LandmarksTracker::new(lines, now))
             }
             NodeSpec::Tracker {
-                source: TrackerSource::Camera,
+                source: TrackerSource::Camera { .. },
                 ..
             } => {
                 let lines = deps.lines.ok_or(TopologyError::NoLandmarks)?;
@@ -348,6 +350,20 @@ impl Topology {
                 NodeSpec::sim_tracker(participant_seed, tracker_hz),
             ],
         }
+    }
+
+    /// The lab's rig on this PC: the MICO driver on `arm`, the planner, and the camera tracker
+    /// when the camera is here (`input`, `calibration`); no simulated world: the experimenter
+    /// judges the trials.
+    pub fn real(arm: Arm, camera: Option<(String, PathBuf)>) -> Topology {
+        let mut nodes = vec![NodeSpec::mico(), NodeSpec::planner()];
+        if let Some((input, calibration)) = camera {
+            nodes.push(NodeSpec::Tracker {
+                source: TrackerSource::Camera { input, calibration },
+                rate_hz: 30.0,
+            });
+        }
+        Topology { nodes }.with_arm(arm)
     }
 
     /// The same rig with the MICO driver on `arm`.
@@ -444,6 +460,36 @@ mod tests {
             ]
         );
         assert_eq!(c[0].args[..3], ["node", "mico", "--sim"]);
+    }
+
+    #[test]
+    fn the_real_rig_has_no_simulated_world_and_its_camera_when_here() {
+        let arm = Arm::Kinova {
+            sdk: "/opt/kinova".into(),
+            base_yaw_deg: 180.0,
+            feed: Feed::Replace,
+        };
+        let t = Topology::real(arm.clone(), Some(("realsense".into(), "cam.toml".into())));
+        let names: Vec<String> = t.children(&[]).into_iter().map(|c| c.name).collect();
+        assert_eq!(names, ["mico", "planner", "tracker"]);
+        let c = t.children(&[]);
+        assert_eq!(
+            c[0].args[..6],
+            [
+                "node",
+                "mico",
+                "--kinova-sdk",
+                "/opt/kinova",
+                "--base-yaw-deg",
+                "180"
+            ]
+        );
+        assert!(c[2]
+            .args
+            .windows(2)
+            .any(|w| w == ["--calibration", "cam.toml"]));
+        let robot_pc = Topology::real(arm, None);
+        assert_eq!(robot_pc.nodes.len(), 2);
     }
 
     /// The name a node puts in its heartbeats is its role's, the one the supervisor waits for.

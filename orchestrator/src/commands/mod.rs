@@ -382,6 +382,13 @@ mod tests {
                 },
                 rate_hz: 20.0,
             },
+            NodeSpec::Tracker {
+                source: TrackerSource::Camera {
+                    input: "realsense".into(),
+                    calibration: "camera.toml".into(),
+                },
+                rate_hz: 30.0,
+            },
             NodeSpec::Mico {
                 status_hz: 12.5,
                 watchdog: Duration::from_millis(300),

@@ -270,7 +270,7 @@ pub fn spec(node: NodeCommand) -> anyhow::Result<(NodeArgs, NodeSpec)> {
             participant_seed,
             hand_in_view,
             rate_hz,
-            camera: _,
+            camera,
         } => {
             let source = match source {
                 Source::Sim => TrackerSource::Sim {
@@ -278,7 +278,10 @@ pub fn spec(node: NodeCommand) -> anyhow::Result<(NodeArgs, NodeSpec)> {
                     hand_in_view,
                 },
                 Source::Landmarks => TrackerSource::Landmarks,
-                Source::Camera => TrackerSource::Camera,
+                Source::Camera => TrackerSource::Camera {
+                    input: camera.input.clone().unwrap_or_default(),
+                    calibration: camera.calibration.clone().unwrap_or_default(),
+                },
             };
             (common, NodeSpec::Tracker { source, rate_hz })
         }

@@ -19,11 +19,20 @@ pub enum RigCommand {
     Up {
         #[command(flatten)]
         common: NodeArgs,
-        /// The simulated rig: simulated operator, MICO and world (required until hardware).
-        #[arg(long, required = true)]
+        /// The simulated rig: simulated operator, MICO (unless --kinova-sdk) and world.
+        /// Without it, the lab's rig on this PC: the MICO on --kinova-sdk, the planner, and the
+        /// camera tracker when --camera is given.
+        #[arg(long, required_unless_present = "kinova_sdk")]
         sim: bool,
+        /// The real rig's camera (realsense, a recording or a recorded folder), as
+        /// `node tracker --source camera --input` takes it.
+        #[arg(long, conflicts_with = "sim", requires = "calibration")]
+        camera: Option<String>,
+        /// The camera's calibration file (`tracker calibrate`).
+        #[arg(long, requires = "camera")]
+        calibration: Option<PathBuf>,
         /// Also run trials back to back (tasks and controllers in turn), for soak tests.
-        #[arg(long)]
+        #[arg(long, requires = "sim")]
         loop_trials: bool,
         #[arg(long, default_value_t = 1)]
         participant_seed: u64,
@@ -34,7 +43,7 @@ pub enum RigCommand {
         duration_s: Option<f64>,
         /// The simulated operator keeps a hand over the table between trials (rehearsing
         /// `rig check`).
-        #[arg(long)]
+        #[arg(long, requires = "sim")]
         hand_in_view: bool,
         /// The MICO driver on Kinova's SDK (the real arm, or the stand-in) instead of the
         /// simulated arm.
@@ -108,7 +117,9 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
     match command {
         RigCommand::Up {
             common,
-            sim: _,
+            sim,
+            camera,
+            calibration,
             loop_trials,
             participant_seed,
             tracker_hz,
@@ -117,7 +128,11 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
             kinova,
         } => {
             let epoch = common.time_epoch.unwrap_or_else(|| WallClock.now_utime());
-            let mut topology = Topology::sim(participant_seed, tracker_hz).with_arm(kinova.arm()?);
+            let mut topology = if sim {
+                Topology::sim(participant_seed, tracker_hz).with_arm(kinova.arm()?)
+            } else {
+                Topology::real(kinova.arm()?, camera.zip(calibration))
+            };
             if hand_in_view {
                 topology = topology.with_hand_in_view();
             }
