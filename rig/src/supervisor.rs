@@ -52,17 +52,19 @@ pub fn stop_on_signals() -> Result<Arc<AtomicBool>, SupervisorError> {
     Ok(flag)
 }
 
-/// Runs one node as this process until SIGINT/SIGTERM/SIGHUP, its own end, or (with
-/// `exit_with_parent`) its parent's death.
+/// Runs one node as this process until `signals` ([`stop_on_signals`], taken before the node
+/// was built, so a signal while it starts, e.g. while the arm homes, still stops it cleanly),
+/// its own end, or (with `exit_with_parent`) its parent's death.
 pub fn run_node(
     node: &mut dyn Node,
     url: Option<&Url>,
     clock: &dyn Clock,
     exit_with_parent: bool,
+    signals: Arc<AtomicBool>,
 ) -> Result<(), SupervisorError> {
     let lcm = Lcm::new(url.map(Url::as_str))?;
     let stop = StopWhen {
-        flag: Some(stop_on_signals()?),
+        flag: Some(signals),
         parent_exits: exit_with_parent,
     };
     run_process(node, &lcm, clock, &stop)?;

@@ -128,8 +128,9 @@ fn what_udp_loses_on_purpose_is_counted_and_shown() {
         let dir = tempfile::tempdir().unwrap();
         let protocol = small_protocol(dir.path(), |_| {});
         let db = study(dir.path(), &protocol);
-        // A live session driven from the line console (no rig answers; nothing starts), whose
-        // socket holds a few datagrams only.
+        // A live session driven from the line console (no rig answers; nothing starts, and
+        // `rig check` is skipped: there is no rig to pass it), whose socket holds a few
+        // datagrams only.
         let url = format!("{}&recv_buf_size=2048", net.url);
         let mut kids = Children::new();
         let session = kids.spawn(
@@ -141,6 +142,7 @@ fn what_udp_loses_on_purpose_is_counted_and_shown() {
                 s(&db),
                 "--participant",
                 "P01",
+                "--skip-rig-check",
                 "--lcm-url",
                 &url,
             ])

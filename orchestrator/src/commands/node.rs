@@ -356,12 +356,16 @@ pub fn run(node: NodeCommand) -> anyhow::Result<()> {
         deps.lines = Some(rx);
         deps.camera_to_table = Some(rigid);
     }
+    // Before the node is built: a signal while it starts (the arm homing) stops it cleanly
+    // once it is up, rather than killing it with the SDK open.
+    let signals = rig::supervisor::stop_on_signals()?;
     let mut node = spec.build(clock.now_utime(), deps)?;
     rig::supervisor::run_node(
         node.as_mut(),
         common.lcm_url.as_ref(),
         clock.as_ref(),
         common.exit_with_parent,
+        signals,
     )?;
     if let Some(b) = bridge {
         b.wait()?;

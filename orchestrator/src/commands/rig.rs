@@ -220,6 +220,7 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
                 common.lcm_url.as_ref(),
                 clock.as_ref(),
                 common.exit_with_parent,
+                rig::supervisor::stop_on_signals()?,
             )?;
             for o in runner.outcomes() {
                 outln!("{}", serde_json::to_string(&o)?);
