@@ -26,7 +26,7 @@ use kinova::codes::{ERROR_LOAD_COMM_DLL, NO_ERROR_KINOVA};
 use kinova::frames::{compose, euler_xyz_from_quat, from_rotation_vector, quat_from_euler_xyz};
 use kinova::types::{
     CartesianPosition, KinovaDevice, TrajectoryFifo, TrajectoryPoint, CARTESIAN_POSITION,
-    CARTESIAN_VELOCITY, MAX_KINOVA_DEVICE, POSITION_MODE,
+    CARTESIAN_VELOCITY, POSITION_MODE,
 };
 use rig::mico::{ArmTarget, Driver, MicoConfig, SimArm};
 
@@ -338,7 +338,7 @@ pub unsafe extern "C" fn GetDevices(devices: *mut KinovaDevice, result: *mut c_i
     };
     // SAFETY: the caller's array holds MAX_KINOVA_DEVICE ≥ 1 devices; `result` an int.
     unsafe {
-        if n > 0 && !devices.is_null() && MAX_KINOVA_DEVICE > 0 {
+        if n > 0 && !devices.is_null() {
             *devices = d;
         }
         if let Some(r) = result.as_mut() {

@@ -11,9 +11,9 @@
 //!   [`ARRIVED_M`] and [`ARRIVED_RAD`] of its commanded pose (as kinova-ros users script a
 //!   grasp: a closed hand swept into a cup knocks it over); they open at once when told.
 //!
-//! The node talks to the arm only through [`Driver`]. [`SimArm`] is the simulated MICO; a
-//! hardware backend (Kinova SDK, or kinova-ros' `/pose_action` and `/fingers_action`) is one
-//! more implementation of the same four calls, and the node, its safety and its tests stay.
+//! The node talks to the arm only through [`Driver`]. [`SimArm`] is the simulated MICO;
+//! [`crate::kinova_arm::KinovaArm`] is the real one through Kinova's SDK: the node, its safety
+//! and its tests are the same for both.
 
 use std::time::Duration;
 
