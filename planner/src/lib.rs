@@ -34,7 +34,7 @@ pub use demonstrations::Demos;
 pub use grasp_model::GraspModel;
 pub use intent::{descriptor, Probability, ProbabilityError};
 pub use model_error::ModelError;
-pub use planner::{Controller, Plan, PlanRequest, PlanStatus, Planner};
+pub use planner::{Controller, Plan, PlanRequest, PlanStatus, Planner, Search};
 pub use schema::{Hand, HandSample, Scene, Schema};
 pub use sqp::Memory;
 pub use task::{Combination, Task, COMBINATIONS};

@@ -86,6 +86,38 @@ pub struct Plan {
     pub status: PlanStatus,
 }
 
+/// How Intent Only and KNITRO search for their plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Search {
+    /// The global multistart: the operator's retargeted hand, the two most likely
+    /// combinations' means, and samples of the region where a lower minimum can lie; the
+    /// lowest objective wins (spread over frames, with hysteresis, in a stream).
+    #[default]
+    Global,
+    /// A local solve started at the operator's retargeted hand (in a stream: and at the last
+    /// frame's solution, with the hysteresis), as a local NLP solver runs unless told
+    /// otherwise.
+    Local,
+}
+
+impl Search {
+    pub fn name(self) -> &'static str {
+        match self {
+            Search::Global => "global",
+            Search::Local => "local",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Search> {
+        match s {
+            "global" => Some(Search::Global),
+            "local" => Some(Search::Local),
+            _ => None,
+        }
+    }
+}
+
 /// A robot model, the human model, and what is derived from them.
 #[derive(Debug, Clone)]
 pub struct Planner {
@@ -94,6 +126,7 @@ pub struct Planner {
     human_gmm: Gmm,
     arbitration: Arbitration,
     options: SqpOptions,
+    search: Search,
 }
 
 impl Planner {
@@ -120,7 +153,24 @@ impl Planner {
             human_gmm,
             arbitration,
             options: SqpOptions::default(),
+            search: Search::Global,
         })
+    }
+
+    /// The same planner searching by `search`.
+    pub fn with_search(mut self, search: Search) -> Planner {
+        self.search = search;
+        if search == Search::Local {
+            // No samples of the region: only the starts below.
+            self.options.sample_runs = 0;
+        } else {
+            self.options.sample_runs = SqpOptions::default().sample_runs;
+        }
+        self
+    }
+
+    pub fn search(&self) -> Search {
+        self.search
     }
 
     pub fn model(&self) -> &GraspModel {
@@ -154,13 +204,16 @@ impl Planner {
     }
 
     /// Starts of the multi-start search: the clipped human input, the previous frame's solution
-    /// (if any) and the clipped means of the two most likely combinations by P^H (ties: the
-    /// lower index).
+    /// (if any) and, for the global search, the clipped means of the two most likely
+    /// combinations by P^H (ties: the lower index).
     fn starts(&self, human: &[f64], p_human: &[f64], warm: Option<&[f64]>) -> Vec<Vec<f64>> {
         let s = &self.robot.schema;
         let mut starts = vec![s.clip(human)];
         if let Some(w) = warm.filter(|w| w.len() == s.dim()) {
             starts.push(s.clip(w));
+        }
+        if self.search == Search::Local {
+            return starts;
         }
         let mut order: Vec<usize> = (0..p_human.len()).collect();
         order.sort_by(|a, b| p_human[*b].total_cmp(&p_human[*a]).then(a.cmp(b)));
@@ -328,6 +381,46 @@ mod tests {
                 .collect();
             assert_eq!(replay, tracked);
         }
+    }
+
+    /// The local search starts at the retargeted hand only: it lands in that start's basin,
+    /// never lower than the global multistart, and its starts are the hand (and the warm
+    /// start) alone.
+    #[test]
+    fn the_local_search_starts_at_the_hand_only() {
+        let global = planner();
+        let local = planner().with_search(Search::Local);
+        assert_eq!(
+            (global.search(), local.search()),
+            (Search::Global, Search::Local)
+        );
+        assert_eq!(local.options.sample_runs, 0);
+        let req = PlanRequest {
+            controller: Controller::Intent,
+            sample: sample(),
+            intent: Some([0.1, 0.9, 0.2].map(|v| Probability::new(v).unwrap())),
+            gain: Gain::ONE,
+        };
+        let human = req.sample.features(Hand::Mico3, &Scene::default());
+        let p = descriptor(&req.intent.unwrap());
+        assert_eq!(
+            local.starts(&human, &p, None),
+            [local.schema().clip(&human)]
+        );
+        assert_eq!(global.starts(&human, &p, None).len(), 3);
+        let (g, l) = (global.plan(&req, None), local.plan(&req, None));
+        assert!(local.schema().contains(&l.robot));
+        assert!(
+            g.objective <= l.objective + 1e-9,
+            "{} > {}",
+            g.objective,
+            l.objective
+        );
+        // And back: the global search with its samples again.
+        let back = local.with_search(Search::Global);
+        assert_eq!(back.options.sample_runs, SqpOptions::default().sample_runs);
+        assert_eq!(Search::parse("local").map(Search::name), Some("local"));
+        assert_eq!(Search::parse("nearest"), None);
     }
 
     #[test]

@@ -13,7 +13,7 @@ use std::sync::mpsc::Receiver;
 use std::sync::Arc;
 use std::time::Duration;
 
-use planner::Planner;
+use planner::{Planner, Search};
 
 use crate::bus::{Lockstep, LockstepError, Node};
 use crate::calibration::Rigid;
@@ -85,6 +85,8 @@ pub enum NodeSpec {
         heartbeat: Duration,
         /// Stop after this many heartbeats (bounded runs).
         heartbeats: Option<u64>,
+        /// How Intent Only and KNITRO search (the protocol's `[planner] search`).
+        search: Search,
     },
     Tracker {
         source: TrackerSource,
@@ -110,6 +112,7 @@ impl NodeSpec {
             stale_after: NodeConfig::default().stale_after,
             heartbeat: Duration::from_millis(500),
             heartbeats: None,
+            search: Search::Global,
         }
     }
 
@@ -167,8 +170,10 @@ impl NodeSpec {
                 stale_after,
                 heartbeat,
                 heartbeats,
+                search,
             } => {
                 a.push("planner".into());
+                a.extend(["--search".to_string(), search.name().to_string()]);
                 let mut push = |k: &str, v: String| a.extend([k.to_string(), v]);
                 if let Some(m) = model {
                     push("--model", m.display().to_string());
@@ -253,9 +258,13 @@ impl NodeSpec {
                 stale_after,
                 heartbeat,
                 heartbeats,
+                search,
                 ..
             } => {
-                let planner = deps.planner.ok_or(TopologyError::NoPlanner)?;
+                let planner = deps
+                    .planner
+                    .ok_or(TopologyError::NoPlanner)?
+                    .with_search(*search);
                 let cfg = NodeConfig {
                     stale_after: *stale_after,
                     ..Default::default()
@@ -371,6 +380,16 @@ impl Topology {
         for n in &mut self.nodes {
             if let NodeSpec::Mico { arm: a, .. } = n {
                 *a = arm.clone();
+            }
+        }
+        self
+    }
+
+    /// The same rig with the planner searching by `search`.
+    pub fn with_search(mut self, search: Search) -> Topology {
+        for n in &mut self.nodes {
+            if let NodeSpec::Planner { search: s, .. } = n {
+                *s = search;
             }
         }
         self

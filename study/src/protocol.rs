@@ -18,6 +18,17 @@ pub struct Protocol {
     pub arbitration: Arbitration,
     pub bystanders: Bystanders,
     pub rig: Rig,
+    /// A protocol frozen before this section existed ran the global multistart: a missing
+    /// section means that.
+    #[serde(default)]
+    pub planner: PlannerSection,
+}
+
+/// How the planner searches for Intent Only's and KNITRO's plans.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlannerSection {
+    pub search: planner::Search,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -281,6 +292,22 @@ impl Protocol {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A protocol frozen before `[planner]` existed ran the global multistart, and reads back
+    /// so; a protocol can say which search it freezes.
+    #[test]
+    fn the_planner_search_is_frozen_with_the_protocol() {
+        let mut old: serde_json::Value =
+            serde_json::from_str(&Protocol::paper().to_json()).unwrap();
+        old.as_object_mut().unwrap().remove("planner");
+        let back: Protocol = serde_json::from_value(old).unwrap();
+        assert_eq!(back.planner.search, planner::Search::Global);
+        let local = DEFAULT_TOML.replace("search = \"global\"", "search = \"local\"");
+        let p = Protocol::from_toml(&local).unwrap();
+        assert_eq!(p.planner.search, planner::Search::Local);
+        assert!(p.to_json().contains("\"search\": \"local\""));
+        assert!(Protocol::from_toml(&local.replace("\"local\"", "\"nearest\"")).is_err());
+    }
 
     #[test]
     fn the_shipped_protocol_is_the_papers() {

@@ -370,6 +370,7 @@ mod tests {
                 stale_after: Duration::from_millis(150),
                 heartbeat: Duration::from_millis(250),
                 heartbeats: Some(3),
+                search: planner::Search::Local,
             },
             NodeSpec::Tracker {
                 source: TrackerSource::Landmarks,

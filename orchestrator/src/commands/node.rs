@@ -51,6 +51,10 @@ pub enum NodeCommand {
         /// Stop after this many heartbeats (bounded runs); default: run until stopped.
         #[arg(long)]
         heartbeats: Option<u64>,
+        /// How Intent Only and KNITRO search: global (the multistart) or local (from the
+        /// operator's retargeted hand); a session's rig takes its protocol's `[planner] search`.
+        #[arg(long, default_value = "global", value_parser = parse_search)]
+        search: planner::Search,
     },
     /// The MICO driver: MICO_COMMAND + ESTOP in, MICO_STATUS out (watchdog, e-stop latch).
     Mico {
@@ -113,6 +117,10 @@ pub struct KinovaArgs {
     /// velocity (a velocity toward the target every period).
     #[arg(long, default_value = "replace", value_parser = parse_feed)]
     pub feed: Feed,
+}
+
+fn parse_search(s: &str) -> Result<planner::Search, String> {
+    planner::Search::parse(s).ok_or_else(|| format!("unknown search {s:?} (global, local)"))
 }
 
 fn parse_feed(s: &str) -> Result<Feed, String> {
@@ -239,6 +247,7 @@ pub fn spec(node: NodeCommand) -> anyhow::Result<(NodeArgs, NodeSpec)> {
             stale_ms,
             heartbeat_ms,
             heartbeats,
+            search,
         } => (
             common,
             NodeSpec::Planner {
@@ -247,6 +256,7 @@ pub fn spec(node: NodeCommand) -> anyhow::Result<(NodeArgs, NodeSpec)> {
                 stale_after: Duration::from_millis(stale_ms),
                 heartbeat: Duration::from_millis(heartbeat_ms),
                 heartbeats,
+                search,
             },
         ),
         NodeCommand::Mico {

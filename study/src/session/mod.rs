@@ -375,11 +375,9 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
         Rig::Lockstep => {
             let planner = planner.ok_or_else(|| SessionError::Refused("no planner".into()))?;
             let manual = Arc::new(ManualClock::new(rig::sim::EPOCH));
-            let mut ls = Topology::sim(seed, 30.0).lockstep(
-                (Role::Orchestrator, Box::new(node)),
-                planner,
-                manual,
-            )?;
+            let mut ls = Topology::sim(seed, 30.0)
+                .with_search(protocol.planner.search)
+                .lockstep((Role::Orchestrator, Box::new(node)), planner, manual)?;
             // The message log is the database's; the rig need not keep a copy.
             ls.keep_log = false;
             let mut t = rig::sim::EPOCH;
@@ -417,7 +415,9 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
             }
             let cfg = rig::supervisor::SupervisorConfig {
                 exe: exe.ok_or_else(|| SessionError::Refused("no telestudy binary".into()))?,
-                children: Topology::sim(seed, 30.0).children(&shared),
+                children: Topology::sim(seed, 30.0)
+                    .with_search(protocol.planner.search)
+                    .children(&shared),
                 duration: None,
                 report_every: Duration::from_secs(2),
                 silent_after: Duration::from_secs(3),
