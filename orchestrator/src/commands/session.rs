@@ -164,12 +164,17 @@ fn console() -> mpsc::Receiver<engine::Command> {
     rx
 }
 
-/// `rig check` before the first trial on a live rig; on a failure, the experimenter decides
-/// (one line on stdin: `y` goes on, anything else, or none, stops before anything is recorded).
-fn preflight(url: Option<lcm::Url>) -> anyhow::Result<()> {
+/// `rig check` (expecting `required`) before the first trial on a live rig; on a failure, the
+/// experimenter decides (one line on stdin: `y` goes on, anything else, or none, stops before
+/// anything is recorded).
+fn preflight(url: Option<lcm::Url>, required: Vec<String>) -> anyhow::Result<()> {
     use std::io::{BufRead as _, Write as _};
     eprintln!("rig check: hold a hand over the table, in the camera's view");
-    let lines = super::rig::check(&super::rig::CheckArgs::on(url))?;
+    let args = super::rig::CheckArgs {
+        expect: required,
+        ..super::rig::CheckArgs::on(url)
+    };
+    let lines = super::rig::check(&args)?;
     for l in &lines {
         outln!("{l}");
     }
@@ -221,7 +226,11 @@ pub fn run(c: SessionCommand) -> anyhow::Result<()> {
                 (false, _) => {
                     anyhow::ensure!(time_scale == 1.0, "--time-scale is for simulations (--sim)");
                     if !skip_rig_check {
-                        preflight(lcm_url.clone())?;
+                        // The nodes the study's frozen protocol requires (`[rig] required_nodes`).
+                        let store = Store::open(&db.path, Access::ReadOnly)?;
+                        let required = study::session::frozen_protocol(&store)?.rig.required_nodes;
+                        drop(store);
+                        preflight(lcm_url.clone(), required)?;
                     }
                     Rig::Live { url: lcm_url }
                 }
