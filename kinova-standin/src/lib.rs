@@ -28,6 +28,7 @@ use kinova::types::{
     CartesianPosition, KinovaDevice, TrajectoryFifo, TrajectoryPoint, CARTESIAN_POSITION,
     CARTESIAN_VELOCITY, POSITION_MODE,
 };
+use rig::geometry::{clamp_norm3, norm3};
 use rig::mico::{ArmTarget, Driver, MicoConfig, SimArm};
 
 /// How long the arm follows one velocity point, s (one 100 Hz control period).
@@ -168,8 +169,8 @@ impl Arm {
                         st.orientation,
                     ),
                     finger_turns: fingers,
-                    max_linear_speed: norm(linear).max(1e-9),
-                    max_angular_speed: norm(angular).max(1e-9),
+                    max_linear_speed: norm3(linear).max(1e-9),
+                    max_angular_speed: norm3(angular).max(1e-9),
                 };
                 let _ = self.sim.set_target(&target, at);
                 self.current = Some((next, Some(at + (h * 1e6) as i64)));
@@ -219,27 +220,15 @@ impl Arm {
             CARTESIAN_VELOCITY if advanced => {
                 // At the commanded velocity, within the arm's limits.
                 let (speed_cap, turn_cap) = Arm::defaults();
-                let cap = |x: [f64; 3], c: f64| {
-                    let n = norm(x);
-                    if n > c {
-                        x.map(|v| v * c / n)
-                    } else {
-                        x
-                    }
-                };
                 Ok(Point::Velocity {
-                    linear: cap(v, speed_cap),
-                    angular: cap(w, turn_cap),
+                    linear: clamp_norm3(v, speed_cap),
+                    angular: clamp_norm3(w, turn_cap),
                     fingers,
                 })
             }
             _ => Err(ERROR_INVALID_PARAM),
         }
     }
-}
-
-fn norm(v: [f64; 3]) -> f64 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
 fn with<R>(f: impl FnOnce(&mut StandIn) -> R) -> R {

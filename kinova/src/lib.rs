@@ -17,4 +17,4 @@ pub mod frames;
 mod sdk;
 pub mod types;
 
-pub use sdk::{search_path_holds, Sdk, SdkError, COMMAND_LAYER, COMM_LAYER, SYMBOLS};
+pub use sdk::{search_path_holds, Sdk, SdkError, COMMAND_LAYER, COMM_LAYER};

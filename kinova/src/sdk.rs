@@ -52,24 +52,6 @@ type TrajectoryFn = unsafe extern "C" fn(TrajectoryPoint) -> c_int;
 type CartesianFn = unsafe extern "C" fn(*mut CartesianPosition) -> c_int;
 type FifoFn = unsafe extern "C" fn(*mut TrajectoryFifo) -> c_int;
 
-/// Every symbol the driver resolves, in the order it resolves them.
-pub const SYMBOLS: [&str; 14] = [
-    "InitAPI",
-    "CloseAPI",
-    "GetDevices",
-    "SetActiveDevice",
-    "StartControlAPI",
-    "StopControlAPI",
-    "SetCartesianControl",
-    "MoveHome",
-    "InitFingers",
-    "EraseAllTrajectories",
-    "SendBasicTrajectory",
-    "SendAdvanceTrajectory",
-    "GetCartesianPosition",
-    "GetGlobalTrajectoryInfo",
-];
-
 /// The loaded command layer. Its functions are plain pointers into `_library`, which lives
 /// as long as they do (it is the last field, so it is dropped last).
 pub struct Sdk {
@@ -116,8 +98,8 @@ fn check(call: &'static str, code: c_int) -> Result<(), SdkError> {
 }
 
 impl Sdk {
-    /// Loads `dir/USBCommandLayerUbuntu.so` and resolves [`SYMBOLS`]; the comm layer must be
-    /// beside it. Calls nothing yet.
+    /// Loads `dir/USBCommandLayerUbuntu.so` and resolves the 14 functions below; the comm
+    /// layer must be beside it. Calls nothing yet.
     pub fn load(dir: &Path) -> Result<Sdk, SdkError> {
         for file in [COMMAND_LAYER, COMM_LAYER] {
             if !dir.join(file).is_file() {

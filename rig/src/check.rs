@@ -122,53 +122,52 @@ pub struct Observations {
     status: u64,
     last_status: Option<ArmStatusT>,
     beats: BTreeMap<String, Beats>,
-    decode_errors: u64,
 }
 
 const MAX_AGES: usize = 100_000;
 
 impl Observations {
-    /// One message, received at `recv` (this host's clock, µs).
+    /// One message, received at `recv` (this host's clock, µs). What does not decode is
+    /// `rig status`'s to count, not a check's: it is skipped.
     pub fn observe(&mut self, channel: &str, data: &[u8], recv: i64) {
         match channel {
-            channels::HAND_POSE => match lcmtypes::decode_hand_pose(data) {
-                Ok(h) => {
-                    self.hand_samples += 1;
-                    if h.lost == HandPoseT::LOST_NONE && h.tracking {
-                        self.tracked += 1;
-                    } else {
-                        self.lost += 1;
-                    }
-                    if matches!(h.lost, HandPoseT::LOST_NO_DEPTH | HandPoseT::LOST_BAD_DEPTH) {
-                        self.depth_lost += 1;
-                    }
-                    if self.hand_ages_us.len() < MAX_AGES {
-                        self.hand_ages_us.push(recv - h.utime);
-                    }
+            channels::HAND_POSE => {
+                let Ok(h) = lcmtypes::decode_hand_pose(data) else {
+                    return;
+                };
+                self.hand_samples += 1;
+                if h.lost == HandPoseT::LOST_NONE && h.tracking {
+                    self.tracked += 1;
+                } else {
+                    self.lost += 1;
                 }
-                Err(_) => self.decode_errors += 1,
-            },
-            channels::MICO_STATUS => match ArmStatusT::decode(data) {
-                Ok(s) => {
+                if matches!(h.lost, HandPoseT::LOST_NO_DEPTH | HandPoseT::LOST_BAD_DEPTH) {
+                    self.depth_lost += 1;
+                }
+                if self.hand_ages_us.len() < MAX_AGES {
+                    self.hand_ages_us.push(recv - h.utime);
+                }
+            }
+            channels::MICO_STATUS => {
+                if let Ok(s) = ArmStatusT::decode(data) {
                     self.status += 1;
                     self.last_status = Some(s);
                 }
-                Err(_) => self.decode_errors += 1,
-            },
-            channels::HEARTBEAT => match HeartbeatT::decode(data) {
-                Ok(h) => {
-                    let offset = recv - h.utime;
-                    let b = self.beats.entry(h.node.clone()).or_insert(Beats {
-                        min_offset_us: offset,
-                        ..Default::default()
-                    });
-                    b.count += 1;
-                    b.last_recv = recv;
-                    b.min_offset_us = b.min_offset_us.min(offset);
-                    b.detail = h.detail;
-                }
-                Err(_) => self.decode_errors += 1,
-            },
+            }
+            channels::HEARTBEAT => {
+                let Ok(h) = HeartbeatT::decode(data) else {
+                    return;
+                };
+                let offset = recv - h.utime;
+                let b = self.beats.entry(h.node.clone()).or_insert(Beats {
+                    min_offset_us: offset,
+                    ..Default::default()
+                });
+                b.count += 1;
+                b.last_recv = recv;
+                b.min_offset_us = b.min_offset_us.min(offset);
+                b.detail = h.detail;
+            }
             _ => {}
         }
     }
@@ -438,8 +437,13 @@ pub fn evaluate(
         ));
     }
     for (name, beat) in &obs.beats {
-        let ms = beat.min_offset_us as f64 / 1000.0;
-        check_clock(&mut out, name, ms, b.max_clock_skew_ms);
+        let (ms, max) = (beat.min_offset_us as f64 / 1000.0, b.max_clock_skew_ms);
+        out.push(check(
+            format!("clock {name}"),
+            ms.abs() <= max,
+            format!("{ms:+.1} ms from this host (latency included)"),
+            format!("within ± {max} ms"),
+        ));
     }
 
     // Network.
@@ -463,15 +467,6 @@ pub fn evaluate(
         },
     ));
     out
-}
-
-fn check_clock(out: &mut Vec<Check>, name: &str, ms: f64, max: f64) {
-    out.push(check(
-        format!("clock {name}"),
-        ms.abs() <= max,
-        format!("{ms:+.1} ms from this host (latency included)"),
-        format!("within ± {max} ms"),
-    ));
 }
 
 /// How to run a check.

@@ -6,6 +6,16 @@ pub fn norm3(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
+/// `v` shortened to length `max` if it is longer.
+pub fn clamp_norm3(v: [f64; 3], max: f64) -> [f64; 3] {
+    let n = norm3(v);
+    if n > max {
+        v.map(|x| x * max / n)
+    } else {
+        v
+    }
+}
+
 pub fn sub3(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }

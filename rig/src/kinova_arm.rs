@@ -17,7 +17,7 @@ use kinova::types::{
 };
 use kinova::{Sdk, SdkError};
 
-use crate::geometry::{angle_between, norm3, sub3};
+use crate::geometry::{angle_between, clamp_norm3, norm3, sub3};
 use crate::mico::{ArmState, ArmTarget, Driver, DriverError};
 
 /// How the planner's target reaches the arm's FIFO.
@@ -229,15 +229,7 @@ impl KinovaArm {
     /// The velocity point toward `t` from the arm's last read state (velocity feed).
     pub fn velocity_point(&self, t: &ArmTarget) -> TrajectoryPoint {
         let s = &self.state;
-        let cap = |v: [f64; 3], c: f64| {
-            let n = norm3(v);
-            if n > c {
-                v.map(|x| x * c / n)
-            } else {
-                v
-            }
-        };
-        let linear = cap(
+        let linear = clamp_norm3(
             sub3(t.position, s.position).map(|e| e / VELOCITY_TAU_S),
             t.max_linear_speed,
         );
@@ -250,7 +242,7 @@ impl KinovaArm {
                 -s.orientation[3],
             ],
         ));
-        let angular = cap(error.map(|e| e / VELOCITY_TAU_S), t.max_angular_speed);
+        let angular = clamp_norm3(error.map(|e| e / VELOCITY_TAU_S), t.max_angular_speed);
         let (v, w) = (
             self.frame.vector_to_kinova(linear),
             self.frame.vector_to_kinova(angular),

@@ -288,10 +288,16 @@ pub fn spec(node: NodeCommand) -> anyhow::Result<(NodeArgs, NodeSpec)> {
                     hand_in_view,
                 },
                 Source::Landmarks => TrackerSource::Landmarks,
-                Source::Camera => TrackerSource::Camera {
-                    input: camera.input.clone().unwrap_or_default(),
-                    calibration: camera.calibration.clone().unwrap_or_default(),
-                },
+                Source::Camera => {
+                    let (input, calibration) = camera
+                        .input
+                        .clone()
+                        .zip(camera.calibration.clone())
+                        .ok_or_else(|| {
+                            anyhow::anyhow!("--source camera needs --input and --calibration")
+                        })?;
+                    TrackerSource::Camera { input, calibration }
+                }
             };
             (common, NodeSpec::Tracker { source, rate_hz })
         }
@@ -346,12 +352,16 @@ pub fn run(node: NodeCommand) -> anyhow::Result<()> {
         deps.lines = Some(rx);
     }
     let mut bridge = None;
-    if let Some(c) = camera {
-        let (input, cal) = c
-            .input
-            .zip(c.calibration)
-            .ok_or_else(|| anyhow::anyhow!("--source camera needs --input and --calibration"))?;
-        let text = std::fs::read_to_string(&cal)
+    if let (
+        Some(c),
+        NodeSpec::Tracker {
+            source: TrackerSource::Camera { input, calibration },
+            ..
+        },
+    ) = (camera, &spec)
+    {
+        let (input, cal) = (input.clone(), calibration);
+        let text = std::fs::read_to_string(cal)
             .with_context(|| format!("reading the calibration {}", cal.display()))?;
         let rigid = rig::calibration::Calibration::parse(&text)
             .and_then(|c| c.rigid())

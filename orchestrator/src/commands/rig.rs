@@ -296,7 +296,10 @@ pub struct CheckArgs {
 }
 
 fn positive_ms(s: &str) -> Result<f64, String> {
-    positive_seconds(s)
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v < 1e6 => Ok(v),
+        _ => Err(format!("{s:?} is not a positive number of milliseconds")),
+    }
 }
 
 impl CheckArgs {
