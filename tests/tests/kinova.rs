@@ -136,9 +136,14 @@ fn the_stand_in_sdk_runs_a_whole_trial_and_the_estop_erases_the_queue() {
         });
         let all = calls(&log);
         let after: Vec<&Call> = all.iter().filter(|c| c.utime >= before).collect();
-        let erase = after
-            .iter()
-            .position(|c| c.name == "EraseAllTrajectories")
+        // The replace feed erases before each new target too (erase, then the send at once):
+        // one may fall between the publish and the latch. The halt's erase is the one no send
+        // follows.
+        let erase = (0..after.len())
+            .find(|&i| {
+                after[i].name == "EraseAllTrajectories"
+                    && !after.get(i + 1).is_some_and(|c| is_send(c))
+            })
             .expect("the e-stop erased the queue");
         let steps = after[..erase]
             .iter()
