@@ -28,6 +28,7 @@ bench:
 	$(CARGO) build --release -p kinova-standin -p kinova-standin-comm
 	$(CARGO) bench -p telestudy-tests --bench arm_feed
 	$(CARGO) build --release -p orchestrator --bin telestudy
+	$(CARGO) bench -p telestudy-tests --bench demo_frames
 	scripts/multicast.sh $(CARGO) bench -p telestudy-tests --bench rig_latency
 	scripts/multicast.sh target/release/telestudy log bench
 

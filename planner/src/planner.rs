@@ -87,17 +87,20 @@ pub struct Plan {
 }
 
 /// How Intent Only and KNITRO search for their plan.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+/// No `Default`: a study's is its protocol's (the shipped one says `local`, the paper's
+/// described behaviour; see ARCHITECTURE.md), a protocol frozen before the setting ran
+/// `global`, and a problem planned on its own (`telestudy plan`, [`Planner::new`]) gets the
+/// multistart's lowest objective.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Search {
     /// The global multistart: the operator's retargeted hand, the two most likely
     /// combinations' means, and samples of the region where a lower minimum can lie; the
     /// lowest objective wins (spread over frames, with hysteresis, in a stream).
-    #[default]
     Global,
-    /// A local solve started at the operator's retargeted hand (in a stream: and at the last
-    /// frame's solution, with the hysteresis), as a local NLP solver runs unless told
-    /// otherwise.
+    /// A local solve started at the operator's retargeted hand (in a stream: then at the last
+    /// frame's plan, which the plan keeps within the hysteresis), as a local NLP solver runs
+    /// unless told otherwise.
     Local,
 }
 
@@ -235,13 +238,16 @@ impl Planner {
     /// the local minima from one frame to the next. For the node, where a frame's cost is what
     /// counts; a new `Memory` starts a new stream.
     pub fn plan_tracked(&self, req: &PlanRequest, memory: &mut Memory) -> Plan {
-        self.plan_with(req, |obj, human, p_human| {
-            sqp::solve_tracked(
+        self.plan_with(req, |obj, human, p_human| match self.search {
+            Search::Global => sqp::solve_tracked(
                 obj,
                 &self.starts(human, p_human, None),
                 memory,
                 &self.options,
-            )
+            ),
+            Search::Local => {
+                sqp::solve_local_tracked(obj, &self.robot.schema.clip(human), memory, &self.options)
+            }
         })
     }
 

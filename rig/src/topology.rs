@@ -112,7 +112,8 @@ impl NodeSpec {
             stale_after: NodeConfig::default().stale_after,
             heartbeat: Duration::from_millis(500),
             heartbeats: None,
-            search: Search::Global,
+            // The shipped protocol's; a session's rig takes its frozen protocol's.
+            search: Search::Local,
         }
     }
 

@@ -25,10 +25,20 @@ pub struct Protocol {
 }
 
 /// How the planner searches for Intent Only's and KNITRO's plans.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlannerSection {
     pub search: planner::Search,
+}
+
+impl Default for PlannerSection {
+    /// What a protocol frozen before the section existed ran (the shipped protocol says
+    /// `local`).
+    fn default() -> Self {
+        PlannerSection {
+            search: planner::Search::Global,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -302,11 +312,12 @@ mod tests {
         old.as_object_mut().unwrap().remove("planner");
         let back: Protocol = serde_json::from_value(old).unwrap();
         assert_eq!(back.planner.search, planner::Search::Global);
-        let local = DEFAULT_TOML.replace("search = \"global\"", "search = \"local\"");
-        let p = Protocol::from_toml(&local).unwrap();
-        assert_eq!(p.planner.search, planner::Search::Local);
-        assert!(p.to_json().contains("\"search\": \"local\""));
-        assert!(Protocol::from_toml(&local.replace("\"local\"", "\"nearest\"")).is_err());
+        assert_eq!(Protocol::paper().planner.search, planner::Search::Local);
+        let global = DEFAULT_TOML.replace("search = \"local\"", "search = \"global\"");
+        let p = Protocol::from_toml(&global).unwrap();
+        assert_eq!(p.planner.search, planner::Search::Global);
+        assert!(p.to_json().contains("\"search\": \"global\""));
+        assert!(Protocol::from_toml(&global.replace("\"global\"", "\"nearest\"")).is_err());
     }
 
     #[test]

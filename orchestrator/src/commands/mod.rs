@@ -85,7 +85,8 @@ pub enum Command {
         #[command(subcommand)]
         command: rig::RigCommand,
     },
-    /// Plan JSON problems from stdin (one per line), one JSON answer per line on stdout.
+    /// Plan JSON problems from stdin (one per line), one JSON answer per line on stdout: each
+    /// problem on its own, with the global multistart (the lowest objective found).
     Plan {
         #[command(flatten)]
         planner: model::PlannerArgs,

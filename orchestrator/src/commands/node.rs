@@ -53,7 +53,7 @@ pub enum NodeCommand {
         heartbeats: Option<u64>,
         /// How Intent Only and KNITRO search: global (the multistart) or local (from the
         /// operator's retargeted hand); a session's rig takes its protocol's `[planner] search`.
-        #[arg(long, default_value = "global", value_parser = parse_search)]
+        #[arg(long, default_value = "local", value_parser = parse_search)]
         search: planner::Search,
     },
     /// The MICO driver: MICO_COMMAND + ESTOP in, MICO_STATUS out (watchdog, e-stop latch).

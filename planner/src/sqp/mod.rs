@@ -19,7 +19,7 @@ mod objective;
 mod qp;
 mod trust_region;
 
-pub use multistart::{solve, solve_tracked, Memory};
+pub use multistart::{solve, solve_local_tracked, solve_tracked, Memory};
 pub use objective::Objective;
 pub use qp::BoxQp;
 pub use trust_region::solve_from;

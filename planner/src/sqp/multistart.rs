@@ -2,7 +2,8 @@
 //! spread over camera frames with a [`Memory`] ([`solve_tracked`]).
 
 use super::halton::region_samples;
-use super::{near, solve_from, BoxQp, Objective, SolveResult, SolveStatus, SqpOptions};
+use super::qp::PooledQp;
+use super::{near, solve_from, Objective, SolveResult, SolveStatus, SqpOptions};
 
 /// What the multistart carries from one camera frame to the next, when it is spread over the
 /// frames of a stream (`Planner::plan_tracked`): a new `Memory` starts a new stream.
@@ -29,7 +30,7 @@ const REMEMBERED: usize = 4;
 struct Search<'a, 'b> {
     obj: &'a Objective<'b>,
     opts: &'a SqpOptions,
-    qp: BoxQp,
+    qp: PooledQp,
     minima: Vec<SolveResult>,
     iterations: u32,
 }
@@ -39,7 +40,7 @@ impl<'a, 'b> Search<'a, 'b> {
         Some(Search {
             obj,
             opts,
-            qp: BoxQp::new(obj.lower.len())?,
+            qp: PooledQp::new(obj.lower.len())?,
             minima: Vec::new(),
             iterations: 0,
         })
@@ -67,7 +68,7 @@ impl<'a, 'b> Search<'a, 'b> {
                 .iter()
                 .any(|m| f > m.objective && near(x, &m.x, obj.scale, opts.basin_radius))
         };
-        let r = solve_from(obj, &mut self.qp, start, opts, &mut abandon);
+        let r = solve_from(obj, self.qp.qp(), start, opts, &mut abandon);
         self.iterations += r.iterations;
         if matches!(
             r.status,
@@ -124,6 +125,21 @@ impl<'a, 'b> Search<'a, 'b> {
             }
         }
         chosen
+    }
+
+    /// Hysteresis: the minimum reached from the last frame's solution `prev`, if it is within
+    /// the hysteresis of the lowest found.
+    fn stay(&self, prev: &[f64]) -> Option<SolveResult> {
+        let lowest = self
+            .minima
+            .iter()
+            .map(|m| m.objective)
+            .fold(f64::INFINITY, f64::min);
+        self.minima
+            .iter()
+            .filter(|m| m.objective <= lowest + self.opts.hysteresis)
+            .find(|m| near(&m.x, prev, self.obj.scale, self.opts.basin_radius))
+            .cloned()
     }
 
     /// The lowest minimum (its `iterations` the whole search's), and the distinct minima,
@@ -223,20 +239,7 @@ pub fn solve_tracked(
             search.run(&x);
         }
     }
-    // Hysteresis: the minimum reached from the last frame's solution, if it is nearly as low.
-    let stay = memory.minima.first().and_then(|prev| {
-        let lowest = search
-            .minima
-            .iter()
-            .map(|m| m.objective)
-            .fold(f64::INFINITY, f64::min);
-        search
-            .minima
-            .iter()
-            .filter(|m| m.objective <= lowest + opts.hysteresis)
-            .find(|m| near(&m.x, prev, obj.scale, opts.basin_radius))
-            .cloned()
-    });
+    let stay = memory.minima.first().and_then(|prev| search.stay(prev));
     let (mut best, mut distinct) = search.finish(first);
     if let Some(mut s) = stay {
         s.iterations = best.iterations;
@@ -248,6 +251,44 @@ pub fn solve_tracked(
     distinct.truncate(REMEMBERED);
     memory.minima = distinct;
     memory.probe = memory.probe.wrapping_add(1);
+    best
+}
+
+/// A local solve in a stream of camera frames, for the local search: each frame runs from the
+/// clipped human input `start` first, then from the last frame's plan, and keeps the minimum
+/// reached from the last plan if it is within the hysteresis of the lowest (the plan follows
+/// the hand, not a basin found long ago). `memory` holds only the last plan. Deterministic
+/// for the same input and memory.
+pub fn solve_local_tracked(
+    obj: &Objective<'_>,
+    start: &[f64],
+    memory: &mut Memory,
+    opts: &SqpOptions,
+) -> SolveResult {
+    let frame = SqpOptions {
+        max_iterations: opts.frame_iterations.min(opts.max_iterations),
+        ..*opts
+    };
+    let opts = &frame;
+    let Some(mut search) = Search::new(obj, opts) else {
+        return failed(&[start.to_vec()]);
+    };
+    search.run(start);
+    let prev = memory.minima.first();
+    if let Some(p) = prev {
+        search.run(p);
+    }
+    let stay = prev.and_then(|prev| search.stay(prev));
+    let (mut best, _) = search.finish(start);
+    if let Some(mut s) = stay {
+        s.iterations = best.iterations;
+        best = s;
+    }
+    memory.minima = if best.status == SolveStatus::Failed {
+        Vec::new()
+    } else {
+        vec![best.x.clone()]
+    };
     best
 }
 
@@ -332,5 +373,64 @@ mod tests {
         assert!(plan(-0.01, &mut Memory::default()).x[0] < 0.0);
         // Well to the left: the plan switches.
         assert!(plan(-1.0, &mut memory).x[0] < 0.0);
+    }
+
+    /// The local search stays in the hand's basin: on three components, a descriptor wanting
+    /// the left one at 0.4 and the right one at 0.6 has a minimum of eq. 4 at each side (the
+    /// left one higher), and a hand on the left ends on the left where
+    /// the multistart finds the right; its memory is the last plan alone; and the
+    /// plan keeps its minimum against one lower by less than the hysteresis, as the
+    /// multistart's does.
+    #[test]
+    fn a_local_stream_follows_the_hand_and_keeps_its_plan_within_the_hysteresis() {
+        let comp = |m: f64| crate::gmm::Component {
+            mean: vec![m],
+            cov: vec![vec![0.25]],
+            prior: 1.0 / 3.0,
+        };
+        let gmm = Gmm::new(vec![comp(-1.0), comp(0.0), comp(1.0)]).unwrap();
+        let opts = SqpOptions::default();
+        let objective =
+            |human: &'static [f64], p_human: &'static [f64], c: &'static [f64]| Objective {
+                gmm: &gmm,
+                p_human,
+                human,
+                c,
+                lower: &[-3.0],
+                upper: &[3.0],
+                scale: &[1.0],
+            };
+        let obj = objective(&[-1.5], &[0.4, 0.0, 0.6], &[0.0]);
+        let mut local = Memory::default();
+        let mut global = Memory::default();
+        let (mut l, mut g) = (None, None);
+        for _ in 0..20 {
+            l = Some(solve_local_tracked(&obj, &[-1.5], &mut local, &opts));
+            g = Some(solve_tracked(
+                &obj,
+                &[vec![-1.5], vec![1.0]],
+                &mut global,
+                &opts,
+            ));
+        }
+        let (l, g) = (l.unwrap(), g.unwrap());
+        assert!(l.x[0] < 0.0 && g.x[0] > 0.0, "{l:?} {g:?}");
+        assert!(l.objective > g.objective + 0.05, "{l:?} {g:?}");
+        assert_eq!(local.minima(), &[l.x.clone()][..]);
+
+        let plan = |h: &'static [f64], memory: &mut Memory| {
+            let obj = objective(h, &[0.5, 0.0, 0.5], &[0.05]);
+            let mut r = solve_local_tracked(&obj, h, memory, &opts);
+            for _ in 0..20 {
+                r = solve_local_tracked(&obj, h, memory, &opts);
+            }
+            r
+        };
+        let mut memory = Memory::default();
+        assert!(plan(&[0.5], &mut memory).x[0] > 0.0);
+        let r = plan(&[-0.01], &mut memory);
+        assert!(r.x[0] > 0.0, "stayed on the right: {r:?}");
+        assert!(plan(&[-0.01], &mut Memory::default()).x[0] < 0.0);
+        assert!(plan(&[-1.0], &mut memory).x[0] < 0.0);
     }
 }

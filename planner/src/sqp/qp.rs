@@ -1,5 +1,7 @@
 //! The trust-region subproblem: a box QP on one persistent Clarabel solver.
 
+use std::cell::RefCell;
+
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
@@ -39,6 +41,10 @@ pub struct BoxQp {
 
 impl BoxQp {
     pub fn new(d: usize) -> Option<BoxQp> {
+        BoxQp::with_settings(d, qp_settings())
+    }
+
+    fn with_settings(d: usize, settings: DefaultSettings<f64>) -> Option<BoxQp> {
         let mut colptr = Vec::with_capacity(d + 1);
         let mut rowval = Vec::with_capacity(d * (d + 1) / 2);
         colptr.push(0);
@@ -57,7 +63,7 @@ impl BoxQp {
         );
         let b = vec![1.0; 2 * d];
         let cones = [SupportedConeT::NonnegativeConeT(2 * d)];
-        let solver = DefaultSolver::new(&p, &vec![0.0; d], &a, &b, &cones, qp_settings()).ok()?;
+        let solver = DefaultSolver::new(&p, &vec![0.0; d], &a, &b, &cones, settings).ok()?;
         Some(BoxQp {
             d,
             solver,
@@ -75,6 +81,18 @@ impl BoxQp {
         if let Some(z) = interior_minimiser(h, g, lo, hi, d) {
             return Some(z);
         }
+        // Where bounds bind, an exact active-set method on the few variables usually finishes
+        // in a handful of small Cholesky solves; Clarabel takes the rest (a cycle, a matrix
+        // Cholesky refuses).
+        if let Some(z) = active_set(h, g, lo, hi, d) {
+            return Some(z);
+        }
+        self.clarabel(h, g, lo, hi)
+    }
+
+    /// The QP by Clarabel's interior-point method.
+    fn clarabel(&mut self, h: &[f64], g: &[f64], lo: &[f64], hi: &[f64]) -> Option<Vec<f64>> {
+        let d = self.d;
         let mut n = 0;
         for j in 0..d {
             for i in 0..=j {
@@ -105,6 +123,176 @@ impl BoxQp {
             _ => None,
         }
     }
+}
+
+thread_local! {
+    /// Solvers set up before, for reuse by the next search on this thread: a planner node
+    /// plans every frame, and setting up Clarabel's solver (its KKT system, the symbolic
+    /// factorisation) cost about 10 µs of a 190 µs Intent Only frame, measured. Each `solve`
+    /// sets every number anew.
+    static POOL: RefCell<Vec<BoxQp>> = const { RefCell::new(Vec::new()) };
+}
+
+/// A [`BoxQp`] taken from this thread's pool (or set up if none of its size is there), given
+/// back when dropped.
+pub struct PooledQp(Option<BoxQp>);
+
+impl PooledQp {
+    pub fn new(d: usize) -> Option<PooledQp> {
+        let pooled = POOL
+            .try_with(|pool| {
+                let mut pool = pool.borrow_mut();
+                let i = pool.iter().position(|q| q.d == d)?;
+                Some(pool.swap_remove(i))
+            })
+            .ok()
+            .flatten();
+        Some(PooledQp(Some(match pooled {
+            Some(qp) => qp,
+            None => BoxQp::new(d)?,
+        })))
+    }
+
+    pub fn qp(&mut self) -> &mut BoxQp {
+        self.0.as_mut().expect("held until dropped")
+    }
+}
+
+impl Drop for PooledQp {
+    fn drop(&mut self) {
+        if let Some(qp) = self.0.take() {
+            // A thread being torn down has no pool left: the solver is simply freed.
+            let _ = POOL.try_with(|pool| pool.borrow_mut().push(qp));
+        }
+    }
+}
+
+/// Solves H_FF z_F = rhs_F on the variables `free` (indices into the row-major upper triangle
+/// `h`, with the QP's ridge) by Cholesky; `None` if that block is not positive definite.
+fn solve_block(h: &[f64], d: usize, free: &[usize], rhs: &[f64], out: &mut [f64]) -> Option<()> {
+    let n = free.len();
+    let at = |a: usize, b: usize| {
+        let (i, j) = (free[a.min(b)], free[a.max(b)]);
+        let (i, j) = if i <= j { (i, j) } else { (j, i) };
+        h[i * d + j] + if i == j { 1e-12 } else { 0.0 }
+    };
+    let mut l = [0.0; MAX_DIM * MAX_DIM];
+    for j in 0..n {
+        let mut diag = at(j, j);
+        for m in 0..j {
+            diag -= l[j * n + m] * l[j * n + m];
+        }
+        if diag.is_nan() || diag <= 0.0 {
+            return None;
+        }
+        let ljj = diag.sqrt();
+        l[j * n + j] = ljj;
+        for i in j + 1..n {
+            let mut v = at(i, j);
+            for m in 0..j {
+                v -= l[i * n + m] * l[j * n + m];
+            }
+            l[i * n + j] = v / ljj;
+        }
+    }
+    let mut y = [0.0; MAX_DIM];
+    for i in 0..n {
+        let mut v = rhs[i];
+        for m in 0..i {
+            v -= l[i * n + m] * y[m];
+        }
+        y[i] = v / l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut v = y[i];
+        for m in i + 1..n {
+            v -= l[m * n + i] * out[m];
+        }
+        out[i] = v / l[i * n + i];
+    }
+    Some(())
+}
+
+/// The box QP by a primal active-set method (Nocedal & Wright, Alg. 16.3, for bounds): from
+/// the feasible δ = 0, minimise over the free variables with the others held at their bounds,
+/// step until a bound blocks (it joins the set), and release the bound whose multiplier has
+/// the wrong sign, until none has. Exact for a positive definite H; `None` if a block is not
+/// positive definite, 0 is not in the box, or it has not finished in 4 d rounds.
+fn active_set(h: &[f64], g: &[f64], lo: &[f64], hi: &[f64], d: usize) -> Option<Vec<f64>> {
+    if (0..d).any(|i| !(lo[i] <= 0.0 && 0.0 <= hi[i])) {
+        return None;
+    }
+    let hij = |i: usize, j: usize| {
+        let (a, b) = if i <= j { (i, j) } else { (j, i) };
+        h[a * d + b] + if a == b { 1e-12 } else { 0.0 }
+    };
+    let mut z = vec![0.0; d];
+    // 0: free, −1: held at lo, +1: held at hi.
+    let mut held = [0i8; MAX_DIM];
+    let mut free = [0usize; MAX_DIM];
+    let mut rhs = [0.0; MAX_DIM];
+    let mut target = [0.0; MAX_DIM];
+    for _ in 0..4 * d {
+        let n = (0..d).filter(|&i| held[i] == 0).fold(0, |n, i| {
+            free[n] = i;
+            n + 1
+        });
+        // The free variables' minimiser: H_FF z_F = −(g_F + H_FA z_A).
+        for a in 0..n {
+            let i = free[a];
+            rhs[a] = -g[i]
+                - (0..d)
+                    .filter(|&j| held[j] != 0)
+                    .map(|j| hij(i, j) * z[j])
+                    .sum::<f64>();
+        }
+        solve_block(h, d, &free[..n], &rhs[..n], &mut target[..n])?;
+        // The longest step toward it that stays in the box; the first bound met blocks.
+        let mut alpha = 1.0;
+        let mut block = None;
+        for a in 0..n {
+            let (i, step) = (free[a], target[a] - z[free[a]]);
+            let room = if step > 0.0 {
+                hi[i] - z[i]
+            } else if step < 0.0 {
+                lo[i] - z[i]
+            } else {
+                continue;
+            };
+            let t = room / step;
+            if t < alpha {
+                alpha = t.max(0.0);
+                block = Some((i, if step > 0.0 { 1 } else { -1 }));
+            }
+        }
+        for a in 0..n {
+            let i = free[a];
+            z[i] += alpha * (target[a] - z[i]);
+        }
+        if let Some((i, side)) = block {
+            z[i] = if side > 0 { hi[i] } else { lo[i] };
+            held[i] = side;
+            continue;
+        }
+        // At the free minimiser: a held bound whose gradient pulls into the box is released
+        // (the most negative multiplier first); none: optimal.
+        let mut release = None;
+        let mut worst = 0.0;
+        for i in (0..d).filter(|&i| held[i] != 0) {
+            let grad = g[i] + (0..d).map(|j| hij(i, j) * z[j]).sum::<f64>();
+            // Held at lo wants grad ≥ 0, at hi grad ≤ 0; the multiplier is that amount.
+            let multiplier = f64::from(-held[i]) * grad;
+            if multiplier < worst {
+                worst = multiplier;
+                release = Some(i);
+            }
+        }
+        match release {
+            Some(i) => held[i] = 0,
+            None => return z.iter().all(|v| v.is_finite()).then_some(z),
+        }
+    }
+    None
 }
 
 /// −H⁻¹ g for the symmetric positive definite H given by its upper triangle (row-major d × d,
@@ -186,6 +374,46 @@ mod tests {
             (c[1] - 0.5).abs() < 1e-6 && (c[0] - 0.125).abs() < 1e-6,
             "{c:?}"
         );
+    }
+
+    proptest::proptest! {
+        /// The active set and Clarabel agree on random convex box QPs (bounds binding or not).
+        #[test]
+        fn the_active_set_agrees_with_clarabel(
+            seed in proptest::collection::vec(-1.0f64..1.0, 9 * 9 + 9 + 18),
+            d in 2usize..=9,
+        ) {
+            // H = M Mᵀ + 0.1 I, g and the box (around 0) from the seed.
+            let m = &seed[..81];
+            let mut h = vec![0.0; d * d];
+            for i in 0..d {
+                for j in i..d {
+                    h[i * d + j] = (0..d).map(|k| m[i * 9 + k] * m[j * 9 + k]).sum::<f64>()
+                        + if i == j { 0.1 } else { 0.0 };
+                }
+            }
+            let g: Vec<f64> = seed[81..81 + d].iter().map(|v| 3.0 * v).collect();
+            let lo: Vec<f64> = seed[90..90 + d].iter().map(|v| -0.05 - v.abs()).collect();
+            let hi: Vec<f64> = seed[99..99 + d].iter().map(|v| 0.05 + v.abs()).collect();
+            let ours = active_set(&h, &g, &lo, &hi, d).expect("a convex box QP is solved");
+            let tight = DefaultSettingsBuilder::default()
+                .verbose(false)
+                .presolve_enable(false)
+                .tol_gap_abs(1e-11)
+                .tol_gap_rel(1e-11)
+                .tol_feas(1e-11)
+                .build()
+                .unwrap();
+            let mut clarabel = BoxQp::with_settings(d, tight).unwrap();
+            let theirs = clarabel.clarabel(&h, &g, &lo, &hi).expect("Clarabel solves it");
+            let value = |z: &[f64]| {
+                (0..d).map(|i| g[i] * z[i] + 0.5 * h[i * d + i] * z[i] * z[i]
+                    + (i + 1..d).map(|j| h[i * d + j] * z[i] * z[j]).sum::<f64>()).sum::<f64>()
+            };
+            proptest::prop_assert!(ours.iter().zip(lo.iter().zip(&hi)).all(|(v, (l, u))| l <= v && v <= u));
+            proptest::prop_assert!(value(&ours) <= value(&theirs) + 1e-7, "{} vs {}", value(&ours), value(&theirs));
+            proptest::prop_assert!(ours.iter().zip(&theirs).all(|(a, b)| (a - b).abs() < 1e-4), "{ours:?} vs {theirs:?}");
+        }
     }
 
     #[test]
