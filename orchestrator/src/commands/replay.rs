@@ -75,7 +75,9 @@ pub fn replan(
     frames: bool,
 ) -> anyhow::Result<()> {
     let store = Store::open(&db.path, Access::ReadOnly)?;
-    let planner = models::load_planner(Hand::Mico3, None, None)?;
+    // The search the trials were planned with: the frozen protocol's.
+    let search = study::session::frozen_protocol(&store)?.planner.search;
+    let planner = models::load_planner(Hand::Mico3, None, None)?.with_search(search);
     // A gain alone re-plans with the recorded controller: the first TRIAL_CONTROL says which.
     let with = match (controller, gain) {
         (None, None) => None,

@@ -172,6 +172,15 @@ impl<'a, 'b> Search<'a, 'b> {
     }
 }
 
+/// The options of one frame of a stream: each run at most `frame_iterations` (it carries on in
+/// the next frame from where it stopped).
+fn per_frame(opts: &SqpOptions) -> SqpOptions {
+    SqpOptions {
+        max_iterations: opts.frame_iterations.min(opts.max_iterations),
+        ..*opts
+    }
+}
+
 fn failed(starts: &[Vec<f64>]) -> SolveResult {
     SolveResult {
         x: starts.first().cloned().unwrap_or_default(),
@@ -212,10 +221,7 @@ pub fn solve_tracked(
     memory: &mut Memory,
     opts: &SqpOptions,
 ) -> SolveResult {
-    let frame = SqpOptions {
-        max_iterations: opts.frame_iterations.min(opts.max_iterations),
-        ..*opts
-    };
+    let frame = per_frame(opts);
     let opts = &frame;
     let Some(mut search) = Search::new(obj, opts) else {
         return failed(starts);
@@ -265,10 +271,7 @@ pub fn solve_local_tracked(
     memory: &mut Memory,
     opts: &SqpOptions,
 ) -> SolveResult {
-    let frame = SqpOptions {
-        max_iterations: opts.frame_iterations.min(opts.max_iterations),
-        ..*opts
-    };
+    let frame = per_frame(opts);
     let opts = &frame;
     let Some(mut search) = Search::new(obj, opts) else {
         return failed(&[start.to_vec()]);

@@ -299,43 +299,12 @@ fn active_set(h: &[f64], g: &[f64], lo: &[f64], hi: &[f64], d: usize) -> Option<
 /// with the QP's ridge), if that point lies within [lo, hi]; `None` if it does not, or if H
 /// is not positive definite.
 fn interior_minimiser(h: &[f64], g: &[f64], lo: &[f64], hi: &[f64], d: usize) -> Option<Vec<f64>> {
-    let mut l = [0.0; MAX_DIM * MAX_DIM];
-    for j in 0..d {
-        let mut diag = h[j * d + j] + 1e-12;
-        for m in 0..j {
-            diag -= l[j * d + m] * l[j * d + m];
-        }
-        if diag.is_nan() || diag <= 0.0 {
-            return None;
-        }
-        let ljj = diag.sqrt();
-        l[j * d + j] = ljj;
-        for i in j + 1..d {
-            // H[i][j] with i > j is the upper triangle's H[j][i].
-            let mut v = h[j * d + i];
-            for m in 0..j {
-                v -= l[i * d + m] * l[j * d + m];
-            }
-            l[i * d + j] = v / ljj;
-        }
-    }
-    // L y = −g, then Lᵀ z = y.
-    let mut y = [0.0; MAX_DIM];
+    let (mut all, mut rhs) = ([0usize; MAX_DIM], [0.0; MAX_DIM]);
     for i in 0..d {
-        let mut v = -g[i];
-        for m in 0..i {
-            v -= l[i * d + m] * y[m];
-        }
-        y[i] = v / l[i * d + i];
+        (all[i], rhs[i]) = (i, -g[i]);
     }
     let mut z = vec![0.0; d];
-    for i in (0..d).rev() {
-        let mut v = y[i];
-        for m in i + 1..d {
-            v -= l[m * d + i] * z[m];
-        }
-        z[i] = v / l[i * d + i];
-    }
+    solve_block(h, d, &all[..d], &rhs[..d], &mut z)?;
     let inside = z
         .iter()
         .zip(lo.iter().zip(hi))
