@@ -2,9 +2,10 @@
 
 Rebuilds the objective independently from `telestudy model show` (so it also checks that the
 reported p_human, p_robot and objective are what the model says), solves every problem with
-SciPy's SLSQP (analytic gradient) and least_squares (trf, bounds) from the issue's starts
-(clipped human input, means of the two most likely combinations), and prints latency, the
-speed ratio and the objective gap. Usage: bench/run.sh [N] [SEED] (makes the venv).
+SciPy's SLSQP (analytic gradient, default tolerance) from one start (the clipped human input)
+and from nine (it and every combination's mean), and prints per-problem latency, the speed
+ratios and the objective gap against the nine starts' best (at default and at a tight
+tolerance, the lower). Usage: bench/run.sh [N] [SEED] [REPEATS] (makes the venv).
 """
 import json
 import math
@@ -13,7 +14,7 @@ import sys
 import time
 
 import numpy as np
-from scipy.optimize import least_squares, minimize
+from scipy.optimize import minimize
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 import problems  # noqa: E402
@@ -90,21 +91,28 @@ def make(ph, h, c):
         p, j = posterior_jac(ROBOT, r)
         return j.T @ (p - ph) + 2 * c * (r - h)
 
-    def res(r):
-        return np.concatenate([posterior(ROBOT, r) - ph, np.sqrt(2 * c) * (r - h)])
+    return f, grad
 
-    def res_jac(r):
-        _, j = posterior_jac(ROBOT, r)
-        return np.vstack([j, np.diag(np.sqrt(2 * c))])
 
-    return f, grad, res, res_jac
+def slsqp(f, grad, starts, ftol):
+    """SLSQP (analytic gradient, the bounds of eq. 5) from every start; the lowest objective."""
+    bounds = list(zip(lower, upper))
+    return min(f(minimize(f, s, jac=grad, method="SLSQP", bounds=bounds, options={"maxiter": 200, "ftol": ftol}).x) for s in starts)
+
+
+def timed(fn):
+    """The median wall time of REPEATS calls (µs) and the last call's value."""
+    ts, v = [], None
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        v = fn()
+        ts.append((time.perf_counter() - t0) * 1e6)
+    return float(np.median(ts)), v
 
 
 def main():
-    import random
-    rng = random.Random(SEED)
-    kinds = ["realistic"] * 6 + ["far"] * 2 + ["degenerate"] * 2
-    probs = [problems.problem(rng, kinds[i % len(kinds)]) for i in range(N)]
+    probs = problems.mix(N, SEED)
+    kinds = [problems.KINDS[i % len(problems.KINDS)] for i in range(N)]
     inp = "".join(json.dumps(p) + "\n" for p in probs)
     runs = []
     for _ in range(REPEATS):
@@ -116,12 +124,16 @@ def main():
     assert all(list(map(strip, r)) == list(map(strip, ours)) for r in runs), "plans are deterministic"
     for i, o in enumerate(ours):
         o["solve_us"] = float(np.median([r[i]["solve_us"] for r in runs]))
-    checks = {"p_human": 0.0, "p_robot": 0.0, "objective": 0.0, "intent": 0.0, "bounds": 0}
-    bounds = list(zip(lower, upper))
-    gaps, ratio, t_ours, t_slsqp, t_lsq, gaps_lsq = [], [], [], [], [], []
-    for p, o in zip(probs, ours):
+    checks = {"p_human": 0.0, "p_robot": 0.0, "objective": 0.0, "intent": 0.0, "bounds": 0, "mimic_not_clipped_hand": 0}
+    rows = []
+    for i, (p, o) in enumerate(zip(probs, ours)):
         h = features(p["hand"], HAND)
         assert np.allclose(h, o["human_features"], atol=1e-9), (h, o["human_features"])
+        r = np.array(o["robot"])
+        checks["bounds"] += int(np.any(r < lower - 1e-12) or np.any(r > upper + 1e-12))
+        if p["controller"] == "mimic":
+            checks["mimic_not_clipped_hand"] += int(not np.allclose(r, np.clip(h, lower, upper), atol=1e-12))
+            continue
         w = p.get("intent")
         if w is None:
             hh = features(p["hand"], "human")
@@ -130,49 +142,43 @@ def main():
             checks["intent"] = max(checks["intent"], float(np.max(np.abs(np.array(w) - o["intent"]))))
         ph = descriptor(np.array(w))
         c = c_mimic * p.get("gain", 1.0) if p["controller"] == "knitro" else np.zeros_like(c_mimic)
-        r = np.array(o["robot"])
-        f, grad, res, res_jac = make(ph, h, c)
+        f, grad = make(ph, h, c)
         checks["p_human"] = max(checks["p_human"], float(np.max(np.abs(ph - o["p_human"]))))
         checks["p_robot"] = max(checks["p_robot"], float(np.max(np.abs(posterior(ROBOT, r) - o["p_robot"]))))
         checks["objective"] = max(checks["objective"], abs(f(r) - o["objective"]))
-        checks["bounds"] += int(np.any(r < lower - 1e-12) or np.any(r > upper + 1e-12))
-        order = sorted(range(8), key=lambda k: (-ph[k], k))
-        starts = [np.clip(h, lower, upper)] + [np.clip(ROBOT[k][0], lower, upper) for k in order[:2]]
-        ts, tl = [], []
-        for _ in range(REPEATS):
-            t0 = time.perf_counter()
-            best = min(f(minimize(f, s, jac=grad, method="SLSQP", bounds=bounds, options={"maxiter": 200, "ftol": 1e-12}).x) for s in starts)
-            t1 = time.perf_counter()
-            best_lsq = min(f(least_squares(res, s, jac=res_jac, bounds=(lower, upper), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12).x) for s in starts)
-            t2 = time.perf_counter()
-            ts.append((t1 - t0) * 1e6)
-            tl.append((t2 - t1) * 1e6)
-        t_ours.append(o["solve_us"])
-        t_slsqp.append(float(np.median(ts)))
-        t_lsq.append(float(np.median(tl)))
-        gaps.append(o["objective"] - best)
-        gaps_lsq.append(o["objective"] - best_lsq)
-    q = lambda v, x: float(np.percentile(v, x))
-    print(f"{N} problems (seed {SEED}, hand {HAND}, timings the median of {REPEATS} runs); independent checks, max abs differences:")
-    print(f"  p_human {checks['p_human']:.2e}  p_robot {checks['p_robot']:.2e}  objective {checks['objective']:.2e}  inferred intent {checks['intent']:.2e}  out of bounds: {checks['bounds']}")
-    g, g2 = np.array(gaps), np.array(gaps_lsq)
-    t_ours, t_slsqp, t_lsq = np.array(t_ours), np.array(t_slsqp), np.array(t_lsq)
-    for ctl in ["knitro", "intent"]:
-        m = np.array([p["controller"] == ctl for p in probs])
-        print(f"  {ctl} ({m.sum()} problems):")
-        print(f"    telestudy      p50 {q(t_ours[m],50):8.0f} us  p99 {q(t_ours[m],99):8.0f} us")
-        print(f"    SciPy SLSQP    p50 {q(t_slsqp[m],50):8.0f} us  p99 {q(t_slsqp[m],99):8.0f} us  (3 starts)")
-        print(f"    SciPy lsq trf  p50 {q(t_lsq[m],50):8.0f} us  p99 {q(t_lsq[m],99):8.0f} us  (3 starts)")
-        print(f"    speed ratio SLSQP/telestudy: median per problem {np.median(t_slsqp[m]/np.maximum(t_ours[m],1)):.1f}x, total {t_slsqp[m].sum()/max(t_ours[m].sum(),1):.1f}x")
-        print(f"    objective within 1e-6 of SLSQP's best: {np.mean(g[m] <= 1e-6)*100:.1f}%, of lsq's best: {np.mean(g2[m] <= 1e-6)*100:.1f}%, of both: {np.mean(np.maximum(g[m], g2[m]) <= 1e-6)*100:.1f}%  (worst gap {max(g[m].max(), g2[m].max()):.2e})")
+        # One start: the clipped human input. Nine: it and every combination's mean.
+        one = [np.clip(h, lower, upper)]
+        nine = one + [np.clip(m, lower, upper) for (m, _, _) in ROBOT]
+        t_one, _ = timed(lambda: slsqp(f, grad, one, 1e-6))
+        t_nine, best9 = timed(lambda: slsqp(f, grad, nine, 1e-6))
+        # The reference for quality: the 9-start at default and at a tight tolerance, the lower.
+        best = min(best9, slsqp(f, grad, nine, 1e-12))
+        rows.append({"i": i, "kind": kinds[i], "controller": p["controller"], "ours_us": o["solve_us"], "one_us": t_one, "nine_us": t_nine,
+                     "gap": o["objective"] - best, "objective": o["objective"], "best": best, "problem": p})
+    q = lambda v, x: float(np.percentile(v, x)) if len(v) else float("nan")
+    print(f"{N} problems (seed {SEED}, hand {HAND}, timings the median of {REPEATS} runs, per problem, start-up excluded); independent checks, max abs differences:")
+    print(f"  p_human {checks['p_human']:.2e}  p_robot {checks['p_robot']:.2e}  objective {checks['objective']:.2e}  inferred intent {checks['intent']:.2e}  out of bounds: {checks['bounds']}  mimic not the clipped hand: {checks['mimic_not_clipped_hand']} of {sum(p['controller'] == 'mimic' for p in probs)}")
+    groups = [("all", lambda r: True)] + [(c, lambda r, c=c: r["controller"] == c) for c in ["knitro", "intent"]] + [(k, lambda r, k=k: r["kind"] == k) for k in ["realistic", "box", "far", "degenerate"]]
+    for name, sel in groups:
+        g = [r for r in rows if sel(r)]
+        if not g:
+            continue
+        ours_t, one_t, nine_t = (np.array([r[k] for r in g]) for k in ["ours_us", "one_us", "nine_us"])
+        gaps = np.array([r["gap"] for r in g])
+        r1, r9 = one_t / np.maximum(ours_t, 1), nine_t / np.maximum(ours_t, 1)
+        print(f"  {name} ({len(g)} problems):")
+        print(f"    telestudy        p50 {q(ours_t,50):8.0f} us  p99 {q(ours_t,99):8.0f} us  max {ours_t.max():8.0f} us")
+        print(f"    SLSQP, 1 start   p50 {q(one_t,50):8.0f} us  p99 {q(one_t,99):8.0f} us   per problem ÷ ours: median {np.median(r1):6.1f}x, min {r1.min():6.2f}x, >= 3x on {np.mean(r1 >= 3)*100:5.1f} %")
+        print(f"    SLSQP, 9 starts  p50 {q(nine_t,50):8.0f} us  p99 {q(nine_t,99):8.0f} us   per problem ÷ ours: median {np.median(r9):6.1f}x, min {r9.min():6.2f}x, >= 100x on {np.mean(r9 >= 100)*100:5.1f} %")
+        print(f"    objective <= 9-start best + 1e-6 on {np.mean(gaps <= 1e-6)*100:.1f} %, worse by > 0.01 on {int(np.sum(gaps > 0.01))}, worst gap {gaps.max():.2e}, best gain {-gaps.min():.2e}")
     dump = __import__("os").environ.get("BENCH_DUMP", __file__.rsplit("/", 1)[0] + "/last-run.jsonl")
     if dump:
         with open(dump, "w") as fh:
-            for i, (p, o) in enumerate(zip(probs, ours)):
-                fh.write(json.dumps({"i": i, "problem": p, "ours": o, "gap_slsqp": float(g[i]), "gap_lsq": float(g2[i]), "t_slsqp_us": float(t_slsqp[i])}) + "\n")
+            for r in rows:
+                fh.write(json.dumps(r) + "\n")
     print(f"  per-problem objectives, gaps and times: {dump}")
-    worst = np.argsort(-np.maximum(g, g2))[:5]
-    print("  worst gaps against either:", [(int(i), float(max(g[i], g2[i])), probs[i]["controller"]) for i in worst])
+    worst = sorted(rows, key=lambda r: -r["gap"])[:5]
+    print("  worst gaps:", [(r["i"], r["kind"], r["controller"], float(r["gap"])) for r in worst])
 
 
 if __name__ == "__main__":
