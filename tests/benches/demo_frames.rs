@@ -2,19 +2,18 @@
 //! study (`telestudy demo --operators 1`), every analysed trial's HAND_POSE samples replayed
 //! through `plan_tracked` as the planner node calls it (a fresh memory per trial, a hold as
 //! Mimic), per controller, with the protocol's search (`local`) and with `global`. Each frame
-//! is timed as the median of three from the same memory. Also says how many replayed plans
-//! have the recorded plan's objective (the replay is the node's computation). Numbers only,
-//! nothing asserted:
+//! is timed as the median of `bench::REPEATS` from the same memory. Also says how many
+//! replayed plans have the recorded plan's objective (the replay is the node's computation).
+//! Numbers only, nothing asserted:
 //! `cargo build --release -p orchestrator --bin telestudy && cargo bench -p telestudy-tests --bench demo_frames`.
 
 use std::process::{Command, Stdio};
 use std::time::Instant;
 
 use planner::{Controller, Gain, Hand, HandSample, Memory, PlanRequest, Search};
-use telestudy_tests::bench::pct;
+use telestudy_tests::bench::{pct, plan_frame};
 use telestudy_tests::harness::telestudy_bin;
 
-const REPEATS: usize = 3;
 /// `plans.status` of a hold (tracking lost or input stale): the node plans it as Mimic.
 const STATUS_HOLD: i64 = 3;
 
@@ -108,18 +107,8 @@ fn main() {
                     intent: None,
                     gain: Gain::ONE,
                 };
-                let mut t = [0.0; REPEATS];
-                let mut last = None;
-                for ti in &mut t {
-                    let mut m = memory.clone();
-                    let start = Instant::now();
-                    let plan = planner.plan_tracked(&req, &mut m);
-                    *ti = start.elapsed().as_secs_f64() * 1e6;
-                    last = Some((plan, m));
-                }
-                let (plan, m) = last.expect("timed at least once");
-                memory = m;
-                times.push(pct(&mut t, 50.0));
+                let (plan, t) = plan_frame(&planner, &req, &mut memory);
+                times.push(t);
                 n += 1;
                 // The recorded objective went through the message as a float.
                 same += usize::from((plan.objective as f32 - fr.objective as f32).abs() <= 1e-6);

@@ -9,7 +9,7 @@ use std::time::Instant;
 use planner::schema::rotvec_to_quaternion;
 use planner::{Controller, Gain, Hand, HandSample, Memory, PlanRequest, Probability};
 use rig::random::{normal, uniform, SplitMix64};
-use telestudy_tests::bench::pct;
+use telestudy_tests::bench::{pct, plan_frame, REPEATS};
 
 struct Gauss(SplitMix64);
 
@@ -21,8 +21,6 @@ impl Gauss {
         mean + sd * normal(&mut self.0)
     }
 }
-
-const REPEATS: usize = 3;
 
 fn median(v: &mut [f64]) -> f64 {
     pct(v, 50.0)
@@ -78,20 +76,9 @@ fn main() {
                 intent,
                 gain: Gain::ONE,
             };
-            // Each frame is timed REPEATS times from the same state and the median kept: this
-            // machine's speed drifts by tens of percent within a run.
+            let (a, t) = plan_frame(&planner, &req, &mut memory);
+            t_tracked.push(t);
             let mut times = [0.0; REPEATS];
-            let mut a = None;
-            for t in &mut times {
-                let mut m = memory.clone();
-                let t0 = Instant::now();
-                let plan = planner.plan_tracked(&req, &mut m);
-                *t = t0.elapsed().as_secs_f64() * 1e6;
-                a = Some((plan, m));
-            }
-            let (a, m) = a.expect("timed at least once");
-            memory = m;
-            t_tracked.push(median(&mut times));
             let mut b = None;
             for t in &mut times {
                 let t0 = Instant::now();

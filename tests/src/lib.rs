@@ -32,6 +32,31 @@ pub mod bench {
         v.sort_by(f64::total_cmp);
         v[((p / 100.0) * (v.len() - 1) as f64).round() as usize]
     }
+
+    /// Timings per frame: the median of this many from the same state (this machine's speed
+    /// drifts by tens of percent within a run).
+    pub const REPEATS: usize = 3;
+
+    /// One frame of a stream as the planner node plans it, timed [`REPEATS`] times from the
+    /// same `memory` (the median kept, in µs); `memory` then moves on by that frame.
+    pub fn plan_frame(
+        planner: &planner::Planner,
+        req: &planner::PlanRequest,
+        memory: &mut planner::Memory,
+    ) -> (planner::Plan, f64) {
+        let mut times = [0.0; REPEATS];
+        let mut last = None;
+        for t in &mut times {
+            let mut m = memory.clone();
+            let t0 = std::time::Instant::now();
+            let plan = planner.plan_tracked(req, &mut m);
+            *t = t0.elapsed().as_secs_f64() * 1e6;
+            last = Some((plan, m));
+        }
+        let (plan, m) = last.expect("timed at least once");
+        *memory = m;
+        (plan, pct(&mut times, 50.0))
+    }
 }
 
 #[allow(clippy::all, unused_parens, non_snake_case)]

@@ -336,18 +336,23 @@ mod tests {
         }
     }
 
+    /// Three equally likely components on a line, at −1, 0 and 1.
+    fn three_components() -> Gmm {
+        let comp = |m: f64| crate::gmm::Component {
+            mean: vec![m],
+            cov: vec![vec![0.25]],
+            prior: 1.0 / 3.0,
+        };
+        Gmm::new(vec![comp(-1.0), comp(0.0), comp(1.0)]).unwrap()
+    }
+
     /// Two mirror-image minima (components at ±1, a third at 0 that the intent avoids, the
     /// mimic term pulling toward the hand at `h`): a hand a hair left of the middle makes the
     /// left minimum lower by less than the hysteresis, and a plan that was on the right stays
     /// there; a hand well to the left makes the plan switch.
     #[test]
     fn a_stream_stays_at_its_minimum_unless_another_is_clearly_lower() {
-        let comp = |m: f64| crate::gmm::Component {
-            mean: vec![m],
-            cov: vec![vec![0.25]],
-            prior: 1.0 / 3.0,
-        };
-        let gmm = Gmm::new(vec![comp(-1.0), comp(0.0), comp(1.0)]).unwrap();
+        let gmm = three_components();
         let opts = SqpOptions::default();
         let plan = |h: f64, memory: &mut Memory| {
             let human = [h];
@@ -380,18 +385,12 @@ mod tests {
 
     /// The local search stays in the hand's basin: on three components, a descriptor wanting
     /// the left one at 0.4 and the right one at 0.6 has a minimum of eq. 4 at each side (the
-    /// left one higher), and a hand on the left ends on the left where
-    /// the multistart finds the right; its memory is the last plan alone; and the
-    /// plan keeps its minimum against one lower by less than the hysteresis, as the
-    /// multistart's does.
+    /// left one higher), and a hand on the left ends on the left where the multistart finds
+    /// the right; its memory is the last plan alone; and the plan keeps its minimum against
+    /// one lower by less than the hysteresis, as the multistart's does.
     #[test]
     fn a_local_stream_follows_the_hand_and_keeps_its_plan_within_the_hysteresis() {
-        let comp = |m: f64| crate::gmm::Component {
-            mean: vec![m],
-            cov: vec![vec![0.25]],
-            prior: 1.0 / 3.0,
-        };
-        let gmm = Gmm::new(vec![comp(-1.0), comp(0.0), comp(1.0)]).unwrap();
+        let gmm = three_components();
         let opts = SqpOptions::default();
         let objective =
             |human: &'static [f64], p_human: &'static [f64], c: &'static [f64]| Objective {
