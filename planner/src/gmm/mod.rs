@@ -53,10 +53,12 @@ pub enum GmmError {
     Component { index: usize, what: String },
 }
 
-/// Most features a model may have (the evaluation uses fixed-size scratch space).
-pub const MAX_DIM: usize = 32;
-/// Most components a model may have (2^6 task combinations).
-pub const MAX_COMPONENTS: usize = 64;
+/// Most features a model may have (the evaluation uses fixed-size scratch space, zeroed on
+/// every evaluation: the caps are what the hands need, the human's 11 features and 2^3
+/// combinations, with room to spare; twice as much cost the planner's frames measurably).
+pub const MAX_DIM: usize = 16;
+/// Most components a model may have (2^4 task combinations).
+pub const MAX_COMPONENTS: usize = 16;
 
 #[derive(Debug, Clone)]
 struct Cached {

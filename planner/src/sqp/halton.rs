@@ -17,10 +17,7 @@ fn radical_inverse(mut i: u64, b: u64) -> f64 {
     inv
 }
 
-const PRIMES: [u64; MAX_DIM] = [
-    2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53, 59, 61, 67, 71, 73, 79, 83, 89, 97,
-    101, 103, 107, 109, 113, 127, 131,
-];
+const PRIMES: [u64; MAX_DIM] = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53];
 
 /// Halton points kept in a table: the integer divisions of the radical inverse would otherwise
 /// cost about as much as evaluating the objective at the point.

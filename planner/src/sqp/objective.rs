@@ -74,17 +74,23 @@ impl Objective<'_> {
         // Indefinite (a saddle or a ridge of the mixture): keep the curvature but make it
         // convex by taking |λ| for every eigenvalue ("saddle-free Newton"), floored at a small
         // fraction of the largest so the QP stays strictly convex.
-        let eig = nalgebra::DMatrix::from_row_slice(d, d, &full[..d * d]).symmetric_eigen();
-        let top = eig.eigenvalues.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let floor = 1e-8 * top.max(1e-12);
-        let lam = eig.eigenvalues.map(|v| v.abs().max(floor));
-        let model = &eig.eigenvectors
-            * nalgebra::DMatrix::from_diagonal(&lam)
-            * eig.eigenvectors.transpose();
-        for i in 0..d {
-            for j in i..d {
-                h[i * d + j] = model[(i, j)];
-            }
+        // The MICO's 9 features as a fixed-size matrix: no allocation, an unrolled eigensolver.
+        if d == 9 {
+            let eig = nalgebra::SMatrix::<f64, 9, 9>::from_row_slice(&full[..81]).symmetric_eigen();
+            abs_model(
+                eig.eigenvalues.as_slice(),
+                |i, k| eig.eigenvectors[(i, k)],
+                d,
+                h,
+            );
+        } else {
+            let eig = nalgebra::DMatrix::from_row_slice(d, d, &full[..d * d]).symmetric_eigen();
+            abs_model(
+                eig.eigenvalues.as_slice(),
+                |i, k| eig.eigenvectors[(i, k)],
+                d,
+                h,
+            );
         }
         f
     }
@@ -150,6 +156,22 @@ pub(super) fn positive_definite(a: &[f64], d: usize) -> bool {
         }
     }
     true
+}
+
+/// The upper triangle of V |Λ| Vᵀ into `h` (|λ| floored at 1e-8 of the largest, so the QP
+/// stays strictly convex), from the eigenvalues and the eigenvectors' entries v(i, k).
+fn abs_model(lambda: &[f64], v: impl Fn(usize, usize) -> f64, d: usize, h: &mut [f64]) {
+    let top = lambda.iter().fold(0.0f64, |m, l| m.max(l.abs()));
+    let floor = 1e-8 * top.max(1e-12);
+    let mut lam = [0.0; MAX_DIM];
+    for (k, l) in lambda.iter().enumerate() {
+        lam[k] = l.abs().max(floor);
+    }
+    for i in 0..d {
+        for j in i..d {
+            h[i * d + j] = (0..d).map(|k| v(i, k) * lam[k] * v(j, k)).sum();
+        }
+    }
 }
 
 /// δᵀ H δ with H given by its upper triangle.
