@@ -1,4 +1,5 @@
-//! The trust-region subproblem: a box QP on one persistent Clarabel solver.
+//! The trust-region subproblem, a box QP: the model's own minimiser when it is inside, else an
+//! exact active set, else Clarabel's interior point on a persistent solver.
 
 use std::cell::RefCell;
 
