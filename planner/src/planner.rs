@@ -163,13 +163,19 @@ impl Planner {
     /// The same planner searching by `search`.
     pub fn with_search(mut self, search: Search) -> Planner {
         self.search = search;
-        if search == Search::Local {
-            // No samples of the region: only the starts below.
-            self.options.sample_runs = 0;
-        } else {
-            self.options.sample_runs = SqpOptions::default().sample_runs;
-        }
         self
+    }
+
+    /// The solver's options for this search: the local one runs no samples of the region,
+    /// only its starts.
+    fn options(&self) -> SqpOptions {
+        match self.search {
+            Search::Global => self.options,
+            Search::Local => SqpOptions {
+                sample_runs: 0,
+                ..self.options
+            },
+        }
     }
 
     pub fn search(&self) -> Search {
@@ -230,7 +236,7 @@ impl Planner {
     /// the samples). `warm` is the previous frame's solution, if any.
     pub fn plan(&self, req: &PlanRequest, warm: Option<&[f64]>) -> Plan {
         self.plan_with(req, |obj, human, p_human| {
-            sqp::solve(obj, &self.starts(human, p_human, warm), &self.options)
+            sqp::solve(obj, &self.starts(human, p_human, warm), &self.options())
         })
     }
 
@@ -400,7 +406,7 @@ mod tests {
             (global.search(), local.search()),
             (Search::Global, Search::Local)
         );
-        assert_eq!(local.options.sample_runs, 0);
+        assert_eq!(local.options().sample_runs, 0);
         let req = PlanRequest {
             controller: Controller::Intent,
             sample: sample(),
@@ -424,7 +430,10 @@ mod tests {
         );
         // And back: the global search with its samples again.
         let back = local.with_search(Search::Global);
-        assert_eq!(back.options.sample_runs, SqpOptions::default().sample_runs);
+        assert_eq!(
+            back.options().sample_runs,
+            SqpOptions::default().sample_runs
+        );
         assert_eq!(Search::parse("local").map(Search::name), Some("local"));
         assert_eq!(Search::parse("nearest"), None);
     }
