@@ -2,10 +2,11 @@
 
 Rebuilds the objective independently from `telestudy model show` (so it also checks that the
 reported p_human, p_robot and objective are what the model says), solves every problem with
-SciPy's SLSQP (analytic gradient, default tolerance) from one start (the clipped human input)
-and from nine (it and every combination's mean), and prints per-problem latency, the speed
-ratios and the objective gap against the nine starts' best (at default and at a tight
-tolerance, the lower). Usage: bench/run.sh [N] [SEED] [REPEATS] (makes the venv).
+SciPy's SLSQP (analytic gradient, SciPy's default settings: ftol 1e-6, 100 iterations) from one
+start (the clipped human input) and from nine (it and every combination's mean), and prints
+per-problem latency, the speed ratios and the objective gap against the nine starts' best;
+and, stricter, against the nine starts' best at a tight tolerance (ftol 1e-12, 1000 iterations)
+or at the default, the lower. Usage: bench/run.sh [N] [SEED] [REPEATS] (makes the venv).
 """
 import json
 import math
@@ -94,10 +95,12 @@ def make(ph, h, c):
     return f, grad
 
 
-def slsqp(f, grad, starts, ftol):
-    """SLSQP (analytic gradient, the bounds of eq. 5) from every start; the lowest objective."""
+def slsqp(f, grad, starts, tight=False):
+    """SLSQP (analytic gradient, the bounds of eq. 5) from every start; the lowest objective.
+    SciPy's defaults unless `tight`."""
     bounds = list(zip(lower, upper))
-    return min(f(minimize(f, s, jac=grad, method="SLSQP", bounds=bounds, options={"maxiter": 200, "ftol": ftol}).x) for s in starts)
+    options = {"maxiter": 1000, "ftol": 1e-12} if tight else {}
+    return min(f(minimize(f, s, jac=grad, method="SLSQP", bounds=bounds, options=options).x) for s in starts)
 
 
 def timed(fn):
@@ -149,12 +152,12 @@ def main():
         # One start: the clipped human input. Nine: it and every combination's mean.
         one = [np.clip(h, lower, upper)]
         nine = one + [np.clip(m, lower, upper) for (m, _, _) in ROBOT]
-        t_one, _ = timed(lambda: slsqp(f, grad, one, 1e-6))
-        t_nine, best9 = timed(lambda: slsqp(f, grad, nine, 1e-6))
-        # The reference for quality: the 9-start at default and at a tight tolerance, the lower.
-        best = min(best9, slsqp(f, grad, nine, 1e-12))
+        t_one, _ = timed(lambda: slsqp(f, grad, one))
+        t_nine, best9 = timed(lambda: slsqp(f, grad, nine))
+        # The stricter reference: the 9-start at a tight tolerance or at the default, the lower.
+        strict = min(best9, slsqp(f, grad, nine, tight=True))
         rows.append({"i": i, "kind": kinds[i], "controller": p["controller"], "ours_us": o["solve_us"], "one_us": t_one, "nine_us": t_nine,
-                     "gap": o["objective"] - best, "objective": o["objective"], "best": best, "problem": p})
+                     "gap": o["objective"] - best9, "gap_strict": o["objective"] - strict, "objective": o["objective"], "best": best9, "strict": strict, "problem": p})
     q = lambda v, x: float(np.percentile(v, x)) if len(v) else float("nan")
     print(f"{N} problems (seed {SEED}, hand {HAND}, timings the median of {REPEATS} runs, per problem, start-up excluded); independent checks, max abs differences:")
     print(f"  p_human {checks['p_human']:.2e}  p_robot {checks['p_robot']:.2e}  objective {checks['objective']:.2e}  inferred intent {checks['intent']:.2e}  out of bounds: {checks['bounds']}  mimic not the clipped hand: {checks['mimic_not_clipped_hand']} of {sum(p['controller'] == 'mimic' for p in probs)}")
@@ -165,12 +168,14 @@ def main():
             continue
         ours_t, one_t, nine_t = (np.array([r[k] for r in g]) for k in ["ours_us", "one_us", "nine_us"])
         gaps = np.array([r["gap"] for r in g])
+        strict = np.array([r["gap_strict"] for r in g])
         r1, r9 = one_t / np.maximum(ours_t, 1), nine_t / np.maximum(ours_t, 1)
         print(f"  {name} ({len(g)} problems):")
         print(f"    telestudy        p50 {q(ours_t,50):8.0f} us  p99 {q(ours_t,99):8.0f} us  max {ours_t.max():8.0f} us")
         print(f"    SLSQP, 1 start   p50 {q(one_t,50):8.0f} us  p99 {q(one_t,99):8.0f} us   per problem ÷ ours: median {np.median(r1):6.1f}x, min {r1.min():6.2f}x, >= 3x on {np.mean(r1 >= 3)*100:5.1f} %")
         print(f"    SLSQP, 9 starts  p50 {q(nine_t,50):8.0f} us  p99 {q(nine_t,99):8.0f} us   per problem ÷ ours: median {np.median(r9):6.1f}x, min {r9.min():6.2f}x, >= 100x on {np.mean(r9 >= 100)*100:5.1f} %")
         print(f"    objective <= 9-start best + 1e-6 on {np.mean(gaps <= 1e-6)*100:.1f} %, worse by > 0.01 on {int(np.sum(gaps > 0.01))}, worst gap {gaps.max():.2e}, best gain {-gaps.min():.2e}")
+        print(f"    stricter (9-start at ftol 1e-12, 1000 iterations): <= + 1e-6 on {np.mean(strict <= 1e-6)*100:.1f} %, worse by > 0.01 on {int(np.sum(strict > 0.01))}")
     dump = __import__("os").environ.get("BENCH_DUMP", __file__.rsplit("/", 1)[0] + "/last-run.jsonl")
     if dump:
         with open(dump, "w") as fh:

@@ -167,12 +167,19 @@ impl Planner {
     }
 
     /// The solver's options for this search: the local one runs no samples of the region,
-    /// only its starts.
+    /// only its starts, and takes conservative steps.
     fn options(&self) -> SqpOptions {
         match self.search {
             Search::Global => self.options,
+            // The local search descends from the hand and must stay in its basin: the model
+            // keeps |λ| and the steps are neither bent nor extended. With the multistart's
+            // long steps the default demo's Intent Only plans hopped 25.6 times a trial (the
+            // hand still), with the bend alone 3.0, with neither 2.0.
             Search::Local => SqpOptions {
                 sample_runs: 0,
+                negative_curvature: 1.0,
+                geodesic: false,
+                extrapolation: 0,
                 ..self.options
             },
         }
@@ -213,30 +220,39 @@ impl Planner {
     }
 
     /// Starts of the multi-start search: the clipped human input, the previous frame's solution
-    /// (if any) and, for the global search, the clipped means of the two most likely
-    /// combinations by P^H (ties: the lower index).
-    fn starts(&self, human: &[f64], p_human: &[f64], warm: Option<&[f64]>) -> Vec<Vec<f64>> {
+    /// (if any) and, for the global search, the two clipped combination means with the lowest
+    /// objective (ties: the lower index). Ranked by the objective, not by P^H: under eq. 7
+    /// the means near the hand are the promising ones, and an ambiguous P^H ranks none (the
+    /// first two by index were chosen; `bench/` lost 2 basins that way).
+    fn starts(&self, obj: &Objective<'_>, warm: Option<&[f64]>) -> Vec<Vec<f64>> {
         let s = &self.robot.schema;
-        let mut starts = vec![s.clip(human)];
+        let mut starts = vec![s.clip(obj.human)];
         if let Some(w) = warm.filter(|w| w.len() == s.dim()) {
             starts.push(s.clip(w));
         }
         if self.search == Search::Local {
             return starts;
         }
-        let mut order: Vec<usize> = (0..p_human.len()).collect();
-        order.sort_by(|a, b| p_human[*b].total_cmp(&p_human[*a]).then(a.cmp(b)));
-        for k in order.into_iter().take(2) {
-            starts.push(s.clip(&self.robot_gmm.components()[k].mean));
-        }
+        let mut means: Vec<(f64, Vec<f64>)> = self
+            .robot_gmm
+            .components()
+            .iter()
+            .map(|c| {
+                let m = s.clip(&c.mean);
+                (obj.value(&m), m)
+            })
+            .collect();
+        // Stable: ties keep the lower index.
+        means.sort_by(|a, b| a.0.total_cmp(&b.0));
+        starts.extend(means.into_iter().take(2).map(|(_, m)| m));
         starts
     }
 
     /// Plans one hand sample on its own, with the whole multistart (every start in turn, then
     /// the samples). `warm` is the previous frame's solution, if any.
     pub fn plan(&self, req: &PlanRequest, warm: Option<&[f64]>) -> Plan {
-        self.plan_with(req, |obj, human, p_human| {
-            sqp::solve(obj, &self.starts(human, p_human, warm), &self.options())
+        self.plan_with(req, |obj| {
+            sqp::solve(obj, &self.starts(obj, warm), &self.options())
         })
     }
 
@@ -244,23 +260,23 @@ impl Planner {
     /// the local minima from one frame to the next. For the node, where a frame's cost is what
     /// counts; a new `Memory` starts a new stream.
     pub fn plan_tracked(&self, req: &PlanRequest, memory: &mut Memory) -> Plan {
-        self.plan_with(req, |obj, human, p_human| match self.search {
-            Search::Global => sqp::solve_tracked(
-                obj,
-                &self.starts(human, p_human, None),
-                memory,
-                &self.options,
-            ),
-            Search::Local => {
-                sqp::solve_local_tracked(obj, &self.robot.schema.clip(human), memory, &self.options)
+        self.plan_with(req, |obj| match self.search {
+            Search::Global => {
+                sqp::solve_tracked(obj, &self.starts(obj, None), memory, &self.options())
             }
+            Search::Local => sqp::solve_local_tracked(
+                obj,
+                &self.robot.schema.clip(obj.human),
+                memory,
+                &self.options(),
+            ),
         })
     }
 
     fn plan_with(
         &self,
         req: &PlanRequest,
-        solve: impl FnOnce(&Objective<'_>, &[f64], &[f64]) -> SolveResult,
+        solve: impl FnOnce(&Objective<'_>) -> SolveResult,
     ) -> Plan {
         let schema = &self.robot.schema;
         let human = req.sample.features(self.robot.hand, &self.robot.scene);
@@ -283,7 +299,7 @@ impl Planner {
         let (robot, iterations, status) = match req.controller {
             Controller::Mimic => (mimic, 0, PlanStatus::Ok),
             Controller::Intent | Controller::Knitro => {
-                let r = solve(&obj, &human, &p_human);
+                let r = solve(&obj);
                 match r.status {
                     SolveStatus::Failed | SolveStatus::Abandoned => {
                         (mimic, r.iterations, PlanStatus::FallbackMimic)
@@ -395,9 +411,8 @@ mod tests {
         }
     }
 
-    /// The local search starts at the retargeted hand only: it lands in that start's basin,
-    /// never lower than the global multistart, and its starts are the hand (and the warm
-    /// start) alone.
+    /// The local search starts at the retargeted hand only (and the warm start), with no
+    /// samples and conservative steps.
     #[test]
     fn the_local_search_starts_at_the_hand_only() {
         let global = planner();
@@ -415,25 +430,32 @@ mod tests {
         };
         let human = req.sample.features(Hand::Mico3, &Scene::default());
         let p = descriptor(&req.intent.unwrap());
+        let schema = local.schema();
+        let obj = Objective {
+            gmm: &local.robot_gmm,
+            p_human: &p,
+            human: &human,
+            c: &vec![0.0; schema.dim()],
+            lower: &schema.lower,
+            upper: &schema.upper,
+            scale: &schema.scale,
+        };
+        assert_eq!(local.starts(&obj, None), [schema.clip(&human)]);
+        assert_eq!(global.starts(&obj, None).len(), 3);
+        // Its steps are the conservative ones (the multistart's are longer, so the two need
+        // not end in the same basin even from the same start: which search finds the lower
+        // minimum on a real mixture is measured, not asserted; on three components it is
+        // `sqp::multistart`'s test).
+        let o = local.options();
         assert_eq!(
-            local.starts(&human, &p, None),
-            [local.schema().clip(&human)]
+            (o.negative_curvature, o.geodesic, o.extrapolation),
+            (1.0, false, 0)
         );
-        assert_eq!(global.starts(&human, &p, None).len(), 3);
-        let (g, l) = (global.plan(&req, None), local.plan(&req, None));
-        assert!(local.schema().contains(&l.robot));
-        assert!(
-            g.objective <= l.objective + 1e-9,
-            "{} > {}",
-            g.objective,
-            l.objective
-        );
+        let l = local.plan(&req, None);
+        assert!(local.schema().contains(&l.robot) && l.objective.is_finite());
         // And back: the global search with its samples again.
         let back = local.with_search(Search::Global);
-        assert_eq!(
-            back.options().sample_runs,
-            SqpOptions::default().sample_runs
-        );
+        assert_eq!(back.options(), SqpOptions::default());
         assert_eq!(Search::parse("local").map(Search::name), Some("local"));
         assert_eq!(Search::parse("nearest"), None);
     }

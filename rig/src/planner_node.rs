@@ -351,6 +351,10 @@ mod tests {
     use planner::{GraspModel, Scene};
 
     fn node() -> PlannerNode {
+        node_with(planner::Search::Global)
+    }
+
+    fn node_with(search: planner::Search) -> PlannerNode {
         let scene = Scene::default();
         let fit = |h| {
             GraspModel::fit(
@@ -360,7 +364,9 @@ mod tests {
             )
             .unwrap()
         };
-        let p = Planner::new(fit(Hand::Mico3), &fit(Hand::Human)).unwrap();
+        let p = Planner::new(fit(Hand::Mico3), &fit(Hand::Human))
+            .unwrap()
+            .with_search(search);
         PlannerNode::new(p, NodeConfig::default()).unwrap()
     }
 
@@ -402,44 +408,47 @@ mod tests {
         lcm::Message::encode(&cmd).unwrap();
     }
 
-    /// The planner chooses how the robot grasps, the operator when: with the hand half open
+    /// The planner chooses how the robot grasps, the operator when: with the hand partly open
     /// the command's fingers close no further than the operator's, whatever the plan says;
     /// with the hand closed the plan's own closures go through.
     #[test]
     fn the_commanded_fingers_close_no_further_than_the_operator_s() {
-        let mut n = node();
-        // Intent Only: the plan's closures are the model's, not the hand's.
-        n.on_trial_control(&TrialControlT {
-            controller: TrialControlT::CONTROLLER_INTENT,
-            arbitration_gain: 1.0,
-            phase: TrialControlT::PHASE_START,
-            ..Default::default()
-        });
-        for (seq, open) in [(1, 0.2f32), (2, 0.95)] {
-            let mut m = pose(seq, seq * 1_000_000);
-            m.fingers = vec![open; 5];
-            let out = n.on_hand_pose(&m, seq * 1_000_000).unwrap();
-            let cmd = out.command.unwrap();
-            let plan = &out.plan.robot_features[6..9];
-            let human = &out.plan.human_features[6..9];
-            for i in 0..3 {
-                let want = plan[i].min(human[i]) * FINGER_TURNS_CLOSED;
-                assert!(
-                    (cmd.finger_turns[i] - want).abs() < 1e-9,
-                    "{seq}: finger {i}"
-                );
+        for search in [planner::Search::Global, planner::Search::Local] {
+            let mut n = node_with(search);
+            // Intent Only: the plan's closures are the model's, not the hand's.
+            n.on_trial_control(&TrialControlT {
+                controller: TrialControlT::CONTROLLER_INTENT,
+                arbitration_gain: 1.0,
+                phase: TrialControlT::PHASE_START,
+                ..Default::default()
+            });
+            // Which openings' plans close further than the hand depends on where on eq. 4's
+            // flat set of minima the search stops: over several, the cap must have acted.
+            let mut capped = 0;
+            for (seq, open) in [(1, 0.2f32), (2, 0.3), (3, 0.4), (4, 0.5), (5, 0.95)] {
+                let mut m = pose(seq, seq * 1_000_000);
+                m.fingers = vec![open; 5];
+                let out = n.on_hand_pose(&m, seq * 1_000_000).unwrap();
+                let cmd = out.command.unwrap();
+                let plan = &out.plan.robot_features[6..9];
+                let human = &out.plan.human_features[6..9];
+                for i in 0..3 {
+                    let want = plan[i].min(human[i]) * FINGER_TURNS_CLOSED;
+                    assert!(
+                        (cmd.finger_turns[i] - want).abs() < 1e-9,
+                        "{search:?} {seq}: finger {i}"
+                    );
+                }
+                if open > 0.9 {
+                    assert!(
+                        plan.iter().zip(human).all(|(p, h)| p <= h),
+                        "{search:?}: the plan went through"
+                    );
+                } else {
+                    capped += usize::from(plan.iter().zip(human).any(|(p, h)| p > h));
+                }
             }
-            if open < 0.5 {
-                assert!(
-                    plan.iter().zip(human).any(|(p, h)| p > h),
-                    "the cap did something"
-                );
-            } else {
-                assert!(
-                    plan.iter().zip(human).all(|(p, h)| p <= h),
-                    "the plan went through"
-                );
-            }
+            assert!(capped > 0, "{search:?}: the cap did something");
         }
     }
 

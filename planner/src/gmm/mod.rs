@@ -143,7 +143,9 @@ impl Gmm {
                         if diagonal && i != j {
                             0.0
                         } else {
-                            inverse[(i, j)]
+                            // Exactly symmetric (the inverse is to rounding): the value
+                            // reads the upper triangle only, the gradient whole rows.
+                            0.5 * (inverse[(i, j)] + inverse[(j, i)])
                         }
                     })
                     .collect(),
@@ -185,16 +187,35 @@ impl Gmm {
                 diff[i] = x[i] - c.mean[i];
             }
             let mut quad = 0.0;
-            for i in 0..d {
-                let row = &cache.precision[i * d..(i + 1) * d];
-                let pi = if cache.diagonal {
-                    row[i] * diff[i]
-                } else {
-                    row.iter().zip(&diff[..d]).map(|(a, b)| a * b).sum()
-                };
-                quad += diff[i] * pi;
-                if let Some(g) = grads.as_deref_mut() {
-                    g[k * d + i] = -pi;
+            match grads.as_deref_mut() {
+                // The gradient needs every row's product Λ (x − μ).
+                Some(g) => {
+                    for i in 0..d {
+                        let row = &cache.precision[i * d..(i + 1) * d];
+                        let pi = if cache.diagonal {
+                            row[i] * diff[i]
+                        } else {
+                            row.iter().zip(&diff[..d]).map(|(a, b)| a * b).sum()
+                        };
+                        quad += diff[i] * pi;
+                        g[k * d + i] = -pi;
+                    }
+                }
+                // The value alone: Λ is symmetric, so its upper triangle (half the products)
+                // gives the quadratic form; the multistart's samples are value calls.
+                None => {
+                    for i in 0..d {
+                        let row = &cache.precision[i * d..(i + 1) * d];
+                        let mut pi = 0.5 * row[i] * diff[i];
+                        if !cache.diagonal {
+                            pi += row[i + 1..d]
+                                .iter()
+                                .zip(&diff[i + 1..d])
+                                .map(|(a, b)| a * b)
+                                .sum::<f64>();
+                        }
+                        quad += 2.0 * diff[i] * pi;
+                    }
                 }
             }
             out[k] = cache.log_weight - 0.5 * quad;
@@ -277,11 +298,17 @@ impl Gmm {
             let b = s * p[k] - w[k] * p[k];
             let uk = &u[k * d..(k + 1) * d];
             let prec = &self.cache[k].precision;
+            // The sum is symmetric: the upper triangle, mirrored below.
             for i in 0..d {
-                for j in 0..d {
+                for j in i..d {
                     // w_k P_k u u' − s P_k u u'  (the second is −s C)
                     out[i * d + j] += a * uk[i] * uk[j] + b * prec[i * d + j];
                 }
+            }
+        }
+        for i in 0..d {
+            for j in 0..i {
+                out[i * d + j] = out[j * d + i];
             }
         }
     }
@@ -369,6 +396,25 @@ pub(crate) mod tests {
             labels.push(l);
         }
         (data, labels)
+    }
+
+    /// The value alone reads Λ's upper triangle, the gradient its rows: the same posterior.
+    #[test]
+    fn the_value_and_the_gradient_paths_give_the_same_posterior() {
+        let (data, labels) = two_clusters();
+        let opts = FitOptions {
+            covariance: Covariance::Full,
+            ..Default::default()
+        };
+        let g = Gmm::fit(&data, &labels, 2, &[1.0, 1.0], &opts).unwrap();
+        for x in [[0.1, 0.2], [-0.5, 1.0], [0.9, -0.3], [3.0, -2.0]] {
+            let (mut p, mut u) = ([0.0; 2], [0.0; 4]);
+            g.posterior_and_centred_gradients(&x, &mut p, &mut u);
+            let q = g.posterior(&x);
+            for k in 0..2 {
+                assert!((p[k] - q[k]).abs() <= 1e-14, "{x:?}: {p:?} vs {q:?}");
+            }
+        }
     }
 
     #[test]

@@ -4,11 +4,15 @@
 //! r_k = P_k^R(R) − P_k^H for every combination k and, for eq. 7, r_{K+i} = √(2 c_i)(R_i − H_i)
 //! where c_i is the effective mimic coefficient of feature i. Each iteration solves the convex
 //! QP  min ½ δᵀ B δ + ∇fᵀ δ  subject to the bounds (eq. 5) intersected with the trust region
-//! |δ_i / s_i| ≤ Δ, with Clarabel: P upper-triangular CSC, the box as rows [I; −I] in a
-//! nonnegative cone. B is the exact Hessian where it is positive definite, else the same matrix
-//! with its eigenvalues replaced by their absolute values. A step is accepted by the ratio of
-//! actual to predicted reduction; a rejected step is backtracked along before Δ shrinks.
-//! Several starts are raced and the best point kept (the mixture makes f nonconvex).
+//! |δ_i / s_i| ≤ Δ (by an exact active-set method, Clarabel where that fails: see `qp`).
+//! B is the exact Hessian where it is positive definite, else the same matrix with each
+//! negative eigenvalue turned into a share of its magnitude (a tenth in the multistart, all of
+//! it in the local search). In the multistart the step δ is bent along the residuals'
+//! curvature by the geodesic acceleration a (Transtrum & Sethna), so the trial point
+//! x + δ + ½a follows a curved valley, and a step that did much better than predicted is
+//! extended. A step is accepted by the ratio of actual to predicted reduction unless it climbs
+//! over a ridge; a rejected one is backtracked along before Δ shrinks. Several starts are raced
+//! and the best point kept (the mixture makes f nonconvex).
 
 // Index loops read like the formulas in these small dense kernels.
 #![allow(clippy::needless_range_loop)]
@@ -60,17 +64,40 @@ pub struct SqpOptions {
     /// Stop when the model predicts less reduction than this (relative to 1 + f).
     pub reduction_tolerance: f64,
     /// Points sampled, after the given starts, in the region where any better minimum must lie.
+    /// Each costs an objective evaluation: 256 were 40 % of a KNITRO problem's time, and 64
+    /// (or 128, or 32) reached the same minima on `bench/`'s mix.
     pub samples: usize,
     /// Runs from the lowest of those samples.
     pub sample_runs: usize,
-    /// A run is abandoned once it is above a minimum already found and this close to it (in
-    /// feature scales, every coordinate): it is descending into that minimum's basin.
+    /// Minima this close (in feature scales, every coordinate) are one: of two, the lower is
+    /// kept, and a stream stays at the last frame's one if a minimum this close is found.
     pub basin_radius: f64,
+    /// A run is abandoned once it is above a minimum already found and this close to it (in
+    /// feature scales, every coordinate): it is descending into that minimum's basin. Smaller
+    /// than `basin_radius`: under eq. 7 the mimic term packs distinct minima within a few
+    /// millimetres of each other around the hand, and a run on its way to the lower one passed
+    /// near the higher and was abandoned (`bench/`: 0.4 lost 2 of 243 KNITRO problems by
+    /// more than 0.01, 0.1 none, at the same cost).
+    pub abandon_radius: f64,
     /// Samples closer than this (in feature scales) to a minimum or a chosen sample are not run.
     pub sample_separation: f64,
     /// An objective at or below this is a global minimum (the objective is a sum of squares):
     /// the search stops there.
     pub optimal_floor: f64,
+    /// The share of a negative eigenvalue's magnitude the convex model keeps as curvature.
+    /// 1 (|λ|, "saddle-free Newton") makes a direction of negative curvature the most
+    /// expensive one to move along, where f falls fastest: in the valleys of eq. 4, whose floor
+    /// curves down as a component's posterior grows from nothing, the multistart's steps shrank
+    /// to 1 % of the region and its runs crawled for hundreds of iterations. 0.1 lets the trust
+    /// region, not the model, bound those steps (`bench/`'s mix, 0.03, 0.1, 0.3 and 1: 0.1
+    /// reached the best minima most often). The local search keeps 1: there the long steps
+    /// carried the plan away from the hand's basin (see `Planner::options`).
+    pub negative_curvature: f64,
+    /// Bend each step along the residuals' curvature (geodesic acceleration).
+    pub geodesic: bool,
+    /// How many times a full step that did much better than its model predicted is doubled
+    /// along the same curve while the objective keeps falling (0: never).
+    pub extrapolation: u32,
     /// In a stream ([`solve_tracked`]), the plan stays at the last frame's minimum unless
     /// another is lower by more than this (objective units): a robot that jumps between two
     /// nearly equal grasps from one camera frame to the next never settles into either.
@@ -85,12 +112,16 @@ impl Default for SqpOptions {
             initial_radius: 1.0,
             gradient_tolerance: 1e-9,
             reduction_tolerance: 1e-12,
-            samples: 256,
+            samples: 64,
             sample_runs: 2,
             basin_radius: 0.4,
+            abandon_radius: 0.1,
             sample_separation: 0.5,
             optimal_floor: 1e-12,
             hysteresis: 0.01,
+            negative_curvature: 0.1,
+            geodesic: true,
+            extrapolation: 3,
         }
     }
 }

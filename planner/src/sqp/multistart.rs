@@ -23,8 +23,11 @@ impl Memory {
     }
 }
 
-/// Local minima kept in [`Memory`] from frame to frame.
-const REMEMBERED: usize = 4;
+/// Local minima kept in [`Memory`] from frame to frame: room for a frame's two new runs (the
+/// human input's and the exploration start's) beside four older minima, so a run that has not
+/// finished carries on in the next frame. With 4, a slow run from the human input fell behind
+/// four lower minima, was dropped and restarted every frame, and never finished.
+const REMEMBERED: usize = 6;
 
 /// A multistart in progress: the minima found so far, against which later runs are judged.
 struct Search<'a, 'b> {
@@ -47,7 +50,7 @@ impl<'a, 'b> Search<'a, 'b> {
     }
 
     /// Runs the method from `start` unless it is already above a known minimum and within
-    /// `basin_radius` of it. The run is abandoned as soon as that holds for an iterate: it is
+    /// `abandon_radius` of it. The run is abandoned as soon as that holds for an iterate: it is
     /// descending into that minimum's basin, which has been paid for already.
     fn run(&mut self, start: &[f64]) {
         let (obj, opts) = (self.obj, self.opts);
@@ -58,7 +61,7 @@ impl<'a, 'b> Search<'a, 'b> {
         if self
             .minima
             .iter()
-            .any(|m| f0 >= m.objective && near(start, &m.x, obj.scale, opts.basin_radius))
+            .any(|m| f0 >= m.objective && near(start, &m.x, obj.scale, opts.abandon_radius))
         {
             return;
         }
@@ -66,7 +69,7 @@ impl<'a, 'b> Search<'a, 'b> {
         let mut abandon = |x: &[f64], f: f64| {
             known
                 .iter()
-                .any(|m| f > m.objective && near(x, &m.x, obj.scale, opts.basin_radius))
+                .any(|m| f > m.objective && near(x, &m.x, obj.scale, opts.abandon_radius))
         };
         let r = solve_from(obj, self.qp.qp(), start, opts, &mut abandon);
         self.iterations += r.iterations;
@@ -193,7 +196,7 @@ fn failed(starts: &[Vec<f64>]) -> SolveResult {
 /// Multi-start for one problem on its own: runs the method from every start in turn, then
 /// from the lowest of `samples` points in the region where any better minimum must lie, and
 /// keeps the lowest objective. A run is abandoned as soon as it is above a minimum already
-/// found and within `basin_radius` of it, so starts that share a basin are paid for once.
+/// found and within `abandon_radius` of it, so starts that share a basin are paid for once.
 /// Deterministic for the same input.
 pub fn solve(obj: &Objective<'_>, starts: &[Vec<f64>], opts: &SqpOptions) -> SolveResult {
     let Some(mut search) = Search::new(obj, opts) else {

@@ -39,13 +39,21 @@ impl Objective<'_> {
 
     /// f, gradient and a positive definite model Hessian (row-major d × d, upper triangle used)
     /// at R: the exact Hessian JᵀJ + Σ_k r_k ∇²P_k + 2 diag(c) where it is positive definite
-    /// (Newton steps converge quadratically near a minimum), else the same matrix with its
-    /// eigenvalues replaced by their absolute values.
-    pub(super) fn model(&self, r: &[f64], grad: &mut [f64], h: &mut [f64]) -> f64 {
+    /// (Newton steps converge quadratically near a minimum), else the same matrix with every
+    /// negative eigenvalue replaced by the share `negative_curvature` of its magnitude
+    /// ([`abs_model`], `SqpOptions::negative_curvature`). The
+    /// posterior and its centred gradients there are left in `at` for [`Objective::curvature`].
+    pub(super) fn model(
+        &self,
+        r: &[f64],
+        grad: &mut [f64],
+        h: &mut [f64],
+        at: &mut Point,
+        negative_curvature: f64,
+    ) -> f64 {
         // One evaluation of the mixture serves f, the gradient, JᵀJ and the second-order term.
         let (k, d) = (self.gmm.len(), r.len());
-        let mut p = [0.0; MAX_COMPONENTS];
-        let mut u = [0.0; MAX_COMPONENTS * MAX_DIM];
+        let (p, u) = (&mut at.p, &mut at.u);
         self.gmm
             .posterior_and_centred_gradients(r, &mut p[..k], &mut u[..k * d]);
         let f = self.gauss_newton(r, &p[..k], &u[..k * d], grad, h);
@@ -72,8 +80,7 @@ impl Objective<'_> {
             return f;
         }
         // Indefinite (a saddle or a ridge of the mixture): keep the curvature but make it
-        // convex by taking |λ| for every eigenvalue ("saddle-free Newton"), floored at a small
-        // fraction of the largest so the QP stays strictly convex.
+        // convex eigenvalue by eigenvalue (see `abs_model`).
         // The MICO's 9 features as a fixed-size matrix: no allocation, an unrolled eigensolver.
         if d == 9 {
             let eig = nalgebra::SMatrix::<f64, 9, 9>::from_row_slice(&full[..81]).symmetric_eigen();
@@ -82,6 +89,7 @@ impl Objective<'_> {
                 |i, k| eig.eigenvectors[(i, k)],
                 d,
                 h,
+                negative_curvature,
             );
         } else {
             let eig = nalgebra::DMatrix::from_row_slice(d, d, &full[..d * d]).symmetric_eigen();
@@ -90,6 +98,7 @@ impl Objective<'_> {
                 |i, k| eig.eigenvectors[(i, k)],
                 d,
                 h,
+                negative_curvature,
             );
         }
         f
@@ -133,6 +142,49 @@ impl Objective<'_> {
     }
 }
 
+/// The posterior and its centred gradients at the point [`Objective::model`] was last
+/// evaluated at (the caller's scratch: nothing is allocated per iteration).
+pub(super) struct Point {
+    p: [f64; MAX_COMPONENTS],
+    u: [f64; MAX_COMPONENTS * MAX_DIM],
+}
+
+impl Point {
+    pub(super) fn new() -> Self {
+        Point {
+            p: [0.0; MAX_COMPONENTS],
+            u: [0.0; MAX_COMPONENTS * MAX_DIM],
+        }
+    }
+}
+
+impl Objective<'_> {
+    /// Jᵀ r_vv at x, the point of `at`: the residuals' second directional derivative along
+    /// the step `v`, mapped through the Jacobian (the right-hand side of the geodesic
+    /// acceleration). r_vv of the posterior by a one-sided difference against the exact
+    /// first derivative, r_vv ≈ (2/t²) (P(x + t v) − P(x) − t J v), t = 0.1, as Transtrum and
+    /// Sethna take it; the mimic residuals are linear, their r_vv is 0.
+    pub(super) fn curvature(&self, at: &Point, x: &[f64], v: &[f64], out: &mut [f64]) {
+        const T: f64 = 0.1;
+        let (k, d) = (self.gmm.len(), x.len());
+        let mut xt = [0.0; MAX_DIM];
+        for i in 0..d {
+            xt[i] = x[i] + T * v[i];
+        }
+        let mut pt = [0.0; MAX_COMPONENTS];
+        self.gmm.posterior_into(&xt[..d], &mut pt[..k]);
+        out[..d].fill(0.0);
+        for kk in 0..k {
+            let row = &at.u[kk * d..(kk + 1) * d];
+            let jv = at.p[kk] * (0..d).map(|i| row[i] * v[i]).sum::<f64>();
+            let rvv = 2.0 * (pt[kk] - at.p[kk] - T * jv) / (T * T);
+            for i in 0..d {
+                out[i] += at.p[kk] * row[i] * rvv;
+            }
+        }
+    }
+}
+
 /// Whether the symmetric row-major d × d matrix `a` has a Cholesky factorisation (in place on a
 /// copy: the test runs every iteration and must not allocate).
 pub(super) fn positive_definite(a: &[f64], d: usize) -> bool {
@@ -158,14 +210,23 @@ pub(super) fn positive_definite(a: &[f64], d: usize) -> bool {
     true
 }
 
-/// The upper triangle of V |Λ| Vᵀ into `h` (|λ| floored at 1e-8 of the largest, so the QP
-/// stays strictly convex), from the eigenvalues and the eigenvectors' entries v(i, k).
-fn abs_model(lambda: &[f64], v: impl Fn(usize, usize) -> f64, d: usize, h: &mut [f64]) {
+/// The upper triangle of V Λ' Vᵀ into `h`, where Λ' keeps the positive eigenvalues and turns
+/// each negative one into the share `negative` of its magnitude (all floored at 1e-8 of the
+/// largest, so the QP stays strictly convex), from the eigenvalues and the eigenvectors'
+/// entries v(i, k).
+fn abs_model(
+    lambda: &[f64],
+    v: impl Fn(usize, usize) -> f64,
+    d: usize,
+    h: &mut [f64],
+    negative: f64,
+) {
     let top = lambda.iter().fold(0.0f64, |m, l| m.max(l.abs()));
     let floor = 1e-8 * top.max(1e-12);
     let mut lam = [0.0; MAX_DIM];
     for (k, l) in lambda.iter().enumerate() {
-        lam[k] = l.abs().max(floor);
+        let curvature = if *l < 0.0 { negative * -l } else { *l };
+        lam[k] = curvature.max(floor);
     }
     for i in 0..d {
         for j in i..d {
@@ -196,5 +257,79 @@ mod tests {
         assert!(!positive_definite(&[1.0, 2.0, 2.0, 1.0], 2));
         assert!(!positive_definite(&[1.0, 0.0, 0.0, 0.0], 2));
         assert!(!positive_definite(&[f64::NAN, 0.0, 0.0, 1.0], 2));
+    }
+
+    /// A saddle's model keeps its positive curvature and the given share of its negative
+    /// one's magnitude.
+    #[test]
+    fn the_convex_model_keeps_a_share_of_negative_curvature() {
+        let axes = |i: usize, k: usize| f64::from(u8::from(i == k));
+        // Eigenvalues 2 and −4 on the axes.
+        for (share, want) in [(0.1, 0.4), (1.0, 4.0)] {
+            let mut h = [0.0; 4];
+            abs_model(&[2.0, -4.0], axes, 2, &mut h, share);
+            assert_eq!([h[0], h[1], h[3]], [2.0, 0.0, want]);
+        }
+    }
+
+    fn three_full_components() -> Gmm {
+        let comp = |mean: [f64; 2], cov: [[f64; 2]; 2], prior: f64| crate::gmm::Component {
+            mean: mean.to_vec(),
+            cov: cov.iter().map(|r| r.to_vec()).collect(),
+            prior,
+        };
+        Gmm::new(vec![
+            comp([0.0, 0.0], [[0.3, 0.1], [0.1, 0.2]], 0.5),
+            comp([1.0, 0.5], [[0.2, -0.05], [-0.05, 0.4]], 0.3),
+            comp([-0.5, 1.0], [[0.5, 0.0], [0.0, 0.1]], 0.2),
+        ])
+        .unwrap()
+    }
+
+    /// The acceleration's right-hand side Jᵀ r_vv against the exact second directional
+    /// derivatives vᵀ ∇²P_k v (from the posterior's Hessian), on a mixture with full
+    /// covariances, away from and near a ridge.
+    #[test]
+    fn curvature_is_the_jacobian_times_the_second_directional_derivative() {
+        let gmm = three_full_components();
+        let obj = Objective {
+            gmm: &gmm,
+            p_human: &[0.2, 0.5, 0.3],
+            human: &[0.0, 0.0],
+            c: &[0.0, 0.0],
+            lower: &[-5.0; 2],
+            upper: &[5.0; 2],
+            scale: &[1.0; 2],
+        };
+        for (x, v) in [([0.3, 0.2], [0.01, -0.02]), ([0.5, 0.6], [-0.03, 0.01])] {
+            let (mut g, mut h, mut at) = ([0.0; 2], [0.0; 4], Point::new());
+            obj.model(&x, &mut g, &mut h, &mut at, 0.1);
+            let mut got = [0.0; 2];
+            obj.curvature(&at, &x, &v, &mut got);
+            let (mut p, mut u, mut jac) = ([0.0; 3], [0.0; 6], [0.0; 6]);
+            gmm.posterior_and_centred_gradients(&x, &mut p, &mut u);
+            gmm.posterior_jacobian(&x, &mut p, &mut jac);
+            let mut want = [0.0; 2];
+            for k in 0..3 {
+                let mut e = [0.0; 3];
+                e[k] = 1.0;
+                let mut hk = [0.0; 4];
+                gmm.weighted_posterior_hessian(&p, &u, &e, &mut hk);
+                let rvv = (0..2)
+                    .map(|i| (0..2).map(|j| v[i] * hk[i * 2 + j] * v[j]).sum::<f64>())
+                    .sum::<f64>();
+                for i in 0..2 {
+                    want[i] += jac[k * 2 + i] * rvv;
+                }
+            }
+            for i in 0..2 {
+                // The one-sided difference is off by O(t) (here 0.1–0.2 %); a wrong factor or
+                // sign would be off by half or more.
+                assert!(
+                    (got[i] - want[i]).abs() <= 1e-2 * want[i].abs() + 1e-12,
+                    "{x:?} {v:?}: {got:?} vs {want:?}"
+                );
+            }
+        }
     }
 }

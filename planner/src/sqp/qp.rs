@@ -170,7 +170,13 @@ impl Drop for PooledQp {
 
 /// Solves H_FF z_F = rhs_F on the variables `free` (ascending indices into the row-major upper
 /// triangle `h`, with the QP's ridge) by Cholesky; `None` if that block is not positive definite.
-fn solve_block(h: &[f64], d: usize, free: &[usize], rhs: &[f64], out: &mut [f64]) -> Option<()> {
+pub(super) fn solve_block(
+    h: &[f64],
+    d: usize,
+    free: &[usize],
+    rhs: &[f64],
+    out: &mut [f64],
+) -> Option<()> {
     let n = free.len();
     // `free` ascends, so the smaller position is the upper triangle's row.
     let at = |a: usize, b: usize| {

@@ -3,8 +3,10 @@
 // Index loops read like the formulas in these small dense kernels.
 #![allow(clippy::needless_range_loop)]
 
-use super::objective::quad_term;
+use super::objective::{quad_term, Point};
+use super::qp::solve_block;
 use super::{BoxQp, Objective, SolveResult, SolveStatus, SqpOptions};
+use crate::gmm::MAX_DIM;
 
 /// Runs the trust-region method from one start (which must be inside the bounds). After every
 /// accepted step `abandon(x, f)` may end the run (status `Abandoned`).
@@ -19,7 +21,8 @@ pub fn solve_from(
     let mut x = start.to_vec();
     let mut grad = vec![0.0; d];
     let mut h = vec![0.0; d * d];
-    let mut f = obj.model(&x, &mut grad, &mut h);
+    let mut at = Point::new();
+    let mut f = obj.model(&x, &mut grad, &mut h, &mut at, opts.negative_curvature);
     let fail = |x: Vec<f64>, it| SolveResult {
         x,
         objective: f64::INFINITY,
@@ -77,6 +80,11 @@ pub fn solve_from(
             return fail(x, it);
         };
         let step: Vec<f64> = (0..d).map(|i| z[i] * sc[i]).collect();
+        let accel = if opts.geodesic {
+            geodesic(obj, &at, &x, &step, &z, &lo, &hi, &h)
+        } else {
+            [0.0; MAX_DIM]
+        };
         // Model reduction along t·δ: t·(−gᵀδ) − ½ t² δᵀHδ.
         let descent = -(0..d).map(|i| grad[i] * step[i]).sum::<f64>();
         let curvature = quad_term(&h, &step, d);
@@ -93,26 +101,58 @@ pub fn solve_from(
                 status: SolveStatus::Converged,
             };
         }
-        // Ratio test on the QP step; when it fails, backtrack along the same step (cheap
-        // objective evaluations) before paying for another subproblem, and shrink the region
-        // to what was accepted.
+        // Ratio test on the QP step, bent by the acceleration (the prediction is the model's
+        // along δ: the bend corrects what the model misses); when it fails, backtrack along
+        // the same curve x + tδ + ½t²a (cheap objective evaluations) before paying for
+        // another subproblem, and shrink the region to what was accepted.
+        let point = |t: f64| -> Vec<f64> {
+            (0..d)
+                .map(|i| {
+                    (x[i] + t * step[i] + 0.5 * t * t * accel[i]).clamp(obj.lower[i], obj.upper[i])
+                })
+                .collect()
+        };
         let mut t = 1.0;
         let mut accepted = None;
         for _ in 0..6 {
-            let trial: Vec<f64> = (0..d)
-                .map(|i| (x[i] + t * step[i]).clamp(obj.lower[i], obj.upper[i]))
-                .collect();
+            let trial = point(t);
             let ft = obj.value(&trial);
             if !ft.is_finite() {
                 return fail(x, it);
             }
             let pred_t = t * descent - 0.5 * t * t * curvature;
             let rho = (f - ft) / pred_t.max(f64::MIN_POSITIVE);
-            if rho > 1e-4 {
+            // A step that climbs over a ridge into another basin is not taken, however low it
+            // lands: halfway along it the objective is above both ends. The run stays in the
+            // basin it descends (the local search follows the hand's, and a multistart's runs
+            // are judged by their basins); the convex model's long steps along negative
+            // curvature would otherwise cross.
+            if rho > 1e-4 && obj.value(&point(0.5 * t)) <= f.max(ft) {
                 accepted = Some((trial, ft, rho));
                 break;
             }
             t *= 0.5;
+        }
+        // A full step that did much better than the model said (ρ > 1.2: the valley falls
+        // away faster than the model's curvature allows, as where a component's posterior
+        // grows from nothing) is extended along the same curve, doubling while the objective
+        // keeps falling and no ridge is crossed on the added stretch (its midpoint no higher
+        // than its ends): `extrapolation` doublings at most, each two objective evaluations
+        // instead of an iteration. Measured on `bench/`: Intent Only problems 184 → 139 iterations
+        // (median), the same minima.
+        if let Some((tr, ftr, rho)) = accepted.as_mut() {
+            if t == 1.0 && *rho > 1.2 {
+                let mut te = 2.0;
+                for _ in 0..opts.extrapolation {
+                    let cand = point(te);
+                    let fc = obj.value(&cand);
+                    if !(fc < *ftr && obj.value(&point(0.75 * te)) <= ftr.max(fc)) {
+                        break;
+                    }
+                    (*tr, *ftr) = (cand, fc);
+                    te *= 2.0;
+                }
+            }
         }
         let Some((trial, ft, rho)) = accepted else {
             radius = 0.25 * t * step_norm;
@@ -128,7 +168,7 @@ pub fn solve_from(
         };
         let small = (f - ft) <= 1e-15 * (1.0 + f.abs());
         x = trial;
-        f = obj.model(&x, &mut grad, &mut h);
+        f = obj.model(&x, &mut grad, &mut h, &mut at, opts.negative_curvature);
         if !f.is_finite() {
             return fail(x, it);
         }
@@ -164,4 +204,58 @@ pub fn solve_from(
         iterations: opts.max_iterations,
         status: SolveStatus::MaxIterations,
     }
+}
+
+/// The geodesic acceleration of the step δ (Transtrum & Sethna, "Geodesic acceleration and the
+/// small-curvature approximation for nonlinear least squares", 2012): a = −B⁻¹ Jᵀ r_vv on the
+/// variables the step moves freely (the others are at a bound or at the region's edge), so
+/// x + δ + ½a follows a valley that curves, where x + δ leaves it along its tangent: the
+/// valleys of eq. 4 curve, and along them the steps shrank to a few hundredths of the region.
+/// Zero where it would not be a small correction (2‖a‖ > 0.75 ‖δ‖ in scales, their α).
+#[allow(clippy::too_many_arguments)]
+fn geodesic(
+    obj: &Objective<'_>,
+    at: &Point,
+    x: &[f64],
+    step: &[f64],
+    z: &[f64],
+    lo: &[f64],
+    hi: &[f64],
+    h: &[f64],
+) -> [f64; MAX_DIM] {
+    let d = x.len();
+    let mut accel = [0.0; MAX_DIM];
+    let mut free = [0usize; MAX_DIM];
+    let mut n = 0;
+    for i in 0..d {
+        if z[i] > lo[i] + 1e-12 && z[i] < hi[i] - 1e-12 {
+            free[n] = i;
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return accel;
+    }
+    let mut rhs = [0.0; MAX_DIM];
+    obj.curvature(at, x, step, &mut rhs);
+    let mut neg = [0.0; MAX_DIM];
+    for (a, &i) in free[..n].iter().enumerate() {
+        neg[a] = -rhs[i];
+    }
+    let mut sol = [0.0; MAX_DIM];
+    if solve_block(h, d, &free[..n], &neg[..n], &mut sol[..n]).is_none() {
+        return accel;
+    }
+    for (a, &i) in free[..n].iter().enumerate() {
+        accel[i] = sol[a];
+    }
+    let norm = |v: &[f64]| {
+        (0..d)
+            .map(|i| v[i].abs() / obj.scale[i])
+            .fold(0.0, f64::max)
+    };
+    if !accel[..d].iter().all(|a| a.is_finite()) || 2.0 * norm(&accel[..d]) > 0.75 * norm(step) {
+        return [0.0; MAX_DIM];
+    }
+    accel
 }
