@@ -398,15 +398,20 @@ pub(crate) mod tests {
         (data, labels)
     }
 
-    /// The value alone reads Λ's upper triangle, the gradient its rows: the same posterior.
-    #[test]
-    fn the_value_and_the_gradient_paths_give_the_same_posterior() {
+    /// The two clusters fitted with full covariances.
+    fn two_full_clusters() -> Gmm {
         let (data, labels) = two_clusters();
         let opts = FitOptions {
             covariance: Covariance::Full,
             ..Default::default()
         };
-        let g = Gmm::fit(&data, &labels, 2, &[1.0, 1.0], &opts).unwrap();
+        Gmm::fit(&data, &labels, 2, &[1.0, 1.0], &opts).unwrap()
+    }
+
+    /// The value alone reads Λ's upper triangle, the gradient its rows: the same posterior.
+    #[test]
+    fn the_value_and_the_gradient_paths_give_the_same_posterior() {
+        let g = two_full_clusters();
         for x in [[0.1, 0.2], [-0.5, 1.0], [0.9, -0.3], [3.0, -2.0]] {
             let (mut p, mut u) = ([0.0; 2], [0.0; 4]);
             g.posterior_and_centred_gradients(&x, &mut p, &mut u);
@@ -419,12 +424,7 @@ pub(crate) mod tests {
 
     #[test]
     fn jacobian_matches_finite_differences() {
-        let (data, labels) = two_clusters();
-        let opts = FitOptions {
-            covariance: Covariance::Full,
-            ..Default::default()
-        };
-        let g = Gmm::fit(&data, &labels, 2, &[1.0, 1.0], &opts).unwrap();
+        let g = two_full_clusters();
         for x in [[0.1, 0.2], [-0.5, 1.0], [0.9, -0.3]] {
             let mut p = [0.0; 2];
             let mut j = [0.0; 4];
@@ -446,12 +446,7 @@ pub(crate) mod tests {
 
     #[test]
     fn hessian_matches_finite_differences() {
-        let (data, labels) = two_clusters();
-        let opts = FitOptions {
-            covariance: Covariance::Full,
-            ..Default::default()
-        };
-        let g = Gmm::fit(&data, &labels, 2, &[1.0, 1.0], &opts).unwrap();
+        let g = two_full_clusters();
         let w = [0.7, -0.4];
         for x in [[0.1, 0.2], [-0.5, 1.0]] {
             let mut h = [0.0; 4];
