@@ -126,7 +126,8 @@ pub fn solve_from(
             // lands: halfway along it the objective is above both ends. The run stays in the
             // basin it descends (the local search follows the hand's, and a multistart's runs
             // are judged by their basins); the convex model's long steps along negative
-            // curvature would otherwise cross.
+            // curvature would otherwise cross. One point is looked at: a long step that
+            // passes a minimum before it climbs is not caught.
             if rho > 1e-4 && obj.value(&point(0.5 * t)) <= f.max(ft) {
                 accepted = Some((trial, ft, rho));
                 break;
@@ -258,4 +259,70 @@ fn geodesic(
         return [0.0; MAX_DIM];
     }
     accel
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gmm::{Component, Gmm};
+
+    /// Components at −1, 0 and 1 (σ = 0.5): wanting the outer two at ½ each puts a ridge at
+    /// the middle one and a minimum on each side of it.
+    fn three_components() -> Gmm {
+        let comp = |m: f64| Component {
+            mean: vec![m],
+            cov: vec![vec![0.25]],
+            prior: 1.0 / 3.0,
+        };
+        Gmm::new(vec![comp(-1.0), comp(0.0), comp(1.0)]).unwrap()
+    }
+
+    fn run(gmm: &Gmm, human: f64, c: f64, start: f64, opts: &SqpOptions) -> SolveResult {
+        let human = [human];
+        let c = [c];
+        let obj = Objective {
+            gmm,
+            p_human: &[0.5, 0.0, 0.5],
+            human: &human,
+            c: &c,
+            lower: &[-3.0],
+            upper: &[3.0],
+            scale: &[1.0],
+        };
+        let mut qp = BoxQp::new(1).unwrap();
+        solve_from(&obj, &mut qp, &[start], opts, &mut |_, _| false)
+    }
+
+    /// With the multistart's long steps a run started just left of the ridge jumps it (to
+    /// 0.71, lower where it lands) unless the midpoint test keeps it left.
+    #[test]
+    fn a_step_does_not_climb_over_a_ridge() {
+        let r = run(
+            &three_components(),
+            -0.1,
+            0.05,
+            -0.1,
+            &SqpOptions::default(),
+        );
+        assert_eq!(r.status, SolveStatus::Converged);
+        assert!(r.x[0] < 0.0, "{r:?}");
+    }
+
+    /// From far out, where the posterior is saturated and the valley falls faster the
+    /// further one goes, extending the steps reaches the same minimum in fewer iterations.
+    #[test]
+    fn extending_steps_that_beat_their_model_saves_iterations() {
+        let gmm = three_components();
+        let with = SqpOptions::default();
+        let without = SqpOptions {
+            extrapolation: 0,
+            ..with
+        };
+        let (a, b) = (
+            run(&gmm, 0.0, 0.0, -2.9, &with),
+            run(&gmm, 0.0, 0.0, -2.9, &without),
+        );
+        assert!((a.objective - b.objective).abs() < 1e-9, "{a:?} {b:?}");
+        assert!(a.iterations < b.iterations, "{a:?} {b:?}");
+    }
 }
