@@ -64,8 +64,10 @@ pub struct SqpOptions {
     /// Stop when the model predicts less reduction than this (relative to 1 + f).
     pub reduction_tolerance: f64,
     /// Points sampled, after the given starts, in the region where any better minimum must lie.
-    /// Each costs an objective evaluation: 256 were 40 % of a KNITRO problem's time, and 64
-    /// (or 128, or 32) reached the same minima on `bench/`'s mix.
+    /// Each costs an objective evaluation: 256 were 40 % of a KNITRO problem's time. 64 is the
+    /// speed's choice, not quality's: over `bench/`'s seeds 1–3, KNITRO problems worse than
+    /// SciPy's nine starts by > 0.01 were 10 with 64, 7 with 128 and 4 with 256, at about twice
+    /// the time (ARCHITECTURE, Solver).
     pub samples: usize,
     /// Runs from the lowest of those samples.
     pub sample_runs: usize,
