@@ -94,9 +94,9 @@ pub struct Plan {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Search {
-    /// The global multistart: the operator's retargeted hand, the two most likely
-    /// combinations' means, and samples of the region where a lower minimum can lie; the
-    /// lowest objective wins (spread over frames, with hysteresis, in a stream).
+    /// The global multistart: the operator's retargeted hand, the two combination means of
+    /// lowest objective, and samples of the region where a lower minimum can lie; the lowest
+    /// objective wins (spread over frames, with hysteresis, in a stream).
     Global,
     /// A local solve started at the operator's retargeted hand (in a stream: then at the last
     /// frame's plan, which the plan keeps within the hysteresis), as a local NLP solver runs
