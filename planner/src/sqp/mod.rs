@@ -135,3 +135,15 @@ pub(crate) fn near(a: &[f64], b: &[f64], scale: &[f64], radius: f64) -> bool {
         .zip(scale)
         .all(|((x, y), s)| (x - y).abs() < radius * s)
 }
+
+/// Components at −1, 0 and 1 (σ = 0.5), equally likely: the multistart's and the trust
+/// region's tests plan on this line.
+#[cfg(test)]
+pub(crate) fn three_components() -> crate::gmm::Gmm {
+    let comp = |m: f64| crate::gmm::Component {
+        mean: vec![m],
+        cov: vec![vec![0.25]],
+        prior: 1.0 / 3.0,
+    };
+    crate::gmm::Gmm::new(vec![comp(-1.0), comp(0.0), comp(1.0)]).unwrap()
+}

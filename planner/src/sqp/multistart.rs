@@ -300,6 +300,7 @@ pub fn solve_local_tracked(
 
 #[cfg(test)]
 mod tests {
+    use super::super::three_components;
     use super::*;
     use crate::gmm::Gmm;
 
@@ -337,16 +338,6 @@ mod tests {
             );
             assert!(r.objective.is_infinite());
         }
-    }
-
-    /// Three equally likely components on a line, at −1, 0 and 1.
-    fn three_components() -> Gmm {
-        let comp = |m: f64| crate::gmm::Component {
-            mean: vec![m],
-            cov: vec![vec![0.25]],
-            prior: 1.0 / 3.0,
-        };
-        Gmm::new(vec![comp(-1.0), comp(0.0), comp(1.0)]).unwrap()
     }
 
     /// Two mirror-image minima (components at ±1, a third at 0 that the intent avoids, the

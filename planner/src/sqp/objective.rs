@@ -41,7 +41,7 @@ impl Objective<'_> {
     /// at R: the exact Hessian JᵀJ + Σ_k r_k ∇²P_k + 2 diag(c) where it is positive definite
     /// (Newton steps converge quadratically near a minimum), else the same matrix with every
     /// negative eigenvalue replaced by the share `negative_curvature` of its magnitude
-    /// ([`abs_model`], `SqpOptions::negative_curvature`). The
+    /// ([`convex_model`], `SqpOptions::negative_curvature`). The
     /// posterior and its centred gradients there are left in `at` for [`Objective::curvature`].
     pub(super) fn model(
         &self,
@@ -80,11 +80,11 @@ impl Objective<'_> {
             return f;
         }
         // Indefinite (a saddle or a ridge of the mixture): keep the curvature but make it
-        // convex eigenvalue by eigenvalue (see `abs_model`).
+        // convex eigenvalue by eigenvalue (see `convex_model`).
         // The MICO's 9 features as a fixed-size matrix: no allocation, an unrolled eigensolver.
         if d == 9 {
             let eig = nalgebra::SMatrix::<f64, 9, 9>::from_row_slice(&full[..81]).symmetric_eigen();
-            abs_model(
+            convex_model(
                 eig.eigenvalues.as_slice(),
                 |i, k| eig.eigenvectors[(i, k)],
                 d,
@@ -93,7 +93,7 @@ impl Objective<'_> {
             );
         } else {
             let eig = nalgebra::DMatrix::from_row_slice(d, d, &full[..d * d]).symmetric_eigen();
-            abs_model(
+            convex_model(
                 eig.eigenvalues.as_slice(),
                 |i, k| eig.eigenvectors[(i, k)],
                 d,
@@ -214,7 +214,7 @@ pub(super) fn positive_definite(a: &[f64], d: usize) -> bool {
 /// each negative one into the share `negative` of its magnitude (all floored at 1e-8 of the
 /// largest, so the QP stays strictly convex), from the eigenvalues and the eigenvectors'
 /// entries v(i, k).
-fn abs_model(
+fn convex_model(
     lambda: &[f64],
     v: impl Fn(usize, usize) -> f64,
     d: usize,
@@ -267,7 +267,7 @@ mod tests {
         // Eigenvalues 2 and −4 on the axes.
         for (share, want) in [(0.1, 0.4), (1.0, 4.0)] {
             let mut h = [0.0; 4];
-            abs_model(&[2.0, -4.0], axes, 2, &mut h, share);
+            convex_model(&[2.0, -4.0], axes, 2, &mut h, share);
             assert_eq!([h[0], h[1], h[3]], [2.0, 0.0, want]);
         }
     }
@@ -288,7 +288,7 @@ mod tests {
 
     /// The acceleration's right-hand side Jᵀ r_vv against the exact second directional
     /// derivatives vᵀ ∇²P_k v (from the posterior's Hessian), on a mixture with full
-    /// covariances, away from and near a ridge.
+    /// covariances, at two points.
     #[test]
     fn curvature_is_the_jacobian_times_the_second_directional_derivative() {
         let gmm = three_full_components();

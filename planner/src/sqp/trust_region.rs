@@ -263,20 +263,12 @@ fn geodesic(
 
 #[cfg(test)]
 mod tests {
+    use super::super::three_components;
     use super::*;
-    use crate::gmm::{Component, Gmm};
+    use crate::gmm::Gmm;
 
-    /// Components at −1, 0 and 1 (σ = 0.5): wanting the outer two at ½ each puts a ridge at
-    /// the middle one and a minimum on each side of it.
-    fn three_components() -> Gmm {
-        let comp = |m: f64| Component {
-            mean: vec![m],
-            cov: vec![vec![0.25]],
-            prior: 1.0 / 3.0,
-        };
-        Gmm::new(vec![comp(-1.0), comp(0.0), comp(1.0)]).unwrap()
-    }
-
+    /// Eq. 7 on three components, wanting the outer two at ½ each: a ridge at the middle one
+    /// and a minimum on each side of it.
     fn run(gmm: &Gmm, human: f64, c: f64, start: f64, opts: &SqpOptions) -> SolveResult {
         let human = [human];
         let c = [c];
