@@ -95,8 +95,9 @@ pub struct Plan {
 #[serde(rename_all = "lowercase")]
 pub enum Search {
     /// The global multistart: the operator's retargeted hand, the two combination means of
-    /// lowest objective, and samples of the region where a lower minimum can lie; the lowest
-    /// objective wins (spread over frames, with hysteresis, in a stream).
+    /// lowest objective (under eq. 7 the lowest, and the two leads toward other components'
+    /// edges, [`sqp::leads`]), and samples of the region where a lower minimum can lie; the
+    /// lowest objective wins (spread over frames, with hysteresis, in a stream).
     Global,
     /// A local solve started at the operator's retargeted hand (in a stream: then at the last
     /// frame's plan, which the plan keeps within the hysteresis), as a local NLP solver runs
@@ -177,6 +178,9 @@ impl Planner {
             // hand still), with the bend alone 3.0, with neither 2.0.
             Search::Local => SqpOptions {
                 sample_runs: 0,
+                // Its two runs (the hand's and the last plan's) have no staircase of minima to
+                // descend: it keeps the radius it was measured with (the demo's views).
+                abandon_radius: 0.1,
                 negative_curvature: 1.0,
                 geodesic: false,
                 extrapolation: 0,
@@ -221,9 +225,11 @@ impl Planner {
 
     /// Starts of the multi-start search: the clipped human input, the previous frame's solution
     /// (if any) and, for the global search, the two clipped combination means with the lowest
-    /// objective (ties: the lower index). Ranked by the objective, not by P^H: under eq. 7
-    /// the means near the hand are the promising ones, and an ambiguous P^H ranks none (the
-    /// first two by index were chosen; `bench/` lost 2 basins that way).
+    /// objective (ties: the lower index); under eq. 7 the lowest mean and the two
+    /// [`sqp::leads`], toward minima on other components' edges near the hand. Ranked by the
+    /// objective, not by P^H: under eq. 7 the means near the hand are the promising ones, and
+    /// an ambiguous P^H ranks none (the first two by index were chosen; `bench/` lost 2
+    /// basins that way).
     fn starts(&self, obj: &Objective<'_>, warm: Option<&[f64]>) -> Vec<Vec<f64>> {
         let s = &self.robot.schema;
         let mut starts = vec![s.clip(obj.human)];
@@ -242,9 +248,19 @@ impl Planner {
                 (obj.value(&m), m)
             })
             .collect();
+        let leads = sqp::leads(
+            obj,
+            &starts[0],
+            &means.iter().map(|m| &m.1[..]).collect::<Vec<_>>(),
+            self.options.lead_points,
+        );
         // Stable: ties keep the lower index.
         means.sort_by(|a, b| a.0.total_cmp(&b.0));
-        starts.extend(means.into_iter().take(2).map(|(_, m)| m));
+        // With the leads, the second mean found no basin they did not (`bench/`, seeds 1–5)
+        // and cost a sixth of a KNITRO problem's time.
+        let taken = if leads.is_empty() { 2 } else { 1 };
+        starts.extend(means.into_iter().take(taken).map(|(_, m)| m));
+        starts.extend(leads);
         starts
     }
 
@@ -442,6 +458,14 @@ mod tests {
         };
         assert_eq!(local.starts(&obj, None), [schema.clip(&human)]);
         assert_eq!(global.starts(&obj, None).len(), 3);
+        // Under eq. 7: the hand, the lowest mean and the two leads; the local search still
+        // starts at the hand alone.
+        let c = vec![1.0; schema.dim()];
+        let eq7 = Objective { c: &c, ..obj };
+        let starts = global.starts(&eq7, None);
+        assert_eq!(starts.len(), 4, "{starts:?}");
+        assert!(starts.iter().all(|s| schema.contains(s)));
+        assert_eq!(local.starts(&eq7, None), [schema.clip(&human)]);
         // Its steps are the conservative ones (the multistart's are longer, so the two need
         // not end in the same basin even from the same start: which search finds the lower
         // minimum on a real mixture is measured, not asserted; on three components it is

@@ -313,6 +313,28 @@ impl Gmm {
         }
     }
 
+    /// The log joints along lines from `x0` (see [`Lines`]): K·d² products once, then K·d²/2
+    /// per line and K per point, where evaluating each point costs K·d²/2.
+    pub fn lines_from(&self, x0: &[f64]) -> Lines<'_> {
+        let d = self.dim;
+        let mut lines = Lines {
+            gmm: self,
+            alpha: [0.0; MAX_COMPONENTS],
+            w: [0.0; MAX_COMPONENTS * MAX_DIM],
+        };
+        for (k, (c, cache)) in self.components.iter().zip(&self.cache).enumerate() {
+            let mut quad = 0.0;
+            for i in 0..d {
+                let row = &cache.precision[i * d..(i + 1) * d];
+                let wi: f64 = (0..d).map(|j| row[j] * (x0[j] - c.mean[j])).sum();
+                lines.w[k * d + i] = wi;
+                quad += (x0[i] - c.mean[i]) * wi;
+            }
+            lines.alpha[k] = cache.log_weight - 0.5 * quad;
+        }
+        lines
+    }
+
     /// Mean and covariance of the mixture restricted to the components where `select(k)`
     /// (priors renormalised): the single Gaussian with the same first two moments.
     pub fn moments(&self, select: impl Fn(usize) -> bool) -> Option<(DVector<f64>, DMatrix<f64>)> {
@@ -363,6 +385,65 @@ impl Gmm {
             })
             .collect();
         Gmm::new(comps)
+    }
+}
+
+/// A pencil of lines from one point x0: along x0 + t·v, ln P(k) + ln N_k is the quadratic
+/// α_k + β_k t + γ_k t² (α_k at x0, β_k = −vᵀΛ_k(x0 − μ_k), γ_k = −½ vᵀΛ_k v), so the
+/// multistart's leads try many points along many lines for little more than the lines.
+pub struct Lines<'a> {
+    gmm: &'a Gmm,
+    alpha: [f64; MAX_COMPONENTS],
+    /// Λ_k (x0 − μ_k), row-major K × d.
+    w: [f64; MAX_COMPONENTS * MAX_DIM],
+}
+
+/// One line of a [`Lines`] pencil: the coefficients of its log joints.
+pub struct Line {
+    k: usize,
+    alpha: [f64; MAX_COMPONENTS],
+    beta: [f64; MAX_COMPONENTS],
+    gamma: [f64; MAX_COMPONENTS],
+}
+
+impl Lines<'_> {
+    /// The line from x0 along `v`.
+    pub fn along(&self, v: &[f64]) -> Line {
+        let (g, d) = (self.gmm, self.gmm.dim);
+        let mut line = Line {
+            k: g.len(),
+            alpha: self.alpha,
+            beta: [0.0; MAX_COMPONENTS],
+            gamma: [0.0; MAX_COMPONENTS],
+        };
+        for (k, cache) in g.cache.iter().enumerate() {
+            let mut quad = 0.0;
+            for i in 0..d {
+                let row = &cache.precision[i * d..(i + 1) * d];
+                let mut pi = 0.5 * row[i] * v[i];
+                if !cache.diagonal {
+                    pi += row[i + 1..d]
+                        .iter()
+                        .zip(&v[i + 1..d])
+                        .map(|(a, b)| a * b)
+                        .sum::<f64>();
+                }
+                quad += 2.0 * v[i] * pi;
+            }
+            line.beta[k] = -(0..d).map(|i| v[i] * self.w[k * d + i]).sum::<f64>();
+            line.gamma[k] = -0.5 * quad;
+        }
+        line
+    }
+}
+
+impl Line {
+    /// P(k | x0 + t·v) into `out` (length K), as [`Gmm::posterior_into`] gives it there.
+    pub fn posterior_into(&self, t: f64, out: &mut [f64]) {
+        for k in 0..self.k {
+            out[k] = self.alpha[k] + t * (self.beta[k] + t * self.gamma[k]);
+        }
+        Gmm::normalise(&mut out[..self.k]);
     }
 }
 
@@ -418,6 +499,25 @@ pub(crate) mod tests {
             let q = g.posterior(&x);
             for k in 0..2 {
                 assert!((p[k] - q[k]).abs() <= 1e-14, "{x:?}: {p:?} vs {q:?}");
+            }
+        }
+    }
+
+    /// A point along a line of the pencil has the posterior the point itself has.
+    #[test]
+    fn a_line_of_the_pencil_gives_each_points_posterior() {
+        let g = two_full_clusters();
+        let x0 = [0.3, -0.2];
+        let lines = g.lines_from(&x0);
+        for v in [[1.0, 0.0], [0.4, -1.3], [-2.0, 0.7]] {
+            let line = lines.along(&v);
+            for t in [0.0, 0.1, 0.5, 1.7] {
+                let mut p = [0.0; 2];
+                line.posterior_into(t, &mut p);
+                let q = g.posterior(&[x0[0] + t * v[0], x0[1] + t * v[1]]);
+                for k in 0..2 {
+                    assert!((p[k] - q[k]).abs() <= 1e-12, "{v:?} {t}: {p:?} vs {q:?}");
+                }
             }
         }
     }

@@ -12,17 +12,20 @@
 //! x + δ + ½a follows a curved valley, and a step that did much better than predicted is
 //! extended. A step is accepted by the ratio of actual to predicted reduction unless it climbs
 //! over a ridge; a rejected one is backtracked along before Δ shrinks. Several starts are raced
-//! and the best point kept (the mixture makes f nonconvex).
+//! and the best point kept (the mixture makes f nonconvex); under eq. 7 two of them are
+//! [`leads()`], toward minima on the edges of other components' regions near the hand.
 
 // Index loops read like the formulas in these small dense kernels.
 #![allow(clippy::needless_range_loop)]
 
 mod halton;
+mod leads;
 mod multistart;
 mod objective;
 mod qp;
 mod trust_region;
 
+pub use leads::leads;
 pub use multistart::{solve, solve_local_tracked, solve_tracked, Memory};
 pub use objective::Objective;
 pub use qp::BoxQp;
@@ -65,9 +68,9 @@ pub struct SqpOptions {
     pub reduction_tolerance: f64,
     /// Points sampled, after the given starts, in the region where any better minimum must lie.
     /// Each costs an objective evaluation: 256 were 40 % of a KNITRO problem's time. 64 is the
-    /// speed's choice, not quality's: over `bench/`'s seeds 1–3, KNITRO problems worse than
-    /// SciPy's nine starts by > 0.01 were 10 with 64, 7 with 128 and 4 with 256, at about twice
-    /// the time (ARCHITECTURE, Solver).
+    /// speed's choice, not quality's: over `bench/`'s seeds 1–3, before the leads, KNITRO
+    /// problems worse than SciPy's nine starts by > 0.01 were 10 with 64, 7 with 128 and 4
+    /// with 256, at about twice the time (with the leads: none with 64).
     pub samples: usize,
     /// Runs from the lowest of those samples.
     pub sample_runs: usize,
@@ -77,10 +80,16 @@ pub struct SqpOptions {
     /// A run is abandoned once it is above a minimum already found and this close to it (in
     /// feature scales, every coordinate): it is descending into that minimum's basin. Smaller
     /// than `basin_radius`: under eq. 7 the mimic term packs distinct minima within a few
-    /// millimetres of each other around the hand, and a run on its way to the lower one passed
-    /// near the higher and was abandoned (`bench/`: 0.4 lost 2 of 243 KNITRO problems by
-    /// more than 0.01, 0.1 none, at the same cost).
+    /// centimetres of each other around the hand, and a run on its way to the lower one passed
+    /// near the higher and was abandoned (`bench/`, seed 1: 0.4 lost 2 of 243 KNITRO problems
+    /// by more than 0.01, 0.1 none; with the leads and both means, seeds 1–5: 0.1 lost one
+    /// problem more than 0.05, by 0.049, at the same cost).
     pub abandon_radius: f64,
+    /// Points tried along each line of the [`leads()`] (eq. 7's starts toward the edges of
+    /// other components' regions); 0: no leads. Along a line a point costs K products, not an
+    /// evaluation (`gmm::Lines`). `bench/`, seeds 1–3: 4, 8 and 16 points missed 2, 2 and 3
+    /// basins, 1, 0 and 1 of them by more than 0.01.
+    pub lead_points: usize,
     /// Samples closer than this (in feature scales) to a minimum or a chosen sample are not run.
     pub sample_separation: f64,
     /// An objective at or below this is a global minimum (the objective is a sum of squares):
@@ -117,7 +126,8 @@ impl Default for SqpOptions {
             samples: 64,
             sample_runs: 2,
             basin_radius: 0.4,
-            abandon_radius: 0.1,
+            abandon_radius: 0.05,
+            lead_points: 8,
             sample_separation: 0.5,
             optimal_floor: 1e-12,
             hysteresis: 0.01,
