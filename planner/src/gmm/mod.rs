@@ -71,6 +71,27 @@ struct Cached {
     log_weight: f64,
 }
 
+impl Cached {
+    /// vᵀ Λ v from Λ's upper triangle (Λ is symmetric: half the products).
+    fn quadratic_form(&self, v: &[f64]) -> f64 {
+        let d = v.len();
+        let mut quad = 0.0;
+        for i in 0..d {
+            let row = &self.precision[i * d..(i + 1) * d];
+            let mut pi = 0.5 * row[i] * v[i];
+            if !self.diagonal {
+                pi += row[i + 1..d]
+                    .iter()
+                    .zip(&v[i + 1..d])
+                    .map(|(a, b)| a * b)
+                    .sum::<f64>();
+            }
+            quad += 2.0 * v[i] * pi;
+        }
+        quad
+    }
+}
+
 /// A fitted mixture, ready to evaluate.
 #[derive(Debug, Clone)]
 pub struct Gmm {
@@ -201,22 +222,8 @@ impl Gmm {
                         g[k * d + i] = -pi;
                     }
                 }
-                // The value alone: Λ is symmetric, so its upper triangle (half the products)
-                // gives the quadratic form; the multistart's samples are value calls.
-                None => {
-                    for i in 0..d {
-                        let row = &cache.precision[i * d..(i + 1) * d];
-                        let mut pi = 0.5 * row[i] * diff[i];
-                        if !cache.diagonal {
-                            pi += row[i + 1..d]
-                                .iter()
-                                .zip(&diff[i + 1..d])
-                                .map(|(a, b)| a * b)
-                                .sum::<f64>();
-                        }
-                        quad += 2.0 * diff[i] * pi;
-                    }
-                }
+                // The value alone: the multistart's samples are value calls.
+                None => quad = cache.quadratic_form(&diff[..d]),
             }
             out[k] = cache.log_weight - 0.5 * quad;
         }
@@ -417,21 +424,8 @@ impl Lines<'_> {
             gamma: [0.0; MAX_COMPONENTS],
         };
         for (k, cache) in g.cache.iter().enumerate() {
-            let mut quad = 0.0;
-            for i in 0..d {
-                let row = &cache.precision[i * d..(i + 1) * d];
-                let mut pi = 0.5 * row[i] * v[i];
-                if !cache.diagonal {
-                    pi += row[i + 1..d]
-                        .iter()
-                        .zip(&v[i + 1..d])
-                        .map(|(a, b)| a * b)
-                        .sum::<f64>();
-                }
-                quad += 2.0 * v[i] * pi;
-            }
             line.beta[k] = -(0..d).map(|i| v[i] * self.w[k * d + i]).sum::<f64>();
-            line.gamma[k] = -0.5 * quad;
+            line.gamma[k] = -0.5 * cache.quadratic_form(&v[..d]);
         }
         line
     }
