@@ -269,15 +269,20 @@ impl Gmm {
         let (k_n, d) = (self.len(), self.dim);
         self.log_joint(x, &mut p[..k_n], Some(&mut u[..k_n * d]));
         Self::normalise(&mut p[..k_n]);
+        Self::centre(&p[..k_n], &mut u[..k_n * d], d);
+    }
+
+    /// The gradients g_k (row-major K × d) minus their mean under the posterior `p`.
+    fn centre(p: &[f64], g: &mut [f64], d: usize) {
         let mut gbar = [0.0f64; MAX_DIM];
-        for k in 0..k_n {
+        for (k, pk) in p.iter().enumerate() {
             for i in 0..d {
-                gbar[i] += p[k] * u[k * d + i];
+                gbar[i] += pk * g[k * d + i];
             }
         }
-        for k in 0..k_n {
+        for k in 0..p.len() {
             for i in 0..d {
-                u[k * d + i] -= gbar[i];
+                g[k * d + i] -= gbar[i];
             }
         }
     }
@@ -320,25 +325,17 @@ impl Gmm {
         }
     }
 
-    /// The log joints along lines from `x0` (see [`Lines`]): K·d² products once, then K·d²/2
-    /// per line and K per point, where evaluating each point costs K·d²/2.
+    /// The log joints along lines from `x0` (see [`Lines`]): the log joints and their
+    /// gradients at x0 once (K·d² products), then K·d²/2 per line and K per point, where
+    /// evaluating each point costs K·d²/2.
     pub fn lines_from(&self, x0: &[f64]) -> Lines<'_> {
-        let d = self.dim;
+        let (k_n, d) = (self.len(), self.dim);
         let mut lines = Lines {
             gmm: self,
             alpha: [0.0; MAX_COMPONENTS],
-            w: [0.0; MAX_COMPONENTS * MAX_DIM],
+            g: [0.0; MAX_COMPONENTS * MAX_DIM],
         };
-        for (k, (c, cache)) in self.components.iter().zip(&self.cache).enumerate() {
-            let mut quad = 0.0;
-            for i in 0..d {
-                let row = &cache.precision[i * d..(i + 1) * d];
-                let wi: f64 = (0..d).map(|j| row[j] * (x0[j] - c.mean[j])).sum();
-                lines.w[k * d + i] = wi;
-                quad += (x0[i] - c.mean[i]) * wi;
-            }
-            lines.alpha[k] = cache.log_weight - 0.5 * quad;
-        }
+        self.log_joint(x0, &mut lines.alpha[..k_n], Some(&mut lines.g[..k_n * d]));
         lines
     }
 
@@ -396,13 +393,13 @@ impl Gmm {
 }
 
 /// A pencil of lines from one point x0: along x0 + t·v, ln P(k) + ln N_k is the quadratic
-/// α_k + β_k t + γ_k t² (α_k at x0, β_k = −vᵀΛ_k(x0 − μ_k), γ_k = −½ vᵀΛ_k v), so the
-/// multistart's leads try many points along many lines for little more than the lines.
+/// α_k + β_k t + γ_k t² (α_k at x0, β_k = vᵀg_k with g_k = −Λ_k(x0 − μ_k), γ_k = −½ vᵀΛ_k v),
+/// so the multistart's leads try many points along many lines for little more than the lines.
 pub struct Lines<'a> {
     gmm: &'a Gmm,
     alpha: [f64; MAX_COMPONENTS],
-    /// Λ_k (x0 − μ_k), row-major K × d.
-    w: [f64; MAX_COMPONENTS * MAX_DIM],
+    /// g_k = ∇ ln N_k at x0, row-major K × d.
+    g: [f64; MAX_COMPONENTS * MAX_DIM],
 }
 
 /// One line of a [`Lines`] pencil: the coefficients of its log joints.
@@ -424,10 +421,20 @@ impl Lines<'_> {
             gamma: [0.0; MAX_COMPONENTS],
         };
         for (k, cache) in g.cache.iter().enumerate() {
-            line.beta[k] = -(0..d).map(|i| v[i] * self.w[k * d + i]).sum::<f64>();
+            line.beta[k] = (0..d).map(|i| v[i] * self.g[k * d + i]).sum::<f64>();
             line.gamma[k] = -0.5 * cache.quadratic_form(&v[..d]);
         }
         line
+    }
+
+    /// P(k | x0) and the centred gradients there, as
+    /// [`Gmm::posterior_and_centred_gradients`] gives them, from what the pencil holds.
+    pub fn posterior_and_centred_gradients(&self, p: &mut [f64], u: &mut [f64]) {
+        let (k_n, d) = (self.gmm.len(), self.gmm.dim);
+        p[..k_n].copy_from_slice(&self.alpha[..k_n]);
+        Gmm::normalise(&mut p[..k_n]);
+        u[..k_n * d].copy_from_slice(&self.g[..k_n * d]);
+        Gmm::centre(&p[..k_n], &mut u[..k_n * d], d);
     }
 }
 
@@ -497,12 +504,17 @@ pub(crate) mod tests {
         }
     }
 
-    /// A point along a line of the pencil has the posterior the point itself has.
+    /// A point along a line of the pencil has the posterior the point itself has, and the
+    /// pencil's centred gradients at x0 are the mixture's.
     #[test]
     fn a_line_of_the_pencil_gives_each_points_posterior() {
         let g = two_full_clusters();
         let x0 = [0.3, -0.2];
         let lines = g.lines_from(&x0);
+        let (mut p, mut u, mut q, mut w) = ([0.0; 2], [0.0; 4], [0.0; 2], [0.0; 4]);
+        lines.posterior_and_centred_gradients(&mut p, &mut u);
+        g.posterior_and_centred_gradients(&x0, &mut q, &mut w);
+        assert_eq!((p, u), (q, w));
         for v in [[1.0, 0.0], [0.4, -1.3], [-2.0, 0.7]] {
             let line = lines.along(&v);
             for t in [0.0, 0.1, 0.5, 1.7] {

@@ -20,11 +20,17 @@ use crate::gmm::{MAX_COMPONENTS, MAX_DIM};
 
 /// At most two starts for eq. 7 from the clipped hand `hand` and the clipped means `means`:
 /// the lowest of `points` points along the segments toward the means, and the lowest along
-/// the rays of steepest ascent; each within the bounds and where the mimic term alone is no
-/// more than f(hand). None for eq. 4 (a zero `c_i`: no mimic metric) or a non-finite f(hand).
+/// the rays of steepest ascent; each within the bounds and where the mimic term measured from
+/// `hand` is no more than f(hand) (the bound every better point obeys when the hand is inside
+/// the box; for a hand outside it, the same region around its clipped image). None for eq. 4
+/// (a zero `c_i`: no mimic metric) or a non-finite f(hand).
 pub fn leads(obj: &Objective<'_>, hand: &[f64], means: &[&[f64]], points: usize) -> Vec<Vec<f64>> {
+    // Eq. 4 first: Intent Only pays nothing for the leads it does not have.
+    if points == 0 || !obj.c.iter().all(|c| *c > 0.0) {
+        return Vec::new();
+    }
     let f_hand = obj.value(hand);
-    if points == 0 || !f_hand.is_finite() || !obj.c.iter().all(|c| *c > 0.0) {
+    if !f_hand.is_finite() {
         return Vec::new();
     }
     let d = hand.len();
@@ -78,11 +84,10 @@ pub fn leads(obj: &Objective<'_>, hand: &[f64], means: &[&[f64]], points: usize)
         }
         dir
     });
-    // Along C⁻¹ u_k, u_k = ∇ ln P_k at the hand (the centred gradient).
+    // Along C⁻¹ u_k, u_k = ∇ ln P_k at the hand (the centred gradient, from the pencil).
     let mut p = [0.0; MAX_COMPONENTS];
     let mut u = [0.0; MAX_COMPONENTS * MAX_DIM];
-    obj.gmm
-        .posterior_and_centred_gradients(hand, &mut p[..k_n], &mut u[..k_n * d]);
+    pencil.posterior_and_centred_gradients(&mut p, &mut u);
     let mut rays = (0..k_n).map(|k| {
         let mut dir = [0.0; MAX_DIM];
         for i in 0..d {
