@@ -7,8 +7,8 @@
 //! - arm: `MICO_STATUS` rate and no fault, its position inside the workspace, the e-stop round
 //!   trip (latched and reset, unless someone's e-stop is already latched: that is a failure the
 //!   check does not undo);
-//! - nodes: every expected node's heartbeat, and each node's clock against this host's (the
-//!   smallest heartbeat `utime` → receive offset over the window: skew plus the least latency);
+//! - nodes: every expected node's heartbeat, and each node's clock against this host's
+//!   ([`ClockOffset`] over its heartbeats: its lead less the least delay);
 //! - network: a route for the multicast group and a TTL that leaves the host when the rig spans
 //!   several.
 //!
@@ -24,7 +24,7 @@ use lcmtypes::channels;
 use lcmtypes::telestudy::{ArmStatusT, EstopT, HandPoseT, HeartbeatT};
 use planner::Scene;
 
-use crate::clock::Clock;
+use crate::clock::{Clock, ClockOffset};
 use crate::geometry::{norm3, sub3};
 use crate::mico::clamp_to_workspace;
 
@@ -46,6 +46,9 @@ pub struct Bounds {
     pub max_beat_age_s: f64,
 }
 
+/// How far a node's clock may be from this host's (`rig check`, the console's nodes panel).
+pub const MAX_CLOCK_SKEW_MS: f64 = 20.0;
+
 impl Default for Bounds {
     fn default() -> Self {
         Bounds {
@@ -55,7 +58,7 @@ impl Default for Bounds {
             max_depth_lost_share: 0.1,
             min_status_hz: 5.0,
             max_estop_ms: 250.0,
-            max_clock_skew_ms: 20.0,
+            max_clock_skew_ms: MAX_CLOCK_SKEW_MS,
             max_beat_age_s: 2.5,
         }
     }
@@ -105,8 +108,8 @@ fn check(name: impl Into<String>, pass: bool, value: String, bound: String) -> C
 struct Beats {
     count: u64,
     last_recv: i64,
-    /// Smallest receive time − send time, µs.
-    min_offset_us: i64,
+    /// Its clock against this host's.
+    clock: ClockOffset,
     detail: String,
 }
 
@@ -158,14 +161,10 @@ impl Observations {
                 let Ok(h) = HeartbeatT::decode(data) else {
                     return;
                 };
-                let offset = recv - h.utime;
-                let b = self.beats.entry(h.node.clone()).or_insert(Beats {
-                    min_offset_us: offset,
-                    ..Default::default()
-                });
+                let b = self.beats.entry(h.node.clone()).or_default();
                 b.count += 1;
                 b.last_recv = recv;
-                b.min_offset_us = b.min_offset_us.min(offset);
+                b.clock.observe(h.utime, recv);
                 b.detail = h.detail;
             }
             _ => {}
@@ -437,11 +436,12 @@ pub fn evaluate(
         ));
     }
     for (name, beat) in &obs.beats {
-        let (ms, max) = (beat.min_offset_us as f64 / 1000.0, b.max_clock_skew_ms);
+        let max = b.max_clock_skew_ms;
+        let ms = beat.clock.ahead_us().unwrap_or(0) as f64 / 1000.0;
         out.push(check(
             format!("clock {name}"),
             ms.abs() <= max,
-            format!("{ms:+.1} ms from this host (latency included)"),
+            format!("{ms:+.1} ms ahead of this host (less the least delay)"),
             format!("within ± {max} ms"),
         ));
     }

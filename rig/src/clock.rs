@@ -60,6 +60,23 @@ impl Clock for ScaledClock {
     }
 }
 
+/// Another clock, `ahead_us` ahead (negative: behind): a PC whose clock is off, for tests and
+/// rehearsals of the clock checks.
+pub struct OffsetClock {
+    pub inner: Box<dyn Clock>,
+    pub ahead_us: i64,
+}
+
+impl Clock for OffsetClock {
+    fn now_utime(&self) -> i64 {
+        self.inner.now_utime().saturating_add(self.ahead_us)
+    }
+
+    fn scale(&self) -> f64 {
+        self.inner.scale()
+    }
+}
+
 /// A clock that moves only when told to.
 #[derive(Debug, Default)]
 pub struct ManualClock(AtomicI64);
@@ -84,9 +101,68 @@ impl Clock for ManualClock {
     }
 }
 
+/// Another node's clock against this one's, from the `utime` of the messages it sent and the
+/// times they arrived here. No message arrives before it was sent, so each arrival bounds the
+/// other clock's lead from below by sent − received; the sample with the least delay bounds it
+/// tightest, and the estimate is the largest bound among the last [`ClockOffset::WINDOW`]
+/// samples (NTP's clock filter keeps the least-delay one of its last eight samples too). The
+/// estimate is low by that sample's one-way delay (a fraction of a millisecond on a switched
+/// LAN): one-way, because heartbeats are not answered. The window lets a stepped clock show
+/// within eight samples instead of never.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ClockOffset {
+    /// sent − received of the last samples (µs), a ring.
+    window: [i64; ClockOffset::WINDOW],
+    samples: u64,
+}
+
+impl ClockOffset {
+    /// Samples the estimate is taken over.
+    pub const WINDOW: usize = 8;
+
+    /// A message sent at `sent` (the other clock) arrived at `received` (this one).
+    pub fn observe(&mut self, sent: i64, received: i64) {
+        self.window[(self.samples % Self::WINDOW as u64) as usize] = sent.saturating_sub(received);
+        self.samples += 1;
+    }
+
+    /// Microseconds the other clock is ahead of this one (negative: behind), less the least
+    /// delay seen; `None` before the first sample.
+    pub fn ahead_us(&self) -> Option<i64> {
+        let n = self.samples.min(Self::WINDOW as u64) as usize;
+        self.window[..n].iter().copied().max()
+    }
+
+    /// Samples seen.
+    pub fn samples(&self) -> u64 {
+        self.samples
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_clock_ahead_is_its_lead_less_the_least_delay_and_a_step_shows_within_the_window() {
+        let mut c = ClockOffset::default();
+        assert_eq!(c.ahead_us(), None);
+        // 80 ms ahead; delays 3, 0.4, 9 ms.
+        for (t, delay) in [(0, 3_000), (1_000_000, 400), (2_000_000, 9_000)] {
+            c.observe(t + 80_000, t + delay);
+        }
+        assert_eq!(c.ahead_us(), Some(79_600));
+        assert_eq!(c.samples(), 3);
+        // The clock is stepped back to agree: eight samples later the lead is gone.
+        for i in 0..ClockOffset::WINDOW as i64 {
+            let t = 3_000_000 + i * 1_000_000;
+            c.observe(t, t + 500);
+        }
+        assert_eq!(c.ahead_us(), Some(-500));
+        // Hostile times saturate.
+        c.observe(i64::MIN, i64::MAX);
+        assert_eq!(c.ahead_us(), Some(-500));
+    }
 
     #[test]
     fn micros_saturate_instead_of_truncating() {
@@ -103,6 +179,15 @@ mod tests {
         c.set(-3);
         assert_eq!(c.now_utime(), -3);
         assert!(WallClock.now_utime() > 1_600_000_000_000_000);
+    }
+
+    #[test]
+    fn an_offset_clock_is_its_clock_shifted() {
+        let c = OffsetClock {
+            inner: Box::new(ManualClock::new(1_000)),
+            ahead_us: 80_000,
+        };
+        assert_eq!((c.now_utime(), c.scale()), (81_000, 1.0));
     }
 
     #[test]

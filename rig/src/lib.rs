@@ -4,7 +4,8 @@
 //!   names: [`role`].
 //! - How nodes meet the transport: [`bus`] (the `Node` trait, the process and lockstep
 //!   executors) and [`outbox`] (what a node publishes); what every node shares: [`node_core`]
-//!   (counters, sequence gaps, heartbeats).
+//!   (counters, sequence gaps, heartbeats); one publisher's stream read by its numbers
+//!   (missing, late, duplicated, restarted): [`seq`].
 //! - The wire vocabulary: [`wire`] (catalogue codes ↔ tasks, controllers, phases, states).
 //! - The nodes: [`planner_node`], [`mico`] (the driver over the `Driver` seam, and the arm's
 //!   constants), [`world`] (judged by the ground truth in [`affordance`]), [`operator`] (the
@@ -37,6 +38,7 @@ pub mod outbox;
 pub mod planner_node;
 pub mod random;
 pub mod role;
+pub mod seq;
 pub mod sim;
 pub mod supervisor;
 pub mod synthetic_camera;

@@ -7,6 +7,10 @@
 //!   (`engage = false`), which does not resume motion;
 //! - a watchdog halts the arm when no valid command came for 250 ms while it moves (the planner
 //!   or the tracker died), and says so in `fault`; the next valid command clears it;
+//! - a command (or an e-stop reset) whose `utime` is more than the watchdog's period from the
+//!   driver's clock, after the sender's clock offset estimated from its heartbeats, is refused
+//!   as stale and counted (`stale_refused` in the heartbeat): a replayed log cannot move the
+//!   arm, even through a driver started after the replay;
 //! - reach, then grasp: the fingers close further only once the hand is within
 //!   [`ARRIVED_M`] and [`ARRIVED_RAD`] of its commanded pose (as kinova-ros users script a
 //!   grasp: a closed hand swept into a cup knocks it over); they open at once when told.
@@ -19,12 +23,12 @@ use std::time::Duration;
 
 use lcm::Message;
 use lcmtypes::channels;
-use lcmtypes::telestudy::{ArmCommandT, ArmStatusT, EstopT};
+use lcmtypes::telestudy::{ArmCommandT, ArmStatusT, EstopT, HeartbeatT};
 use planner::schema::PALM_CLEARANCE;
 use planner::Scene;
 
 use crate::bus::Node;
-use crate::clock::micros;
+use crate::clock::{micros, ClockOffset};
 use crate::geometry::{angle_between, norm3, normalize, slerp, sub3, Quat};
 use crate::node_core::NodeCore;
 use crate::outbox::Outbox;
@@ -225,6 +229,9 @@ impl Default for MicoConfig {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Refusal {
     Invalid(&'static str),
+    /// Its `utime`, after its sender's estimated clock offset, is this many µs from the
+    /// driver's clock (positive: old): a replay, or a sender whose clock is off.
+    Stale(i64),
     Latched,
     /// The driver failed: the node is stopping.
     Failed,
@@ -249,7 +256,16 @@ pub struct MicoNode<D: Driver> {
     /// What the driver reported that stopped the node (the arm halted, if it still could be).
     failed: Option<DriverError>,
     closed: bool,
+    /// The senders' clocks against the driver's, from their heartbeats, by node name.
+    clocks: std::collections::BTreeMap<String, ClockOffset>,
+    /// Commands and e-stop resets refused as stale, and the last one's age (µs).
+    stale: (u64, i64),
 }
+
+/// A sender's clock offset beyond this is not corrected for: it is a broken clock (which
+/// `rig check` fails), or heartbeats replayed from a log, which must not make replayed
+/// commands look fresh.
+pub const MAX_CLOCK_CORRECTION: Duration = Duration::from_secs(1);
 
 /// `p` clamped to the workspace: at least `PALM_CLEARANCE` above the table, within `reach`
 /// of the base (horizontally pulled in at the clamped height).
@@ -286,7 +302,56 @@ impl<D: Driver> MicoNode<D> {
             next_status: now,
             failed: None,
             closed: false,
+            clocks: std::collections::BTreeMap::new(),
+            stale: (0, 0),
         }
+    }
+
+    /// How far `utime`, sent by `sender`, is from the driver's clock at `now` after the
+    /// sender's estimated offset (µs; positive: old), if further than the watchdog's period
+    /// either way. A command older than that would have been halted on anyway; one from a log
+    /// (a replay) is hours old, whenever the driver started.
+    fn staleness(&self, utime: i64, sender: &str, now: i64) -> Option<i64> {
+        let limit = micros(MAX_CLOCK_CORRECTION);
+        let ahead = self
+            .clocks
+            .get(sender)
+            .and_then(ClockOffset::ahead_us)
+            .filter(|a| a.abs() <= limit)
+            .unwrap_or(0);
+        let age = now.saturating_sub(utime.saturating_sub(ahead));
+        (age.saturating_abs() > micros(self.config.watchdog)).then_some(age)
+    }
+
+    fn refuse_stale(&mut self, age: i64) -> Refusal {
+        self.stale = (self.stale.0 + 1, age);
+        Refusal::Stale(age)
+    }
+
+    /// A `MICO_COMMAND` as it arrived: refused if stale ([`Refusal::Stale`], counted), else
+    /// [`MicoNode::command`].
+    pub fn accept(&mut self, m: &ArmCommandT, now: i64) -> Result<ArmTarget, Refusal> {
+        if let Some(age) = self.staleness(m.utime, Role::Planner.name(), now) {
+            return Err(self.refuse_stale(age));
+        }
+        self.command(m, now)
+    }
+
+    /// An `ESTOP` as it arrived: an engage always latches (stopping is always safe); a
+    /// reset is refused if stale (a replayed reset must not release a latch).
+    pub fn accept_estop(&mut self, m: &EstopT, now: i64) -> Result<(), Refusal> {
+        if !m.engage {
+            if let Some(age) = self.staleness(m.utime, &m.source, now) {
+                return Err(self.refuse_stale(age));
+            }
+        }
+        self.estop(m, now);
+        Ok(())
+    }
+
+    /// Commands and e-stop resets refused as stale so far.
+    pub fn stale_refused(&self) -> u64 {
+        self.stale.0
     }
 
     /// The driver's error that stopped the node, if one did.
@@ -484,7 +549,8 @@ impl<D: Driver> Node for MicoNode<D> {
     }
 
     fn channels(&self) -> Vec<&'static str> {
-        vec![channels::MICO_COMMAND, channels::ESTOP]
+        // Heartbeats: the senders' clocks, against which a command's age is judged.
+        vec![channels::MICO_COMMAND, channels::ESTOP, channels::HEARTBEAT]
     }
 
     fn on_message(&mut self, channel: &str, data: &[u8], now: i64, out: &mut Outbox) {
@@ -492,17 +558,24 @@ impl<D: Driver> Node for MicoNode<D> {
         if channel == channels::MICO_COMMAND {
             match ArmCommandT::decode(data) {
                 Ok(m) => {
-                    self.core.observe_seq(channel, m.seq);
-                    if self.command(&m, now).is_err() {
+                    self.core.observe_seq(channel, m.seq, m.utime);
+                    if self.accept(&m, now).is_err() {
                         self.core.rejected();
                     }
                 }
                 Err(_) => self.core.decode_error(),
             }
+        } else if channel == channels::HEARTBEAT {
+            match HeartbeatT::decode(data) {
+                Ok(h) => self.clocks.entry(h.node).or_default().observe(h.utime, now),
+                Err(_) => self.core.decode_error(),
+            }
         } else if channel == channels::ESTOP {
             match EstopT::decode(data) {
                 Ok(m) => {
-                    self.estop(&m, now);
+                    if self.accept_estop(&m, now).is_err() {
+                        self.core.rejected();
+                    }
                     // Report the stop (or the reset) at once, not at the next status tick.
                     let st = self.status(now);
                     out.publish(channels::MICO_STATUS, &st);
@@ -533,8 +606,17 @@ impl<D: Driver> Node for MicoNode<D> {
             self.next_status = now + micros(self.config.status_period);
         }
         let (latched, fault) = (self.latched.is_some(), &self.fault);
+        let (stale, age) = self.stale;
         self.core.beat_if_due(now, out, |c| {
-            format!("latched={latched} fault={fault:?} rejected={}", c.rejected)
+            let mut d = format!("latched={latched} fault={fault:?} rejected={}", c.rejected);
+            if stale > 0 {
+                // Said as long as the node runs: a replay refused is worth seeing late too.
+                d.push_str(&format!(
+                    " stale_refused={stale} last_stale_age_s={:.1}",
+                    age as f64 / 1e6
+                ));
+            }
+            d
         });
     }
 
@@ -582,6 +664,78 @@ mod tests {
 
     fn node() -> MicoNode<SimArm> {
         MicoNode::new(SimArm::new([0.0, 0.2, 0.3]), MicoConfig::default(), 0)
+    }
+
+    /// `m` as it arrives on `channel` at `now`.
+    fn arrive<M: Message>(n: &mut MicoNode<SimArm>, channel: &str, m: &M, now: i64) {
+        n.on_message(channel, &m.encode().unwrap(), now, &mut Outbox::default());
+    }
+
+    fn planner_beat(utime: i64) -> HeartbeatT {
+        HeartbeatT {
+            utime,
+            node: Role::Planner.name().into(),
+            ..HeartbeatT::default()
+        }
+    }
+
+    #[test]
+    fn a_stale_command_is_refused_and_counted_after_the_senders_clock_offset() {
+        let mut n = node();
+        let at = |utime: i64| ArmCommandT {
+            utime,
+            ..cmd(1, [0.0, 0.4, 0.3], 0.0)
+        };
+        let t0 = 3_600_000_000; // an hour into the driver's clock
+                                // A command from an hour ago (a replay): refused, counted, the arm never moves.
+        assert_eq!(n.accept(&at(1_000), t0), Err(Refusal::Stale(t0 - 1_000)));
+        // A fresh one 100 ms old is taken.
+        assert!(n.accept(&at(t0 - 100_000), t0).is_ok());
+        // The planner's host 600 ms behind: its commands look 600 ms old until its
+        // heartbeats tell, then they are judged on its clock.
+        assert!(matches!(
+            n.accept(&at(t0 - 600_000), t0),
+            Err(Refusal::Stale(600_000))
+        ));
+        arrive(
+            &mut n,
+            channels::HEARTBEAT,
+            &planner_beat(t0 - 600_000 - 500),
+            t0,
+        );
+        assert!(n.accept(&at(t0 + 10_000 - 600_000), t0 + 10_000).is_ok());
+        // Heartbeats replayed from the log (an hour behind) are not a correction: they
+        // cannot make the replayed commands fresh.
+        let mut fresh = node();
+        arrive(&mut fresh, channels::HEARTBEAT, &planner_beat(1_000), t0);
+        assert!(fresh.accept(&at(2_000), t0).is_err());
+        assert_eq!((n.stale_refused(), fresh.stale_refused()), (2, 1));
+        // Counted by the node too, and said in its heartbeat.
+        arrive(&mut fresh, channels::MICO_COMMAND, &at(3_000), t0);
+        assert_eq!(fresh.core.counters.rejected, 1);
+        assert_eq!(fresh.stale_refused(), 2);
+    }
+
+    #[test]
+    fn a_stale_estop_still_latches_but_a_stale_reset_does_not_release() {
+        let mut n = node();
+        let t0 = 3_600_000_000;
+        let stop = |engage: bool, utime: i64| EstopT {
+            utime,
+            seq: 1,
+            engage,
+            source: "experimenter".into(),
+            reason: "replayed".into(),
+        };
+        assert!(n.accept_estop(&stop(true, 5), t0).is_ok());
+        assert!(n.latched());
+        assert!(matches!(
+            n.accept_estop(&stop(false, 6), t0),
+            Err(Refusal::Stale(_))
+        ));
+        assert!(n.latched(), "a replayed reset releases nothing");
+        assert!(n.accept_estop(&stop(false, t0 - 1_000), t0).is_ok());
+        assert!(!n.latched());
     }
 
     #[test]

@@ -18,9 +18,19 @@ use crate::wire::{Code, NodeState};
 /// checks it for each).
 pub const SEQ_BYTES: std::ops::Range<usize> = 16..24;
 
+/// Where every catalogue message keeps its `utime` (see [`SEQ_BYTES`]).
+pub const UTIME_BYTES: std::ops::Range<usize> = 8..16;
+
 /// The publisher's sequence number of a catalogue message, read without decoding it.
 pub fn seq_of(data: &[u8]) -> Option<i64> {
     data.get(SEQ_BYTES)
+        .and_then(|b| b.try_into().ok())
+        .map(i64::from_be_bytes)
+}
+
+/// The publisher's `utime` (its clock when it sent the message), read without decoding it.
+pub fn utime_of(data: &[u8]) -> Option<i64> {
+    data.get(UTIME_BYTES)
         .and_then(|b| b.try_into().ok())
         .map(i64::from_be_bytes)
 }
@@ -60,6 +70,8 @@ struct Channel {
 pub struct NodeBeat {
     pub heartbeat: HeartbeatT,
     pub recv_utime: i64,
+    /// Its clock against the receiver's, from its heartbeats.
+    pub clock: crate::clock::ClockOffset,
 }
 
 impl NodeBeat {
@@ -100,6 +112,8 @@ pub struct NodeRow {
     pub state: Option<NodeState>,
     /// Seconds since its last heartbeat arrived.
     pub beat_age_s: f64,
+    /// Milliseconds its clock is ahead of the receiver's (less the least delay seen).
+    pub clock_ahead_ms: Option<f64>,
     pub heartbeat: HeartbeatT,
 }
 
@@ -140,17 +154,22 @@ impl BusMonitor {
         if channel == channels::HEARTBEAT {
             if let Ok(h) = HeartbeatT::decode(data) {
                 key = format!("{channel}/{}", h.node);
+                let mut clock = self.nodes.get(&h.node).map(|b| b.clock).unwrap_or_default();
+                clock.observe(h.utime, recv_utime);
                 self.nodes.insert(
                     h.node.clone(),
                     NodeBeat {
                         heartbeat: h,
                         recv_utime,
+                        clock,
                     },
                 );
             }
         }
-        if let Some(seq) = seq_of(data) {
-            c.seq_gaps += self.gaps.observe(&key, seq);
+        if let (Some(seq), Some(utime)) = (seq_of(data), utime_of(data)) {
+            c.seq_gaps = c
+                .seq_gaps
+                .saturating_add(self.gaps.observe(&key, seq, utime));
         }
         Verdict::Decoded
     }
@@ -204,6 +223,7 @@ impl BusMonitor {
                 node: name.clone(),
                 state: b.state(),
                 beat_age_s: (now - b.recv_utime) as f64 * 1e-6,
+                clock_ahead_ms: b.clock.ahead_us().map(|us| us as f64 / 1000.0),
                 heartbeat: b.heartbeat.clone(),
             })
             .collect();
@@ -238,7 +258,7 @@ impl Snapshot {
         for n in &self.nodes {
             let h = &n.heartbeat;
             text.push_str(&format!(
-                "node {:10} state {} in {} out {} decode_errors {} seq_gaps {} beat {:.1} s ago  {}\n",
+                "node {:10} state {} in {} out {} decode_errors {} seq_gaps {} beat {:.1} s ago  clock {}  {}\n",
                 n.node,
                 h.state,
                 h.messages_in,
@@ -246,6 +266,8 @@ impl Snapshot {
                 h.decode_errors,
                 h.seq_gaps,
                 n.beat_age_s,
+                n.clock_ahead_ms
+                    .map_or("?".to_string(), |ms| format!("{ms:+.1} ms")),
                 h.detail
             ));
         }
@@ -261,6 +283,7 @@ mod tests {
     };
 
     const SEQ: i64 = 0x0102_0304_0506_0708;
+    const UTIME: i64 = 0x1112_1314_1516_1718;
 
     /// Encodes a default message of type `T` with `seq` set, array lengths made consistent.
     fn encoded<T: Message>(mut m: T, set: impl FnOnce(&mut T)) -> Vec<u8> {
@@ -269,36 +292,63 @@ mod tests {
     }
 
     #[test]
-    fn every_catalogue_type_carries_its_seq_in_bytes_16_to_24() {
+    fn every_catalogue_type_carries_its_utime_in_bytes_8_to_16_and_its_seq_in_16_to_24() {
         let all: Vec<(&str, Vec<u8>)> = vec![
             (
                 channels::HAND_POSE,
-                encoded(HandPoseT::default(), |m| m.seq = SEQ),
+                encoded(HandPoseT::default(), |m| {
+                    m.seq = SEQ;
+                    m.utime = UTIME;
+                }),
             ),
             (
                 channels::GRASP_PLAN,
-                encoded(GraspPlanT::default(), |m| m.seq = SEQ),
+                encoded(GraspPlanT::default(), |m| {
+                    m.seq = SEQ;
+                    m.utime = UTIME;
+                }),
             ),
             (
                 channels::MICO_COMMAND,
-                encoded(ArmCommandT::default(), |m| m.seq = SEQ),
+                encoded(ArmCommandT::default(), |m| {
+                    m.seq = SEQ;
+                    m.utime = UTIME;
+                }),
             ),
             (
                 channels::MICO_STATUS,
-                encoded(ArmStatusT::default(), |m| m.seq = SEQ),
+                encoded(ArmStatusT::default(), |m| {
+                    m.seq = SEQ;
+                    m.utime = UTIME;
+                }),
             ),
             (
                 channels::TRIAL_CONTROL,
-                encoded(TrialControlT::default(), |m| m.seq = SEQ),
+                encoded(TrialControlT::default(), |m| {
+                    m.seq = SEQ;
+                    m.utime = UTIME;
+                }),
             ),
-            (channels::ESTOP, encoded(EstopT::default(), |m| m.seq = SEQ)),
+            (
+                channels::ESTOP,
+                encoded(EstopT::default(), |m| {
+                    m.seq = SEQ;
+                    m.utime = UTIME;
+                }),
+            ),
             (
                 channels::HEARTBEAT,
-                encoded(HeartbeatT::default(), |m| m.seq = SEQ),
+                encoded(HeartbeatT::default(), |m| {
+                    m.seq = SEQ;
+                    m.utime = UTIME;
+                }),
             ),
             (
                 channels::WORLD_STATE,
-                encoded(WorldStateT::default(), |m| m.seq = SEQ),
+                encoded(WorldStateT::default(), |m| {
+                    m.seq = SEQ;
+                    m.utime = UTIME;
+                }),
             ),
         ];
         // One of each catalogue channel, no more, no fewer.
@@ -309,6 +359,7 @@ mod tests {
         assert_eq!(names, want);
         for (channel, bytes) in &all {
             assert_eq!(seq_of(bytes), Some(SEQ), "{channel}");
+            assert_eq!(utime_of(bytes), Some(UTIME), "{channel}");
             // And the catalogue type of the channel is the one encoded.
             assert!(
                 matches!(

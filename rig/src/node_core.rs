@@ -12,8 +12,8 @@ use crate::clock::micros;
 use crate::outbox::Outbox;
 use crate::wire::{Code, NodeState};
 
-/// A sequence jump larger than this is taken as a restarted publisher, not as loss.
-pub const MAX_SEQ_GAP: i64 = 1_000_000;
+use crate::seq::SeqStream;
+pub use crate::seq::MAX_SEQ_GAP;
 
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 pub struct Counters {
@@ -82,26 +82,22 @@ impl Beat {
     }
 }
 
-/// Per channel, the last sequence number seen.
+/// Per channel, its publisher's stream ([`crate::seq`]).
 #[derive(Debug, Default, Clone)]
 pub struct SeqGaps {
-    last: HashMap<String, i64>,
+    streams: HashMap<String, SeqStream>,
 }
 
 impl SeqGaps {
-    /// Messages missing between the last `seq` on `channel` and this one (0 for the first, a
-    /// repeat, a step back or a restart).
-    pub fn observe(&mut self, channel: &str, seq: i64) -> i64 {
-        // Checked: sequence numbers are external input, their difference may not fit.
-        let gap = match self.last.get(channel) {
-            Some(&last) => seq
-                .checked_sub(last)
-                .filter(|d| (1..=MAX_SEQ_GAP).contains(d))
-                .map_or(0, |d| d - 1),
-            None => 0,
+    /// How this message (`seq`, sent at `utime`) changes the messages missing on `channel`:
+    /// those skipped before it, or −1 for one counted missing that arrived late (0 for the
+    /// first, a duplicate or a restart).
+    pub fn observe(&mut self, channel: &str, seq: i64, utime: i64) -> i64 {
+        let stream = match self.streams.get_mut(channel) {
+            Some(s) => s,
+            None => self.streams.entry(channel.to_string()).or_default(),
         };
-        self.last.insert(channel.to_string(), seq);
-        gap
+        stream.observe(seq, utime).gap_change()
     }
 }
 
@@ -176,9 +172,13 @@ impl NodeCore {
         self.counters.rejected += 1;
     }
 
-    /// Counts the messages missing before `seq` on `channel`.
-    pub fn observe_seq(&mut self, channel: &str, seq: i64) {
-        self.counters.seq_gaps += self.gaps.observe(channel, seq);
+    /// Counts the messages missing before `seq` (sent at `utime`) on `channel`, or one of
+    /// them arriving late.
+    pub fn observe_seq(&mut self, channel: &str, seq: i64, utime: i64) {
+        self.counters.seq_gaps = self
+            .counters
+            .seq_gaps
+            .saturating_add(self.gaps.observe(channel, seq, utime));
     }
 
     /// Counts one message the node asked to publish: sent, or failed.
@@ -234,17 +234,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn gaps_count_missing_messages_not_restarts() {
+    fn gaps_count_missing_messages_per_channel_not_restarts() {
         let mut g = SeqGaps::default();
-        assert_eq!(g.observe("A", 1), 0);
-        assert_eq!(g.observe("A", 2), 0);
-        assert_eq!(g.observe("A", 5), 2);
-        assert_eq!(g.observe("B", 9), 0, "channels are separate");
-        assert_eq!(g.observe("A", 1), 0, "a restarted publisher");
-        assert_eq!(g.observe("A", 1 + MAX_SEQ_GAP + 1), 0);
-        assert_eq!(g.observe("C", i64::MIN), 0);
+        assert_eq!(g.observe("A", 1, 10), 0);
+        assert_eq!(g.observe("A", 2, 20), 0);
+        assert_eq!(g.observe("A", 5, 50), 2);
+        assert_eq!(g.observe("B", 9, 15), 0, "channels are separate");
+        assert_eq!(g.observe("A", 3, 30), -1, "a late one is no longer missing");
+        assert_eq!(g.observe("A", 1, 60), 0, "a restarted publisher");
+        assert_eq!(g.observe("A", 1 + MAX_SEQ_GAP + 1, 70), 0);
+        assert_eq!(g.observe("C", i64::MIN, 0), 0);
         assert_eq!(
-            g.observe("C", i64::MAX),
+            g.observe("C", i64::MAX, 0),
             0,
             "no overflow on hostile numbers"
         );

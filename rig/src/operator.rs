@@ -631,20 +631,20 @@ impl Node for Operator {
         let seq = match channel {
             c if c == channels::TRIAL_CONTROL => TrialControlT::decode(data).map(|m| {
                 self.trial(&m, now);
-                m.seq
+                (m.seq, m.utime)
             }),
             c if c == channels::MICO_STATUS => ArmStatusT::decode(data).map(|m| {
                 self.robot(&m, now);
-                m.seq
+                (m.seq, m.utime)
             }),
             c if c == channels::WORLD_STATE => WorldStateT::decode(data).map(|m| {
                 self.world(&m, now);
-                m.seq
+                (m.seq, m.utime)
             }),
             _ => return,
         };
         match seq {
-            Ok(s) => self.core.observe_seq(channel, s),
+            Ok((seq, utime)) => self.core.observe_seq(channel, seq, utime),
             Err(_) => self.core.decode_error(),
         }
     }

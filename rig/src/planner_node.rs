@@ -143,7 +143,8 @@ impl PlannerNode {
 
     pub fn on_trial_control(&mut self, m: &TrialControlT) {
         self.core.received();
-        self.core.observe_seq(channels::TRIAL_CONTROL, m.seq);
+        self.core
+            .observe_seq(channels::TRIAL_CONTROL, m.seq, m.utime);
         match (
             Controller::from_code(m.controller),
             Gain::new(m.arbitration_gain),
@@ -172,7 +173,7 @@ impl PlannerNode {
     /// Plans one sample; `None` if it is refused (counted).
     pub fn on_hand_pose(&mut self, m: &HandPoseT, now: i64) -> Option<Outputs> {
         self.core.received();
-        self.core.observe_seq(channels::HAND_POSE, m.seq);
+        self.core.observe_seq(channels::HAND_POSE, m.seq, m.utime);
         let sample = match sample_of(m) {
             Ok(s) => s,
             Err(_) => {

@@ -219,7 +219,7 @@ impl Node for TrialRunner {
             self.core.decode_error();
             return;
         };
-        self.core.observe_seq(channel, w.seq);
+        self.core.observe_seq(channel, w.seq, w.utime);
         let State::Running { started, reset } = self.state else {
             return;
         };

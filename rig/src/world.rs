@@ -318,7 +318,7 @@ impl Node for World {
         let changed = match channel {
             c if c == channels::TRIAL_CONTROL => match TrialControlT::decode(data) {
                 Ok(m) => {
-                    self.core.observe_seq(channel, m.seq);
+                    self.core.observe_seq(channel, m.seq, m.utime);
                     self.trial(&m, now);
                     true
                 }
@@ -329,7 +329,7 @@ impl Node for World {
             },
             c if c == channels::HAND_POSE => match lcmtypes::decode_hand_pose(data) {
                 Ok(m) => {
-                    self.core.observe_seq(channel, m.seq);
+                    self.core.observe_seq(channel, m.seq, m.utime);
                     self.hand(&m);
                     false
                 }
@@ -340,7 +340,7 @@ impl Node for World {
             },
             c if c == channels::MICO_STATUS => match ArmStatusT::decode(data) {
                 Ok(m) => {
-                    self.core.observe_seq(channel, m.seq);
+                    self.core.observe_seq(channel, m.seq, m.utime);
                     self.arm(&m, now).is_some()
                 }
                 Err(_) => {

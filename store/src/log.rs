@@ -78,7 +78,12 @@ pub struct PublisherLoss {
     pub publisher: String,
     pub channel: String,
     pub received: u64,
+    /// Messages missing in its sequence numbers (net of those that arrived late).
     pub seq_gaps: u64,
+    /// Messages that arrived after later ones (a reordering link).
+    pub late: u64,
+    /// Messages received twice (a duplicating link).
+    pub duplicates: u64,
 }
 
 /// One node's heartbeats against what was received from it (`log_nodes`).
@@ -97,6 +102,12 @@ pub struct NodeLoss {
     pub lost: u64,
     /// Its last heartbeat heard said STOPPING.
     pub farewell: bool,
+    /// µs its clock was ahead of the orchestrator's at the end (less the least delay, over its
+    /// last eight heartbeats: `rig::clock::ClockOffset`), and the least and the most over the
+    /// session.
+    pub clock_ahead_us: Option<i64>,
+    pub clock_ahead_least_us: Option<i64>,
+    pub clock_ahead_most_us: Option<i64>,
 }
 
 /// The decoded columns of a message during a run.
@@ -300,21 +311,24 @@ impl Store {
                 .await?;
             for p in &s.publishers {
                 sqlx::query(
-                    "INSERT INTO log_publishers (session_id, publisher, channel, received, seq_gaps) \
-                     VALUES (?, ?, ?, ?, ?)",
+                    "INSERT INTO log_publishers (session_id, publisher, channel, received, seq_gaps, \
+                     late, duplicates) VALUES (?, ?, ?, ?, ?, ?, ?)",
                 )
                 .bind(session_id)
                 .bind(&p.publisher)
                 .bind(&p.channel)
                 .bind(p.received as i64)
                 .bind(p.seq_gaps as i64)
+                .bind(p.late as i64)
+                .bind(p.duplicates as i64)
                 .execute(&mut *tx)
                 .await?;
             }
             for n in &s.nodes {
                 sqlx::query(
                     "INSERT INTO log_nodes (session_id, node, heartbeats, first_out, messages_out, \
-                     received, lost, farewell) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                     received, lost, farewell, clock_ahead_us, clock_ahead_least_us, \
+                     clock_ahead_most_us) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 )
                 .bind(session_id)
                 .bind(&n.node)
@@ -324,6 +338,9 @@ impl Store {
                 .bind(n.received as i64)
                 .bind(n.lost as i64)
                 .bind(n.farewell)
+                .bind(n.clock_ahead_us)
+                .bind(n.clock_ahead_least_us)
+                .bind(n.clock_ahead_most_us)
                 .execute(&mut *tx)
                 .await?;
             }
@@ -751,6 +768,8 @@ mod tests {
                 channel: "GRASP_PLAN".into(),
                 received: 9,
                 seq_gaps: lost,
+                late: 1,
+                duplicates: 2,
             }],
             nodes: vec![NodeLoss {
                 node: "planner".into(),
@@ -760,6 +779,9 @@ mod tests {
                 received: 11,
                 lost: 1,
                 farewell: true,
+                clock_ahead_us: Some(80_000),
+                clock_ahead_least_us: Some(-3),
+                clock_ahead_most_us: None,
             }],
             ..LogStats::default()
         };
@@ -768,14 +790,26 @@ mod tests {
         let q = s
             .query_read_only(
                 "SELECT l.lost, l.socket_overflow IS NULL, (SELECT count(*) FROM log_publishers), \
-                 (SELECT sum(seq_gaps) FROM log_publishers), (SELECT lost FROM log_nodes) \
+                 (SELECT sum(seq_gaps) FROM log_publishers), (SELECT lost FROM log_nodes), \
+                 (SELECT late + 10 * duplicates FROM log_publishers), \
+                 (SELECT clock_ahead_us FROM log_nodes), \
+                 (SELECT clock_ahead_most_us IS NULL FROM log_nodes) \
                  FROM log_stats l",
             )
             .unwrap();
         use crate::Value::Integer;
         assert_eq!(
             q.rows[0],
-            vec![Integer(1), Integer(1), Integer(1), Integer(1), Integer(1)]
+            vec![
+                Integer(1),
+                Integer(1),
+                Integer(1),
+                Integer(1),
+                Integer(1),
+                Integer(21),
+                Integer(80_000),
+                Integer(1)
+            ]
         );
     }
 }

@@ -56,7 +56,7 @@ impl LogSink {
         self.ledger
             .lock()
             .unwrap_or_else(|e| e.into_inner())
-            .observe(channel, data);
+            .observe(channel, data, recv_utime);
         let m = LoggedMessage {
             session_id: self.session_id,
             run_id,

@@ -3,9 +3,11 @@
 //! node's `messages_out`, so what was lost on the way is counted per publisher, never hidden.
 //!
 //! [`LossLedger`] sees every message the session received, in order, and keeps:
-//! - per publisher and channel, the messages received and the gaps in their sequence numbers
-//!   (a forward jump of more than one; a step back or a jump over [`MAX_SEQ_GAP`] is a
-//!   restarted publisher, not loss);
+//! - per publisher and channel, the messages received and the gaps in their sequence numbers,
+//!   as [`rig::seq`] reads them: a forward jump of more than one counts the skipped as
+//!   missing, one of them arriving late (a reordering link) takes its gap back, a repeat is a
+//!   duplicate, a step back to a newer message or a jump over `MAX_SEQ_GAP` is a restarted
+//!   publisher, not loss;
 //! - per node that sends heartbeats, what it said it published before its last heartbeat heard
 //!   (`messages_out`) against what was received from it before that heartbeat; the difference
 //!   is what it published that never arrived. When its first heartbeat (seq 1) was heard the
@@ -26,8 +28,9 @@ use std::collections::BTreeMap;
 use lcm::Message;
 use lcmtypes::channels;
 use lcmtypes::telestudy::{EstopT, HeartbeatT};
-use rig::node_core::MAX_SEQ_GAP;
+use rig::clock::ClockOffset;
 use rig::role::Role;
+use rig::seq::SeqStream;
 use rig::wire::{Code, NodeState};
 use store::{NodeLoss, PublisherLoss};
 
@@ -69,8 +72,7 @@ const FIRST_BEAT: i64 = 1;
 #[derive(Debug, Clone, Default)]
 struct Stream {
     received: u64,
-    last_seq: Option<i64>,
-    gaps: u64,
+    seq: SeqStream,
 }
 
 /// A node's heartbeats: the first heard and the last, each with what had been received from
@@ -103,11 +105,31 @@ pub struct LossLedger {
     streams: BTreeMap<String, BTreeMap<String, Stream>>,
     received_from: BTreeMap<String, u64>,
     nodes: BTreeMap<String, Beats>,
+    /// Per node, its clock against the receiver's (kept across its restarts: same host).
+    clocks: BTreeMap<String, NodeClock>,
+}
+
+/// A node's clock over a session: the estimate now, and the least and the most it was.
+#[derive(Debug, Clone, Copy, Default)]
+struct NodeClock {
+    offset: ClockOffset,
+    least: i64,
+    most: i64,
+}
+
+impl NodeClock {
+    fn observe(&mut self, sent: i64, received: i64) {
+        self.offset.observe(sent, received);
+        let now = self.offset.ahead_us().unwrap_or(0);
+        let first = self.offset.samples() == 1;
+        self.least = if first { now } else { self.least.min(now) };
+        self.most = if first { now } else { self.most.max(now) };
+    }
 }
 
 impl LossLedger {
-    /// One received message, in the order received.
-    pub fn observe(&mut self, channel: &str, data: &[u8]) {
+    /// One message received at `recv_utime` (the receiver's clock), in the order received.
+    pub fn observe(&mut self, channel: &str, data: &[u8], recv_utime: i64) {
         // A heartbeat names its publisher: decoded once, for both.
         let beat = if channel == channels::HEARTBEAT {
             match HeartbeatT::decode(data) {
@@ -127,6 +149,14 @@ impl LossLedger {
         let before = self.received_from.get(from.as_ref()).copied().unwrap_or(0);
         if let Some(h) = &beat {
             self.beat(&from, h, before);
+            match self.clocks.get_mut(from.as_ref()) {
+                Some(c) => c.observe(h.utime, recv_utime),
+                None => self
+                    .clocks
+                    .entry(from.to_string())
+                    .or_default()
+                    .observe(h.utime, recv_utime),
+            }
         }
         let channels = match self.streams.get_mut(from.as_ref()) {
             Some(c) => c,
@@ -137,17 +167,9 @@ impl LossLedger {
             None => channels.entry(channel.to_string()).or_default(),
         };
         s.received += 1;
-        if let Some(seq) = rig::monitor::seq_of(data) {
-            if let Some(last) = s.last_seq {
-                // Checked: sequence numbers are external input.
-                if let Some(d) = seq
-                    .checked_sub(last)
-                    .filter(|d| (2..=MAX_SEQ_GAP).contains(d))
-                {
-                    s.gaps += (d - 1) as u64;
-                }
-            }
-            s.last_seq = Some(seq);
+        if let (Some(seq), Some(utime)) = (rig::monitor::seq_of(data), rig::monitor::utime_of(data))
+        {
+            s.seq.observe(seq, utime);
         }
         match self.received_from.get_mut(from.as_ref()) {
             Some(n) => *n += 1,
@@ -236,7 +258,9 @@ impl LossLedger {
                     publisher: publisher.clone(),
                     channel: channel.clone(),
                     received: s.received,
-                    seq_gaps: s.gaps,
+                    seq_gaps: s.seq.gaps,
+                    late: s.seq.late,
+                    duplicates: s.seq.duplicates,
                 })
             })
             .collect()
@@ -246,14 +270,20 @@ impl LossLedger {
     pub fn nodes(&self) -> Vec<NodeLoss> {
         self.nodes
             .iter()
-            .map(|(node, b)| NodeLoss {
-                node: node.clone(),
-                heartbeats: b.count,
-                first_out: b.first_out,
-                messages_out: b.last_out,
-                received: b.last_received - b.first_received,
-                lost: b.lost(),
-                farewell: b.farewell,
+            .map(|(node, b)| {
+                let clock = self.clocks.get(node);
+                NodeLoss {
+                    node: node.clone(),
+                    heartbeats: b.count,
+                    first_out: b.first_out,
+                    messages_out: b.last_out,
+                    received: b.last_received - b.first_received,
+                    lost: b.lost(),
+                    farewell: b.farewell,
+                    clock_ahead_us: clock.and_then(|c| c.offset.ahead_us()),
+                    clock_ahead_least_us: clock.map(|c| c.least),
+                    clock_ahead_most_us: clock.map(|c| c.most),
+                }
             })
             .collect()
     }
@@ -264,7 +294,7 @@ impl LossLedger {
         self.streams
             .iter()
             .map(|(publisher, channels)| {
-                let gaps = channels.values().map(|s| s.gaps).sum::<u64>();
+                let gaps = channels.values().map(|s| s.seq.gaps).sum::<u64>();
                 gaps.max(self.nodes.get(publisher).map_or(0, Beats::lost))
             })
             .fold(0u64, u64::saturating_add)
@@ -303,13 +333,15 @@ mod tests {
         l.observe(
             channels::HEARTBEAT,
             &beat("planner", 1, 0, NodeState::Running),
+            0,
         );
         for s in plans {
-            l.observe(channels::GRASP_PLAN, &plan(*s));
+            l.observe(channels::GRASP_PLAN, &plan(*s), 0);
         }
         l.observe(
             channels::HEARTBEAT,
             &beat("planner", 2, out, NodeState::Stopping),
+            0,
         );
         l
     }
@@ -340,6 +372,21 @@ mod tests {
     }
 
     #[test]
+    fn a_reordered_link_loses_nothing_and_a_duplicating_one_adds_nothing() {
+        // 3 overtaken by 4 (late, not lost); 5 twice.
+        let l = planner(&[1, 2, 4, 3, 5, 5], 6);
+        assert_eq!(l.lost(), 0);
+        let p = l
+            .publishers()
+            .into_iter()
+            .find(|p| p.channel == channels::GRASP_PLAN)
+            .unwrap();
+        assert_eq!((p.received, p.seq_gaps, p.late, p.duplicates), (6, 0, 1, 1));
+        // A loss among them is still one.
+        assert_eq!(planner(&[1, 4, 3, 5, 5], 6).lost(), 1);
+    }
+
+    #[test]
     fn a_trailing_loss_only_the_heartbeat_sees_is_counted() {
         // Plans 4 and 5 never arrived; no later plan reveals the gap, the farewell does.
         let l = planner(&[1, 2, 3], 6);
@@ -350,7 +397,7 @@ mod tests {
     #[test]
     fn a_gap_after_the_last_heartbeat_is_counted_by_sequence() {
         let mut l = planner(&[1, 2, 3], 4);
-        l.observe(channels::GRASP_PLAN, &plan(7));
+        l.observe(channels::GRASP_PLAN, &plan(7), 0);
         assert_eq!(l.lost(), 3);
     }
 
@@ -358,7 +405,7 @@ mod tests {
     fn restarts_and_hostile_sequence_numbers_are_not_loss() {
         let mut l = LossLedger::default();
         for s in [5, 6, 1, 2, i64::MAX, i64::MIN, 3] {
-            l.observe(channels::GRASP_PLAN, &plan(s));
+            l.observe(channels::GRASP_PLAN, &plan(s), 0);
         }
         assert_eq!(l.lost(), 0);
         // A node whose counters went back (restarted) starts a new window; the old one's
@@ -367,10 +414,12 @@ mod tests {
         l.observe(
             channels::HEARTBEAT,
             &beat("planner", 1, 0, NodeState::Running),
+            0,
         );
         l.observe(
             channels::HEARTBEAT,
             &beat("planner", 2, 1, NodeState::Running),
+            0,
         );
         assert_eq!(l.nodes()[0].lost, 2);
         assert!(!l.all_farewells(&[]));
@@ -381,15 +430,17 @@ mod tests {
     fn what_a_node_sent_just_before_its_first_heartbeat_is_in_its_count() {
         // The first plan went out in the same burst as heartbeat 1, which does not count it.
         let mut l = LossLedger::default();
-        l.observe(channels::GRASP_PLAN, &plan(1));
+        l.observe(channels::GRASP_PLAN, &plan(1), 0);
         l.observe(
             channels::HEARTBEAT,
             &beat("planner", 1, 0, NodeState::Running),
+            0,
         );
-        l.observe(channels::GRASP_PLAN, &plan(2));
+        l.observe(channels::GRASP_PLAN, &plan(2), 0);
         l.observe(
             channels::HEARTBEAT,
             &beat("planner", 2, 3, NodeState::Stopping),
+            0,
         );
         assert_eq!(l.lost(), 0);
         let n = &l.nodes()[0];
@@ -399,20 +450,47 @@ mod tests {
         l.observe(
             channels::HEARTBEAT,
             &beat("planner", 7, 40, NodeState::Running),
+            0,
         );
-        l.observe(channels::GRASP_PLAN, &plan(30));
+        l.observe(channels::GRASP_PLAN, &plan(30), 0);
         l.observe(
             channels::HEARTBEAT,
             &beat("planner", 8, 43, NodeState::Running),
+            0,
         );
         assert_eq!((l.nodes()[0].received, l.lost()), (2, 1));
     }
 
     #[test]
+    fn each_node_s_clock_is_estimated_from_its_heartbeats_across_its_restarts() {
+        let mut l = LossLedger::default();
+        let at = |seq: i64, utime: i64| {
+            HeartbeatT {
+                utime,
+                seq,
+                node: "tracker".into(),
+                ..HeartbeatT::default()
+            }
+            .encode()
+            .unwrap()
+        };
+        // 80 ms ahead, delays 2 and 0.5 ms; then restarted (seq 1 again), still ahead.
+        l.observe(channels::HEARTBEAT, &at(1, 1_080_000), 1_002_000);
+        l.observe(channels::HEARTBEAT, &at(2, 2_080_000), 2_000_500);
+        l.observe(channels::HEARTBEAT, &at(1, 3_080_000), 3_001_000);
+        let n = &l.nodes()[0];
+        assert_eq!(n.clock_ahead_us, Some(79_500));
+        assert_eq!(
+            (n.clock_ahead_least_us, n.clock_ahead_most_us),
+            (Some(78_000), Some(79_500))
+        );
+    }
+
+    #[test]
     fn undecodable_and_foreign_messages_are_not_attributed() {
         let mut l = LossLedger::default();
-        l.observe("LCM_SELF_TEST", b"self test");
-        l.observe(channels::HEARTBEAT, b"\x00\x01");
+        l.observe("LCM_SELF_TEST", b"self test", 0);
+        l.observe(channels::HEARTBEAT, b"\x00\x01", 0);
         assert!(l.publishers().is_empty());
         assert_eq!(l.lost(), 0);
     }

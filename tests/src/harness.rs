@@ -104,10 +104,20 @@ pub fn isolated(name: &str, body: impl FnOnce(&TestNet)) {
     let exe = std::env::current_exe().expect("test binary path");
     // setpriv: unshare dies with this test thread. --pid --fork --kill-child: the re-run test
     // is the namespace's init, so everything it started dies with it, grandchildren included.
+    // --mount-proc: a /proc of that PID namespace, so /proc/<pid> of a child is the child's
+    // (the LAN's hosts are entered through /proc/<pid>/ns/net).
     let out = Command::new("setpriv")
         .args(["--pdeathsig", "KILL", "--", "unshare"])
         .args(args)
-        .args(["--pid", "--fork", "--kill-child", "--", "sh", "-c"])
+        .args([
+            "--pid",
+            "--fork",
+            "--kill-child",
+            "--mount-proc",
+            "--",
+            "sh",
+            "-c",
+        ])
         .arg(format!(
             "{NETNS_SETUP} && exec timeout -k 5 {NETNS_TIMEOUT_SECS} \"$0\" \"$@\""
         ))

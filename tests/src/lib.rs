@@ -7,6 +7,8 @@
 //!   lcm-logger, lcm-logplayer) driven from tests.
 //! - [`torture_types`]: Rust types generated from `tests/lcm/*.lcm`, the generator's torture
 //!   set; [`lcm15_types`]: from `tests/lcm15/*.lcm`, the LCM 1.5 constructs.
+//! - [`lan`]: a lab LAN of network namespaces, joined by an impairing userspace switch
+//!   (`lan-relay`), for the rig's tests across hosts.
 //! - [`kinova`](mod@kinova): the stand-in Kinova SDK laid out for `--kinova-sdk`, its call log.
 //! - [`bench`](mod@bench): what the benchmarks share.
 //! - [`fixtures`]: what the study's end-to-end tests share (`tests/tests/session.rs`,
@@ -19,6 +21,7 @@ pub mod camera;
 pub mod fixtures;
 pub mod harness;
 pub mod kinova;
+pub mod lan;
 pub mod reference;
 
 /// What the benchmarks share.

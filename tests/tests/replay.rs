@@ -420,3 +420,58 @@ fn the_replay_view_steps_and_seeks_and_its_estop_reaches_the_bus() {
         );
     });
 }
+
+/// The `stale_refused=N` a MICO driver's heartbeat reports (0 when it says none).
+fn stale_refused(detail: &str) -> u64 {
+    detail
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("stale_refused="))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_replay_started_before_a_driver_is_refused_by_it_and_counted() {
+    multicast_test!(|net| {
+        use lcmtypes::telestudy::{ArmStatusT, HeartbeatT};
+        use telestudy_tests::bus::{decoded, Tap};
+        let dir = tempfile::tempdir().unwrap();
+        let (db, trial, _) = one_trial_study(dir.path());
+        let tap = Tap::new(net);
+        // The live driver's status is stamped from now on; the replayed one's in the log.
+        let started = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_micros() as i64;
+        let mut kids = Children::new();
+        // The replay first, over and over: no driver answers yet, so nothing stops it.
+        kids.spawn(
+            "replay",
+            telestudy(&["replay", "--db", s(&db), "--trial", &trial, "--loop"])
+                .args(["--lcm-url", &net.url])
+                .stdout(Stdio::null()),
+        );
+        tap.until("replayed commands", |seen| {
+            seen.iter().any(|m| m.channel == channels::MICO_COMMAND)
+        });
+        // Then the driver, which hears the replayed commands (and the replayed planner's
+        // heartbeats, hours old: no correction) and refuses every one as stale.
+        kids.spawn(
+            "mico",
+            telestudy(&["node", "mico", "--sim", "--lcm-url", &net.url]).stdout(Stdio::null()),
+        );
+        tap.until("the driver counting stale commands", |seen| {
+            decoded::<HeartbeatT>(seen, channels::HEARTBEAT)
+                .iter()
+                .any(|h| h.node == "mico" && stale_refused(&h.detail) >= 20)
+        });
+        let statuses = tap.decoded::<ArmStatusT>(channels::MICO_STATUS);
+        let mine: Vec<_> = statuses.iter().filter(|s| s.utime >= started).collect();
+        assert!(!mine.is_empty(), "the live driver's status");
+        assert!(
+            mine.iter()
+                .all(|s| s.last_command_seq == -1 && s.state != ArmStatusT::STATE_MOVING),
+            "the live arm took a replayed command"
+        );
+    });
+}

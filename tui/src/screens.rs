@@ -472,6 +472,11 @@ fn bus_panel(s: &SessionView, area: Rect, buf: &mut Buffer) {
         };
         spans.push(Span::raw(format!("{} ", n.name)));
         spans.push(Span::styled(format!("{mark} "), style));
+        // A clock off from the orchestrator's beyond the bound: its utimes, and the planner's
+        // stale check, are off by as much.
+        if let Some(ms) = n.clock_ahead_ms.filter(|ms| ms.abs() > s.max_clock_skew_ms) {
+            spans.push(Span::styled(format!("clock {ms:+.0}ms "), BAD));
+        }
     }
     lines.push(Line::from(spans));
     lines.push(Line::styled(

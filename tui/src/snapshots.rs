@@ -138,8 +138,11 @@ fn running() -> SessionView {
                 required: *n != "world",
                 present: true,
                 detail: "running".into(),
+                // The camera PC 80 ms ahead: beyond the bound, shown as bad.
+                clock_ahead_ms: Some(if *n == "tracker" { 80.4 } else { -0.3 }),
             })
             .collect(),
+        max_clock_skew_ms: 20.0,
         missing: vec![],
         log: vec!["trial 4: started".into()],
         lost: 3,

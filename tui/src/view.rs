@@ -152,6 +152,8 @@ pub struct NodeRow {
     pub present: bool,
     /// What the node last said (its state, its detail).
     pub detail: String,
+    /// Milliseconds its clock is ahead of the orchestrator's, once a heartbeat came.
+    pub clock_ahead_ms: Option<f64>,
 }
 
 /// Everything the session screen shows.
@@ -172,6 +174,8 @@ pub struct SessionView {
     pub world: Option<WorldView>,
     pub channels: Vec<ChannelRow>,
     pub nodes: Vec<NodeRow>,
+    /// How far a node's clock may be from the orchestrator's (beyond: shown, as bad).
+    pub max_clock_skew_ms: f64,
     /// Required nodes without a recent heartbeat.
     pub missing: Vec<String>,
     /// The last things that happened (refusals, commits), newest last.

@@ -29,6 +29,20 @@ pub struct NodeArgs {
     /// Exit when the parent process goes away (the supervisor passes it to its children).
     #[arg(long)]
     pub exit_with_parent: bool,
+    /// This node's clock runs this many milliseconds ahead of the host's (negative: behind):
+    /// a PC whose clock is off, to rehearse `rig check` and the session's clock record.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, value_parser = clock_offset)]
+    pub clock_offset_ms: f64,
+}
+
+/// Milliseconds within a day either way.
+fn clock_offset(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|e| format!("{e}"))?;
+    if v.is_finite() && v.abs() <= 86_400_000.0 {
+        Ok(v)
+    } else {
+        Err("must be within ± 86400000 ms".into())
+    }
 }
 
 #[derive(Debug, Subcommand)]
@@ -210,13 +224,22 @@ pub enum Source {
 impl NodeArgs {
     /// The clock the node runs on: the wall clock, or the rig's scaled clock.
     pub fn clock(&self) -> anyhow::Result<Box<dyn Clock>> {
-        if self.time_scale == 1.0 && self.time_epoch.is_none() {
-            return Ok(Box::new(WallClock));
+        let clock: Box<dyn Clock> = if self.time_scale == 1.0 && self.time_epoch.is_none() {
+            Box::new(WallClock)
+        } else {
+            let epoch = self.time_epoch.unwrap_or_else(|| WallClock.now_utime());
+            Box::new(
+                ScaledClock::new(epoch, self.time_scale)
+                    .ok_or_else(|| anyhow::anyhow!("invalid time scale {}", self.time_scale))?,
+            )
+        };
+        if self.clock_offset_ms == 0.0 {
+            return Ok(clock);
         }
-        let epoch = self.time_epoch.unwrap_or_else(|| WallClock.now_utime());
-        let c = ScaledClock::new(epoch, self.time_scale)
-            .ok_or_else(|| anyhow::anyhow!("invalid time scale {}", self.time_scale))?;
-        Ok(Box::new(c))
+        Ok(Box::new(rig::clock::OffsetClock {
+            inner: clock,
+            ahead_us: (self.clock_offset_ms * 1000.0).round() as i64,
+        }))
     }
 
     /// These options as arguments for a child process (with the rig's common epoch).
@@ -231,6 +254,13 @@ impl NodeArgs {
                 self.time_scale.to_string(),
                 "--time-epoch".to_string(),
                 epoch.to_string(),
+            ]);
+        }
+        if self.clock_offset_ms != 0.0 {
+            // The whole PC's clock is off: every node on it.
+            v.extend([
+                "--clock-offset-ms".to_string(),
+                self.clock_offset_ms.to_string(),
             ]);
         }
         v

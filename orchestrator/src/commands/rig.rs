@@ -293,6 +293,13 @@ pub struct CheckArgs {
     /// The largest clock difference between a node's host and this one, ms.
     #[arg(long, default_value_t = rig::check::Bounds::default().max_clock_skew_ms, value_parser = positive_ms)]
     pub max_clock_skew_ms: f64,
+    /// A simulated rig run faster than the wall clock (`rig up --sim --time-scale`): judge
+    /// its clocks on its scaled clock (with its --time-epoch).
+    #[arg(long, default_value_t = 1.0, value_parser = crate::cli::positive_scale)]
+    pub time_scale: f64,
+    /// With --time-scale: the instant (µs since the epoch) the rig's scaled clocks agree on.
+    #[arg(long)]
+    pub time_epoch: Option<i64>,
 }
 
 fn positive_ms(s: &str) -> Result<f64, String> {
@@ -311,6 +318,8 @@ impl CheckArgs {
             hosts: 1,
             expect: rig::check::CheckConfig::default().expected_nodes,
             max_clock_skew_ms: rig::check::Bounds::default().max_clock_skew_ms,
+            time_scale: 1.0,
+            time_epoch: None,
         }
     }
 }
@@ -326,5 +335,11 @@ pub fn check(args: &CheckArgs) -> anyhow::Result<Vec<rig::check::Check>> {
         ..Default::default()
     };
     cfg.bounds.max_clock_skew_ms = args.max_clock_skew_ms;
-    Ok(rig::check::run(&lcm, &url, &WallClock, &cfg)?)
+    if args.time_scale == 1.0 && args.time_epoch.is_none() {
+        return Ok(rig::check::run(&lcm, &url, &WallClock, &cfg)?);
+    }
+    let epoch = args.time_epoch.unwrap_or_else(|| WallClock.now_utime());
+    let clock = rig::clock::ScaledClock::new(epoch, args.time_scale)
+        .ok_or_else(|| anyhow::anyhow!("invalid time scale {}", args.time_scale))?;
+    Ok(rig::check::run(&lcm, &url, &clock, &cfg)?)
 }

@@ -33,9 +33,17 @@ pub enum SessionCommand {
         /// Headless: trials start by themselves and the simulated operator answers (--sim).
         #[arg(long)]
         auto: bool,
+        /// With --sim: the simulated rig's nodes already run on the LAN (`rig up --sim` or
+        /// `node …` on the other hosts, with the same --time-scale and --time-epoch); start
+        /// none here.
+        #[arg(long, requires = "sim", conflicts_with = "lockstep")]
+        remote: bool,
         /// Run time this many times faster than the wall clock (--sim).
         #[arg(long, default_value_t = 1.0, value_parser = positive_scale)]
         time_scale: f64,
+        /// With --remote: the instant (µs since the epoch) the rig's scaled clocks agree on.
+        #[arg(long, requires = "remote")]
+        time_epoch: Option<i64>,
         /// LCM URL; default: $LCM_DEFAULT_URL, else liblcm's default (udpm, ttl=0).
         #[arg(long, value_parser = lcm::Url::parse)]
         lcm_url: Option<lcm::Url>,
@@ -207,8 +215,10 @@ pub fn run(c: SessionCommand) -> anyhow::Result<()> {
             participant,
             sim,
             lockstep,
+            remote,
             auto,
             time_scale,
+            time_epoch,
             lcm_url,
             skip_rig_check,
             console: console_args,
@@ -219,6 +229,11 @@ pub fn run(c: SessionCommand) -> anyhow::Result<()> {
             );
             let rig = match (sim, lockstep) {
                 (true, true) => Rig::Lockstep,
+                (true, false) if remote => Rig::Remote {
+                    url: lcm_url,
+                    time_scale,
+                    epoch: time_epoch,
+                },
                 (true, false) => Rig::Sim {
                     url: lcm_url,
                     time_scale,
@@ -285,6 +300,9 @@ pub fn run(c: SessionCommand) -> anyhow::Result<()> {
             });
             let _ = printer.join();
             let s = r?;
+            if let Some(line) = s.clock_line() {
+                outln!("{line}");
+            }
             outln!(
                 "{participant}: {} trials committed, {} to go; {}{}",
                 s.committed,

@@ -210,6 +210,7 @@ pub(super) fn session_view(
             required: true,
             present: !missing.contains(n),
             detail: String::new(),
+            clock_ahead_ms: None,
         })
         .collect();
     if let Some(b) = &live.bus {
@@ -220,12 +221,16 @@ pub(super) fn session_view(
                 None => state.to_string(),
             };
             match nodes.iter_mut().find(|r| r.name == n.node) {
-                Some(r) => r.detail = detail,
+                Some(r) => {
+                    r.detail = detail;
+                    r.clock_ahead_ms = n.clock_ahead_ms;
+                }
                 None if n.node != rig::role::Role::Orchestrator.name() => nodes.push(NodeRow {
                     name: n.node.clone(),
                     required: false,
                     present: n.beat_age_s < p.rig.heartbeat_timeout_s,
                     detail,
+                    clock_ahead_ms: n.clock_ahead_ms,
                 }),
                 None => {}
             }
@@ -278,6 +283,7 @@ pub(super) fn session_view(
                 .collect()
         }),
         nodes,
+        max_clock_skew_ms: rig::check::MAX_CLOCK_SKEW_MS,
         missing,
         log: log.iter().cloned().collect(),
     }
@@ -609,6 +615,7 @@ mod tests {
             node: name.into(),
             state,
             beat_age_s,
+            clock_ahead_ms: None,
             heartbeat: HeartbeatT::default(),
         }
     }

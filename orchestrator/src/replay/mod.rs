@@ -18,6 +18,8 @@ use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::time::{Duration, Instant};
 
 use lcmtypes::channels;
+use rig::clock::{Clock, WallClock};
+use rig::monitor::UTIME_BYTES;
 use store::{MessageScope, Store, StoredMessage, TrialSummary};
 
 pub use player::{frame_starts, Control, Pace, PlayState, Player};
@@ -36,7 +38,9 @@ pub struct ReplayConfig {
     pub repeat: bool,
     /// Start paused (and wait for commands).
     pub paused: bool,
-    /// Replay arm commands even where a live arm driver answers (`--to-live-arm`).
+    /// Replay arm commands even where a live arm driver answers (`--to-live-arm`), stamped
+    /// with the time they are sent (a driver refuses commands older than its watchdog period:
+    /// without this, a driver that starts during the replay refuses every replayed one).
     pub to_live_arm: bool,
 }
 
@@ -96,6 +100,8 @@ pub struct Replay {
     pub player: Player,
     lcm: lcm::Lcm,
     pub published: u64,
+    /// Stamp MICO_COMMAND and ESTOP with the time they are sent (`--to-live-arm`).
+    restamp_commands: bool,
 }
 
 impl Replay {
@@ -144,6 +150,7 @@ impl Replay {
             player,
             lcm,
             published: 0,
+            restamp_commands: c.to_live_arm,
         })
     }
 
@@ -161,7 +168,14 @@ impl Replay {
             if stop.load(Ordering::SeqCst) {
                 return Ok(());
             }
-            self.lcm.publish_raw(&m.channel, &m.payload)?;
+            let commands = m.channel == channels::MICO_COMMAND || m.channel == channels::ESTOP;
+            if self.restamp_commands && commands && m.payload.len() >= UTIME_BYTES.end {
+                let mut p = m.payload.clone();
+                p[UTIME_BYTES].copy_from_slice(&WallClock.now_utime().to_be_bytes());
+                self.lcm.publish_raw(&m.channel, &p)?;
+            } else {
+                self.lcm.publish_raw(&m.channel, &m.payload)?;
+            }
             self.published += 1;
         }
         Ok(())

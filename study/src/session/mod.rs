@@ -1,7 +1,8 @@
 //! An operator's session: the [`Engine`] as a rig node ([`SessionNode`]), driven by the `--auto`
 //! pilot or by commands (the line console, the terminal UI), logging every message, on one of
-//! three rigs: nodes already on the LAN (`Live`), the simulated rig as child processes
-//! (`Sim`), or the simulated rig in this process in virtual time (`Lockstep`).
+//! four rigs: nodes already on the LAN (`Live`), the simulated rig's nodes already on the LAN
+//! (`Remote`), the simulated rig as child processes (`Sim`), or the simulated rig in this
+//! process in virtual time (`Lockstep`).
 //!
 //! Resume: a session continues at the participant's first trial not committed; a run left
 //! `running` by an orchestrator that died is marked aborted (its messages stay) and the trial
@@ -41,6 +42,14 @@ pub enum Rig {
     },
     /// Nodes already on the LAN.
     Live { url: Option<lcm::Url> },
+    /// The simulated rig's nodes already on the LAN (`rig up --sim` or `node …` on other
+    /// hosts): the simulated world judges, the simulated operator may answer, and this
+    /// process starts no node. Their scaled clocks must share `epoch` (µs since the epoch).
+    Remote {
+        url: Option<lcm::Url>,
+        time_scale: f64,
+        epoch: Option<i64>,
+    },
 }
 
 /// How a session is driven.
@@ -130,9 +139,33 @@ pub struct SessionSummary {
     pub lost: u64,
     /// Datagrams the listening socket dropped; `None` without a socket (lockstep).
     pub socket_overflow: Option<u64>,
+    /// Nodes whose clock was off from this host's beyond `rig::check::MAX_CLOCK_SKEW_MS` at
+    /// some point, with the furthest it was (µs ahead; negative: behind).
+    pub clocks_off: Vec<(String, i64)>,
 }
 
 impl SessionSummary {
+    /// "clock: tracker was 79.1 ms ahead of this host, …", if a node's clock was off.
+    pub fn clock_line(&self) -> Option<String> {
+        (!self.clocks_off.is_empty()).then(|| {
+            let each: Vec<String> = self
+                .clocks_off
+                .iter()
+                .map(|(node, us)| {
+                    let ms = *us as f64 / 1000.0;
+                    let way = if ms >= 0.0 { "ahead of" } else { "behind" };
+                    format!("{node} was {:.1} ms {way} this host", ms.abs())
+                })
+                .collect();
+            format!(
+                "clock: {} (beyond ± {} ms: its utimes in the log, and what the planner judged \
+                 stale, are off by as much; see log_nodes.clock_ahead_us)",
+                each.join(", "),
+                rig::check::MAX_CLOCK_SKEW_MS
+            )
+        })
+    }
+
     /// "N messages logged (D dropped, L lost[; the socket overflowed O times])".
     pub fn log_line(&self) -> String {
         format!(
@@ -226,6 +259,23 @@ fn drain_farewells(lcm: &lcm::Lcm, sink: &LogSink, nodes: &[String]) -> Result<(
     }
 }
 
+/// The nodes whose clock was off beyond the bound at some point, with the furthest it was.
+fn clocks_off(nodes: &[store::NodeLoss]) -> Vec<(String, i64)> {
+    let bound = (rig::check::MAX_CLOCK_SKEW_MS * 1000.0) as i64;
+    nodes
+        .iter()
+        .filter_map(|n| {
+            let (least, most) = (n.clock_ahead_least_us?, n.clock_ahead_most_us?);
+            let far = if most.abs() >= least.abs() {
+                most
+            } else {
+                least
+            };
+            (far.abs() > bound).then(|| (n.node.clone(), far))
+        })
+        .collect()
+}
+
 /// How long the drain waits for a farewell on a silent bus.
 const DRAIN_QUIET: Duration = Duration::from_secs(3);
 /// How long the drain waits at most.
@@ -302,6 +352,16 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
             ),
         ),
         Rig::Sim { .. } => (SessionMode::Sim, Arc::new(rig::clock::WallClock)),
+        Rig::Remote {
+            time_scale, epoch, ..
+        } if *time_scale != 1.0 || epoch.is_some() => (
+            SessionMode::Sim,
+            Arc::new(
+                rig::clock::ScaledClock::new(epoch.unwrap_or(wall), *time_scale)
+                    .ok_or_else(|| SessionError::Refused("invalid time scale".into()))?,
+            ),
+        ),
+        Rig::Remote { .. } => (SessionMode::Sim, Arc::new(rig::clock::WallClock)),
         Rig::Live { .. } => (SessionMode::Live, Arc::new(rig::clock::WallClock)),
     };
     let now = clock.now_utime();
@@ -456,7 +516,7 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
                 .and(stopped.map_err(SessionError::from))
                 .and(drained.map_err(SessionError::from))
         }
-        Rig::Live { url } => {
+        Rig::Live { url } | Rig::Remote { url, .. } => {
             let lcm = lcm::Lcm::new(Some(listening_url(url.as_ref(), RECV_BUF_SIZE)?.as_str()))?;
             let stop_when = rig::bus::StopWhen {
                 flag: Some(rig::supervisor::stop_on_signals()?),
@@ -503,6 +563,7 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
         committed: schedule.iter().filter(|t| t.committed).count() as u32,
         remaining,
         aborted_on_takeover: aborted.len(),
+        clocks_off: clocks_off(&logged.nodes),
         messages: logged.logged,
         dropped: logged.dropped,
         lost: logged.lost,
