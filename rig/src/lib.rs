@@ -7,6 +7,8 @@
 //!   (counters, sequence gaps, heartbeats); one publisher's stream read by its numbers
 //!   (missing, late, duplicated, restarted): [`seq`].
 //! - The wire vocabulary: [`wire`] (catalogue codes ↔ tasks, controllers, phases, states).
+//! - [`repeat`]: TRIAL_CONTROL said again until the next, so one lost datagram costs no
+//!   trial.
 //! - The nodes: [`planner_node`], [`mico`] (the driver over the `Driver` seam, and the arm's
 //!   constants), [`world`] (judged by the ground truth in [`affordance`]), [`operator`] (the
 //!   simulated participant and tracker), [`landmarks`] (the camera seam), [`trials`] (trials
@@ -37,6 +39,7 @@ pub mod operator;
 pub mod outbox;
 pub mod planner_node;
 pub mod random;
+pub mod repeat;
 pub mod role;
 pub mod seq;
 pub mod sim;

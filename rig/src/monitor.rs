@@ -169,7 +169,7 @@ impl BusMonitor {
         if let (Some(seq), Some(utime)) = (seq_of(data), utime_of(data)) {
             c.seq_gaps = c
                 .seq_gaps
-                .saturating_add(self.gaps.observe(&key, seq, utime));
+                .saturating_add(self.gaps.observe(&key, seq, utime).gap_change());
         }
         Verdict::Decoded
     }

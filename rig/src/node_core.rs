@@ -12,6 +12,7 @@ use crate::clock::micros;
 use crate::outbox::Outbox;
 use crate::wire::{Code, NodeState};
 
+pub use crate::seq::Arrival;
 use crate::seq::SeqStream;
 pub use crate::seq::MAX_SEQ_GAP;
 
@@ -89,15 +90,14 @@ pub struct SeqGaps {
 }
 
 impl SeqGaps {
-    /// How this message (`seq`, sent at `utime`) changes the messages missing on `channel`:
-    /// those skipped before it, or −1 for one counted missing that arrived late (0 for the
-    /// first, a duplicate or a restart).
-    pub fn observe(&mut self, channel: &str, seq: i64, utime: i64) -> i64 {
+    /// What this message (`seq`, sent at `utime`) is on `channel`'s stream; its
+    /// [`Arrival::gap_change`] is how it changes the messages missing there.
+    pub fn observe(&mut self, channel: &str, seq: i64, utime: i64) -> Arrival {
         let stream = match self.streams.get_mut(channel) {
             Some(s) => s,
             None => self.streams.entry(channel.to_string()).or_default(),
         };
-        stream.observe(seq, utime).gap_change()
+        stream.observe(seq, utime)
     }
 }
 
@@ -173,12 +173,12 @@ impl NodeCore {
     }
 
     /// Counts the messages missing before `seq` (sent at `utime`) on `channel`, or one of
-    /// them arriving late.
-    pub fn observe_seq(&mut self, channel: &str, seq: i64, utime: i64) {
-        self.counters.seq_gaps = self
-            .counters
-            .seq_gaps
-            .saturating_add(self.gaps.observe(channel, seq, utime));
+    /// them arriving late; what the message was ([`Arrival::Duplicate`]: a repeat, e.g. of
+    /// TRIAL_CONTROL, which the orchestrator sends again until the next: act on it once).
+    pub fn observe_seq(&mut self, channel: &str, seq: i64, utime: i64) -> Arrival {
+        let arrival = self.gaps.observe(channel, seq, utime);
+        self.counters.seq_gaps = self.counters.seq_gaps.saturating_add(arrival.gap_change());
+        arrival
     }
 
     /// Counts one message the node asked to publish: sent, or failed.
@@ -236,18 +236,16 @@ mod tests {
     #[test]
     fn gaps_count_missing_messages_per_channel_not_restarts() {
         let mut g = SeqGaps::default();
-        assert_eq!(g.observe("A", 1, 10), 0);
-        assert_eq!(g.observe("A", 2, 20), 0);
-        assert_eq!(g.observe("A", 5, 50), 2);
-        assert_eq!(g.observe("B", 9, 15), 0, "channels are separate");
-        assert_eq!(g.observe("A", 3, 30), -1, "a late one is no longer missing");
-        assert_eq!(g.observe("A", 1, 60), 0, "a restarted publisher");
-        assert_eq!(g.observe("A", 1 + MAX_SEQ_GAP + 1, 70), 0);
-        assert_eq!(g.observe("C", i64::MIN, 0), 0);
-        assert_eq!(
-            g.observe("C", i64::MAX, 0),
-            0,
-            "no overflow on hostile numbers"
-        );
+        let mut gap = |c: &str, seq: i64, utime: i64| g.observe(c, seq, utime).gap_change();
+        assert_eq!(gap("A", 1, 10), 0);
+        assert_eq!(gap("A", 2, 20), 0);
+        assert_eq!(gap("A", 5, 50), 2);
+        assert_eq!(gap("B", 9, 15), 0, "channels are separate");
+        assert_eq!(gap("A", 3, 30), -1, "a late one is no longer missing");
+        assert_eq!(gap("A", 1, 60), 0, "a restarted publisher");
+        assert_eq!(gap("A", 1 + MAX_SEQ_GAP + 1, 70), 0);
+        assert_eq!(gap("C", i64::MIN, 0), 0);
+        assert_eq!(gap("C", i64::MAX, 0), 0, "no overflow on hostile numbers");
+        assert_eq!(g.observe("C", i64::MAX, 0), Arrival::Duplicate);
     }
 }

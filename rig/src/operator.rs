@@ -629,10 +629,20 @@ impl Node for Operator {
     fn on_message(&mut self, channel: &str, data: &[u8], now: i64, _out: &mut Outbox) {
         self.core.received();
         let seq = match channel {
-            c if c == channels::TRIAL_CONTROL => TrialControlT::decode(data).map(|m| {
-                self.trial(&m, now);
-                (m.seq, m.utime)
-            }),
+            c if c == channels::TRIAL_CONTROL => {
+                match TrialControlT::decode(data) {
+                    // The orchestrator repeats each TRIAL_CONTROL until the next: once is
+                    // enough.
+                    Ok(m) => {
+                        let arrival = self.core.observe_seq(channel, m.seq, m.utime);
+                        if arrival != crate::node_core::Arrival::Duplicate {
+                            self.trial(&m, now);
+                        }
+                    }
+                    Err(_) => self.core.decode_error(),
+                }
+                return;
+            }
             c if c == channels::MICO_STATUS => ArmStatusT::decode(data).map(|m| {
                 self.robot(&m, now);
                 (m.seq, m.utime)
@@ -644,7 +654,9 @@ impl Node for Operator {
             _ => return,
         };
         match seq {
-            Ok((seq, utime)) => self.core.observe_seq(channel, seq, utime),
+            Ok((seq, utime)) => {
+                self.core.observe_seq(channel, seq, utime);
+            }
             Err(_) => self.core.decode_error(),
         }
     }

@@ -28,6 +28,7 @@ use planner::{Controller, Gain, Hand, HandSample, Memory, PlanRequest, PlanStatu
 use crate::bus::Node;
 use crate::clock::Clock;
 use crate::mico::FINGER_TURNS_CLOSED;
+use crate::node_core::Arrival;
 use crate::node_core::NodeCore;
 use crate::outbox::Outbox;
 use crate::role::Role;
@@ -143,8 +144,13 @@ impl PlannerNode {
 
     pub fn on_trial_control(&mut self, m: &TrialControlT) {
         self.core.received();
-        self.core
+        let arrival = self
+            .core
             .observe_seq(channels::TRIAL_CONTROL, m.seq, m.utime);
+        // The orchestrator repeats each TRIAL_CONTROL until the next: once is enough.
+        if arrival == Arrival::Duplicate {
+            return;
+        }
         match (
             Controller::from_code(m.controller),
             Gain::new(m.arbitration_gain),
@@ -531,11 +537,25 @@ mod tests {
         let out = n.on_hand_pose(&pose(1, 0), 0).unwrap();
         assert_eq!(out.plan.controller, GraspPlanT::CONTROLLER_MIMIC);
         n.on_trial_control(&TrialControlT {
+            seq: 1,
             controller: 9,
             ..Default::default()
         });
         assert_eq!(n.controller(), Controller::Mimic);
         assert_eq!(n.core().counters.rejected, 1);
+        // The orchestrator's repeat of a message is acted on once.
+        let repeat = TrialControlT {
+            seq: 2,
+            controller: TrialControlT::CONTROLLER_KNITRO,
+            arbitration_gain: 1.0,
+            ..Default::default()
+        };
+        n.on_trial_control(&repeat);
+        n.on_trial_control(&TrialControlT {
+            controller: TrialControlT::CONTROLLER_MIMIC,
+            ..repeat.clone()
+        });
+        assert_eq!(n.controller(), Controller::Knitro);
         assert!(PlannerNode::new(
             Planner::new(
                 GraspModel::fit(

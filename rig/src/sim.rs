@@ -39,7 +39,7 @@ pub fn lockstep_with_outcomes(
 ) -> Result<(Lockstep, Outcomes), TopologyError> {
     let clock = Arc::new(ManualClock::new(EPOCH));
     let now = clock.now_utime();
-    let mut runner = TrialRunner::new(config.trials.clone(), false, now + 500_000);
+    let mut runner = TrialRunner::new(config.trials.clone(), false, now + 500_000, None);
     runner.timeout = config.trial_timeout;
     let outcomes = runner.outcomes_handle();
     let rig = Topology::sim(config.participant_seed, config.tracker_hz).lockstep(

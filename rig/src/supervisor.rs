@@ -97,6 +97,9 @@ pub struct SupervisorConfig {
     pub silent_after: Duration,
     /// How long to wait for a node's first heartbeat before starting the next one anyway.
     pub start_timeout: Duration,
+    /// How many times `supervise` starts a node again that died on its own (per node, over the
+    /// rig's life; 0: never). A node that keeps dying is left dead and said so.
+    pub restarts: u32,
     /// Append the children's stderr to this file instead of sharing ours (a full-screen
     /// console owns the terminal).
     pub child_stderr: Option<PathBuf>,
@@ -125,6 +128,29 @@ fn describe(status: ExitStatus) -> String {
 /// The rig's nodes as this process's children.
 pub struct Children {
     running: Vec<(ChildSpec, Child)>,
+    /// Per node, how many times it was started again.
+    restarted: std::collections::BTreeMap<String, u32>,
+}
+
+/// Starts `spec` as a child of `config.exe`.
+fn spawn(config: &SupervisorConfig, spec: &ChildSpec) -> Result<Child, SupervisorError> {
+    let fail = |source| SupervisorError::Spawn {
+        name: spec.name.clone(),
+        source,
+    };
+    let mut cmd = Command::new(&config.exe);
+    cmd.args(&spec.args)
+        .arg("--exit-with-parent")
+        .stdin(Stdio::null());
+    if let Some(path) = &config.child_stderr {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(fail)?;
+        cmd.stderr(file);
+    }
+    cmd.spawn().map_err(fail)
 }
 
 impl Children {
@@ -140,24 +166,10 @@ impl Children {
         let beats = watch(lcm, channels::HEARTBEAT)?;
         let mut children = Children {
             running: Vec::new(),
+            restarted: Default::default(),
         };
         for spec in &config.children {
-            let mut cmd = Command::new(&config.exe);
-            cmd.args(&spec.args)
-                .arg("--exit-with-parent")
-                .stdin(Stdio::null());
-            if let Some(path) = &config.child_stderr {
-                let file = std::fs::OpenOptions::new()
-                    .create(true)
-                    .append(true)
-                    .open(path)
-                    .map_err(|source| SupervisorError::Spawn {
-                        name: spec.name.clone(),
-                        source,
-                    })?;
-                cmd.stderr(file);
-            }
-            match cmd.spawn() {
+            match spawn(config, spec) {
                 Ok(child) => {
                     writeln!(out, "rig: started {} (pid {})", spec.name, child.id())
                         .map_err(SupervisorError::Output)?;
@@ -175,12 +187,9 @@ impl Children {
                         lcm.handle_timeout(Duration::from_millis(50))?;
                     }
                 }
-                Err(source) => {
+                Err(e) => {
                     children.stop(out)?;
-                    return Err(SupervisorError::Spawn {
-                        name: spec.name.clone(),
-                        source,
-                    });
+                    return Err(e);
                 }
             }
         }
@@ -214,6 +223,45 @@ impl Children {
         Ok(ends)
     }
 
+    /// Starts again each of `ends` that died, while its node has restarts left
+    /// (`config.restarts`), and says so on `out` either way. Not waiting for its heartbeat:
+    /// the rig's other nodes run on meanwhile.
+    pub fn restart(
+        &mut self,
+        config: &SupervisorConfig,
+        ends: &[ChildEnd],
+        out: &mut dyn Write,
+    ) -> Result<(), SupervisorError> {
+        for end in ends.iter().filter(|e| e.died) {
+            let Some(spec) = config.children.iter().find(|c| c.name == end.name) else {
+                continue;
+            };
+            let used = self.restarted.entry(end.name.clone()).or_default();
+            if *used >= config.restarts {
+                writeln!(
+                    out,
+                    "rig: node {} not started again ({} restarts allowed, {} used)",
+                    end.name, config.restarts, used
+                )
+                .map_err(SupervisorError::Output)?;
+                continue;
+            }
+            *used += 1;
+            let n = *used;
+            let child = spawn(config, spec)?;
+            writeln!(
+                out,
+                "rig: restarted {} (pid {}), restart {n} of {}",
+                end.name,
+                child.id(),
+                config.restarts
+            )
+            .map_err(SupervisorError::Output)?;
+            self.running.push((spec.clone(), child));
+        }
+        Ok(())
+    }
+
     /// Stops every child still running and reports how each ended.
     pub fn stop(mut self, out: &mut dyn Write) -> Result<Vec<ChildEnd>, SupervisorError> {
         stop_children(&mut self.running, out)
@@ -236,8 +284,11 @@ pub fn supervise(
     let mut ends: Vec<ChildEnd> = Vec::new();
     while !stop.load(Ordering::SeqCst) && config.duration.is_none_or(|d| started.elapsed() < d) {
         lcm.handle_timeout(Duration::from_millis(100))?;
-        // A child that died on its own is reported at once, with how it ended.
-        ends.extend(children.reap(out)?);
+        // A child that died on its own is reported at once, with how it ended, and started
+        // again while it has restarts left.
+        let died = children.reap(out)?;
+        children.restart(config, &died, out)?;
+        ends.extend(died);
         if Instant::now() >= next_report {
             next_report += config.report_every;
             let snapshot = beats

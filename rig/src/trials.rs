@@ -16,6 +16,7 @@ use crate::bus::Node;
 use crate::clock::micros;
 use crate::node_core::NodeCore;
 use crate::outbox::Outbox;
+use crate::repeat::Repeater;
 use crate::role::Role;
 use crate::supervisor::ChildSpec;
 use crate::wire::{self, Code, ObjectState, Phase};
@@ -114,12 +115,22 @@ pub struct TrialRunner {
     outcomes: Outcomes,
     core: NodeCore,
     seq: i64,
+    /// The last TRIAL_CONTROL, said again until the next.
+    repeater: Repeater,
 }
 
 impl TrialRunner {
     /// Runs `specs` once (or in a loop when `repeat`), the first starting at `first`.
-    pub fn new(specs: Vec<TrialSpec>, repeat: bool, first: i64) -> TrialRunner {
+    /// `announce`: how often a TRIAL_CONTROL is said again until the next ([`Repeater`];
+    /// `None` in lockstep, which loses nothing).
+    pub fn new(
+        specs: Vec<TrialSpec>,
+        repeat: bool,
+        first: i64,
+        announce: Option<Duration>,
+    ) -> TrialRunner {
         TrialRunner {
+            repeater: Repeater::new(announce),
             specs,
             repeat,
             index: 0,
@@ -184,7 +195,7 @@ impl TrialRunner {
                 robot_path_m: w.robot_path_m,
             });
         let m = self.message(&spec, Phase::End, now);
-        out.publish(channels::TRIAL_CONTROL, &m);
+        self.repeater.say(m, now, out);
         self.index += 1;
         self.trial += 1;
         if self.index >= self.specs.len() && self.repeat {
@@ -257,15 +268,17 @@ impl Node for TrialRunner {
             State::Done => i64::MAX,
         };
         t.min(self.core.next_beat())
+            .min(self.repeater.next().unwrap_or(i64::MAX))
     }
 
     fn on_wake(&mut self, now: i64, out: &mut Outbox) {
+        self.repeater.tick(now, out);
         match self.state {
             State::Waiting { until } if now >= until => {
                 if let Some(spec) = self.specs.get(self.index).copied() {
                     self.last_world = None;
                     let m = self.message(&spec, Phase::Start, now);
-                    out.publish(channels::TRIAL_CONTROL, &m);
+                    self.repeater.say(m, now, out);
                     self.state = State::Running {
                         started: now,
                         reset: false,

@@ -317,10 +317,13 @@ impl Node for World {
         self.core.received();
         let changed = match channel {
             c if c == channels::TRIAL_CONTROL => match TrialControlT::decode(data) {
+                // The orchestrator repeats each TRIAL_CONTROL until the next: once is enough.
                 Ok(m) => {
-                    self.core.observe_seq(channel, m.seq, m.utime);
-                    self.trial(&m, now);
-                    true
+                    let arrival = self.core.observe_seq(channel, m.seq, m.utime);
+                    if arrival != crate::node_core::Arrival::Duplicate {
+                        self.trial(&m, now);
+                    }
+                    arrival != crate::node_core::Arrival::Duplicate
                 }
                 Err(_) => {
                     self.core.decode_error();

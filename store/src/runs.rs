@@ -345,9 +345,18 @@ impl Store {
     }
 
     /// Abandons a running run (it stays, with its messages; the trial is run again).
-    pub fn abort_run(&self, run_id: i64, reason: &str, utime: i64) -> Result<()> {
-        self.block_on(
-            sqlx::query(
+    /// Marks a running run aborted with its reason, and what its channels carried up to then
+    /// (`channel_stats`, as a committed run's: gaps are counted per channel and run either way).
+    pub fn abort_run(
+        &self,
+        run_id: i64,
+        reason: &str,
+        utime: i64,
+        channels: &[ChannelStat],
+    ) -> Result<()> {
+        self.block_on(async {
+            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+            let done = sqlx::query(
                 "UPDATE runs SET state = 'aborted', ended_at = ?, end_utime = ?, abort_reason = ? \
                  WHERE id = ? AND state = 'running'",
             )
@@ -355,8 +364,26 @@ impl Store {
             .bind(utime)
             .bind(reason)
             .bind(run_id)
-            .execute(&self.pool),
-        )?;
+            .execute(&mut *tx)
+            .await?;
+            if done.rows_affected() == 1 {
+                for s in channels {
+                    sqlx::query(
+                        "INSERT INTO channel_stats (run_id, channel, messages, bytes, seq_gaps, \
+                         decode_errors) VALUES (?, ?, ?, ?, ?, ?)",
+                    )
+                    .bind(run_id)
+                    .bind(&s.channel)
+                    .bind(s.messages as i64)
+                    .bind(s.bytes as i64)
+                    .bind(s.seq_gaps)
+                    .bind(s.decode_errors as i64)
+                    .execute(&mut *tx)
+                    .await?;
+                }
+            }
+            tx.commit().await
+        })?;
         Ok(())
     }
 
@@ -618,7 +645,7 @@ mod tests {
             .unwrap();
         let key = (Controller::Knitro, Task::Use, Gain::ONE);
         let r1 = s.begin_run(sess, trials[0], key, 1).unwrap();
-        s.abort_run(r1, "test", 2).unwrap();
+        s.abort_run(r1, "test", 2, &[]).unwrap();
         let r2 = s.begin_run(sess, trials[0], key, 3).unwrap();
         for bad in [vec![], vec![4], vec![4, 8], vec![0, 3]] {
             assert!(s.commit_run(&commit(r2, bad)).is_err());

@@ -174,7 +174,9 @@ fn a_killed_planner_halts_the_arm_through_the_sdk() {
     multicast_test!(|net| {
         let tap = Tap::new(net);
         let mut kids = Children::new();
-        let (_dir, log, rig_pid, lines) = standin_rig(&mut kids, net, &["--loop-trials"]);
+        // Not restarted: what the watchdog left is what is checked.
+        let (_dir, log, rig_pid, lines) =
+            standin_rig(&mut kids, net, &["--loop-trials", "--restarts", "0"]);
         let killed_at = kill_planner_once_moving(&tap, &lines);
         let mark = tap.seen.lock().unwrap().len();
         tap.until("three status reports after the halt", |seen| {

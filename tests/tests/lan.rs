@@ -5,6 +5,7 @@
 //! counts as lost is what the switch dropped on the way to the laptop.
 
 use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
 use std::process::Stdio;
 
 use lcm::Message;
@@ -24,16 +25,18 @@ const SCALE: &str = "4";
 
 /// Runs a session of one training trial and three `use` trials under KNITRO across a LAN
 /// impaired by `imp` (the tracker with `tracker_extra` arguments); `before` runs once the
-/// nodes are started, before the session (with the rig's `--time-epoch`). Checks what every session must hold and returns
-/// the LAN (its relay still counting), the study's folder, its database and what the session
-/// printed.
+/// nodes are started, before the session (with the rig's `--time-epoch`), `during` when the
+/// session says trial 2 (the first after training) started. Checks what every session must
+/// hold and returns the LAN (its relay still counting), the study's folder, its database and
+/// what the session printed.
 fn session_across(
     port: u16,
     imp: &Impairment,
     tracker_extra: &[&str],
     before: impl FnOnce(&Lan, &str),
+    during: impl FnOnce(&mut Lan),
 ) -> (Lan, tempfile::TempDir, std::path::PathBuf, String) {
-    let lan = Lan::new(&["camera", "robot", "laptop"], port, imp);
+    let mut lan = Lan::new(&["camera", "robot", "laptop"], port, imp);
     let dir = tempfile::tempdir().unwrap();
     let protocol = small_protocol(dir.path(), |p| {
         p.design.blocks = vec![Controller::Knitro];
@@ -76,7 +79,7 @@ fn session_across(
         );
     }
     before(&lan, &epoch);
-    let out = lan
+    let mut session = lan
         .command(LAPTOP, telestudy_bin())
         .args(["session", "run", "--db", s(&db), "--participant", "P01"])
         .args(["--sim", "--remote", "--auto", "--lcm-url", &lan.url])
@@ -84,14 +87,26 @@ fn session_across(
         .env_remove("TELESTUDY_DB")
         .env_remove("LCM_DEFAULT_URL")
         .stdin(Stdio::null())
-        .output()
+        .stdout(Stdio::piped())
+        .spawn()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    // Its lines as they come: `during` runs when trial 2 starts.
+    let mut stdout = String::new();
+    let mut during = Some(during);
+    for line in BufReader::new(session.stdout.take().unwrap())
+        .lines()
+        .map_while(Result::ok)
+    {
+        if line.starts_with("trial 2:") && line.ends_with("started") {
+            if let Some(f) = during.take() {
+                f(&mut lan);
+            }
+        }
+        stdout.push_str(&line);
+        stdout.push('\n');
+    }
+    let status = session.wait().unwrap();
+    assert!(status.success(), "{stdout}");
     assert!(stdout.contains("session complete"), "{stdout}");
     // The rig's nodes stay up on their hosts until the test ends (as on a lab's PCs).
     drop(kids);
@@ -107,8 +122,7 @@ fn session_across(
         ),
         3 * items
     );
-    let said = stdout.into_owned();
-    (lan, dir, db, said)
+    (lan, dir, db, stdout)
 }
 
 /// Per publisher and channel, the `seq` range of what the session logged (from its exported
@@ -174,14 +188,20 @@ fn a_session_across_three_hosts_with_five_percent_loss_is_complete_and_counted()
     });
 }
 
-/// A session across a LAN impaired by `imp`: its gaps per publisher and channel are exactly
-/// what the switch did not send to the laptop within what the session logged.
-fn lossy_session(port: u16, imp: &Impairment) {
-    let (mut lan, dir, db, said) = session_across(port, imp, &[], |_, _| {});
-    assert!(!said.contains("clock:"), "{said}");
-    let counts = lan.finish();
-    let to_laptop = &counts[LAPTOP];
-    let range = logged(dir.path(), &db);
+/// Per publisher and channel, the session's gaps are exactly what the switch did not send to
+/// the laptop (dropped or cut) between the first and the last message it logged of each
+/// publisher's channel. The gaps, and per channel what arrived late and twice.
+#[allow(clippy::type_complexity)]
+fn gaps_are_what_the_switch_dropped(
+    to_laptop: &BTreeMap<String, telestudy_tests::lan::relay::Tally>,
+    dir: &std::path::Path,
+    db: &std::path::Path,
+) -> (
+    BTreeMap<(String, String), i64>,
+    BTreeMap<String, u64>,
+    BTreeMap<String, u64>,
+) {
+    let range = logged(dir, db);
     // The gaps the session must have counted: what the switch did not send to the laptop
     // between the first and the last message it logged of each publisher's channel.
     let mut expected: BTreeMap<(String, String), i64> = BTreeMap::new();
@@ -199,7 +219,7 @@ fn lossy_session(port: u16, imp: &Impairment) {
     let mut late: BTreeMap<String, u64> = BTreeMap::new();
     let mut twice: BTreeMap<String, u64> = BTreeMap::new();
     for row in sql(
-        &db,
+        db,
         "SELECT publisher, channel, seq_gaps, late, duplicates FROM log_publishers \
          WHERE session_id = 1",
     ) {
@@ -213,6 +233,17 @@ fn lossy_session(port: u16, imp: &Impairment) {
     }
     expected.retain(|_, v| *v > 0);
     assert_eq!(counted, expected, "gaps per publisher and channel");
+    (counted, late, twice)
+}
+
+/// A session across a LAN impaired by `imp`: its gaps per publisher and channel are exactly
+/// what the switch did not send to the laptop within what the session logged.
+fn lossy_session(port: u16, imp: &Impairment) {
+    let (mut lan, dir, db, said) = session_across(port, imp, &[], |_, _| {}, |_| {});
+    assert!(!said.contains("clock:"), "{said}");
+    let counts = lan.finish();
+    let to_laptop = &counts[LAPTOP];
+    let (counted, late, twice) = gaps_are_what_the_switch_dropped(to_laptop, dir.path(), &db);
     // What arrived twice, the switch duplicated (some of it before the session listened).
     // What arrived late has no such bound: the jitter reorders bursts too.
     for (channel, t) in to_laptop {
@@ -235,9 +266,31 @@ fn lossy_session(port: u16, imp: &Impairment) {
     );
     assert!(imp.duplicate == 0.0 || duplicated > 3, "{to_laptop:?}");
     assert!(imp.reorder == 0.0 || late_total > 0, "{to_laptop:?}");
+    let logged: BTreeMap<String, String> = sql(
+        &db,
+        "SELECT channel, sum(received) FROM log_publishers WHERE publisher != 'orchestrator' \
+         GROUP BY 1",
+    )
+    .into_iter()
+    .filter_map(|r| {
+        r.split_once(',')
+            .map(|(c, n)| (c.to_string(), n.to_string()))
+    })
+    .collect();
+    let per_channel: Vec<String> = to_laptop
+        .iter()
+        .map(|(c, t)| {
+            format!(
+                "{c} {}/{}",
+                t.received,
+                logged.get(c).map_or("0", String::as_str)
+            )
+        })
+        .collect();
     eprintln!(
         "to the laptop: {received} messages, {dropped} dropped, {duplicated} duplicated, \
-         {reordered} held back; the session: gaps {counted:?}, {late_total} late, {} twice",
+         {reordered} held back; the session: gaps {counted:?}, {late_total} late, {} twice; \
+         sent to it/logged per channel {per_channel:?}",
         twice.values().sum::<u64>()
     );
     // The session's `lost` covers every gap (a heartbeat's count may add what no gap
@@ -276,6 +329,7 @@ fn a_camera_pc_80_ms_ahead_fails_rig_check_and_is_stored_with_the_session() {
                     String::from_utf8_lossy(&out.stderr)
                 );
             },
+            |_| {},
         );
         // The session says so at its end.
         assert!(
@@ -324,6 +378,57 @@ fn a_camera_pc_80_ms_ahead_fails_rig_check_and_is_stored_with_the_session() {
         assert!(seen >= 4, "{rows:?}");
         eprintln!(
             "rig check: {tracker}\nlog_nodes (node, µs ahead at the end, least, most): {rows:?}"
+        );
+    });
+}
+
+#[test]
+fn the_laptop_cut_off_for_5_s_mid_trial_aborts_it_and_runs_it_again_with_every_gap_counted() {
+    multicast_test!(|net| {
+        let (mut lan, dir, db, said) = session_across(
+            net.port,
+            &Impairment::default(),
+            &[],
+            |_, _| {},
+            |lan| {
+                lan.cut(LAPTOP);
+                // Five seconds of the rig's clock (at 4×): the fault's length, not a wait.
+                std::thread::sleep(std::time::Duration::from_secs_f64(5.0 / 4.0));
+                lan.mend(LAPTOP);
+            },
+        );
+        let counts = lan.finish();
+        let to_laptop = &counts[LAPTOP];
+        let cut: u64 = to_laptop.values().map(|t| t.cut).sum();
+        let (counted, _, _) = gaps_are_what_the_switch_dropped(to_laptop, dir.path(), &db);
+        let gaps: i64 = counted.values().sum();
+        assert_eq!(
+            gaps as u64, cut,
+            "every message cut off is a gap in the log"
+        );
+        // The trial under way could not be judged: aborted with its reason, its messages
+        // kept, and run again (session_across checked every trial committed once).
+        let aborted = sql(
+            &db,
+            "SELECT abort_reason, (SELECT count(*) FROM messages m WHERE m.run_id = r.id) \
+             FROM runs r WHERE state = 'aborted'",
+        );
+        assert_eq!(aborted.len(), 1, "{aborted:?}\n{said}");
+        assert!(aborted[0].contains("mid-trial"), "{aborted:?}");
+        let kept: i64 = aborted[0].rsplit(',').next().unwrap().parse().unwrap();
+        assert!(kept > 0, "{aborted:?}");
+        // Its channels' counts are kept with it, as a committed run's.
+        assert!(
+            count(
+                &db,
+                "SELECT count(*) FROM channel_stats c JOIN runs r ON r.id = c.run_id \
+                 WHERE r.state = 'aborted'"
+            ) > 0
+        );
+        let from_laptop: u64 = counts[ROBOT].values().map(|t| t.cut).sum();
+        eprintln!(
+            "laptop cut 5 s: {cut} messages to it cut, all {gaps} counted as gaps; {from_laptop} \
+             from it cut; aborted {aborted:?}"
         );
     });
 }

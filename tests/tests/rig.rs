@@ -190,7 +190,7 @@ fn a_dead_planner_stops_the_arm_and_the_estop_latches() {
     multicast_test!(|net| {
         let tap = Tap::new(net);
         let mut kids = Children::new();
-        let (rig_pid, lines) = rig_up(&mut kids, net, &[], &["--loop-trials"]);
+        let (rig_pid, lines) = rig_up(&mut kids, net, &[], &["--loop-trials", "--restarts", "0"]);
         kill_planner_once_moving(&tap, &lines);
         let status: Vec<ArmStatusT> = tap.decoded(channels::MICO_STATUS);
         let cmds: Vec<ArmCommandT> = tap.decoded(channels::MICO_COMMAND);
@@ -470,5 +470,61 @@ fn every_node_leaves_when_its_supervisor_is_killed() {
                     .any(|h| h.node == *n && h.state == HeartbeatT::STATE_STOPPING)
             })
         });
+    });
+}
+
+#[test]
+fn a_dead_node_is_restarted_up_to_the_limit_then_left_dead_and_said_so() {
+    multicast_test!(|net| {
+        let tap = Tap::new(net);
+        let mut kids = Children::new();
+        let (_, lines) = rig_up(&mut kids, net, &[], &["--restarts", "1"]);
+        let said = |what: &str| lines.lock().unwrap().iter().any(|l| l.contains(what));
+        tap.until("the planner's heartbeat", |seen| {
+            decoded::<HeartbeatT>(seen, channels::HEARTBEAT)
+                .iter()
+                .any(|h| h.node == "planner")
+        });
+        let kill = |pid: u32| {
+            assert!(Command::new("kill")
+                .args(["-9", &pid.to_string()])
+                .status()
+                .unwrap()
+                .success());
+        };
+        kill(pid_of(&lines, "planner").unwrap());
+        tap.until("the restart", |_| said("rig: restarted planner (pid "));
+        let again: u32 = lines
+            .lock()
+            .unwrap()
+            .iter()
+            .find_map(|l| {
+                l.strip_prefix("rig: restarted planner (pid ")?
+                    .split(')')
+                    .next()?
+                    .parse()
+                    .ok()
+            })
+            .unwrap();
+        // The new planner is up: its first heartbeat again.
+        let mark = tap.seen.lock().unwrap().len();
+        tap.until("the new planner's first heartbeat", |seen| {
+            decoded::<HeartbeatT>(&seen[mark..], channels::HEARTBEAT)
+                .iter()
+                .any(|h| h.node == "planner" && h.seq == 1)
+        });
+        kill(again);
+        tap.until("the limit said", |_| {
+            said("rig: node planner not started again (1 restarts allowed, 1 used)")
+        });
+        assert_eq!(
+            lines
+                .lock()
+                .unwrap()
+                .iter()
+                .filter(|l| l.starts_with("rig: restarted"))
+                .count(),
+            1
+        );
     });
 }

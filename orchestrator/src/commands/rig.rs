@@ -49,6 +49,14 @@ pub enum RigCommand {
         /// simulated arm.
         #[command(flatten)]
         kinova: super::node::KinovaArgs,
+        /// Only these of the rig's nodes (e.g. `mico,planner,world` on the robot PC, the
+        /// tracker on the camera PC with `node tracker`); default: all of them.
+        #[arg(long, value_delimiter = ',')]
+        nodes: Option<Vec<String>>,
+        /// A node that dies is started again this many times (per node; 0: never). A
+        /// session aborts a trial a required node died in, and runs it again.
+        #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(0..=100))]
+        restarts: u32,
     },
     /// A live view of the bus, like lcm-spy: per channel rate, bytes/s, last seen, sequence
     /// gaps and decode errors, and the nodes' heartbeats.
@@ -126,6 +134,8 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
             duration_s,
             hand_in_view,
             kinova,
+            nodes,
+            restarts,
         } => {
             let epoch = common.time_epoch.unwrap_or_else(|| WallClock.now_utime());
             let mut topology = if sim {
@@ -137,6 +147,16 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
                 topology = topology.with_hand_in_view();
             }
             let mut children = topology.children(&common.to_args(epoch));
+            if let Some(only) = &nodes {
+                let known: Vec<String> = children.iter().map(|c| c.name.clone()).collect();
+                if let Some(bad) = only.iter().find(|n| !known.contains(n)) {
+                    anyhow::bail!(
+                        "--nodes: this rig has no node {bad:?} (it has {})",
+                        known.join(", ")
+                    );
+                }
+                children.retain(|c| only.contains(&c.name));
+            }
             if loop_trials {
                 let mut trials = rig::trials::loop_child();
                 trials.args.extend(common.to_args(epoch));
@@ -149,6 +169,7 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
                 report_every: Duration::from_secs(2),
                 silent_after: Duration::from_secs(3),
                 start_timeout: Duration::from_secs(15),
+                restarts,
                 child_stderr: None,
             };
             let stdout = std::io::stdout();
@@ -213,7 +234,12 @@ pub fn run(command: RigCommand) -> anyhow::Result<()> {
                 }]
             };
             // Give the nodes a moment (of rig time) to subscribe before the first start.
-            let mut runner = TrialRunner::new(specs, repeat, clock.now_utime() + 500_000);
+            let mut runner = TrialRunner::new(
+                specs,
+                repeat,
+                clock.now_utime() + 500_000,
+                Some(rig::repeat::EVERY),
+            );
             runner.timeout = Duration::from_secs_f64(timeout_s);
             rig::supervisor::run_node(
                 &mut runner,

@@ -17,7 +17,14 @@ pub trait Recorder {
         key: (Controller, Task, Gain),
         utime: i64,
     ) -> Result<i64, String>;
-    fn abort_run(&mut self, run_id: i64, reason: &str, utime: i64) -> Result<(), String>;
+    /// `channels`: what each channel carried during the run, up to the abort.
+    fn abort_run(
+        &mut self,
+        run_id: i64,
+        reason: &str,
+        utime: i64,
+        channels: &[store::ChannelStat],
+    ) -> Result<(), String>;
     fn commit_run(&mut self, commit: &RunCommit) -> Result<(), String>;
     fn event(
         &mut self,
@@ -69,6 +76,9 @@ pub struct Rules {
     pub points: u8,
     /// The simulated world decides outcomes (sim and lockstep runs).
     pub world_decides: bool,
+    /// How often the last TRIAL_CONTROL is said again until the next (`rig::repeat`: one
+    /// lost datagram must not cost a trial); `None` in lockstep, which loses nothing.
+    pub repeat_control: Option<std::time::Duration>,
     /// Features' scales in the robot's schema (for "how closely the robot followed").
     pub scales: Vec<f64>,
 }

@@ -62,9 +62,16 @@ pub struct Engine<R: Recorder> {
     seq: i64,
     estop_seq: i64,
     committed: u32,
+    /// The last TRIAL_CONTROL, said again until the next.
+    announcer: rig::repeat::Repeater,
 }
 
 impl<R: Recorder> Engine<R> {
+    /// Whether the simulated world's verdict ends trials (else the experimenter marks them).
+    pub fn world_decides(&self) -> bool {
+        self.rules.world_decides
+    }
+
     /// A session over `plan` (the participant's trials not committed yet, in order: see
     /// [`resume_plan`]).
     pub fn new(rules: Rules, plan: Vec<PlanItem>, recorder: R) -> Engine<R> {
@@ -74,6 +81,7 @@ impl<R: Recorder> Engine<R> {
             Phase::Ready
         };
         Engine {
+            announcer: rig::repeat::Repeater::new(rules.repeat_control),
             rules,
             plan,
             next: 0,
@@ -269,7 +277,7 @@ impl<R: Recorder> Engine<R> {
                 let (run, item) = (r.run_id, r.item.clone());
                 self.event(Some(run), EventKind::Retry, "", now)?;
                 let m = self.control(&item, wire::Phase::AttemptReset, now);
-                out.publish(channels::TRIAL_CONTROL, &m);
+                self.announcer.say(m, now, out);
                 self.judge(Decider::Experimenter, now, out);
                 Ok(())
             }
@@ -376,9 +384,9 @@ impl<R: Recorder> Engine<R> {
             let detail = format!("started without {}", missing.join(", "));
             if let Err(e) = self.event(Some(run_id), EventKind::MissingStreams, &detail, now) {
                 // Not started after all: the run just begun is closed, nothing was published.
-                let _ = self
-                    .recorder
-                    .abort_run(run_id, "its start could not be recorded", now);
+                let _ =
+                    self.recorder
+                        .abort_run(run_id, "its start could not be recorded", now, &[]);
                 return Err(e);
             }
         }
@@ -388,7 +396,7 @@ impl<R: Recorder> Engine<R> {
             wire::Phase::Start
         };
         let m = self.control(&item, phase, now);
-        out.publish(channels::TRIAL_CONTROL, &m);
+        self.announcer.say(m, now, out);
         self.phase = Phase::Running(Box::new(Running {
             item,
             run_id,
@@ -437,14 +445,15 @@ impl<R: Recorder> Engine<R> {
             return Err(Refused::NotNow("no trial is running"));
         };
         let (run_id, item) = (r.run_id, r.item.clone());
+        let channels = r.channel_stats(now);
         self.recorder
-            .abort_run(run_id, reason, now)
+            .abort_run(run_id, reason, now, &channels)
             .map_err(Refused::Store)?;
         self.phase = self.after_trial();
         let recorded = self.event(Some(run_id), EventKind::Abort, reason, now);
         // The run is aborted in the store: the rig is told so even if the event was not kept.
         let m = self.control(&item, wire::Phase::Abort, now);
-        out.publish(channels::TRIAL_CONTROL, &m);
+        self.announcer.say(m, now, out);
         recorded
     }
 
@@ -460,13 +469,21 @@ impl<R: Recorder> Engine<R> {
     /// Time passes: a running trial may time out.
     pub fn tick(&mut self, now: i64, out: &mut Outbox) {
         self.judge(Decider::World, now, out);
+        if matches!(self.phase, Phase::Done) {
+            self.announcer.stop();
+        }
+        self.announcer.tick(now, out);
     }
 
     /// When the engine next needs [`Engine::tick`].
     pub fn next_deadline(&self) -> Option<i64> {
-        match &self.phase {
+        let timeout = match &self.phase {
             Phase::Running(r) => Some(r.started.saturating_add(self.rules.timeout)),
             _ => None,
+        };
+        match (timeout, self.announcer.next()) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
         }
     }
 
@@ -525,7 +542,7 @@ impl<R: Recorder> Engine<R> {
             return;
         };
         let m = self.control(&r.item, wire::Phase::End, now);
-        out.publish(channels::TRIAL_CONTROL, &m);
+        self.announcer.say(m, now, out);
         let duration_s = (now - r.started) as f64 * 1e-6;
         let experience = r.measures.experience(
             outcome == Outcome::Success,

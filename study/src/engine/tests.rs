@@ -29,7 +29,13 @@ impl Recorder for Memory {
         self.runs.push((trial_id, run));
         Ok(run)
     }
-    fn abort_run(&mut self, run_id: i64, reason: &str, _: i64) -> Result<(), String> {
+    fn abort_run(
+        &mut self,
+        run_id: i64,
+        reason: &str,
+        _: i64,
+        _: &[store::ChannelStat],
+    ) -> Result<(), String> {
         if self.fail {
             return Err("disk full".into());
         }
@@ -81,6 +87,7 @@ fn rules(world_decides: bool) -> Rules {
         items: 2,
         points: 7,
         world_decides,
+        repeat_control: None,
         scales: vec![1.0; 3],
     }
 }
@@ -547,4 +554,51 @@ fn resume_starts_at_the_first_trial_not_committed() {
         Memory::default(),
     );
     assert_eq!(e.state(), State::Done);
+}
+
+#[test]
+fn over_a_real_bus_the_last_trial_control_is_said_again_until_the_next() {
+    let mut e = Engine::new(
+        Rules {
+            repeat_control: Some(std::time::Duration::from_millis(500)),
+            ..rules(false)
+        },
+        vec![item(0, false), item(1, false)],
+        Memory::default(),
+    );
+    let mut out = Outbox::default();
+    let start = Command::StartTrial {
+        confirm_missing: false,
+    };
+    e.command(start, &[], 1_000, &mut out).unwrap();
+    assert_eq!(
+        e.next_deadline(),
+        Some(501_000),
+        "the repeat before the timeout"
+    );
+    e.tick(501_000, &mut out);
+    e.tick(700_000, &mut out);
+    e.command(Command::MarkSuccess, &[], 800_000, &mut out)
+        .unwrap();
+    e.tick(1_300_000, &mut out);
+    let controls: Vec<&Vec<u8>> = out
+        .messages()
+        .iter()
+        .filter(|(c, _)| c == channels::TRIAL_CONTROL)
+        .map(|(_, b)| b)
+        .collect();
+    // The start, its repeat byte for byte; the end, its repeat.
+    assert_eq!(controls.len(), 4, "{controls:?}");
+    assert_eq!(controls[0], controls[1]);
+    assert_eq!(controls[2], controls[3]);
+    assert_ne!(controls[1], controls[2]);
+    // Without (lockstep): said once.
+    let mut e = engine();
+    let mut out = Outbox::default();
+    let start = Command::StartTrial {
+        confirm_missing: false,
+    };
+    e.command(start, &[], 1_000, &mut out).unwrap();
+    e.tick(10_000_000, &mut out);
+    assert_eq!(out.messages().len(), 1);
 }

@@ -33,6 +33,23 @@ pub(super) struct Finished {
 }
 
 impl Running {
+    /// What each channel carried during the run up to `at` (`channel_stats`).
+    pub(super) fn channel_stats(&self, at: i64) -> Vec<ChannelStat> {
+        self.bus
+            .clone()
+            .snapshot(at)
+            .channels
+            .into_iter()
+            .map(|c| ChannelStat {
+                channel: c.channel,
+                messages: c.messages,
+                bytes: c.bytes,
+                seq_gaps: c.seq_gaps,
+                decode_errors: c.decode_errors,
+            })
+            .collect()
+    }
+
     /// The outcome, if the running trial's attempts, the time or a mark end it.
     pub(super) fn verdict(&self, rules: &Rules, by: Decider, now: i64) -> Option<Outcome> {
         let r = self;
@@ -103,20 +120,7 @@ impl Finished {
                     beat_utime: b.recv_utime,
                 })
                 .collect(),
-            channels: r
-                .bus
-                .clone()
-                .snapshot(f.ended)
-                .channels
-                .into_iter()
-                .map(|c| ChannelStat {
-                    channel: c.channel,
-                    messages: c.messages,
-                    bytes: c.bytes,
-                    seq_gaps: c.seq_gaps,
-                    decode_errors: c.decode_errors,
-                })
-                .collect(),
+            channels: r.channel_stats(f.ended),
         }
     }
 }

@@ -139,8 +139,8 @@ pub struct SessionSummary {
     pub lost: u64,
     /// Datagrams the listening socket dropped; `None` without a socket (lockstep).
     pub socket_overflow: Option<u64>,
-    /// Nodes whose clock was off from this host's beyond `rig::check::MAX_CLOCK_SKEW_MS` at
-    /// some point, with the furthest it was (µs ahead; negative: behind).
+    /// Nodes whose clock was off from this host's beyond `rig::check::MAX_CLOCK_SKEW_MS`,
+    /// with how far (µs ahead; negative: behind): see [`clocks_off`].
     pub clocks_off: Vec<(String, i64)>,
 }
 
@@ -259,19 +259,18 @@ fn drain_farewells(lcm: &lcm::Lcm, sink: &LogSink, nodes: &[String]) -> Result<(
     }
 }
 
-/// The nodes whose clock was off beyond the bound at some point, with the furthest it was.
+/// The nodes whose clock was off beyond the bound, with how far. An estimate is the node's
+/// lead less a delay (`ClockOffset`), so the session's most is the surest: above the bound
+/// the node was ahead whatever the delays; below minus the bound it was behind even in the
+/// window of least delay. (The least is a delay spike as often as a clock: a LAN busy for a
+/// moment is not a clock off.)
 fn clocks_off(nodes: &[store::NodeLoss]) -> Vec<(String, i64)> {
     let bound = (rig::check::MAX_CLOCK_SKEW_MS * 1000.0) as i64;
     nodes
         .iter()
         .filter_map(|n| {
-            let (least, most) = (n.clock_ahead_least_us?, n.clock_ahead_most_us?);
-            let far = if most.abs() >= least.abs() {
-                most
-            } else {
-                least
-            };
-            (far.abs() > bound).then(|| (n.node.clone(), far))
+            let most = n.clock_ahead_most_us?;
+            (most.abs() > bound).then(|| (n.node.clone(), most))
         })
         .collect()
 }
@@ -398,6 +397,7 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
         items: protocol.questionnaire.items.len(),
         points: protocol.questionnaire.points,
         world_decides: !matches!(rig, Rig::Live { .. }),
+        repeat_control: (rig != Rig::Lockstep).then_some(rig::repeat::EVERY),
         scales: Schema::new(Hand::Mico3, &Scene::default()).scale,
     };
     let engine = Engine::new(
@@ -482,6 +482,9 @@ pub fn run(setup: SessionSetup<'_>) -> Result<SessionSummary, SessionError> {
                 report_every: Duration::from_secs(2),
                 silent_after: Duration::from_secs(3),
                 start_timeout: Duration::from_secs(15),
+                // The session's own children are watched by their heartbeats, not reaped: a
+                // dead one aborts the trial (`rig up` is the supervisor that restarts).
+                restarts: 0,
                 child_stderr: rig_log.clone(),
             };
             // Listening from before the children start to their farewells: every message a

@@ -43,9 +43,15 @@ impl Recorder for StoreRecorder {
             .map_err(|e| format!("{e:#}"))
     }
 
-    fn abort_run(&mut self, run_id: i64, reason: &str, utime: i64) -> Result<(), String> {
+    fn abort_run(
+        &mut self,
+        run_id: i64,
+        reason: &str,
+        utime: i64,
+        channels: &[store::ChannelStat],
+    ) -> Result<(), String> {
         self.store
-            .abort_run(run_id, reason, utime)
+            .abort_run(run_id, reason, utime, channels)
             .map_err(|e| format!("{e:#}"))
     }
 
@@ -146,6 +152,10 @@ pub struct SessionNode {
     /// Over LCM the session's catch-all subscription logs every message as liblcm delivers it
     /// (it needs the run under way: 0 = none); in lockstep the node logs what it is handed.
     logged_outside: Option<Arc<AtomicI64>>,
+    /// The nodes a running trial needs: the required ones, and the world where it judges.
+    needed: Vec<String>,
+    /// Needed nodes that restarted (a heartbeat `seq` back) during the trial under way.
+    restarted: std::collections::BTreeSet<String>,
 }
 
 /// How often the console's picture of the session is refreshed, µs (10 Hz: a person reads no
@@ -170,6 +180,7 @@ impl SessionNode {
         progress: Option<Sender<Progress>>,
         now: i64,
     ) -> SessionNode {
+        let engine_world_decides = engine.world_decides();
         SessionNode {
             core: NodeCore::new(Role::Orchestrator.name(), now, Duration::from_secs(1)),
             engine,
@@ -187,6 +198,66 @@ impl SessionNode {
             done: Arc::default(),
             live: None,
             logged_outside: None,
+            needed: {
+                let mut n = protocol.rig.required_nodes.clone();
+                let world = Role::World.name().to_string();
+                if engine_world_decides && !n.contains(&world) {
+                    n.push(world);
+                }
+                n
+            },
+            restarted: Default::default(),
+        }
+    }
+
+    /// Why the trial under way cannot be judged, if it cannot: a node it needs restarted (its
+    /// state, e.g. the planner's controller or the simulated arm, is gone), or has been silent
+    /// for the heartbeat timeout (dead, or this host cut off: then all of them are).
+    /// Such a trial is aborted (its messages kept) and runs again.
+    fn unjudgeable(&self, now: i64) -> Option<String> {
+        if let Some(n) = self.restarted.iter().next() {
+            return Some(format!("the {n} restarted mid-trial"));
+        }
+        let timeout_s = self.heartbeat_timeout as f64 / 1e6;
+        let silent: Vec<&str> = self
+            .needed
+            .iter()
+            .filter(|n| {
+                self.bus
+                    .node(n)
+                    .is_none_or(|b| now.saturating_sub(b.recv_utime) > self.heartbeat_timeout)
+            })
+            .map(String::as_str)
+            .collect();
+        (!silent.is_empty()).then(|| {
+            // All of them quiet at once (the last for half the timeout) is more likely this
+            // host's link than every node dying.
+            let quiet = |n: &String| {
+                self.bus
+                    .node(n)
+                    .is_none_or(|b| now.saturating_sub(b.recv_utime) > self.heartbeat_timeout / 2)
+            };
+            let hint = if self.needed.iter().all(quiet) {
+                " (this host's link?)"
+            } else {
+                ""
+            };
+            format!(
+                "no heartbeat from {} for {timeout_s} s mid-trial{hint}",
+                silent.join(", ")
+            )
+        })
+    }
+
+    /// Aborts the trial under way if it cannot be judged ([`Self::unjudgeable`]).
+    fn watch_rig(&mut self, now: i64, out: &mut Outbox) {
+        if self.engine.state() != State::Running {
+            self.restarted.clear();
+            return;
+        }
+        if let Some(reason) = self.unjudgeable(now) {
+            self.restarted.clear();
+            self.run(Command::AbortTrial { reason }, now, out);
         }
     }
 
@@ -416,6 +487,15 @@ impl Node for SessionNode {
         if self.logged_outside.is_none() {
             self.log.log(channel, data, now, self.engine.run_id());
         }
+        if channel == lcmtypes::channels::HEARTBEAT {
+            // A heartbeat numbered below the node's last: it started again.
+            if let Ok(h) = <lcmtypes::telestudy::HeartbeatT as lcm::Message>::decode(data) {
+                let before = self.bus.node(&h.node).map(|b| b.heartbeat.seq);
+                if before.is_some_and(|s| h.seq < s) && self.needed.contains(&h.node) {
+                    self.restarted.insert(h.node);
+                }
+            }
+        }
         if self.bus.observe(channel, data, now) == rig::monitor::Verdict::DecodeError {
             self.core.decode_error();
         }
@@ -426,6 +506,7 @@ impl Node for SessionNode {
         let mark = self.mark();
         self.engine.observe(channel, data, now, out);
         self.said_commit(mark);
+        self.watch_rig(now, out);
         self.report(now);
         self.share_run();
     }
@@ -458,6 +539,7 @@ impl Node for SessionNode {
         let mark = self.mark();
         self.engine.tick(now, out);
         self.said_commit(mark);
+        self.watch_rig(now, out);
         self.report(now);
         let cmds: Vec<Command> = self
             .commands
