@@ -367,20 +367,7 @@ impl Store {
             .execute(&mut *tx)
             .await?;
             if done.rows_affected() == 1 {
-                for s in channels {
-                    sqlx::query(
-                        "INSERT INTO channel_stats (run_id, channel, messages, bytes, seq_gaps, \
-                         decode_errors) VALUES (?, ?, ?, ?, ?, ?)",
-                    )
-                    .bind(run_id)
-                    .bind(&s.channel)
-                    .bind(s.messages as i64)
-                    .bind(s.bytes as i64)
-                    .bind(s.seq_gaps)
-                    .bind(s.decode_errors as i64)
-                    .execute(&mut *tx)
-                    .await?;
-                }
+                insert_channel_stats(&mut tx, run_id, channels).await?;
             }
             tx.commit().await
         })?;
@@ -493,20 +480,7 @@ impl Store {
                 .execute(&mut *tx)
                 .await?;
             }
-            for s in &c.channels {
-                sqlx::query(
-                    "INSERT INTO channel_stats (run_id, channel, messages, bytes, seq_gaps, decode_errors) \
-                     VALUES (?, ?, ?, ?, ?, ?)",
-                )
-                .bind(c.run_id)
-                .bind(&s.channel)
-                .bind(s.messages as i64)
-                .bind(s.bytes as i64)
-                .bind(s.seq_gaps)
-                .bind(s.decode_errors as i64)
-                .execute(&mut *tx)
-                .await?;
-            }
+            insert_channel_stats(&mut tx, c.run_id, &c.channels).await?;
             tx.commit().await?;
             Ok::<_, sqlx::Error>(Ok(()))
         })?
@@ -578,6 +552,29 @@ impl Store {
             })
             .collect()
     }
+}
+
+/// A run's `channel_stats` rows (committed or aborted alike), in the caller's transaction.
+async fn insert_channel_stats(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    run_id: i64,
+    channels: &[ChannelStat],
+) -> Result<(), sqlx::Error> {
+    for s in channels {
+        sqlx::query(
+            "INSERT INTO channel_stats (run_id, channel, messages, bytes, seq_gaps, decode_errors) \
+             VALUES (?, ?, ?, ?, ?, ?)",
+        )
+        .bind(run_id)
+        .bind(&s.channel)
+        .bind(s.messages as i64)
+        .bind(s.bytes as i64)
+        .bind(s.seq_gaps)
+        .bind(s.decode_errors as i64)
+        .execute(&mut **tx)
+        .await?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

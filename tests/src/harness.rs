@@ -241,12 +241,17 @@ pub fn workspace_root() -> PathBuf {
 
 /// The `telestudy` binary of this build (built by `make test` before the tests run).
 pub fn telestudy_bin() -> PathBuf {
+    build_bin("telestudy")
+}
+
+/// A binary of this build beside the test binary (`target/<profile>/<name>`), which must exist.
+pub fn build_bin(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("test binary path");
-    // target/<profile>/deps/<test> -> target/<profile>/telestudy
+    // target/<profile>/deps/<test> -> target/<profile>/<name>
     let bin = exe
         .parent()
         .and_then(|d| d.parent())
-        .map(|d| d.join("telestudy"))
+        .map(|d| d.join(name))
         .expect("target layout");
     assert!(
         bin.exists(),

@@ -20,10 +20,9 @@
 
 use std::io::{BufRead, BufReader, Write};
 use std::net::Ipv4Addr;
-use std::path::PathBuf;
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
-use crate::harness::Children;
+use crate::harness::{build_bin, Children};
 
 /// The multicast group every LAN test uses (liblcm's default group); ports differ per test.
 pub const GROUP: Ipv4Addr = Ipv4Addr::new(239, 255, 76, 67);
@@ -360,7 +359,8 @@ pub struct Lan {
     pub hosts: Vec<Host>,
     /// The LCM URL every host uses (`ttl=1`).
     pub url: String,
-    holders: Children,
+    /// The processes holding the namespaces: they (and their veths) live as long as these.
+    _holders: Children,
     relay: Option<(Child, ChildStdin, BufReader<ChildStdout>)>,
 }
 
@@ -383,22 +383,6 @@ fn enter(pid: u32) -> Command {
     let mut c = Command::new("nsenter");
     c.arg(format!("--net=/proc/{pid}/ns/net")).arg("--");
     c
-}
-
-/// A binary of this build beside the test binary (`target/<profile>/<name>`).
-pub fn build_bin(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("test binary path");
-    let bin = exe
-        .parent()
-        .and_then(|d| d.parent())
-        .map(|d| d.join(name))
-        .expect("target layout");
-    assert!(
-        bin.exists(),
-        "{} is missing: build it first (make test does: cargo build --workspace)",
-        bin.display()
-    );
-    bin
 }
 
 impl Lan {
@@ -475,7 +459,7 @@ impl Lan {
         Lan {
             hosts,
             url: format!("udpm://{GROUP}:{port}?ttl=1"),
-            holders,
+            _holders: holders,
             relay: Some((child, stdin, out)),
         }
     }
@@ -531,7 +515,6 @@ impl Drop for Lan {
             let _ = child.kill();
             let _ = child.wait();
         }
-        // `holders` drops after this: the namespaces go with their sleepers.
-        let _ = &self.holders;
+        // `_holders` drop after this (the relay first): the namespaces go with their sleepers.
     }
 }

@@ -20,7 +20,10 @@ use telestudy_tests::multicast_test;
 
 fn estop(engage: bool) -> EstopT {
     EstopT {
-        utime: 0,
+        // Now: the driver refuses a reset older than its watchdog's period (a replayed one).
+        utime: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_micros() as i64),
         seq: 1,
         engage,
         source: "test".into(),

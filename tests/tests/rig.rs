@@ -223,7 +223,10 @@ fn a_dead_planner_stops_the_arm_and_the_estop_latches() {
 
         // E-stop: latched until reset, every command ignored meanwhile.
         let estop = |engage| EstopT {
-            utime: 0,
+            // Now: the driver refuses a reset older than its watchdog's period.
+            utime: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_micros() as i64),
             seq: 1,
             engage,
             source: "test".into(),
@@ -322,8 +325,9 @@ fn hostile_datagrams_on_every_channel_are_counted_and_survived() {
             }
         }
         let start = tap.seen.lock().unwrap().len();
-        // Every listener counted its channels' junk (4 per channel) and still beats.
-        let want = [("mico", 8), ("world", 12), ("planner", 8), ("tracker", 12)];
+        // Every listener counted its channels' junk (4 per channel) and still beats (the
+        // driver hears heartbeats too: the senders' clocks).
+        let want = [("mico", 12), ("world", 12), ("planner", 8), ("tracker", 12)];
         tap.until("heartbeats counting the junk", |seen| {
             let beats = decoded::<HeartbeatT>(&seen[start..], channels::HEARTBEAT);
             want.iter()

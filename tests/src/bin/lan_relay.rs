@@ -148,6 +148,7 @@ fn main() -> Result<(), String> {
                             reordered: false,
                         },
                     };
+                    let lost = cut || fate.copies == 0;
                     if d.as_ref().is_none_or(|d| d.counts) {
                         let mut c = counts.lock().expect("counts");
                         let t = c
@@ -164,23 +165,18 @@ fn main() -> Result<(), String> {
                             t.duplicated += u64::from(fate.copies == 2);
                             t.reordered += u64::from(fate.reordered);
                         }
-                    }
-                    if cut || fate.copies == 0 {
-                        if let Some(at) = d.as_ref().and_then(|d| d.payload) {
-                            let payload = &bytes[at..];
+                        // Which message, by its publisher's numbers: the gap a log must show.
+                        let payload = d.as_ref().and_then(|d| d.payload).map(|at| &bytes[at..]);
+                        if let (true, Some(payload)) = (lost, payload) {
                             if let (Some(p), Some(seq)) = (
                                 study::loss::publisher(&channel, payload),
                                 rig::monitor::seq_of(payload),
                             ) {
-                                let mut c = counts.lock().expect("counts");
-                                let t = c
-                                    .entry(links[to].name.clone())
-                                    .or_default()
-                                    .entry(channel.clone())
-                                    .or_default();
                                 t.lost_seqs.entry(p).or_default().push(seq);
                             }
                         }
+                    }
+                    if lost {
                         continue;
                     }
                     let at = now + Duration::from_secs_f64(fate.delay_ms / 1e3);
