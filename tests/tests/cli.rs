@@ -58,6 +58,21 @@ fn bad_input_gets_a_clear_error_and_changes_nothing() {
         "--auto",
     ]);
     assert!(err.contains("no participant P99"), "{err}");
+    // A scaled session against a rig elsewhere, without the rig's epoch.
+    let err = refused(&[
+        "session",
+        "run",
+        "--db",
+        s(&db),
+        "--participant",
+        "P01",
+        "--sim",
+        "--remote",
+        "--auto",
+        "--time-scale",
+        "4",
+    ]);
+    assert!(err.contains("--time-epoch"), "{err}");
     // A code that is taken.
     let err = refused(&[
         "participant",

@@ -229,11 +229,18 @@ pub fn run(c: SessionCommand) -> anyhow::Result<()> {
             );
             let rig = match (sim, lockstep) {
                 (true, true) => Rig::Lockstep,
-                (true, false) if remote => Rig::Remote {
-                    url: lcm_url,
-                    time_scale,
-                    epoch: time_epoch,
-                },
+                (true, false) if remote => {
+                    anyhow::ensure!(
+                        time_scale == 1.0 || time_epoch.is_some(),
+                        "--remote with --time-scale needs the rig's --time-epoch (the instant its \
+                         scaled clocks agree on)"
+                    );
+                    Rig::Remote {
+                        url: lcm_url,
+                        time_scale,
+                        epoch: time_epoch,
+                    }
+                }
                 (true, false) => Rig::Sim {
                     url: lcm_url,
                     time_scale,
