@@ -477,6 +477,21 @@ impl Lan {
         self.tell(&format!("cut s{}", i + 1));
     }
 
+    /// Takes host `i`'s own interface down (the PC loses the network: its sends fail, the
+    /// kernel drops its routes through it) or brings it back up with its multicast route, as
+    /// the PC's network configuration would.
+    pub fn link(&self, i: usize, up: bool) {
+        let line = if up {
+            "ip link set eth0 up && ip route replace 224.0.0.0/4 dev eth0"
+        } else {
+            "ip link set eth0 down"
+        };
+        sh(&format!(
+            "nsenter --net=/proc/{}/ns/net -- sh -c '{line}'",
+            self.hosts[i].pid
+        ));
+    }
+
     /// Mends what [`Lan::cut`] cut.
     pub fn mend(&mut self, i: usize) {
         self.tell(&format!("mend s{}", i + 1));

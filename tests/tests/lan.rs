@@ -225,6 +225,10 @@ fn gaps_are_what_the_switch_dropped(
     ) {
         let cells: Vec<&str> = row.split(',').collect();
         let n = |i: usize| cells[i].parse::<u64>().unwrap();
+        // The laptop's own messages reach it through its loopback, not the switch.
+        if cells[0] == "orchestrator" {
+            continue;
+        }
         if n(2) > 0 {
             counted.insert((cells[0].to_string(), cells[1].to_string()), n(2) as i64);
         }
@@ -383,7 +387,7 @@ fn a_camera_pc_80_ms_ahead_fails_rig_check_and_is_stored_with_the_session() {
 }
 
 #[test]
-fn the_laptop_cut_off_for_5_s_mid_trial_aborts_it_and_runs_it_again_with_every_gap_counted() {
+fn the_laptop_s_link_down_for_5_s_mid_trial_aborts_it_and_runs_it_again_with_every_gap_counted() {
     multicast_test!(|net| {
         let (mut lan, dir, db, said) = session_across(
             net.port,
@@ -391,9 +395,12 @@ fn the_laptop_cut_off_for_5_s_mid_trial_aborts_it_and_runs_it_again_with_every_g
             &[],
             |_, _| {},
             |lan| {
+                // The laptop's link goes down; the switch counts what it could not pass.
                 lan.cut(LAPTOP);
+                lan.link(LAPTOP, false);
                 // Five seconds of the rig's clock (at 4×): the fault's length, not a wait.
                 std::thread::sleep(std::time::Duration::from_secs_f64(5.0 / 4.0));
+                lan.link(LAPTOP, true);
                 lan.mend(LAPTOP);
             },
         );
@@ -425,10 +432,17 @@ fn the_laptop_cut_off_for_5_s_mid_trial_aborts_it_and_runs_it_again_with_every_g
                  WHERE r.state = 'aborted'"
             ) > 0
         );
+        // Its own messages while its link was down were never sent (publishing failed and was
+        // counted by the node): its heartbeats' numbers skip them, about one a second.
+        let own = count(
+            &db,
+            "SELECT coalesce(sum(seq_gaps), 0) FROM log_publishers WHERE publisher = 'orchestrator'",
+        );
+        assert!((1..=8).contains(&own), "{own} of its own missing over 5 s");
         let from_laptop: u64 = counts[ROBOT].values().map(|t| t.cut).sum();
         eprintln!(
-            "laptop cut 5 s: {cut} messages to it cut, all {gaps} counted as gaps; {from_laptop} \
-             from it cut; aborted {aborted:?}"
+            "laptop's link down 5 s: {cut} messages to it cut, all {gaps} counted as gaps; \
+             {from_laptop} from it cut; {own} of its own never sent; aborted {aborted:?}"
         );
     });
 }
