@@ -267,6 +267,9 @@ pub struct MicoNode<D: Driver> {
 /// commands look fresh.
 pub const MAX_CLOCK_CORRECTION: Duration = Duration::from_secs(1);
 
+/// How many senders' clocks the driver keeps.
+const MAX_CLOCKS: usize = 32;
+
 /// `p` clamped to the workspace: at least `PALM_CLEARANCE` above the table, within `reach`
 /// of the base (horizontally pulled in at the clamped height).
 pub fn clamp_to_workspace(p: [f64; 3], scene: &Scene) -> [f64; 3] {
@@ -567,7 +570,11 @@ impl<D: Driver> Node for MicoNode<D> {
             }
         } else if channel == channels::HEARTBEAT {
             match HeartbeatT::decode(data) {
-                Ok(h) => self.clocks.entry(h.node).or_default().observe(h.utime, now),
+                // A rig has a handful of nodes: a stream of made-up names cannot grow this.
+                Ok(h) if self.clocks.len() < MAX_CLOCKS || self.clocks.contains_key(&h.node) => {
+                    self.clocks.entry(h.node).or_default().observe(h.utime, now)
+                }
+                Ok(_) => {}
                 Err(_) => self.core.decode_error(),
             }
         } else if channel == channels::ESTOP {

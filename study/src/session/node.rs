@@ -488,10 +488,15 @@ impl Node for SessionNode {
             self.log.log(channel, data, now, self.engine.run_id());
         }
         if channel == lcmtypes::channels::HEARTBEAT {
-            // A heartbeat numbered below the node's last: it started again.
+            // A heartbeat numbered below the node's last and sent after it: the node started
+            // again (a late one, overtaken on the way, was sent before it).
             if let Ok(h) = <lcmtypes::telestudy::HeartbeatT as lcm::Message>::decode(data) {
-                let before = self.bus.node(&h.node).map(|b| b.heartbeat.seq);
-                if before.is_some_and(|s| h.seq < s) && self.needed.contains(&h.node) {
+                let before = self
+                    .bus
+                    .node(&h.node)
+                    .map(|b| (b.heartbeat.seq, b.heartbeat.utime));
+                let again = before.is_some_and(|(seq, utime)| h.seq < seq && h.utime > utime);
+                if again && self.needed.contains(&h.node) {
                     self.restarted.insert(h.node);
                 }
             }
