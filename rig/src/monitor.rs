@@ -72,6 +72,9 @@ pub struct NodeBeat {
     pub recv_utime: i64,
     /// Its clock against the receiver's, from its heartbeats.
     pub clock: crate::clock::ClockOffset,
+    /// How often it started again: a heartbeat numbered below the last and sent after it (a
+    /// late one, overtaken on the way, was sent before it).
+    pub restarts: u64,
 }
 
 impl NodeBeat {
@@ -154,14 +157,19 @@ impl BusMonitor {
         if channel == channels::HEARTBEAT {
             if let Ok(h) = HeartbeatT::decode(data) {
                 key = format!("{channel}/{}", h.node);
-                let mut clock = self.nodes.get(&h.node).map(|b| b.clock).unwrap_or_default();
+                let last = self.nodes.get(&h.node);
+                let mut clock = last.map(|b| b.clock).unwrap_or_default();
                 clock.observe(h.utime, recv_utime);
+                let again =
+                    last.is_some_and(|b| h.seq < b.heartbeat.seq && h.utime > b.heartbeat.utime);
+                let restarts = last.map_or(0, |b| b.restarts) + u64::from(again);
                 self.nodes.insert(
                     h.node.clone(),
                     NodeBeat {
                         heartbeat: h,
                         recv_utime,
                         clock,
+                        restarts,
                     },
                 );
             }
@@ -370,6 +378,23 @@ mod tests {
             );
         }
         assert_eq!(seq_of(&[0; 23]), None);
+    }
+
+    #[test]
+    fn a_node_whose_heartbeats_count_again_later_restarted_and_a_late_one_did_not() {
+        let mut m = BusMonitor::default();
+        let beat = |seq: i64, utime: i64| {
+            encoded(HeartbeatT::default(), |h| {
+                h.node = "planner".into();
+                h.seq = seq;
+                h.utime = utime;
+            })
+        };
+        for (seq, utime) in [(5, 50), (7, 70), (6, 60), (1, 100), (2, 110)] {
+            m.observe(channels::HEARTBEAT, &beat(seq, utime), utime);
+        }
+        // 6 after 7 was sent before it (late); 1 after 6 was sent after it (a restart).
+        assert_eq!(m.node("planner").unwrap().restarts, 1);
     }
 
     #[test]

@@ -79,6 +79,17 @@ impl Fault {
         }
     }
 
+    /// Waits for the MICO's watchdog halt after `mark`; how long after the last command
+    /// taken it came ([`watchdog_halt`]).
+    fn until_watchdog(&self, mark: usize) -> i64 {
+        self.tap.until("the watchdog's halt", |seen| {
+            decoded::<ArmStatusT>(&seen[mark..], channels::MICO_STATUS)
+                .iter()
+                .any(|s| s.fault.starts_with("watchdog"))
+        });
+        watchdog_halt(&self.tap.seen.lock().unwrap(), mark)
+    }
+
     fn said(&self, what: &str) -> bool {
         self.session
             .lock()
@@ -199,12 +210,7 @@ fn a_killed_planner_halts_the_arm_is_restarted_and_its_trial_runs_again() {
         let mut f = Fault::start(net);
         let mark = f.until_moving();
         kill("-9", pid_of(&f.rig, "planner").unwrap());
-        f.tap.until("the watchdog's halt", |seen| {
-            decoded::<ArmStatusT>(&seen[mark..], channels::MICO_STATUS)
-                .iter()
-                .any(|s| s.fault.starts_with("watchdog"))
-        });
-        let silence = watchdog_halt(&f.tap.seen.lock().unwrap(), mark);
+        let silence = f.until_watchdog(mark);
         f.tap.until("the supervisor's restart", |_| {
             f.rig
                 .lock()
@@ -272,12 +278,7 @@ fn a_tracker_dark_for_two_seconds_halts_the_arm_and_its_trial_goes_on() {
         kill("-STOP", tracker);
         hold(2.0);
         kill("-CONT", tracker);
-        f.tap.until("the watchdog's halt", |seen| {
-            decoded::<ArmStatusT>(&seen[mark..], channels::MICO_STATUS)
-                .iter()
-                .any(|s| s.fault.starts_with("watchdog"))
-        });
-        let silence = watchdog_halt(&f.tap.seen.lock().unwrap(), mark);
+        let silence = f.until_watchdog(mark);
         let aborted = f.finish();
         let db = f.db.clone();
         figures(

@@ -154,8 +154,9 @@ pub struct SessionNode {
     logged_outside: Option<Arc<AtomicI64>>,
     /// The nodes a running trial needs: the required ones, and the world where it judges.
     needed: Vec<String>,
-    /// Needed nodes that restarted (a heartbeat `seq` back) during the trial under way.
-    restarted: std::collections::BTreeSet<String>,
+    /// Each needed node's restarts (`NodeBeat::restarts`) when no trial was under way: more
+    /// during a trial is a restart mid-trial.
+    restarts_before: std::collections::BTreeMap<String, u64>,
 }
 
 /// How often the console's picture of the session is refreshed, µs (10 Hz: a person reads no
@@ -206,7 +207,7 @@ impl SessionNode {
                 }
                 n
             },
-            restarted: Default::default(),
+            restarts_before: Default::default(),
         }
     }
 
@@ -215,7 +216,11 @@ impl SessionNode {
     /// for the heartbeat timeout (dead, or this host cut off: then all of them are).
     /// Such a trial is aborted (its messages kept) and runs again.
     fn unjudgeable(&self, now: i64) -> Option<String> {
-        if let Some(n) = self.restarted.iter().next() {
+        let restarted = self.needed.iter().find(|n| {
+            self.bus.node(n).map_or(0, |b| b.restarts)
+                > self.restarts_before.get(*n).copied().unwrap_or(0)
+        });
+        if let Some(n) = restarted {
             return Some(format!("the {n} restarted mid-trial"));
         }
         let timeout_s = self.heartbeat_timeout as f64 / 1e6;
@@ -252,11 +257,13 @@ impl SessionNode {
     /// Aborts the trial under way if it cannot be judged ([`Self::unjudgeable`]).
     fn watch_rig(&mut self, now: i64, out: &mut Outbox) {
         if self.engine.state() != State::Running {
-            self.restarted.clear();
+            for n in &self.needed {
+                let r = self.bus.node(n).map_or(0, |b| b.restarts);
+                self.restarts_before.insert(n.clone(), r);
+            }
             return;
         }
         if let Some(reason) = self.unjudgeable(now) {
-            self.restarted.clear();
             self.run(Command::AbortTrial { reason }, now, out);
         }
     }
@@ -486,20 +493,6 @@ impl Node for SessionNode {
         self.core.received();
         if self.logged_outside.is_none() {
             self.log.log(channel, data, now, self.engine.run_id());
-        }
-        if channel == lcmtypes::channels::HEARTBEAT {
-            // A heartbeat numbered below the node's last and sent after it: the node started
-            // again (a late one, overtaken on the way, was sent before it).
-            if let Ok(h) = <lcmtypes::telestudy::HeartbeatT as lcm::Message>::decode(data) {
-                let before = self
-                    .bus
-                    .node(&h.node)
-                    .map(|b| (b.heartbeat.seq, b.heartbeat.utime));
-                let again = before.is_some_and(|(seq, utime)| h.seq < seq && h.utime > utime);
-                if again && self.needed.contains(&h.node) {
-                    self.restarted.insert(h.node);
-                }
-            }
         }
         if self.bus.observe(channel, data, now) == rig::monitor::Verdict::DecodeError {
             self.core.decode_error();
