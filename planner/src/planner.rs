@@ -181,6 +181,8 @@ impl Planner {
                 // Its two runs (the hand's and the last plan's) have no staircase of minima to
                 // descend: it keeps the radius it was measured with (the demo's views).
                 abandon_radius: 0.1,
+                // It follows the hand's basin: it does not look beyond a ridge.
+                edge_points: 0,
                 negative_curvature: 1.0,
                 geodesic: false,
                 extrapolation: 0,
@@ -394,11 +396,11 @@ mod tests {
             let full = p.plan(&req, None);
             let mut memory = Memory::default();
             let mut tracked = Vec::new();
-            // Two starts beyond the human input and the samples, one explored per frame; each
-            // run gets `frame_iterations` per frame, so a full run's budget takes
-            // max/frame frames.
+            // Three starts beyond the human input, the samples and the next edge, one explored
+            // per frame; each run gets `frame_iterations` per frame, so a full run's budget
+            // takes max/frame frames.
             let o = &p.options;
-            let frames = (2 + o.sample_runs + 1) * (o.max_iterations / o.frame_iterations) as usize;
+            let frames = (2 + o.sample_runs + 2) * (o.max_iterations / o.frame_iterations) as usize;
             for _ in 0..frames {
                 tracked.push(p.plan_tracked(&req, &mut memory));
             }

@@ -26,7 +26,7 @@ use crate::gmm::{MAX_COMPONENTS, MAX_DIM};
 /// (a zero `c_i`: no mimic metric) or a non-finite f(hand).
 pub fn leads(obj: &Objective<'_>, hand: &[f64], means: &[&[f64]], points: usize) -> Vec<Vec<f64>> {
     // Eq. 4 first: Intent Only pays nothing for the leads it does not have.
-    if points == 0 || !obj.c.iter().all(|c| *c > 0.0) {
+    if points == 0 || !obj.mimic_metric() {
         return Vec::new();
     }
     let f_hand = obj.value(hand);

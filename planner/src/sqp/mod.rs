@@ -13,11 +13,13 @@
 //! extended. A step is accepted by the ratio of actual to predicted reduction unless it climbs
 //! over a ridge; a rejected one is backtracked along before Δ shrinks. Several starts are raced
 //! and the best point kept (the mixture makes f nonconvex); under eq. 7 two of them are
-//! [`leads()`], toward minima on the edges of other components' regions near the hand.
+//! [`leads()`], toward minima on the edges of other components' regions near the hand, and
+//! one more run starts beyond the [`next_edge()`] from the lowest minimum found.
 
 // Index loops read like the formulas in these small dense kernels.
 #![allow(clippy::needless_range_loop)]
 
+mod edges;
 mod halton;
 mod leads;
 mod multistart;
@@ -25,6 +27,7 @@ mod objective;
 mod qp;
 mod trust_region;
 
+pub use edges::next_edge;
 pub use leads::leads;
 pub use multistart::{solve, solve_local_tracked, solve_tracked, Memory};
 pub use objective::Objective;
@@ -90,6 +93,15 @@ pub struct SqpOptions {
     /// evaluation (`gmm::Lines`). `bench/`, seeds 1–3: 4, 8 and 16 points missed 2, 2 and 3
     /// basins, 1, 0 and 1 of them by more than 0.01.
     pub lead_points: usize,
+    /// Points tried along each ray of the [`next_edge()`] (eq. 7's start beyond a ridge from
+    /// the lowest minimum, where that is an edge between components); 0: none. `bench/`,
+    /// seeds 1–5: with 16 the two junctions SciPy's nine starts found on seed 4 (by 0.020 and
+    /// 0.012) were found too, at about 3 % of a KNITRO problem's time.
+    pub edge_points: usize,
+    /// A minimum is on an edge when its second largest P^R is above this: only there is the
+    /// next edge looked for (with 0.1 the run was paid for on more problems and found nothing
+    /// more on seeds 1–5).
+    pub edge_mix: f64,
     /// Samples closer than this (in feature scales) to a minimum or a chosen sample are not run.
     pub sample_separation: f64,
     /// An objective at or below this is a global minimum (the objective is a sum of squares):
@@ -128,6 +140,8 @@ impl Default for SqpOptions {
             basin_radius: 0.4,
             abandon_radius: 0.05,
             lead_points: 8,
+            edge_points: 16,
+            edge_mix: 0.2,
             sample_separation: 0.5,
             optimal_floor: 1e-12,
             hysteresis: 0.01,

@@ -3,7 +3,7 @@
 
 use super::halton::region_samples;
 use super::qp::PooledQp;
-use super::{near, solve_from, Objective, SolveResult, SolveStatus, SqpOptions};
+use super::{near, next_edge, solve_from, Objective, SolveResult, SolveStatus, SqpOptions};
 
 /// What the multistart carries from one camera frame to the next, when it is spread over the
 /// frames of a stream (`Planner::plan_tracked`): a new `Memory` starts a new stream.
@@ -88,6 +88,25 @@ impl<'a, 'b> Search<'a, 'b> {
         self.minima
             .iter()
             .any(|m| m.objective <= self.opts.optimal_floor)
+    }
+
+    /// Under eq. 7, one run from beyond the next edge of the lowest minimum so far, where that
+    /// minimum is on an edge ([`next_edge`]).
+    fn next_edge(&mut self) {
+        if self.optimal() {
+            return;
+        }
+        let Some(best) = self
+            .minima
+            .iter()
+            .min_by(|a, b| a.objective.total_cmp(&b.objective))
+        else {
+            return;
+        };
+        let (points, mix) = (self.opts.edge_points, self.opts.edge_mix);
+        if let Some(start) = next_edge(self.obj, &best.x, best.objective, points, mix) {
+            self.run(&start);
+        }
     }
 
     /// The lowest of `samples` points in the region where any minimum better than the best so
@@ -194,8 +213,8 @@ fn failed(starts: &[Vec<f64>]) -> SolveResult {
 }
 
 /// Multi-start for one problem on its own: runs the method from every start in turn, then
-/// from the lowest of `samples` points in the region where any better minimum must lie, and
-/// keeps the lowest objective. A run is abandoned as soon as it is above a minimum already
+/// from the lowest of `samples` points in the region where any better minimum must lie, then
+/// (eq. 7) from beyond the next edge of the lowest minimum, and keeps the lowest objective. A run is abandoned as soon as it is above a minimum already
 /// found and within `abandon_radius` of it, so starts that share a basin are paid for once.
 /// Deterministic for the same input.
 pub fn solve(obj: &Objective<'_>, starts: &[Vec<f64>], opts: &SqpOptions) -> SolveResult {
@@ -208,13 +227,14 @@ pub fn solve(obj: &Objective<'_>, starts: &[Vec<f64>], opts: &SqpOptions) -> Sol
     for x in search.samples(opts.sample_runs) {
         search.run(&x);
     }
+    search.next_edge();
     search.finish(starts.first().map_or(&[][..], |s| &s[..])).0
 }
 
 /// Multi-start spread over a stream of camera frames, for the planner node: each frame runs
 /// the previous frame's local minima (the previous solution first), then the first start (the
 /// clipped human input), then one exploration start in rotation — each later start
-/// in turn, then each of the `sample_runs` best samples. A basin that [`solve`] finds in one
+/// in turn, then each of the `sample_runs` best samples, then (eq. 7) the next edge. A basin that [`solve`] finds in one
 /// frame is found within `starts.len() − 1 + sample_runs` frames here and then tracked while
 /// the hand moves, at a fraction of the cost per frame. Deterministic for the same input and
 /// memory.
@@ -239,13 +259,19 @@ pub fn solve_tracked(
         search.run(m);
     }
     search.run(first);
-    let probes = others.len() + opts.sample_runs;
+    // Under eq. 7 the next edge is one more probe, after the samples.
+    let edge = usize::from(opts.edge_points > 0 && obj.mimic_metric());
+    let probes = others.len() + opts.sample_runs + edge;
     if probes > 0 {
         let p = memory.probe % probes;
         if let Some(s) = others.get(p) {
             search.run(s);
-        } else if let Some(x) = search.samples(p - others.len() + 1).pop() {
-            search.run(&x);
+        } else if p < others.len() + opts.sample_runs {
+            if let Some(x) = search.samples(p - others.len() + 1).pop() {
+                search.run(&x);
+            }
+        } else {
+            search.next_edge();
         }
     }
     let stay = memory.minima.first().and_then(|prev| search.stay(prev));

@@ -19,6 +19,12 @@ pub struct Objective<'a> {
 }
 
 impl Objective<'_> {
+    /// Eq. 7: every feature has a mimic term, so C = diag(c) is a metric (the leads' and the
+    /// next edge's rays are measured in it). Eq. 4 has none.
+    pub fn mimic_metric(&self) -> bool {
+        self.c.iter().all(|c| *c > 0.0)
+    }
+
     /// f(R), exactly as the report's `objective`.
     pub fn value(&self, r: &[f64]) -> f64 {
         let mut p = [0.0; MAX_COMPONENTS];
