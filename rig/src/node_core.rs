@@ -173,8 +173,9 @@ impl NodeCore {
     }
 
     /// Counts the messages missing before `seq` (sent at `utime`) on `channel`, or one of
-    /// them arriving late; what the message was ([`Arrival::Duplicate`]: a repeat, e.g. of
-    /// TRIAL_CONTROL, which the orchestrator sends again until the next: act on it once).
+    /// them arriving late; what the message was (act on it only if [`Arrival::is_newest`]: a
+    /// [`Arrival::Duplicate`] is a repeat, e.g. of TRIAL_CONTROL, which the orchestrator sends
+    /// again until the next, and a late one is superseded).
     pub fn observe_seq(&mut self, channel: &str, seq: i64, utime: i64) -> Arrival {
         let arrival = self.gaps.observe(channel, seq, utime);
         self.counters.seq_gaps = self.counters.seq_gaps.saturating_add(arrival.gap_change());

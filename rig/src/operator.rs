@@ -632,10 +632,9 @@ impl Node for Operator {
             c if c == channels::TRIAL_CONTROL => {
                 match TrialControlT::decode(data) {
                     // The orchestrator repeats each TRIAL_CONTROL until the next: once is
-                    // enough.
+                    // enough, and one older than what was acted on is superseded.
                     Ok(m) => {
-                        let arrival = self.core.observe_seq(channel, m.seq, m.utime);
-                        if arrival != crate::node_core::Arrival::Duplicate {
+                        if self.core.observe_seq(channel, m.seq, m.utime).is_newest() {
                             self.trial(&m, now);
                         }
                     }

@@ -28,7 +28,6 @@ use planner::{Controller, Gain, Hand, HandSample, Memory, PlanRequest, PlanStatu
 use crate::bus::Node;
 use crate::clock::Clock;
 use crate::mico::FINGER_TURNS_CLOSED;
-use crate::node_core::Arrival;
 use crate::node_core::NodeCore;
 use crate::outbox::Outbox;
 use crate::role::Role;
@@ -147,8 +146,9 @@ impl PlannerNode {
         let arrival = self
             .core
             .observe_seq(channels::TRIAL_CONTROL, m.seq, m.utime);
-        // The orchestrator repeats each TRIAL_CONTROL until the next: once is enough.
-        if arrival == Arrival::Duplicate {
+        // The orchestrator repeats each TRIAL_CONTROL until the next: once is enough, and one
+        // older than what was acted on is superseded.
+        if !arrival.is_newest() {
             return;
         }
         match (
@@ -556,6 +556,20 @@ mod tests {
             ..repeat.clone()
         });
         assert_eq!(n.controller(), Controller::Knitro);
+        // One that was overtaken (4 arrived before 3) is superseded: not acted on.
+        n.on_trial_control(&TrialControlT {
+            seq: 4,
+            utime: 40,
+            ..repeat.clone()
+        });
+        n.on_trial_control(&TrialControlT {
+            seq: 3,
+            utime: 30,
+            controller: TrialControlT::CONTROLLER_MIMIC,
+            ..repeat.clone()
+        });
+        assert_eq!(n.controller(), Controller::Knitro);
+        assert_eq!(n.core().counters.seq_gaps, 0);
         assert!(PlannerNode::new(
             Planner::new(
                 GraspModel::fit(

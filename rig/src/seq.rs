@@ -5,9 +5,11 @@
 //!
 //! A forward jump of `d` counts `d − 1` missing and remembers their numbers (the newest
 //! [`REMEMBERED`]); one of them arriving later takes its gap back. A step back to a message
-//! no newer than the newest (`utime` ≤ its `utime`) is that late one, or else a duplicate; a
-//! step back to a *newer* message, or a jump beyond [`MAX_SEQ_GAP`], is a restarted publisher
-//! counting from the start again (not loss). Pure, no IO.
+//! no newer than the newest (`utime` ≤ its `utime`) is that late one, or one from before the
+//! stream's first message (sent before it, overtaken by it: late, and what lies between the
+//! two was never counted missing), or else a duplicate; a step back to a *newer* message, or
+//! a jump beyond [`MAX_SEQ_GAP`], is a restarted publisher counting from the start again (not
+//! loss). Pure, no IO.
 
 use std::collections::BTreeSet;
 
@@ -29,6 +31,9 @@ pub enum Arrival {
     Skipping(u64),
     /// One counted missing, arriving after later ones: no longer missing.
     Late,
+    /// Older than every message before it on the stream (sent before the first one heard,
+    /// which overtook it): late, and nothing was counted missing for it.
+    Earlier,
     /// A message already received (or too old to tell).
     Duplicate,
     /// The publisher counts from the start again.
@@ -36,6 +41,16 @@ pub enum Arrival {
 }
 
 impl Arrival {
+    /// Newer than every message before it on the stream: what a receiver acts on. A late
+    /// one, or one from before the first, is older than what it already acted on (the state
+    /// it carries is superseded), and a duplicate was acted on once.
+    pub fn is_newest(self) -> bool {
+        matches!(
+            self,
+            Arrival::First | Arrival::Next | Arrival::Skipping(_) | Arrival::Restart
+        )
+    }
+
     /// How much this arrival changes the stream's missing count.
     pub fn gap_change(self) -> i64 {
         match self {
@@ -51,6 +66,12 @@ impl Arrival {
 pub struct SeqStream {
     /// The newest message's `seq` and `utime`.
     newest: Option<(i64, i64)>,
+    /// The oldest `seq` heard since the stream began (or restarted): below it nothing was
+    /// counted missing.
+    oldest: i64,
+    /// Numbers between the oldest and the first message heard that have not arrived (the
+    /// newest [`REMEMBERED`]): one arriving is [`Arrival::Earlier`] too, not a duplicate.
+    unheard: BTreeSet<i64>,
     /// Numbers counted missing, the newest [`REMEMBERED`] of them.
     missing: BTreeSet<i64>,
     /// Messages missing now (skipped, less those that arrived late).
@@ -66,6 +87,7 @@ impl SeqStream {
     pub fn observe(&mut self, seq: i64, utime: i64) -> Arrival {
         let Some((newest, newest_utime)) = self.newest else {
             self.newest = Some((seq, utime));
+            self.oldest = seq;
             return Arrival::First;
         };
         // Checked: sequence numbers are external input, their difference may not fit.
@@ -90,6 +112,23 @@ impl SeqStream {
                     self.gaps = self.gaps.saturating_sub(1);
                     self.late += 1;
                     Arrival::Late
+                } else if self.unheard.remove(&seq) {
+                    self.late += 1;
+                    Arrival::Earlier
+                } else if seq < self.oldest
+                    && self
+                        .oldest
+                        .checked_sub(seq)
+                        .is_some_and(|d| d <= MAX_SEQ_GAP)
+                {
+                    let from = (seq + 1).max(self.oldest.saturating_sub(REMEMBERED as i64));
+                    self.unheard.extend(from..self.oldest);
+                    while self.unheard.len() > REMEMBERED {
+                        self.unheard.pop_first();
+                    }
+                    self.oldest = seq;
+                    self.late += 1;
+                    Arrival::Earlier
                 } else {
                     self.duplicates += 1;
                     Arrival::Duplicate
@@ -97,7 +136,9 @@ impl SeqStream {
             }
             _ => {
                 self.missing.clear();
+                self.unheard.clear();
                 self.newest = Some((seq, utime));
+                self.oldest = seq;
                 Arrival::Restart
             }
         }
@@ -149,6 +190,36 @@ mod tests {
         assert_eq!(changes, 0);
     }
 
+    /// The first message heard overtook older ones (a reordering link as the stream is first
+    /// heard): they are late, not duplicates, and nothing between them and it was missing;
+    /// a repeat of one of them is a duplicate.
+    #[test]
+    fn messages_older_than_the_first_heard_are_late_not_duplicates() {
+        let mut s = SeqStream::default();
+        use Arrival::*;
+        assert_eq!(
+            run(
+                &mut s,
+                &[
+                    (10, 100),
+                    (11, 110),
+                    (8, 80),
+                    (9, 90),
+                    (8, 80),
+                    (5, 50),
+                    (12, 120)
+                ]
+            ),
+            [First, Next, Earlier, Earlier, Duplicate, Earlier, Next]
+        );
+        assert_eq!((s.gaps, s.late, s.duplicates), (0, 3, 1));
+        // After a restart the stream begins again from its new first message.
+        assert_eq!(s.observe(1, 1_000), Restart);
+        assert_eq!(s.observe(0, 990), Earlier);
+        assert_eq!(s.observe(0, 990), Duplicate);
+        assert_eq!(s.gaps, 0);
+    }
+
     #[test]
     fn a_restarted_publisher_is_not_loss_and_its_old_gaps_stay() {
         let mut s = SeqStream::default();
@@ -182,6 +253,16 @@ mod tests {
         assert_eq!(s.observe(i64::MIN, i64::MAX), Arrival::Restart);
         assert_eq!(s.observe(i64::MAX - 1, 0), Arrival::Restart);
         assert_eq!(s.observe(i64::MAX, 0), Arrival::Next);
+        // Older than the oldest by more than any gap: too old to tell.
+        let far = i64::MAX - 1 - MAX_SEQ_GAP - 5;
+        assert_eq!(s.observe(far, 0), Arrival::Duplicate);
+        assert_eq!(s.observe(i64::MAX - 3, 0), Arrival::Earlier);
+        assert_eq!(s.observe(i64::MAX - 2, 0), Arrival::Earlier);
         assert_eq!(s.gaps, 0);
+        // At the bottom of the numbers.
+        let mut s = SeqStream::default();
+        s.observe(i64::MIN + 1, i64::MIN);
+        assert_eq!(s.observe(i64::MIN, i64::MIN), Arrival::Earlier);
+        assert_eq!(s.observe(i64::MIN, i64::MIN), Arrival::Duplicate);
     }
 }

@@ -317,13 +317,14 @@ impl Node for World {
         self.core.received();
         let changed = match channel {
             c if c == channels::TRIAL_CONTROL => match TrialControlT::decode(data) {
-                // The orchestrator repeats each TRIAL_CONTROL until the next: once is enough.
+                // The orchestrator repeats each TRIAL_CONTROL until the next: once is enough, and
+                // one older than what was acted on is superseded.
                 Ok(m) => {
-                    let arrival = self.core.observe_seq(channel, m.seq, m.utime);
-                    if arrival != crate::node_core::Arrival::Duplicate {
+                    let newest = self.core.observe_seq(channel, m.seq, m.utime).is_newest();
+                    if newest {
                         self.trial(&m, now);
                     }
-                    arrival != crate::node_core::Arrival::Duplicate
+                    newest
                 }
                 Err(_) => {
                     self.core.decode_error();

@@ -126,7 +126,7 @@ fn session_across(
 }
 
 /// Per publisher and channel, the `seq` range of what the session logged (from its exported
-/// log), and what it received.
+/// log): the first message logged, in arrival order, to the newest.
 fn logged(dir: &std::path::Path, db: &std::path::Path) -> BTreeMap<(String, String), (i64, i64)> {
     let export = dir.join("export.lcmlog");
     telestudy_tests::fixtures::ok(&[
@@ -151,8 +151,9 @@ fn logged(dir: &std::path::Path, db: &std::path::Path) -> BTreeMap<(String, Stri
             // A node restarted in the session would restart its seq; none does here.
             HeartbeatT::decode(&e.data).unwrap();
         }
+        // From the first message logged (in arrival order: what overtook it at the start of
+        // a stream was sent before it and is not counted missing) to the newest.
         let r = range.entry((p, e.channel.clone())).or_insert((seq, seq));
-        r.0 = r.0.min(seq);
         r.1 = r.1.max(seq);
     }
     range
@@ -189,8 +190,8 @@ fn a_session_across_three_hosts_with_five_percent_loss_is_complete_and_counted()
 }
 
 /// Per publisher and channel, the session's gaps are exactly what the switch did not send to
-/// the laptop (dropped or cut) between the first and the last message it logged of each
-/// publisher's channel. The gaps, and per channel what arrived late and twice.
+/// the laptop (dropped or cut) between the first message it logged of each publisher's channel
+/// and the newest. The gaps, and per channel what arrived late and twice.
 #[allow(clippy::type_complexity)]
 fn gaps_are_what_the_switch_dropped(
     to_laptop: &BTreeMap<String, telestudy_tests::lan::relay::Tally>,
@@ -203,7 +204,7 @@ fn gaps_are_what_the_switch_dropped(
 ) {
     let range = logged(dir, db);
     // The gaps the session must have counted: what the switch did not send to the laptop
-    // between the first and the last message it logged of each publisher's channel.
+    // between the first message it logged of each publisher's channel and the newest.
     let mut expected: BTreeMap<(String, String), i64> = BTreeMap::new();
     for (channel, t) in to_laptop {
         for (publisher, seqs) in &t.lost_seqs {
@@ -349,17 +350,23 @@ fn a_camera_pc_80_ms_ahead_fails_rig_check_and_is_stored_with_the_session() {
         };
         let tracker = line("tracker");
         assert!(tracker.contains("FAIL"), "{check}");
-        // 80 ms ahead less the least delay (scaled 4× like the rig's clocks: the veth's
-        // fraction of a millisecond is a few ms here at most).
+        // 80 ms ahead less the least delay of its last heartbeats (scaled 4× like the rig's
+        // clocks): never more than the 80 ms, and beyond the 20 ms bound (what FAIL says).
+        // How much less depends on this machine's load while rig check listened (a busy
+        // 2-core run delayed every heartbeat by milliseconds): not asserted.
         let ms: f64 = tracker
             .split_whitespace()
             .find_map(|w| w.strip_prefix('+').and_then(|v| v.parse().ok()))
             .unwrap_or_else(|| panic!("{tracker}"));
-        assert!((70.0..=80.5).contains(&ms), "{tracker}");
+        assert!(ms > 20.0 && ms <= 80.5, "{tracker}");
         for node in ["planner", "mico", "world"] {
             assert!(line(node).contains("PASS"), "{check}");
         }
-        // The session stored every node's clock: the tracker's 80 ms, the others' near 0.
+        // The session stored every node's clock: the tracker's 80 ms, the others' near 0. A
+        // delay only lowers an estimate: none is above the truth, and the most of the
+        // session's (its quietest moment) is near it; the least and the last may be lower by
+        // whatever delay this machine's load added then (measured at −29 ms, the world's
+        // least, in a run beside a release build), which is not asserted.
         let rows = sql(
             &db,
             "SELECT node, clock_ahead_us, clock_ahead_least_us, clock_ahead_most_us \
@@ -374,9 +381,9 @@ fn a_camera_pc_80_ms_ahead_fails_rig_check_and_is_stored_with_the_session() {
             } else {
                 (-10_000, 500)
             };
-            for i in 1..=3 {
-                assert!((lo..=hi).contains(&us(i)), "{rows:?}");
-            }
+            let (last, least, most) = (us(1), us(2), us(3));
+            assert!(least <= last && last <= most && most <= hi, "{rows:?}");
+            assert!(most >= lo, "{rows:?}");
             seen += 1;
         }
         assert!(seen >= 4, "{rows:?}");
