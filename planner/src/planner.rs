@@ -181,6 +181,7 @@ impl Planner {
                 // Its two runs (the hand's and the last plan's) have no staircase of minima to
                 // descend: it keeps the radius it was measured with (the demo's views).
                 abandon_radius: 0.1,
+                abandon_posterior: 0.0,
                 // It follows the hand's basin: it does not look beyond a ridge.
                 edge_points: 0,
                 negative_curvature: 1.0,

@@ -88,6 +88,12 @@ pub struct SqpOptions {
     /// by more than 0.01, 0.1 none; with the leads and both means, seeds 1–5: 0.1 lost one
     /// problem more than 0.05, by 0.049, at the same cost).
     pub abandon_radius: f64,
+    /// Under eq. 4 a run is also abandoned once it is above a minimum already found and its
+    /// P^R is within this of that minimum's in every component (0: never; see
+    /// `multistart::Known`). `bench/`, seeds 1–5, Intent Only: 0.005 took the median
+    /// iterations from 139 to 96–107 and lost one problem (seed 3, by less than 0.01) of
+    /// ~1 230; 0.01 lost three.
+    pub abandon_posterior: f64,
     /// Points tried along each line of the [`leads()`] (eq. 7's starts toward the edges of
     /// other components' regions); 0: no leads. Along a line a point costs K products, not an
     /// evaluation (`gmm::Lines`). `bench/`, seeds 1–3: 4, 8 and 16 points missed 2, 2 and 3
@@ -139,6 +145,7 @@ impl Default for SqpOptions {
             sample_runs: 2,
             basin_radius: 0.4,
             abandon_radius: 0.05,
+            abandon_posterior: 0.005,
             lead_points: 8,
             edge_points: 16,
             edge_mix: 0.2,

@@ -4,6 +4,7 @@
 use super::halton::region_samples;
 use super::qp::PooledQp;
 use super::{near, next_edge, solve_from, Objective, SolveResult, SolveStatus, SqpOptions};
+use crate::gmm::MAX_COMPONENTS;
 
 /// What the multistart carries from one camera frame to the next, when it is spread over the
 /// frames of a stream (`Planner::plan_tracked`): a new `Memory` starts a new stream.
@@ -35,7 +36,54 @@ struct Search<'a, 'b> {
     opts: &'a SqpOptions,
     qp: PooledQp,
     minima: Vec<SolveResult>,
+    /// P^R at each minimum, where runs are judged by it too (see [`Known`]).
+    posteriors: Vec<[f64; MAX_COMPONENTS]>,
     iterations: u32,
+}
+
+/// The minima a run is judged against: a point above one of them is descending into its basin
+/// when it is within `abandon_radius` of it or, under eq. 4, when its P^R is within
+/// `abandon_posterior` of the minimum's in every component. Eq. 4 depends on R only through
+/// P^R, and its minima are flat sets in R (9 features, 7 free posteriors: a set of
+/// dimension 2 where P^R is the minimum's), so a run heading for a known one arrives far from
+/// the point found first, by R, and was abandoned late or not at all (`bench/`, seed 1: of the
+/// 147 Intent Only problems with a minimum above 0, the runs after the hand's took 152
+/// iterations of 174, median, most of them ending within 1e-8 of a minimum already found).
+struct Known<'s> {
+    minima: &'s [SolveResult],
+    posteriors: &'s [[f64; MAX_COMPONENTS]],
+}
+
+impl Known<'_> {
+    /// Whether `x`, at objective `f` (at or above a minimum if `or_equal`, else above),
+    /// descends into a known minimum's basin.
+    fn descending(
+        &self,
+        obj: &Objective<'_>,
+        opts: &SqpOptions,
+        x: &[f64],
+        f: f64,
+        or_equal: bool,
+    ) -> bool {
+        let above = |m: &SolveResult| f > m.objective || (or_equal && f == m.objective);
+        if self
+            .minima
+            .iter()
+            .any(|m| above(m) && near(x, &m.x, obj.scale, opts.abandon_radius))
+        {
+            return true;
+        }
+        if self.posteriors.is_empty() {
+            return false;
+        }
+        let k = obj.gmm.len();
+        let mut p = [0.0; MAX_COMPONENTS];
+        obj.gmm.posterior_into(x, &mut p[..k]);
+        self.minima
+            .iter()
+            .zip(self.posteriors)
+            .any(|(m, q)| above(m) && (0..k).all(|i| (p[i] - q[i]).abs() < opts.abandon_posterior))
+    }
 }
 
 impl<'a, 'b> Search<'a, 'b> {
@@ -45,38 +93,39 @@ impl<'a, 'b> Search<'a, 'b> {
             opts,
             qp: PooledQp::new(obj.lower.len())?,
             minima: Vec::new(),
+            posteriors: Vec::new(),
             iterations: 0,
         })
     }
 
-    /// Runs the method from `start` unless it is already above a known minimum and within
-    /// `abandon_radius` of it. The run is abandoned as soon as that holds for an iterate: it is
-    /// descending into that minimum's basin, which has been paid for already.
+    /// Runs the method from `start` unless it already descends into a known minimum's basin
+    /// ([`Known`]). The run is abandoned as soon as that holds for an iterate: that basin has
+    /// been paid for already.
     fn run(&mut self, start: &[f64]) {
         let (obj, opts) = (self.obj, self.opts);
         if self.optimal() {
             return;
         }
-        let f0 = obj.value(start);
-        if self
-            .minima
-            .iter()
-            .any(|m| f0 >= m.objective && near(start, &m.x, obj.scale, opts.abandon_radius))
-        {
+        let known = Known {
+            minima: &self.minima,
+            posteriors: &self.posteriors,
+        };
+        if known.descending(obj, opts, start, obj.value(start), true) {
             return;
         }
-        let known = &self.minima;
-        let mut abandon = |x: &[f64], f: f64| {
-            known
-                .iter()
-                .any(|m| f > m.objective && near(x, &m.x, obj.scale, opts.abandon_radius))
-        };
+        let mut abandon = |x: &[f64], f: f64| known.descending(obj, opts, x, f, false);
         let r = solve_from(obj, self.qp.qp(), start, opts, &mut abandon);
         self.iterations += r.iterations;
         if matches!(
             r.status,
             SolveStatus::Converged | SolveStatus::MaxIterations
         ) {
+            if opts.abandon_posterior > 0.0 && obj.posterior_only() {
+                let k = obj.gmm.len();
+                let mut p = [0.0; MAX_COMPONENTS];
+                obj.gmm.posterior_into(&r.x, &mut p[..k]);
+                self.posteriors.push(p);
+            }
             self.minima.push(r);
         }
     }
@@ -364,6 +413,44 @@ mod tests {
             );
             assert!(r.objective.is_infinite());
         }
+    }
+
+    /// Eq. 4 on three components along x that do not vary along y: its minima are lines
+    /// y = anything. Two starts descend to the same minimum far apart in y; by R alone the
+    /// second run is paid for in full, by P^R it is abandoned on its way, at the same answer.
+    #[test]
+    fn under_eq4_a_run_toward_a_known_minimum_s_posterior_is_abandoned() {
+        let comp = |m: f64| crate::gmm::Component {
+            mean: vec![m, 0.0],
+            cov: vec![vec![0.25, 0.0], vec![0.0, 0.25]],
+            prior: 1.0 / 3.0,
+        };
+        let gmm = Gmm::new(vec![comp(-1.0), comp(0.0), comp(1.0)]).unwrap();
+        let obj = Objective {
+            gmm: &gmm,
+            p_human: &[0.5, 0.0, 0.5],
+            human: &[0.0, 0.0],
+            c: &[0.0, 0.0],
+            lower: &[-3.0, -3.0],
+            upper: &[3.0, 3.0],
+            scale: &[1.0, 1.0],
+        };
+        let starts = [vec![-1.3, -2.0], vec![-0.9, 2.0]];
+        let opts = SqpOptions {
+            sample_runs: 0,
+            ..SqpOptions::default()
+        };
+        let by_r = SqpOptions {
+            abandon_posterior: 0.0,
+            ..opts
+        };
+        let (a, b) = (solve(&obj, &starts, &opts), solve(&obj, &starts, &by_r));
+        assert!(
+            a.objective > 0.01 && (a.objective - b.objective).abs() < 1e-9,
+            "{a:?} {b:?}"
+        );
+        assert!(a.x[0] < 0.0 && b.x[0] < 0.0, "{a:?} {b:?}");
+        assert!(a.iterations < b.iterations, "{a:?} {b:?}");
     }
 
     /// Two mirror-image minima (components at ±1, a third at 0 that the intent avoids, the

@@ -25,6 +25,11 @@ impl Objective<'_> {
         self.c.iter().all(|c| *c > 0.0)
     }
 
+    /// Eq. 4: no mimic term, f depends on R only through P^R.
+    pub fn posterior_only(&self) -> bool {
+        self.c.iter().all(|c| *c == 0.0)
+    }
+
     /// f(R), exactly as the report's `objective`.
     pub fn value(&self, r: &[f64]) -> f64 {
         let mut p = [0.0; MAX_COMPONENTS];
