@@ -91,8 +91,8 @@ pub struct SqpOptions {
     /// Under eq. 4 a run is also abandoned once it is above a minimum already found and its
     /// P^R is within this of that minimum's in every component (0: never; see
     /// `multistart::Known`). `bench/`, seeds 1–5, Intent Only: 0.005 took the median
-    /// iterations from 139 to 96–107 and lost one problem (seed 3, by less than 0.01) of
-    /// ~1 230; 0.01 lost three.
+    /// iterations from 139 to 96–107 and lost one problem of ~1 230 (seed 3, by 2.2e-6);
+    /// 0.01 lost three.
     pub abandon_posterior: f64,
     /// Points tried along each line of the [`leads()`] (eq. 7's starts toward the edges of
     /// other components' regions); 0: no leads. Along a line a point costs K products, not an
@@ -102,7 +102,7 @@ pub struct SqpOptions {
     /// Points tried along each ray of the [`next_edge()`] (eq. 7's start beyond a ridge from
     /// the lowest minimum, where that is an edge between components); 0: none. `bench/`,
     /// seeds 1–5: with 16 the two junctions SciPy's nine starts found on seed 4 (by 0.020 and
-    /// 0.012) were found too, at about 3 % of a KNITRO problem's time.
+    /// 0.012) were found too, at +0–2 % of a KNITRO problem's median time (+6 % of a batch's).
     pub edge_points: usize,
     /// A minimum is on an edge when its second largest P^R is above this: only there is the
     /// next edge looked for (with 0.1 the run was paid for on more problems and found nothing
