@@ -46,9 +46,9 @@ struct Search<'a, 'b> {
 /// `abandon_posterior` of the minimum's in every component. Eq. 4 depends on R only through
 /// P^R, and its minima are flat sets in R (9 features, 7 free posteriors: a set of
 /// dimension 2 where P^R is the minimum's), so a run heading for a known one arrives far from
-/// the point found first, by R, and was abandoned late or not at all (`bench/`, seed 1: of the
-/// 147 Intent Only problems with a minimum above 0, the runs after the hand's took 152
-/// iterations of 174, median, most of them ending within 1e-8 of a minimum already found).
+/// the point found first, by R, and was abandoned late or not at all (`bench/`, seed 1: on the
+/// 147 Intent Only problems with a minimum above 0, the runs after the hand's took 23 540 of
+/// the 26 734 iterations; with this, 15 401 of 18 595).
 struct Known<'s> {
     minima: &'s [SolveResult],
     posteriors: &'s [[f64; MAX_COMPONENTS]],
@@ -263,9 +263,10 @@ fn failed(starts: &[Vec<f64>]) -> SolveResult {
 
 /// Multi-start for one problem on its own: runs the method from every start in turn, then
 /// from the lowest of `samples` points in the region where any better minimum must lie, then
-/// (eq. 7) from beyond the next edge of the lowest minimum, and keeps the lowest objective. A run is abandoned as soon as it is above a minimum already
-/// found and within `abandon_radius` of it, so starts that share a basin are paid for once.
-/// Deterministic for the same input.
+/// (eq. 7) from beyond the next edge of the lowest minimum, and keeps the lowest objective. A
+/// run is abandoned as soon as it descends into the basin of a minimum already found
+/// ([`Known`]), so starts that share a basin are paid for once. Deterministic for the same
+/// input.
 pub fn solve(obj: &Objective<'_>, starts: &[Vec<f64>], opts: &SqpOptions) -> SolveResult {
     let Some(mut search) = Search::new(obj, opts) else {
         return failed(starts);
@@ -283,10 +284,10 @@ pub fn solve(obj: &Objective<'_>, starts: &[Vec<f64>], opts: &SqpOptions) -> Sol
 /// Multi-start spread over a stream of camera frames, for the planner node: each frame runs
 /// the previous frame's local minima (the previous solution first), then the first start (the
 /// clipped human input), then one exploration start in rotation — each later start
-/// in turn, then each of the `sample_runs` best samples, then (eq. 7) the next edge. A basin that [`solve`] finds in one
-/// frame is found within `starts.len() − 1 + sample_runs` frames here and then tracked while
-/// the hand moves, at a fraction of the cost per frame. Deterministic for the same input and
-/// memory.
+/// in turn, then each of the `sample_runs` best samples, then (eq. 7) the next edge. A basin
+/// that [`solve`] finds in one frame is found within `starts.len() − 1 + sample_runs` frames
+/// here (one more under eq. 7) and then tracked while the hand moves, at a fraction of the
+/// cost per frame. Deterministic for the same input and memory.
 pub fn solve_tracked(
     obj: &Objective<'_>,
     starts: &[Vec<f64>],
