@@ -67,14 +67,7 @@ pub fn next_edge(
             if (0..d).any(|i| at(i) < obj.lower[i] || at(i) > obj.upper[i]) {
                 break;
             }
-            line.posterior_into(t, &mut p[..k_n]);
-            let intent: f64 = (0..k_n)
-                .map(|m| (p[m] - obj.p_human[m]) * (p[m] - obj.p_human[m]))
-                .sum();
-            let mimic: f64 = (0..d)
-                .map(|i| obj.c[i] * (at(i) - obj.human[i]) * (at(i) - obj.human[i]))
-                .sum();
-            let ft = 0.5 * intent + mimic;
+            let ft = obj.value_along(&line, (x, &dir[..d], t), &mut p[..k_n]);
             if !ft.is_finite() {
                 break;
             }
@@ -137,7 +130,7 @@ mod tests {
         let obj = problem(&gmm, &p_human, &c);
         let opts = SqpOptions::default();
         let mut qp = BoxQp::new(1).unwrap();
-        let mut run = |x: &[f64]| solve_from(&obj, &mut qp, x, &opts, &mut |_, _| false);
+        let mut run = |x: &[f64]| solve_from(&obj, &mut qp, x, &opts, &mut |_, _, _| false);
         // From the hand: the near edge.
         let near = run(&[0.0]);
         assert!(near.x[0] > 0.5 && near.x[0] < 1.5, "{near:?}");

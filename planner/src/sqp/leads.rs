@@ -57,14 +57,7 @@ pub fn leads(obj: &Objective<'_>, hand: &[f64], means: &[&[f64]], points: usize)
             let line = pencil.along(&dir[..d]);
             for j in 1..=points {
                 let t = t_max * j as f64 / points as f64;
-                line.posterior_into(t, &mut p[..k_n]);
-                let intent: f64 = (0..k_n)
-                    .map(|k| (p[k] - obj.p_human[k]) * (p[k] - obj.p_human[k]))
-                    .sum();
-                let mimic: f64 = (0..d)
-                    .map(|i| obj.c[i] * (hand[i] + t * dir[i] - obj.human[i]).powi(2))
-                    .sum();
-                let f = 0.5 * intent + mimic;
+                let f = obj.value_along(&line, (hand, &dir[..d], t), &mut p[..k_n]);
                 if f.is_finite() && best.as_ref().is_none_or(|b| f < b.0) {
                     best = Some((f, t, dir));
                 }
@@ -137,7 +130,7 @@ mod tests {
         let obj = edge_problem(&gmm, &[0.01]);
         let opts = SqpOptions::default();
         let mut qp = BoxQp::new(1).unwrap();
-        let run = |qp: &mut BoxQp, x: &[f64]| solve_from(&obj, qp, x, &opts, &mut |_, _| false);
+        let run = |qp: &mut BoxQp, x: &[f64]| solve_from(&obj, qp, x, &opts, &mut |_, _, _| false);
         let from_hand = run(&mut qp, &[0.0]);
         assert!((from_hand.objective - 0.25).abs() < 1e-6, "{from_hand:?}");
         let leads = leads(&obj, &[0.0], &[&[0.0][..], &[4.0][..]], 8);

@@ -56,13 +56,14 @@ struct Known<'s> {
 
 impl Known<'_> {
     /// Whether `x`, at objective `f` (at or above a minimum if `or_equal`, else above),
-    /// descends into a known minimum's basin.
+    /// descends into a known minimum's basin. `posterior`: P^R at `x` where the caller has it
+    /// (an iterate's, from its model), else it is evaluated if needed.
     fn descending(
         &self,
         obj: &Objective<'_>,
         opts: &SqpOptions,
-        x: &[f64],
-        f: f64,
+        (x, f): (&[f64], f64),
+        posterior: Option<&[f64]>,
         or_equal: bool,
     ) -> bool {
         let above = |m: &SolveResult| f > m.objective || (or_equal && f == m.objective);
@@ -77,8 +78,14 @@ impl Known<'_> {
             return false;
         }
         let k = obj.gmm.len();
-        let mut p = [0.0; MAX_COMPONENTS];
-        obj.gmm.posterior_into(x, &mut p[..k]);
+        let mut own = [0.0; MAX_COMPONENTS];
+        let p = match posterior {
+            Some(p) => p,
+            None => {
+                obj.gmm.posterior_into(x, &mut own[..k]);
+                &own[..k]
+            }
+        };
         self.minima
             .iter()
             .zip(self.posteriors)
@@ -110,10 +117,11 @@ impl<'a, 'b> Search<'a, 'b> {
             minima: &self.minima,
             posteriors: &self.posteriors,
         };
-        if known.descending(obj, opts, start, obj.value(start), true) {
+        if known.descending(obj, opts, (start, obj.value(start)), None, true) {
             return;
         }
-        let mut abandon = |x: &[f64], f: f64| known.descending(obj, opts, x, f, false);
+        let mut abandon =
+            |x: &[f64], f: f64, p: &[f64]| known.descending(obj, opts, (x, f), Some(p), false);
         let r = solve_from(obj, self.qp.qp(), start, opts, &mut abandon);
         self.iterations += r.iterations;
         if matches!(

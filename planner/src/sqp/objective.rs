@@ -3,7 +3,7 @@
 // Index loops read like the formulas in these small dense kernels.
 #![allow(clippy::needless_range_loop)]
 
-use crate::gmm::{Gmm, MAX_COMPONENTS, MAX_DIM};
+use crate::gmm::{Gmm, Line, MAX_COMPONENTS, MAX_DIM};
 
 /// The problem: eq. 7 with coefficients `c`, eq. 4 when every `c_i` is 0.
 pub struct Objective<'a> {
@@ -28,6 +28,27 @@ impl Objective<'_> {
     /// Eq. 4: no mimic term, f depends on R only through P^R.
     pub fn posterior_only(&self) -> bool {
         self.c.iter().all(|c| *c == 0.0)
+    }
+
+    /// f at x0 + t·dir, from `line`, the line of a pencil from x0 along `dir`
+    /// ([`Gmm::lines_from`]): K products for the posterior instead of an evaluation. `p` is
+    /// scratch of K. Eq. 7 (every c_i > 0), as the leads and the next edge walk it.
+    pub(super) fn value_along(
+        &self,
+        line: &Line,
+        (x0, dir, t): (&[f64], &[f64], f64),
+        p: &mut [f64],
+    ) -> f64 {
+        line.posterior_into(t, p);
+        let intent: f64 = p
+            .iter()
+            .zip(self.p_human)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum();
+        let mimic: f64 = (0..x0.len())
+            .map(|i| self.c[i] * (x0[i] + t * dir[i] - self.human[i]).powi(2))
+            .sum();
+        0.5 * intent + mimic
     }
 
     /// f(R), exactly as the report's `objective`.
@@ -161,6 +182,11 @@ pub(super) struct Point {
 }
 
 impl Point {
+    /// P^R there (K components).
+    pub(super) fn posterior(&self, k: usize) -> &[f64] {
+        &self.p[..k]
+    }
+
     pub(super) fn new() -> Self {
         Point {
             p: [0.0; MAX_COMPONENTS],

@@ -8,14 +8,18 @@ use super::qp::solve_block;
 use super::{BoxQp, Objective, SolveResult, SolveStatus, SqpOptions};
 use crate::gmm::MAX_DIM;
 
+/// Whether a run at x, f(x) and P^R(x) is to end (see [`solve_from`]).
+pub type Abandon<'a> = dyn FnMut(&[f64], f64, &[f64]) -> bool + 'a;
+
 /// Runs the trust-region method from one start (which must be inside the bounds). After every
-/// accepted step `abandon(x, f)` may end the run (status `Abandoned`).
+/// accepted step `abandon(x, f, P^R(x))` may end the run (status `Abandoned`); the posterior is
+/// the model's, evaluated there already.
 pub fn solve_from(
     obj: &Objective<'_>,
     qp: &mut BoxQp,
     start: &[f64],
     opts: &SqpOptions,
-    abandon: &mut dyn FnMut(&[f64], f64) -> bool,
+    abandon: &mut Abandon<'_>,
 ) -> SolveResult {
     let d = start.len();
     let mut x = start.to_vec();
@@ -190,7 +194,7 @@ pub fn solve_from(
                 status: SolveStatus::Converged,
             };
         }
-        if abandon(&x, f) {
+        if abandon(&x, f, at.posterior(obj.gmm.len())) {
             return SolveResult {
                 x,
                 objective: f,
@@ -282,7 +286,7 @@ mod tests {
             scale: &[1.0],
         };
         let mut qp = BoxQp::new(1).unwrap();
-        solve_from(&obj, &mut qp, &[start], opts, &mut |_, _| false)
+        solve_from(&obj, &mut qp, &[start], opts, &mut |_, _, _| false)
     }
 
     /// With the multistart's long steps a run started just left of the ridge jumps it (to

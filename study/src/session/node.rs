@@ -154,9 +154,9 @@ pub struct SessionNode {
     logged_outside: Option<Arc<AtomicI64>>,
     /// The nodes a running trial needs: the required ones, and the world where it judges.
     needed: Vec<String>,
-    /// Each needed node's restarts (`NodeBeat::restarts`) when no trial was under way: more
-    /// during a trial is a restart mid-trial.
-    restarts_before: std::collections::BTreeMap<String, u64>,
+    /// Each needed node's restarts (`NodeBeat::restarts`), in `needed`'s order, when no trial
+    /// was under way: more during a trial is a restart mid-trial.
+    restarts_before: Vec<u64>,
 }
 
 /// How often the console's picture of the session is refreshed, µs (10 Hz: a person reads no
@@ -181,7 +181,11 @@ impl SessionNode {
         progress: Option<Sender<Progress>>,
         now: i64,
     ) -> SessionNode {
-        let engine_world_decides = engine.world_decides();
+        let mut needed = protocol.rig.required_nodes.clone();
+        let world = Role::World.name().to_string();
+        if engine.world_decides() && !needed.contains(&world) {
+            needed.push(world);
+        }
         SessionNode {
             core: NodeCore::new(Role::Orchestrator.name(), now, Duration::from_secs(1)),
             engine,
@@ -199,15 +203,8 @@ impl SessionNode {
             done: Arc::default(),
             live: None,
             logged_outside: None,
-            needed: {
-                let mut n = protocol.rig.required_nodes.clone();
-                let world = Role::World.name().to_string();
-                if engine_world_decides && !n.contains(&world) {
-                    n.push(world);
-                }
-                n
-            },
-            restarts_before: Default::default(),
+            restarts_before: vec![0; needed.len()],
+            needed,
         }
     }
 
@@ -216,10 +213,12 @@ impl SessionNode {
     /// for the heartbeat timeout (dead, or this host cut off: then all of them are).
     /// Such a trial is aborted (its messages kept) and runs again.
     fn unjudgeable(&self, now: i64) -> Option<String> {
-        let restarted = self.needed.iter().find(|n| {
-            self.bus.node(n).map_or(0, |b| b.restarts)
-                > self.restarts_before.get(*n).copied().unwrap_or(0)
-        });
+        let restarted = self
+            .needed
+            .iter()
+            .zip(&self.restarts_before)
+            .find(|(n, before)| self.bus.node(n).map_or(0, |b| b.restarts) > **before)
+            .map(|(n, _)| n);
         if let Some(n) = restarted {
             return Some(format!("the {n} restarted mid-trial"));
         }
@@ -257,9 +256,9 @@ impl SessionNode {
     /// Aborts the trial under way if it cannot be judged ([`Self::unjudgeable`]).
     fn watch_rig(&mut self, now: i64, out: &mut Outbox) {
         if self.engine.state() != State::Running {
-            for n in &self.needed {
-                let r = self.bus.node(n).map_or(0, |b| b.restarts);
-                self.restarts_before.insert(n.clone(), r);
+            // Every message passes here: no allocation.
+            for (n, before) in self.needed.iter().zip(&mut self.restarts_before) {
+                *before = self.bus.node(n).map_or(0, |b| b.restarts);
             }
             return;
         }
