@@ -310,11 +310,14 @@ impl Gmm {
             let b = s * p[k] - w[k] * p[k];
             let uk = &u[k * d..(k + 1) * d];
             let prec = &self.cache[k].precision;
-            // The sum is symmetric: the upper triangle, mirrored below.
+            // The sum is symmetric: the upper triangle, mirrored below. By rows of slices,
+            // which the compiler vectorises (the same products, in the same order).
             for i in 0..d {
-                for j in i..d {
+                let aui = a * uk[i];
+                let row = &mut out[i * d + i..(i + 1) * d];
+                for ((o, uj), pij) in row.iter_mut().zip(&uk[i..]).zip(&prec[i * d + i..]) {
                     // w_k P_k u u' − s P_k u u'  (the second is −s C)
-                    out[i * d + j] += a * uk[i] * uk[j] + b * prec[i * d + j];
+                    *o += aui * uj + b * pij;
                 }
             }
         }

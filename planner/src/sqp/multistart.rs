@@ -166,6 +166,35 @@ impl<'a, 'b> Search<'a, 'b> {
         }
     }
 
+    /// The lowest minimum so far, if its run ran out of iterations, carries on from where it
+    /// stopped, once more with the whole budget: it was still descending, and of the runs it is
+    /// the one whose end decides the answer (`bench/`, seed 4, #182: the hand's run under eq. 4
+    /// stopped at 100 iterations 0.006 above the minimum it was heading for).
+    fn resume(&mut self) {
+        if self.optimal() {
+            return;
+        }
+        let Some(i) = (0..self.minima.len()).min_by(|a, b| {
+            self.minima[*a]
+                .objective
+                .total_cmp(&self.minima[*b].objective)
+        }) else {
+            return;
+        };
+        if self.minima[i].status != SolveStatus::MaxIterations {
+            return;
+        }
+        let m = self.minima.swap_remove(i);
+        let p = (!self.posteriors.is_empty()).then(|| self.posteriors.swap_remove(i));
+        let before = self.minima.len();
+        self.run(&m.x);
+        // A run from the same point cannot end higher; if it failed, the minimum stands.
+        if self.minima.len() == before {
+            self.minima.push(m);
+            self.posteriors.extend(p);
+        }
+    }
+
     /// The lowest of `samples` points in the region where any minimum better than the best so
     /// far must lie, at most `count` of them, none within `sample_separation` of a known
     /// minimum or of each other, lowest first.
@@ -286,6 +315,7 @@ pub fn solve(obj: &Objective<'_>, starts: &[Vec<f64>], opts: &SqpOptions) -> Sol
         search.run(&x);
     }
     search.next_edge();
+    search.resume();
     search.finish(starts.first().map_or(&[][..], |s| &s[..])).0
 }
 
@@ -387,6 +417,7 @@ mod tests {
     use super::super::three_components;
     use super::*;
     use crate::gmm::Gmm;
+    use crate::sqp::BoxQp;
 
     #[test]
     fn a_non_finite_objective_fails_every_start_and_says_so() {
@@ -460,6 +491,41 @@ mod tests {
         );
         assert!(a.x[0] < 0.0 && b.x[0] < 0.0, "{a:?} {b:?}");
         assert!(a.iterations < b.iterations, "{a:?} {b:?}");
+    }
+
+    /// A lowest run that ran out of iterations carries on once: with a budget of 1 iteration
+    /// the run from far out stops on its way down; `solve` resumes it and ends lower.
+    #[test]
+    fn the_lowest_run_out_of_iterations_carries_on() {
+        let gmm = three_components();
+        let obj = Objective {
+            gmm: &gmm,
+            p_human: &[0.5, 0.0, 0.5],
+            human: &[0.0],
+            c: &[0.0],
+            lower: &[-3.0],
+            upper: &[3.0],
+            scale: &[1.0],
+        };
+        let short = SqpOptions {
+            max_iterations: 1,
+            sample_runs: 0,
+            extrapolation: 0,
+            geodesic: false,
+            ..SqpOptions::default()
+        };
+        let mut qp = BoxQp::new(1).unwrap();
+        let alone = solve_from(&obj, &mut qp, &[-2.9], &short, &mut |_, _, _| false);
+        assert_eq!(alone.status, SolveStatus::MaxIterations, "{alone:?}");
+        let resumed = solve(&obj, &[vec![-2.9]], &short);
+        assert!(
+            resumed.objective < alone.objective - 1e-6,
+            "{resumed:?} {alone:?}"
+        );
+        assert!(
+            resumed.iterations > alone.iterations,
+            "{resumed:?} {alone:?}"
+        );
     }
 
     /// Two mirror-image minima (components at ±1, a third at 0 that the intent avoids, the

@@ -3,6 +3,7 @@
 // Index loops read like the formulas in these small dense kernels.
 #![allow(clippy::needless_range_loop)]
 
+use super::qp::{cholesky, PACKED};
 use crate::gmm::{Gmm, Line, MAX_COMPONENTS, MAX_DIM};
 
 /// The problem: eq. 7 with coefficients `c`, eq. 4 when every `c_i` is 0.
@@ -85,7 +86,7 @@ impl Objective<'_> {
     ) -> f64 {
         // One evaluation of the mixture serves f, the gradient, JᵀJ and the second-order term.
         let (k, d) = (self.gmm.len(), r.len());
-        let (p, u) = (&mut at.p, &mut at.u);
+        let Point { p, u, second, full } = at;
         self.gmm
             .posterior_and_centred_gradients(r, &mut p[..k], &mut u[..k * d]);
         let f = self.gauss_newton(r, &p[..k], &u[..k * d], grad, h);
@@ -93,10 +94,8 @@ impl Objective<'_> {
         for kk in 0..k {
             res[kk] = p[kk] - self.p_human[kk];
         }
-        let mut second = [0.0; MAX_DIM * MAX_DIM];
         self.gmm
             .weighted_posterior_hessian(&p[..k], &u[..k * d], &res[..k], &mut second[..d * d]);
-        let mut full = [0.0; MAX_DIM * MAX_DIM];
         for i in 0..d {
             for j in 0..d {
                 let (a, b) = if i <= j { (i, j) } else { (j, i) };
@@ -159,8 +158,9 @@ impl Objective<'_> {
             }
             for i in 0..d {
                 grad[i] += row[i] * res;
-                for j in i..d {
-                    h[i * d + j] += row[i] * row[j];
+                let ri = row[i];
+                for (hij, rj) in h[i * d + i..(i + 1) * d].iter_mut().zip(&row[i..d]) {
+                    *hij += ri * rj;
                 }
             }
         }
@@ -179,6 +179,10 @@ impl Objective<'_> {
 pub(super) struct Point {
     p: [f64; MAX_COMPONENTS],
     u: [f64; MAX_COMPONENTS * MAX_DIM],
+    /// Scratch of the model's Hessian: Σ_k r_k ∇²P_k, and the whole matrix (zeroed once a
+    /// run, not once an iteration).
+    second: [f64; MAX_DIM * MAX_DIM],
+    full: [f64; MAX_DIM * MAX_DIM],
 }
 
 impl Point {
@@ -191,6 +195,8 @@ impl Point {
         Point {
             p: [0.0; MAX_COMPONENTS],
             u: [0.0; MAX_COMPONENTS * MAX_DIM],
+            second: [0.0; MAX_DIM * MAX_DIM],
+            full: [0.0; MAX_DIM * MAX_DIM],
         }
     }
 }
@@ -222,29 +228,11 @@ impl Objective<'_> {
     }
 }
 
-/// Whether the symmetric row-major d × d matrix `a` has a Cholesky factorisation (in place on a
-/// copy: the test runs every iteration and must not allocate).
+/// Whether the symmetric row-major d × d matrix `a` has a Cholesky factorisation (on the
+/// stack: the test runs every iteration and must not allocate).
 pub(super) fn positive_definite(a: &[f64], d: usize) -> bool {
-    let mut l = [0.0; MAX_DIM * MAX_DIM];
-    for j in 0..d {
-        let mut diag = a[j * d + j];
-        for m in 0..j {
-            diag -= l[j * d + m] * l[j * d + m];
-        }
-        if diag.is_nan() || diag <= 0.0 {
-            return false;
-        }
-        let ljj = diag.sqrt();
-        l[j * d + j] = ljj;
-        for i in j + 1..d {
-            let mut v = a[i * d + j];
-            for m in 0..j {
-                v -= l[i * d + m] * l[j * d + m];
-            }
-            l[i * d + j] = v / ljj;
-        }
-    }
-    true
+    let mut l = [0.0; PACKED];
+    cholesky(d, |i, j| a[i * d + j], &mut l)
 }
 
 /// The upper triangle of V Λ' Vᵀ into `h`, where Λ' keeps the positive eigenvalues and turns

@@ -168,6 +168,42 @@ impl Drop for PooledQp {
     }
 }
 
+/// Entries of a lower triangle packed by rows (row i starts at i(i+1)/2): a 9 × 9 factor
+/// needs 45, and zeroing a square MAX_DIM² buffer on every call cost more than a factorisation.
+pub(super) const PACKED: usize = MAX_DIM * (MAX_DIM + 1) / 2;
+
+fn row_start(i: usize) -> usize {
+    i * (i + 1) / 2
+}
+
+/// The Cholesky factor L of the symmetric n × n matrix with entries `a(i, j)` (asked for
+/// i ≥ j only) into `l`, packed by rows; false if the matrix is not positive definite.
+pub(super) fn cholesky(n: usize, a: impl Fn(usize, usize) -> f64, l: &mut [f64; PACKED]) -> bool {
+    for j in 0..n {
+        let rj = row_start(j);
+        let mut diag = a(j, j);
+        for v in &l[rj..rj + j] {
+            diag -= v * v;
+        }
+        if diag.is_nan() || diag <= 0.0 {
+            return false;
+        }
+        let ljj = diag.sqrt();
+        l[rj + j] = ljj;
+        for i in j + 1..n {
+            let ri = row_start(i);
+            // Row j lies before row i: split there to read one while writing the other.
+            let (before, from_i) = l.split_at_mut(ri);
+            let mut v = a(i, j);
+            for (x, y) in from_i[..j].iter().zip(&before[rj..rj + j]) {
+                v -= x * y;
+            }
+            from_i[j] = v / ljj;
+        }
+    }
+    true
+}
+
 /// Solves H_FF z_F = rhs_F on the variables `free` (ascending indices into the row-major upper
 /// triangle `h`, with the QP's ridge) by Cholesky; `None` if that block is not positive definite.
 pub(super) fn solve_block(
@@ -178,44 +214,31 @@ pub(super) fn solve_block(
     out: &mut [f64],
 ) -> Option<()> {
     let n = free.len();
-    // `free` ascends, so the smaller position is the upper triangle's row.
-    let at = |a: usize, b: usize| {
-        let (i, j) = (free[a.min(b)], free[a.max(b)]);
-        h[i * d + j] + if i == j { 1e-12 } else { 0.0 }
+    // `free` ascends, so the smaller position (the column, asked for j ≤ i) is the upper
+    // triangle's row.
+    let at = |i: usize, j: usize| {
+        let (r, c) = (free[j], free[i]);
+        h[r * d + c] + if r == c { 1e-12 } else { 0.0 }
     };
-    let mut l = [0.0; MAX_DIM * MAX_DIM];
-    for j in 0..n {
-        let mut diag = at(j, j);
-        for m in 0..j {
-            diag -= l[j * n + m] * l[j * n + m];
-        }
-        if diag.is_nan() || diag <= 0.0 {
-            return None;
-        }
-        let ljj = diag.sqrt();
-        l[j * n + j] = ljj;
-        for i in j + 1..n {
-            let mut v = at(i, j);
-            for m in 0..j {
-                v -= l[i * n + m] * l[j * n + m];
-            }
-            l[i * n + j] = v / ljj;
-        }
+    let mut l = [0.0; PACKED];
+    if !cholesky(n, at, &mut l) {
+        return None;
     }
     let mut y = [0.0; MAX_DIM];
     for i in 0..n {
+        let ri = row_start(i);
         let mut v = rhs[i];
-        for m in 0..i {
-            v -= l[i * n + m] * y[m];
+        for (lm, ym) in l[ri..ri + i].iter().zip(&y[..i]) {
+            v -= lm * ym;
         }
-        y[i] = v / l[i * n + i];
+        y[i] = v / l[ri + i];
     }
     for i in (0..n).rev() {
         let mut v = y[i];
         for m in i + 1..n {
-            v -= l[m * n + i] * out[m];
+            v -= l[row_start(m) + i] * out[m];
         }
-        out[i] = v / l[i * n + i];
+        out[i] = v / l[row_start(i) + i];
     }
     Some(())
 }

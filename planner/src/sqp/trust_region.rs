@@ -83,15 +83,19 @@ pub fn solve_from(
         let Some(z) = qp.solve(&hs, &gs, &lo, &hi) else {
             return fail(x, it);
         };
-        let step: Vec<f64> = (0..d).map(|i| z[i] * sc[i]).collect();
+        let mut step = [0.0; MAX_DIM];
+        for i in 0..d {
+            step[i] = z[i] * sc[i];
+        }
+        let step = &step[..d];
         let accel = if opts.geodesic {
-            geodesic(obj, &at, &x, &step, &z, &lo, &hi, &h)
+            geodesic(obj, &at, &x, step, &z, &lo, &hi, &h)
         } else {
             [0.0; MAX_DIM]
         };
         // Model reduction along t·δ: t·(−gᵀδ) − ½ t² δᵀHδ.
         let descent = -(0..d).map(|i| grad[i] * step[i]).sum::<f64>();
-        let curvature = quad_term(&h, &step, d);
+        let curvature = quad_term(&h, step, d);
         let predicted = descent - 0.5 * curvature;
         let step_norm = (0..d)
             .map(|i| step[i].abs() / obj.scale[i])
@@ -109,18 +113,20 @@ pub fn solve_from(
         // along δ: the bend corrects what the model misses); when it fails, backtrack along
         // the same curve x + tδ + ½t²a (cheap objective evaluations) before paying for
         // another subproblem, and shrink the region to what was accepted.
-        let point = |t: f64| -> Vec<f64> {
-            (0..d)
-                .map(|i| {
-                    (x[i] + t * step[i] + 0.5 * t * t * accel[i]).clamp(obj.lower[i], obj.upper[i])
-                })
-                .collect()
+        // On the stack: several points a step, none allocated.
+        let point = |t: f64| -> [f64; MAX_DIM] {
+            let mut p = [0.0; MAX_DIM];
+            for i in 0..d {
+                p[i] =
+                    (x[i] + t * step[i] + 0.5 * t * t * accel[i]).clamp(obj.lower[i], obj.upper[i]);
+            }
+            p
         };
         let mut t = 1.0;
         let mut accepted = None;
         for _ in 0..6 {
             let trial = point(t);
-            let ft = obj.value(&trial);
+            let ft = obj.value(&trial[..d]);
             if !ft.is_finite() {
                 return fail(x, it);
             }
@@ -132,7 +138,7 @@ pub fn solve_from(
             // are judged by their basins); the convex model's long steps along negative
             // curvature would otherwise cross. One point is looked at: a long step that
             // passes a minimum before it climbs is not caught.
-            if rho > 1e-4 && obj.value(&point(0.5 * t)) <= f.max(ft) {
+            if rho > 1e-4 && obj.value(&point(0.5 * t)[..d]) <= f.max(ft) {
                 accepted = Some((trial, ft, rho));
                 break;
             }
@@ -150,8 +156,8 @@ pub fn solve_from(
                 let mut te = 2.0;
                 for _ in 0..opts.extrapolation {
                     let cand = point(te);
-                    let fc = obj.value(&cand);
-                    if !(fc < *ftr && obj.value(&point(0.75 * te)) <= ftr.max(fc)) {
+                    let fc = obj.value(&cand[..d]);
+                    if !(fc < *ftr && obj.value(&point(0.75 * te)[..d]) <= ftr.max(fc)) {
                         break;
                     }
                     (*tr, *ftr) = (cand, fc);
@@ -172,7 +178,7 @@ pub fn solve_from(
             continue;
         };
         let small = (f - ft) <= 1e-15 * (1.0 + f.abs());
-        x = trial;
+        x.copy_from_slice(&trial[..d]);
         f = obj.model(&x, &mut grad, &mut h, &mut at, opts.negative_curvature);
         if !f.is_finite() {
             return fail(x, it);

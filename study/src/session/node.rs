@@ -170,6 +170,48 @@ struct LiveFeed {
     next: i64,
 }
 
+/// The nodes of `needed` silent for `timeout` at `now` (the session's clock; `own`: the
+/// session's node, whose heartbeats come back to it). Silent: no heartbeat of it handled for
+/// the timeout, and either the session has handled no other node's heartbeat for half of it
+/// (this host cut off, or the rig gone) or another needed node's heartbeat it handled was sent
+/// more than the timeout after this one's last. Behind a flood the session handles heartbeats late, further
+/// apart than they were sent: timed by handling alone, a 10 kHz flood on a slow 2-core machine
+/// aborted 3–7 trials as "no heartbeat" while every heartbeat arrived (`faults`). The nodes'
+/// clocks agree within what `rig check` allows (20 ms), far below the timeout; if every needed
+/// node dies while a flood keeps the session busy, that is seen once the flood ends.
+fn silent<'a>(
+    needed: &'a [String],
+    bus: &BusMonitor,
+    (now, own): (i64, &str),
+    timeout: i64,
+) -> Vec<&'a str> {
+    let newest_sent = needed
+        .iter()
+        .filter_map(|n| bus.node(n))
+        .map(|b| b.heartbeat.utime)
+        .max();
+    let last_heard = bus
+        .nodes()
+        .iter()
+        .filter(|(n, _)| n.as_str() != own)
+        .map(|(_, b)| b.recv_utime)
+        .max();
+    let hearing = last_heard.is_some_and(|t| now.saturating_sub(t) <= timeout / 2);
+    needed
+        .iter()
+        .filter(|n| match bus.node(n) {
+            None => true,
+            Some(b) => {
+                now.saturating_sub(b.recv_utime) > timeout
+                    && (!hearing
+                        || newest_sent
+                            .is_some_and(|t| t.saturating_sub(b.heartbeat.utime) > timeout))
+            }
+        })
+        .map(String::as_str)
+        .collect()
+}
+
 impl SessionNode {
     #[allow(clippy::too_many_arguments)]
     pub fn new(
@@ -223,16 +265,12 @@ impl SessionNode {
             return Some(format!("the {n} restarted mid-trial"));
         }
         let timeout_s = self.heartbeat_timeout as f64 / 1e6;
-        let silent: Vec<&str> = self
-            .needed
-            .iter()
-            .filter(|n| {
-                self.bus
-                    .node(n)
-                    .is_none_or(|b| now.saturating_sub(b.recv_utime) > self.heartbeat_timeout)
-            })
-            .map(String::as_str)
-            .collect();
+        let silent = silent(
+            &self.needed,
+            &self.bus,
+            (now, Role::Orchestrator.name()),
+            self.heartbeat_timeout,
+        );
         (!silent.is_empty()).then(|| {
             // All of them quiet at once (the last for half the timeout) is more likely this
             // host's link than every node dying.
@@ -573,5 +611,89 @@ impl Node for SessionNode {
         self.refresh_live(now, true);
         self.share_run();
         self.core.farewell(now, out);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use lcm::Message;
+    use lcmtypes::channels;
+    use lcmtypes::telestudy::HeartbeatT;
+
+    const S: i64 = 1_000_000;
+    const TIMEOUT: i64 = 3 * S;
+    const OWN: &str = "orchestrator";
+
+    fn beat(bus: &mut BusMonitor, node: &str, seq: i64, sent: i64, handled: i64) {
+        let h = HeartbeatT {
+            node: node.into(),
+            seq,
+            utime: sent,
+            ..HeartbeatT::default()
+        };
+        bus.observe(channels::HEARTBEAT, &h.encode().unwrap(), handled);
+    }
+
+    fn needed() -> Vec<String> {
+        ["tracker", "mico"].map(String::from).to_vec()
+    }
+
+    /// Behind a flood: both nodes beat every second, the session handles each beat 4 s after
+    /// the one before (a backlog) while it handles the flood's. Nobody is silent; with the
+    /// flood's last handled long ago, both are (timed by handling alone).
+    #[test]
+    fn heartbeats_handled_late_behind_a_backlog_are_not_silence() {
+        let mut bus = BusMonitor::default();
+        let needed = needed();
+        for (i, t) in [(1, S), (2, 2 * S)] {
+            beat(&mut bus, "tracker", i, t, t + 4 * S * i);
+            beat(&mut bus, "mico", i, t, t + 4 * S * i);
+        }
+        let now = 2 * S + 8 * S + 3 * S + 1;
+        let mut flooded = bus.clone();
+        beat(&mut flooded, "flood", 1, 2 * S, now);
+        assert!(silent(&needed, &flooded, (now, OWN), TIMEOUT).is_empty());
+        beat(&mut bus, "flood", 1, 2 * S, now - 2 * S);
+        assert_eq!(
+            silent(&needed, &bus, (now, OWN), TIMEOUT),
+            ["tracker", "mico"]
+        );
+    }
+
+    /// A node that stopped while the other beats on is silent once the other's heartbeats
+    /// were sent more than the timeout after its last; before, it is not.
+    #[test]
+    fn a_node_that_stopped_is_silent_while_the_others_beat() {
+        let mut bus = BusMonitor::default();
+        let needed = needed();
+        beat(&mut bus, "tracker", 1, S, S);
+        for i in 1..=4 {
+            beat(&mut bus, "mico", i, i * S, i * S);
+        }
+        assert!(silent(&needed, &bus, (4 * S + 1, OWN), TIMEOUT).is_empty());
+        beat(&mut bus, "mico", 5, 5 * S, 5 * S);
+        assert_eq!(silent(&needed, &bus, (5 * S, OWN), TIMEOUT), ["tracker"]);
+    }
+
+    /// The rig gone (or this host cut off): only the session's own heartbeats come back, and
+    /// every node is silent once its last heartbeat is older than the timeout; a node never
+    /// heard is silent.
+    #[test]
+    fn only_the_session_s_own_heartbeats_is_silence() {
+        let mut bus = BusMonitor::default();
+        let needed = needed();
+        beat(&mut bus, "tracker", 1, S, S);
+        beat(&mut bus, "mico", 1, S, S);
+        beat(&mut bus, OWN, 4, 4 * S, 4 * S);
+        assert!(silent(&needed, &bus, (4 * S, OWN), TIMEOUT).is_empty());
+        beat(&mut bus, OWN, 5, 4 * S + 1, 4 * S + 1);
+        assert_eq!(
+            silent(&needed, &bus, (4 * S + 1, OWN), TIMEOUT),
+            ["tracker", "mico"]
+        );
+        let mut lone = BusMonitor::default();
+        beat(&mut lone, "mico", 1, S, S);
+        assert_eq!(silent(&needed, &lone, (S, OWN), TIMEOUT), ["tracker"]);
     }
 }
