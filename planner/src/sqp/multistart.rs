@@ -168,8 +168,9 @@ impl<'a, 'b> Search<'a, 'b> {
 
     /// The lowest minimum so far, if its run ran out of iterations, carries on from where it
     /// stopped, once more with the whole budget: it was still descending, and of the runs it is
-    /// the one whose end decides the answer (`bench/`, seed 4, #182: the hand's run under eq. 4
-    /// stopped at 100 iterations 0.006 above the minimum it was heading for).
+    /// the one whose end decides the answer (`bench/`, seeds 1–5, Intent Only: the stricter
+    /// reference met on 0.8–2.4 points more of the problems, at +3–5 % of their iterations;
+    /// under a trial model, seed 4's #182 stopped at 100 iterations 0.006 above its minimum).
     fn resume(&mut self) {
         if self.optimal() {
             return;
