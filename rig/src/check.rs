@@ -24,7 +24,7 @@ use lcmtypes::channels;
 use lcmtypes::telestudy::{ArmStatusT, EstopT, HandPoseT, HeartbeatT};
 use planner::Scene;
 
-use crate::clock::{Clock, ClockOffset};
+use crate::clock::{arrival, Clock, ClockOffset};
 use crate::geometry::{norm3, sub3};
 use crate::mico::clamp_to_workspace;
 
@@ -517,7 +517,10 @@ pub fn run(
             loop {
                 let m = queue.lock().unwrap_or_else(|e| e.into_inner()).pop_front();
                 let Some(m) = m else { break };
-                obs.observe(&m.channel, &m.data, clock.now_utime());
+                // When it arrived, not when this loop got to it: a heartbeat handled late
+                // would lower its node's clock estimate by the lag.
+                let recv = arrival(clock, m.recv_utime, clock.now_utime());
+                obs.observe(&m.channel, &m.data, recv);
                 if m.channel == channels::MICO_STATUS {
                     hit |= ArmStatusT::decode(&m.data).is_ok_and(|s| until(&s));
                 }

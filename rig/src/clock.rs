@@ -17,6 +17,25 @@ pub trait Clock: Send + Sync {
     fn scale(&self) -> f64 {
         1.0
     }
+    /// This clock's reading at the wall-clock instant `wall` (µs since the epoch), for a clock
+    /// that runs from the wall clock; `None` for virtual time. liblcm stamps each datagram
+    /// with the wall time it arrived (`recv_utime`), which a busy process handles later.
+    fn at_wall(&self, wall: i64) -> Option<i64> {
+        let _ = wall;
+        None
+    }
+}
+
+/// When a message liblcm stamped `recv_wall` (wall µs) arrived, on `clock`, handled `now`:
+/// the arrival if the clock runs from the wall clock, never after `now`; else `now`. Clock
+/// estimates from heartbeats stamped when handled counted a busy receiver's lag as delay (on
+/// 2 loaded cores at `--time-scale 4`, milliseconds of wall lag put a correct clock beyond
+/// `rig check`'s 20 ms).
+pub fn arrival(clock: &dyn Clock, recv_wall: i64, now: i64) -> i64 {
+    match clock.at_wall(recv_wall) {
+        Some(t) if recv_wall > 0 => t.min(now),
+        _ => now,
+    }
 }
 
 /// The system's wall clock.
@@ -28,6 +47,10 @@ impl Clock for WallClock {
         SystemTime::now()
             .duration_since(UNIX_EPOCH)
             .map_or(0, micros)
+    }
+
+    fn at_wall(&self, wall: i64) -> Option<i64> {
+        Some(wall)
     }
 }
 
@@ -45,18 +68,25 @@ impl ScaledClock {
     pub fn new(epoch: i64, scale: f64) -> Option<ScaledClock> {
         (scale.is_finite() && scale > 0.0).then_some(ScaledClock { epoch, scale })
     }
+
+    fn scaled(&self, wall: i64) -> i64 {
+        // Saturating: the epoch comes from the command line.
+        self.epoch
+            .saturating_add((wall.saturating_sub(self.epoch) as f64 * self.scale) as i64)
+    }
 }
 
 impl Clock for ScaledClock {
     fn now_utime(&self) -> i64 {
-        // Saturating: the epoch comes from the command line.
-        let wall = WallClock.now_utime();
-        self.epoch
-            .saturating_add((wall.saturating_sub(self.epoch) as f64 * self.scale) as i64)
+        self.scaled(WallClock.now_utime())
     }
 
     fn scale(&self) -> f64 {
         self.scale
+    }
+
+    fn at_wall(&self, wall: i64) -> Option<i64> {
+        Some(self.scaled(wall))
     }
 }
 
@@ -74,6 +104,12 @@ impl Clock for OffsetClock {
 
     fn scale(&self) -> f64 {
         self.inner.scale()
+    }
+
+    fn at_wall(&self, wall: i64) -> Option<i64> {
+        self.inner
+            .at_wall(wall)
+            .map(|t| t.saturating_add(self.ahead_us))
     }
 }
 
@@ -162,6 +198,27 @@ mod tests {
         // Hostile times saturate.
         c.observe(i64::MIN, i64::MAX);
         assert_eq!(c.ahead_us(), Some(-500));
+    }
+
+    /// A heartbeat that arrived 8 ms of wall time before a busy receiver handled it, on a
+    /// clock 4× the wall's and 80 ms ahead: its arrival is 32 ms of that clock before.
+    #[test]
+    fn an_arrival_is_the_wall_stamp_on_this_clock_never_after_handling() {
+        let c = OffsetClock {
+            inner: Box::new(ScaledClock::new(1_000_000, 4.0).unwrap()),
+            ahead_us: 80_000,
+        };
+        let (recv, handled_wall) = (2_000_000, 2_008_000);
+        let now = c.at_wall(handled_wall).unwrap();
+        assert_eq!(now, 1_000_000 + 4 * 1_008_000 + 80_000);
+        assert_eq!(arrival(&c, recv, now), now - 32_000);
+        // A stamp after the handling (another host's clock, a step) is not believed beyond it.
+        assert_eq!(arrival(&c, handled_wall + 5_000, now), now);
+        // No stamp, or virtual time: when handled.
+        assert_eq!(arrival(&c, 0, now), now);
+        let manual = ManualClock::new(7);
+        assert_eq!(arrival(&manual, recv, 7), 7);
+        assert_eq!(arrival(&WallClock, recv, handled_wall), recv);
     }
 
     #[test]

@@ -310,8 +310,8 @@ impl Gmm {
             let b = s * p[k] - w[k] * p[k];
             let uk = &u[k * d..(k + 1) * d];
             let prec = &self.cache[k].precision;
-            // The sum is symmetric: the upper triangle, mirrored below. By rows of slices,
-            // which the compiler vectorises (the same products, in the same order).
+            // The sum is symmetric: the upper triangle, mirrored below. By rows of slices:
+            // the same products in the same order, without index checks.
             for i in 0..d {
                 let aui = a * uk[i];
                 let row = &mut out[i * d + i..(i + 1) * d];

@@ -169,7 +169,7 @@ impl Drop for PooledQp {
 }
 
 /// Entries of a lower triangle packed by rows (row i starts at i(i+1)/2): a 9 × 9 factor
-/// needs 45, and zeroing a square MAX_DIM² buffer on every call cost more than a factorisation.
+/// needs 45, half a square MAX_DIM² buffer, on the stack of every call.
 pub(super) const PACKED: usize = MAX_DIM * (MAX_DIM + 1) / 2;
 
 fn row_start(i: usize) -> usize {

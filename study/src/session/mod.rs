@@ -206,7 +206,10 @@ impl Listening {
         let channels: Vec<&str> = CATALOGUE.iter().map(|(c, _)| *c).collect();
         let sub = lcm.subscribe_raw(&channels.join("|"), move |m| {
             let r = tag.load(Ordering::SeqCst);
-            log.log(&m.channel, &m.data, clock.now_utime(), (r > 0).then_some(r));
+            // Stamped when it arrived (liblcm's receive time on the session's clock), not when
+            // dispatched: the nodes' clock figures would count a busy session's lag as delay.
+            let recv = rig::clock::arrival(&*clock, m.recv_utime, clock.now_utime());
+            log.log(&m.channel, &m.data, recv, (r > 0).then_some(r));
         })?;
         sub.set_queue_capacity(0)?;
         node.log_outside(Arc::clone(&run));
