@@ -20,7 +20,6 @@
 #![allow(clippy::needless_range_loop)]
 
 mod edges;
-mod eigen;
 mod halton;
 mod leads;
 mod multistart;
