@@ -28,9 +28,8 @@ pub trait Clock: Send + Sync {
 
 /// When a message liblcm stamped `recv_wall` (wall µs) arrived, on `clock`, handled `now`:
 /// the arrival if the clock runs from the wall clock, never after `now`; else `now`. Clock
-/// estimates from heartbeats stamped when handled counted a busy receiver's lag as delay (on
-/// 2 loaded cores at `--time-scale 4`, milliseconds of wall lag put a correct clock beyond
-/// `rig check`'s 20 ms).
+/// estimates from heartbeats stamped when handled counted a busy receiver's lag as delay (at
+/// `--time-scale 4` a wall millisecond of lag is 4 ms, against `rig check`'s 20 ms bound).
 pub fn arrival(clock: &dyn Clock, recv_wall: i64, now: i64) -> i64 {
     match clock.at_wall(recv_wall) {
         Some(t) if recv_wall > 0 => t.min(now),
