@@ -272,11 +272,7 @@ impl PlannerNode {
             plan_seq: self.plan_seq,
             position: (0..3).map(|i| r[i] + object[i]).collect(),
             orientation: rotvec_to_quaternion([r[3], r[4], r[5]]).to_vec(),
-            finger_turns: r[6..9]
-                .iter()
-                .zip(&plan.human_features[6..])
-                .map(|(c, h)| c.min(*h) * FINGER_TURNS_CLOSED)
-                .collect(),
+            finger_turns: finger_turns(&r[6..9], &plan.human_features[6..]),
             max_linear_speed: self.config.max_linear_speed,
             max_angular_speed: self.config.max_angular_speed,
         };
@@ -349,6 +345,16 @@ impl Node for PlannerNode {
         self.max_heartbeats
             .is_some_and(|m| self.heartbeats_sent >= m)
     }
+}
+
+/// The command's finger turns from the plan's closures and the operator's (features in
+/// [0, 1], 1 closed): the planner chooses how the robot grasps, the operator when, so no
+/// finger closes further than the operator's.
+fn finger_turns(plan: &[f64], human: &[f64]) -> Vec<f64> {
+    plan.iter()
+        .zip(human)
+        .map(|(c, h)| c.min(*h) * FINGER_TURNS_CLOSED)
+        .collect()
 }
 
 #[cfg(test)]
@@ -430,8 +436,8 @@ mod tests {
                 ..Default::default()
             });
             // Which openings' plans close further than the hand depends on where on eq. 4's
-            // flat set of minima the search stops: over several, the cap must have acted.
-            let mut capped = 0;
+            // flat set of minima the search stops (rounding decides it): the cap itself is
+            // tested on plans that do, in `a_plan_closing_further_than_the_hand_is_capped`.
             for (seq, open) in [(1, 0.2f32), (2, 0.3), (3, 0.4), (4, 0.5), (5, 0.95)] {
                 let mut m = pose(seq, seq * 1_000_000);
                 m.fingers = vec![open; 5];
@@ -451,12 +457,29 @@ mod tests {
                         plan.iter().zip(human).all(|(p, h)| p <= h),
                         "{search:?}: the plan went through"
                     );
-                } else {
-                    capped += usize::from(plan.iter().zip(human).any(|(p, h)| p > h));
                 }
             }
-            assert!(capped > 0, "{search:?}: the cap did something");
         }
+    }
+
+    #[test]
+    fn a_plan_closing_further_than_the_hand_is_capped() {
+        let c = FINGER_TURNS_CLOSED;
+        // Thumb and index close further than the hand: capped; the third less: through.
+        assert_eq!(
+            finger_turns(&[0.9, 0.6, 0.1], &[0.3, 0.5, 0.4]),
+            vec![0.3 * c, 0.5 * c, 0.1 * c]
+        );
+        assert_eq!(
+            finger_turns(&[1.0; 3], &[0.0; 3]),
+            vec![0.0; 3],
+            "an open hand"
+        );
+        assert_eq!(
+            finger_turns(&[0.7; 3], &[1.0; 3]),
+            vec![0.7 * c; 3],
+            "a closed hand"
+        );
     }
 
     #[test]

@@ -20,6 +20,7 @@
 #![allow(clippy::needless_range_loop)]
 
 mod edges;
+mod eigen;
 mod halton;
 mod leads;
 mod multistart;

@@ -3,6 +3,7 @@
 // Index loops read like the formulas in these small dense kernels.
 #![allow(clippy::needless_range_loop)]
 
+use super::eigen::symmetric_eigen;
 use super::qp::{cholesky, PACKED};
 use crate::gmm::{Gmm, Line, MAX_COMPONENTS, MAX_DIM};
 
@@ -111,26 +112,11 @@ impl Objective<'_> {
             return f;
         }
         // Indefinite (a saddle or a ridge of the mixture): keep the curvature but make it
-        // convex eigenvalue by eigenvalue (see `convex_model`).
-        // The MICO's 9 features as a fixed-size matrix: no allocation, an unrolled eigensolver.
-        if d == 9 {
-            let eig = nalgebra::SMatrix::<f64, 9, 9>::from_row_slice(&full[..81]).symmetric_eigen();
-            convex_model(
-                eig.eigenvalues.as_slice(),
-                |i, k| eig.eigenvectors[(i, k)],
-                d,
-                h,
-                negative_curvature,
-            );
-        } else {
-            let eig = nalgebra::DMatrix::from_row_slice(d, d, &full[..d * d]).symmetric_eigen();
-            convex_model(
-                eig.eigenvalues.as_slice(),
-                |i, k| eig.eigenvectors[(i, k)],
-                d,
-                h,
-                negative_curvature,
-            );
+        // convex eigenvalue by eigenvalue (see `convex_model`). Where the eigensolver refuses
+        // (only a non-finite matrix makes it), `h` keeps the Gauss–Newton matrix, convex too.
+        let (mut values, mut vectors) = ([0.0; MAX_DIM], [[0.0; MAX_DIM]; MAX_DIM]);
+        if symmetric_eigen(&full[..d * d], d, &mut values, &mut vectors) {
+            convex_model(&values[..d], |i, k| vectors[i][k], d, h, negative_curvature);
         }
         f
     }
