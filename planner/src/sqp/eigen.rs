@@ -2,9 +2,9 @@
 //! reduction to tridiagonal form, then the implicit QL method with Wilkinson's shift, the
 //! orthogonal transformations accumulated (Golub & Van Loan, §8.3; Wilkinson & Reinsch's
 //! tred2/tql2). nalgebra's `symmetric_eigen` computes the same decomposition; its generic
-//! kernels were 35 % of a local Intent Only frame (perf, the default demo's stream), and these
-//! loops on fixed arrays on the stack took local Intent Only frames 13 % faster (mean, the
-//! same stream, in turn).
+//! kernels were 35 % of a local Intent Only frame (perf, the default demo's stream); with these
+//! loops on fixed arrays on the stack those frames take 0.924 of the time (median ratio, every
+//! frame of that stream planned by both, alternately first).
 
 // Index loops read like the formulas in these small dense kernels.
 #![allow(clippy::needless_range_loop)]
