@@ -117,7 +117,10 @@ impl<'a, 'b> Search<'a, 'b> {
             minima: &self.minima,
             posteriors: &self.posteriors,
         };
-        if known.descending(obj, opts, (start, obj.value(start)), None, true) {
+        // With no minimum known yet nothing is descended into: the start's value is not needed.
+        if !self.minima.is_empty()
+            && known.descending(obj, opts, (start, obj.value(start)), None, true)
+        {
             return;
         }
         let mut abandon =

@@ -71,12 +71,8 @@ impl Objective<'_> {
         0.5 * intent + mimic
     }
 
-    /// f, gradient and a positive definite model Hessian (row-major d × d, upper triangle used)
-    /// at R: the exact Hessian JᵀJ + Σ_k r_k ∇²P_k + 2 diag(c) where it is positive definite
-    /// (Newton steps converge quadratically near a minimum), else the same matrix with every
-    /// negative eigenvalue replaced by the share `negative_curvature` of its magnitude
-    /// ([`convex_model`], `SqpOptions::negative_curvature`). The
-    /// posterior and its centred gradients there are left in `at` for [`Objective::curvature`].
+    /// f, gradient and a positive definite model Hessian at R: [`Objective::value_at`], then
+    /// [`Objective::model_at`].
     pub(super) fn model(
         &self,
         r: &[f64],
@@ -85,12 +81,46 @@ impl Objective<'_> {
         at: &mut Point,
         negative_curvature: f64,
     ) -> f64 {
-        // One evaluation of the mixture serves f, the gradient, JᵀJ and the second-order term.
+        let f = self.value_at(r, at);
+        self.model_at(r, at, grad, h, negative_curvature);
+        f
+    }
+
+    /// f at R, with the posterior and its centred gradients there left in `at` (for
+    /// [`Objective::model_at`] and [`Objective::curvature`]): one evaluation of the mixture
+    /// serves f, the gradient, JᵀJ and the second-order term. A run asks for the rest of the
+    /// model only once it knows it goes on from R (see `solve_from`).
+    pub(super) fn value_at(&self, r: &[f64], at: &mut Point) -> f64 {
         let (k, d) = (self.gmm.len(), r.len());
-        let Point { p, u, second, full } = at;
         self.gmm
-            .posterior_and_centred_gradients(r, &mut p[..k], &mut u[..k * d]);
-        let f = self.gauss_newton(r, &p[..k], &u[..k * d], grad, h);
+            .posterior_and_centred_gradients(r, &mut at.p[..k], &mut at.u[..k * d]);
+        self.residual_value(r, &at.p[..k])
+    }
+
+    /// The gradient and a positive definite model Hessian (row-major d × d, upper triangle
+    /// used) at R, the point of `at` ([`Objective::value_at`]): the exact Hessian
+    /// JᵀJ + Σ_k r_k ∇²P_k + 2 diag(c) where it is positive definite (Newton steps converge
+    /// quadratically near a minimum), else the same matrix with every negative eigenvalue
+    /// replaced by the share `negative_curvature` of its magnitude ([`convex_model`],
+    /// `SqpOptions::negative_curvature`).
+    pub(super) fn model_at(
+        &self,
+        r: &[f64],
+        at: &mut Point,
+        grad: &mut [f64],
+        h: &mut [f64],
+        negative_curvature: f64,
+    ) {
+        let (k, d) = (self.gmm.len(), r.len());
+        let Point {
+            p,
+            u,
+            second,
+            full,
+            values,
+            vectors,
+        } = at;
+        self.gauss_newton(&p[..k], &u[..k * d], grad, h, r);
         let mut res = [0.0; MAX_COMPONENTS];
         for kk in 0..k {
             res[kk] = p[kk] - self.p_human[kk];
@@ -109,36 +139,39 @@ impl Objective<'_> {
                     h[i * d + j] = full[i * d + j];
                 }
             }
-            return f;
+            return;
         }
         // Indefinite (a saddle or a ridge of the mixture): keep the curvature but make it
         // convex eigenvalue by eigenvalue (see `convex_model`). Where the eigensolver refuses
         // (only a non-finite matrix makes it), `h` keeps the Gauss–Newton matrix, convex too.
-        let (mut values, mut vectors) = ([0.0; MAX_DIM], [[0.0; MAX_DIM]; MAX_DIM]);
-        if symmetric_eigen(&full[..d * d], d, &mut values, &mut vectors) {
+        if symmetric_eigen(&full[..d * d], d, values, vectors) {
             convex_model(&values[..d], |i, k| vectors[i][k], d, h, negative_curvature);
+        }
+    }
+
+    /// f at R from the posterior p there: half the squared residuals, then the mimic terms.
+    fn residual_value(&self, r: &[f64], p: &[f64]) -> f64 {
+        let mut f = 0.0;
+        for (pk, hk) in p.iter().zip(self.p_human) {
+            let res = pk - hk;
+            f += 0.5 * res * res;
+        }
+        for i in (0..r.len()).filter(|i| self.c[*i] != 0.0) {
+            let dr = r[i] - self.human[i];
+            f += self.c[i] * dr * dr;
         }
         f
     }
 
-    /// f, gradient Jᵀr and Gauss–Newton matrix JᵀJ + 2 diag(c) (upper triangle) at R, from
-    /// the posterior p and centred gradients u there (Jacobian row k = p_k u_k).
-    fn gauss_newton(
-        &self,
-        r: &[f64],
-        p: &[f64],
-        u: &[f64],
-        grad: &mut [f64],
-        h: &mut [f64],
-    ) -> f64 {
+    /// Gradient Jᵀr and Gauss–Newton matrix JᵀJ + 2 diag(c) (upper triangle) at R, from the
+    /// posterior p and centred gradients u there (Jacobian row k = p_k u_k).
+    fn gauss_newton(&self, p: &[f64], u: &[f64], grad: &mut [f64], h: &mut [f64], r: &[f64]) {
         let (k, d) = (p.len(), r.len());
         let mut row = [0.0; MAX_DIM];
-        let mut f = 0.0;
         grad[..d].fill(0.0);
         h[..d * d].fill(0.0);
         for kk in 0..k {
             let res = p[kk] - self.p_human[kk];
-            f += 0.5 * res * res;
             for i in 0..d {
                 row[i] = p[kk] * u[kk * d + i];
             }
@@ -152,11 +185,9 @@ impl Objective<'_> {
         }
         for i in (0..d).filter(|i| self.c[*i] != 0.0) {
             let dr = r[i] - self.human[i];
-            f += self.c[i] * dr * dr;
             grad[i] += 2.0 * self.c[i] * dr;
             h[i * d + i] += 2.0 * self.c[i];
         }
-        f
     }
 }
 
@@ -165,10 +196,12 @@ impl Objective<'_> {
 pub(super) struct Point {
     p: [f64; MAX_COMPONENTS],
     u: [f64; MAX_COMPONENTS * MAX_DIM],
-    /// Scratch of the model's Hessian: Σ_k r_k ∇²P_k, and the whole matrix (zeroed once a
-    /// run, not once an iteration).
+    /// Scratch of the model's Hessian: Σ_k r_k ∇²P_k, the whole matrix, and its
+    /// eigendecomposition (zeroed once a run, not once an iteration).
     second: [f64; MAX_DIM * MAX_DIM],
     full: [f64; MAX_DIM * MAX_DIM],
+    values: [f64; MAX_DIM],
+    vectors: [[f64; MAX_DIM]; MAX_DIM],
 }
 
 impl Point {
@@ -183,6 +216,8 @@ impl Point {
             u: [0.0; MAX_COMPONENTS * MAX_DIM],
             second: [0.0; MAX_DIM * MAX_DIM],
             full: [0.0; MAX_DIM * MAX_DIM],
+            values: [0.0; MAX_DIM],
+            vectors: [[0.0; MAX_DIM]; MAX_DIM],
         }
     }
 }
@@ -295,6 +330,33 @@ mod tests {
             comp([-0.5, 1.0], [[0.5, 0.0], [0.0, 0.1]], 0.2),
         ])
         .unwrap()
+    }
+
+    /// A run takes f and P^R at an accepted point from `value_at` and the rest of the model
+    /// only if it goes on: they must be the whole model's to the bit, or where the run stops
+    /// would depend on which was asked for.
+    #[test]
+    fn value_at_is_the_model_s_value_and_posterior() {
+        let gmm = three_full_components();
+        for c in [[0.0, 0.0], [0.3, 0.05]] {
+            let obj = Objective {
+                gmm: &gmm,
+                p_human: &[0.2, 0.5, 0.3],
+                human: &[0.1, -0.2],
+                c: &c,
+                lower: &[-5.0; 2],
+                upper: &[5.0; 2],
+                scale: &[1.0; 2],
+            };
+            for x in [[0.3, 0.2], [0.5, 0.6], [-2.0, 3.0]] {
+                let (mut g, mut h, mut at) = ([0.0; 2], [0.0; 4], Point::new());
+                let f = obj.model(&x, &mut g, &mut h, &mut at, 0.1);
+                let mut alone = Point::new();
+                assert_eq!(obj.value_at(&x, &mut alone).to_bits(), f.to_bits());
+                assert_eq!(alone.posterior(3), at.posterior(3));
+                assert!((f - obj.value(&x)).abs() <= 1e-15, "{f} vs {}", obj.value(&x));
+            }
+        }
     }
 
     /// The acceleration's right-hand side Jᵀ r_vv against the exact second directional

@@ -179,7 +179,9 @@ pub fn solve_from(
         };
         let small = (f - ft) <= 1e-15 * (1.0 + f.abs());
         x.copy_from_slice(&trial[..d]);
-        f = obj.model(&x, &mut grad, &mut h, &mut at, opts.negative_curvature);
+        // f and P^R first: the tests below may end the run here, and then the gradient and
+        // the convex model (its eigendecomposition) would be waste.
+        f = obj.value_at(&x, &mut at);
         if !f.is_finite() {
             return fail(x, it);
         }
@@ -207,6 +209,9 @@ pub fn solve_from(
                 iterations: it,
                 status: SolveStatus::Abandoned,
             };
+        }
+        if it < opts.max_iterations {
+            obj.model_at(&x, &mut at, &mut grad, &mut h, opts.negative_curvature);
         }
     }
     SolveResult {
