@@ -78,7 +78,7 @@ fn bench(c: &mut Criterion) {
     let g = vec![0.3; 9];
     let (lo, hi) = (vec![-0.5; 9], vec![0.5; 9]);
     c.bench_function("clarabel_box_qp_9", |b| {
-        b.iter(|| qp.solve(black_box(&h), &g, &lo, &hi))
+        b.iter(|| qp.solve(black_box(&h), &g, &lo, &hi, None))
     });
 }
 

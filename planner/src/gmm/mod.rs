@@ -302,11 +302,25 @@ impl Gmm {
     /// [`Gmm::posterior_and_centred_gradients`]). With C = Σ_j P_j u_j u_jᵀ and Λ_k = Σ_k⁻¹:
     /// ∇²P_k = P_k (u_k u_kᵀ − Λ_k + Σ_j P_j Λ_j − C).
     pub fn weighted_posterior_hessian(&self, p: &[f64], u: &[f64], w: &[f64], out: &mut [f64]) {
+        self.hessian_pass(p, u, w, false, out);
+    }
+
+    /// The Hessian of ½ Σ_k (P_k(x) − t_k)² at x: JᵀJ + Σ_k r_k ∇²P_k with r_k = P_k − t_k
+    /// (`residuals`) and J_k = P_k u_k, row-major d × d, from P and the centred gradients u
+    /// there. JᵀJ = Σ_k P_k² u_k u_kᵀ joins the u_k u_kᵀ terms of
+    /// [`Gmm::weighted_posterior_hessian`]: one pass over the components, not two.
+    pub fn residual_hessian(&self, p: &[f64], u: &[f64], residuals: &[f64], out: &mut [f64]) {
+        self.hessian_pass(p, u, residuals, true, out);
+    }
+
+    /// Σ_k w_k ∇²P_k, plus JᵀJ if `gauss_newton`.
+    fn hessian_pass(&self, p: &[f64], u: &[f64], w: &[f64], gauss_newton: bool, out: &mut [f64]) {
         let (k_n, d) = (self.len(), self.dim);
         let s: f64 = (0..k_n).map(|k| w[k] * p[k]).sum();
         out[..d * d].fill(0.0);
         for k in 0..k_n {
-            let a = w[k] * p[k] - s * p[k];
+            let jj = if gauss_newton { p[k] * p[k] } else { 0.0 };
+            let a = w[k] * p[k] - s * p[k] + jj;
             let b = s * p[k] - w[k] * p[k];
             let uk = &u[k * d..(k + 1) * d];
             let prec = &self.cache[k].precision;
@@ -578,6 +592,33 @@ pub(crate) mod tests {
                 for j in 0..2 {
                     let fd = (ga[j] - gb[j]) / (2.0 * e);
                     assert!((fd - h[j * 2 + i]).abs() < 1e-5, "{fd} vs {}", h[j * 2 + i]);
+                }
+            }
+        }
+    }
+
+    /// The least-squares Hessian in one pass is JᵀJ plus the residual-weighted second-order
+    /// term, each computed on its own.
+    #[test]
+    fn residual_hessian_is_gauss_newton_plus_second_order() {
+        let g = two_full_clusters();
+        let r = [0.3, -0.25];
+        for x in [[0.1, 0.2], [-0.5, 1.0], [2.0, -1.5]] {
+            let (mut p, mut u, mut jac) = ([0.0; 2], [0.0; 4], [0.0; 4]);
+            g.posterior_and_centred_gradients(&x, &mut p, &mut u);
+            g.posterior_jacobian(&x, &mut [0.0; 2], &mut jac);
+            let (mut second, mut both) = ([0.0; 4], [0.0; 4]);
+            g.weighted_posterior_hessian(&p, &u, &r, &mut second);
+            g.residual_hessian(&p, &u, &r, &mut both);
+            for i in 0..2 {
+                for j in 0..2 {
+                    let jtj: f64 = (0..2).map(|k| jac[k * 2 + i] * jac[k * 2 + j]).sum();
+                    let want = jtj + second[i * 2 + j];
+                    assert!(
+                        (both[i * 2 + j] - want).abs() <= 1e-14 * (1.0 + want.abs()),
+                        "{x:?} ({i}, {j}): {} vs {want}",
+                        both[i * 2 + j]
+                    );
                 }
             }
         }

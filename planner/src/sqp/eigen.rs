@@ -4,7 +4,9 @@
 //! tred2/tql2). nalgebra's `symmetric_eigen` computes the same decomposition; its generic
 //! kernels were 35 % of a local Intent Only frame (perf, the default demo's stream); with these
 //! loops on fixed arrays on the stack those frames take 0.924 of the time (median ratio, every
-//! frame of that stream planned by both, alternately first).
+//! frame of that stream planned by both, alternately first). The QL sweep is bound by the
+//! latency of its chain (a square root and a division per rotation): the eigenvectors are rows,
+//! so that each rotation's update of them is two contiguous rows beside that chain.
 
 // Index loops read like the formulas in these small dense kernels.
 #![allow(clippy::needless_range_loop)]
@@ -26,9 +28,9 @@ fn hypot(a: f64, b: f64) -> f64 {
 /// QL sweeps allowed per eigenvalue (two or three are usual): beyond, the input was not finite.
 const SWEEPS: usize = 60;
 
-/// The eigenvalues `values[k]` and orthonormal eigenvectors (`vectors[i][k]`: entry i of the
-/// k-th) of the symmetric d × d matrix `a` (row-major, both triangles; the lower is read).
-/// False if the iteration did not converge, which only non-finite entries cause.
+/// The eigenvalues `values[k]` and orthonormal eigenvectors (`vectors[k]`: the k-th, its
+/// first d entries) of the symmetric d × d matrix `a` (row-major, both triangles; the lower is
+/// read). False if the iteration did not converge, which only non-finite entries cause.
 pub(super) fn symmetric_eigen(
     a: &[f64],
     d: usize,
@@ -42,6 +44,14 @@ pub(super) fn symmetric_eigen(
         }
     }
     tridiagonalise(vectors, d, values, &mut off);
+    // Q's columns become rows: each QL rotation then combines two contiguous rows.
+    for i in 0..d {
+        for j in 0..i {
+            let v = vectors[i][j];
+            vectors[i][j] = vectors[j][i];
+            vectors[j][i] = v;
+        }
+    }
     tridiagonal_ql(vectors, d, values, &mut off)
 }
 
@@ -129,8 +139,8 @@ fn tridiagonalise(
 }
 
 /// The implicit QL method on the tridiagonal matrix (`diag`, `off` as [`tridiagonalise`]
-/// leaves them), each rotation applied to the columns of `z`: `diag` becomes the eigenvalues
-/// and `z`'s columns the eigenvectors. False if an eigenvalue did not converge.
+/// leaves them), each rotation applied to the rows of `z` (Qᵀ): `diag` becomes the
+/// eigenvalues and `z`'s rows the eigenvectors. False if an eigenvalue did not converge.
 fn tridiagonal_ql(
     z: &mut [[f64; MAX_DIM]; MAX_DIM],
     d: usize,
@@ -183,17 +193,20 @@ fn tridiagonal_ql(
                     deflated = true;
                     break;
                 }
-                s = f / r;
-                c = g / r;
+                // One division, not two: the rotation's chain waits on it.
+                let inv = 1.0 / r;
+                s = f * inv;
+                c = g * inv;
                 g = diag[i + 1] - p;
                 r = (diag[i] - g) * s + 2.0 * c * b;
                 p = s * r;
                 diag[i + 1] = g + p;
                 g = c * r - b;
-                for row in z.iter_mut().take(d) {
-                    let f = row[i + 1];
-                    row[i + 1] = s * row[i] + c * f;
-                    row[i] = c * row[i] - s * f;
+                let (upper, lower) = z.split_at_mut(i + 1);
+                for (a, b) in upper[i][..d].iter_mut().zip(&mut lower[0][..d]) {
+                    let f = *b;
+                    *b = s * *a + c * f;
+                    *a = c * *a - s * f;
                 }
             }
             if deflated {
@@ -219,10 +232,10 @@ mod tests {
         for i in 0..d {
             for j in 0..d {
                 let avl: f64 = (0..d)
-                    .map(|k| vectors[i][k] * values[k] * vectors[j][k])
+                    .map(|k| vectors[k][i] * values[k] * vectors[k][j])
                     .sum();
                 rec = rec.max((avl - a[i * d + j]).abs());
-                let vv: f64 = (0..d).map(|k| vectors[k][i] * vectors[k][j]).sum();
+                let vv: f64 = (0..d).map(|k| vectors[i][k] * vectors[j][k]).sum();
                 orth = orth.max((vv - f64::from(u8::from(i == j))).abs());
             }
         }

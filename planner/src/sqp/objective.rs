@@ -115,38 +115,86 @@ impl Objective<'_> {
         let Point {
             p,
             u,
-            second,
             full,
             values,
             vectors,
+            cholesky: l,
+            factor,
         } = at;
-        self.gauss_newton(&p[..k], &u[..k * d], grad, h, r);
         let mut res = [0.0; MAX_COMPONENTS];
         for kk in 0..k {
             res[kk] = p[kk] - self.p_human[kk];
         }
-        self.gmm
-            .weighted_posterior_hessian(&p[..k], &u[..k * d], &res[..k], &mut second[..d * d]);
+        // ∇f = Jᵀr + 2 c (R − H), Jacobian row k = p_k u_k; terms with c_i = 0 are absent.
         for i in 0..d {
-            for j in 0..d {
-                let (a, b) = if i <= j { (i, j) } else { (j, i) };
-                full[i * d + j] = h[a * d + b] + 0.5 * (second[i * d + j] + second[j * d + i]);
+            grad[i] = (0..k).map(|kk| p[kk] * u[kk * d + i] * res[kk]).sum();
+            if self.c[i] != 0.0 {
+                grad[i] += 2.0 * self.c[i] * (r[i] - self.human[i]);
             }
         }
-        if positive_definite(&full[..d * d], d) {
+        self.gmm
+            .residual_hessian(&p[..k], &u[..k * d], &res[..k], &mut full[..d * d]);
+        for i in (0..d).filter(|i| self.c[*i] != 0.0) {
+            full[i * d + i] += 2.0 * self.c[i];
+        }
+        let full = &full[..d * d];
+        if cholesky(d, |i, j| full[i * d + j], l) {
             for i in 0..d {
                 for j in i..d {
                     h[i * d + j] = full[i * d + j];
                 }
             }
+            *factor = Factor::Cholesky;
             return;
         }
         // Indefinite (a saddle or a ridge of the mixture): keep the curvature but make it
         // convex eigenvalue by eigenvalue (see `convex_model`). Where the eigensolver refuses
-        // (only a non-finite matrix makes it), `h` keeps the Gauss–Newton matrix, convex too.
-        if symmetric_eigen(&full[..d * d], d, values, vectors) {
-            convex_model(&values[..d], |i, k| vectors[i][k], d, h, negative_curvature);
+        // (only a non-finite matrix makes it), `h` is the Gauss–Newton matrix, convex too.
+        if symmetric_eigen(full, d, values, vectors) {
+            convex_model(&mut values[..d], vectors, d, h, negative_curvature);
+            *factor = Factor::Eigen;
+        } else {
+            self.gauss_newton(&p[..k], &u[..k * d], h, d);
+            *factor = Factor::None;
         }
+    }
+
+    /// The model's own minimiser −B⁻¹∇f (unscaled) into `step`, from the factorisation
+    /// [`Objective::model_at`] left in `at` (B's Cholesky factor or its eigendecomposition):
+    /// the trust-region subproblem's answer whenever it lies inside the region, and then no
+    /// second factorisation is paid for. False where the model has neither (the Gauss–Newton
+    /// fallback) or the step is not finite.
+    pub(super) fn newton_step(&self, at: &Point, grad: &[f64], step: &mut [f64]) -> bool {
+        let d = grad.len();
+        match at.factor {
+            Factor::None => return false,
+            Factor::Cholesky => {
+                let l = &at.cholesky;
+                let mut y = [0.0; MAX_DIM];
+                for i in 0..d {
+                    let ri = i * (i + 1) / 2;
+                    let v = -grad[i] - (0..i).map(|m| l[ri + m] * y[m]).sum::<f64>();
+                    y[i] = v / l[ri + i];
+                }
+                for i in (0..d).rev() {
+                    let v = y[i]
+                        - (i + 1..d)
+                            .map(|m| l[m * (m + 1) / 2 + i] * step[m])
+                            .sum::<f64>();
+                    step[i] = v / l[i * (i + 1) / 2 + i];
+                }
+            }
+            Factor::Eigen => {
+                step[..d].fill(0.0);
+                for (v, lam) in at.vectors[..d].iter().zip(&at.values[..d]) {
+                    let w = -(0..d).map(|i| v[i] * grad[i]).sum::<f64>() / lam;
+                    for i in 0..d {
+                        step[i] += w * v[i];
+                    }
+                }
+            }
+        }
+        step[..d].iter().all(|v| v.is_finite())
     }
 
     /// f at R from the posterior p there: half the squared residuals, then the mimic terms.
@@ -163,20 +211,17 @@ impl Objective<'_> {
         f
     }
 
-    /// Gradient Jᵀr and Gauss–Newton matrix JᵀJ + 2 diag(c) (upper triangle) at R, from the
-    /// posterior p and centred gradients u there (Jacobian row k = p_k u_k).
-    fn gauss_newton(&self, p: &[f64], u: &[f64], grad: &mut [f64], h: &mut [f64], r: &[f64]) {
-        let (k, d) = (p.len(), r.len());
+    /// The Gauss–Newton matrix JᵀJ + 2 diag(c) (upper triangle), from the posterior p and
+    /// centred gradients u (Jacobian row k = p_k u_k).
+    fn gauss_newton(&self, p: &[f64], u: &[f64], h: &mut [f64], d: usize) {
+        let k = p.len();
         let mut row = [0.0; MAX_DIM];
-        grad[..d].fill(0.0);
         h[..d * d].fill(0.0);
         for kk in 0..k {
-            let res = p[kk] - self.p_human[kk];
             for i in 0..d {
                 row[i] = p[kk] * u[kk * d + i];
             }
             for i in 0..d {
-                grad[i] += row[i] * res;
                 let ri = row[i];
                 for (hij, rj) in h[i * d + i..(i + 1) * d].iter_mut().zip(&row[i..d]) {
                     *hij += ri * rj;
@@ -184,8 +229,6 @@ impl Objective<'_> {
             }
         }
         for i in (0..d).filter(|i| self.c[*i] != 0.0) {
-            let dr = r[i] - self.human[i];
-            grad[i] += 2.0 * self.c[i] * dr;
             h[i * d + i] += 2.0 * self.c[i];
         }
     }
@@ -196,12 +239,22 @@ impl Objective<'_> {
 pub(super) struct Point {
     p: [f64; MAX_COMPONENTS],
     u: [f64; MAX_COMPONENTS * MAX_DIM],
-    /// Scratch of the model's Hessian: Σ_k r_k ∇²P_k, the whole matrix, and its
-    /// eigendecomposition (zeroed once a run, not once an iteration).
-    second: [f64; MAX_DIM * MAX_DIM],
+    /// Scratch of the model's Hessian (zeroed once a run, not once an iteration): the exact
+    /// one, and the factorisation the model was made from (see [`Objective::newton_step`]):
+    /// its Cholesky factor, or its eigenvectors and the model's (lifted) eigenvalues.
     full: [f64; MAX_DIM * MAX_DIM],
     values: [f64; MAX_DIM],
     vectors: [[f64; MAX_DIM]; MAX_DIM],
+    cholesky: [f64; PACKED],
+    factor: Factor,
+}
+
+/// Which factorisation of the model a [`Point`] holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Factor {
+    None,
+    Cholesky,
+    Eigen,
 }
 
 impl Point {
@@ -214,10 +267,11 @@ impl Point {
         Point {
             p: [0.0; MAX_COMPONENTS],
             u: [0.0; MAX_COMPONENTS * MAX_DIM],
-            second: [0.0; MAX_DIM * MAX_DIM],
             full: [0.0; MAX_DIM * MAX_DIM],
             values: [0.0; MAX_DIM],
             vectors: [[0.0; MAX_DIM]; MAX_DIM],
+            cholesky: [0.0; PACKED],
+            factor: Factor::None,
         }
     }
 }
@@ -249,34 +303,33 @@ impl Objective<'_> {
     }
 }
 
-/// Whether the symmetric row-major d × d matrix `a` has a Cholesky factorisation (on the
-/// stack: the test runs every iteration and must not allocate).
-pub(super) fn positive_definite(a: &[f64], d: usize) -> bool {
-    let mut l = [0.0; PACKED];
-    cholesky(d, |i, j| a[i * d + j], &mut l)
-}
-
 /// The upper triangle of V Λ' Vᵀ into `h`, where Λ' keeps the positive eigenvalues and turns
 /// each negative one into the share `negative` of its magnitude (all floored at 1e-8 of the
-/// largest, so the QP stays strictly convex), from the eigenvalues and the eigenvectors'
-/// entries v(i, k).
+/// largest, so the QP stays strictly convex), from the eigenvalues `lambda` (replaced by Λ')
+/// and the eigenvectors `v[k]`.
 fn convex_model(
-    lambda: &[f64],
-    v: impl Fn(usize, usize) -> f64,
+    lambda: &mut [f64],
+    v: &[[f64; MAX_DIM]; MAX_DIM],
     d: usize,
     h: &mut [f64],
     negative: f64,
 ) {
     let top = lambda.iter().fold(0.0f64, |m, l| m.max(l.abs()));
     let floor = 1e-8 * top.max(1e-12);
-    let mut lam = [0.0; MAX_DIM];
-    for (k, l) in lambda.iter().enumerate() {
-        let curvature = if *l < 0.0 { negative * -l } else { *l };
-        lam[k] = curvature.max(floor);
+    for l in lambda.iter_mut() {
+        let curvature = if *l < 0.0 { negative * -*l } else { *l };
+        *l = curvature.max(floor);
     }
     for i in 0..d {
-        for j in i..d {
-            h[i * d + j] = (0..d).map(|k| v(i, k) * lam[k] * v(j, k)).sum();
+        h[i * d + i..(i + 1) * d].fill(0.0);
+    }
+    // Eigenvector by eigenvector: each adds λ'_k v_k v_kᵀ along contiguous rows.
+    for (vk, lam) in v[..d].iter().zip(lambda.iter()) {
+        for i in 0..d {
+            let a = vk[i] * lam;
+            for (hij, vj) in h[i * d + i..(i + 1) * d].iter_mut().zip(&vk[i..d]) {
+                *hij += a * vj;
+            }
         }
     }
 }
@@ -297,24 +350,32 @@ pub(super) fn quad_term(h: &[f64], v: &[f64], d: usize) -> f64 {
 mod tests {
     use super::*;
 
+    /// The model is the exact Hessian where its Cholesky factorisation exists.
     #[test]
-    fn positive_definite_tells_apart_convex_and_saddle_matrices() {
-        assert!(positive_definite(&[2.0, 1.0, 1.0, 2.0], 2));
-        assert!(!positive_definite(&[1.0, 2.0, 2.0, 1.0], 2));
-        assert!(!positive_definite(&[1.0, 0.0, 0.0, 0.0], 2));
-        assert!(!positive_definite(&[f64::NAN, 0.0, 0.0, 1.0], 2));
+    fn cholesky_tells_apart_convex_and_saddle_matrices() {
+        let positive_definite = |a: [f64; 4]| cholesky(2, |i, j| a[i * 2 + j], &mut [0.0; PACKED]);
+        assert!(positive_definite([2.0, 1.0, 1.0, 2.0]));
+        assert!(!positive_definite([1.0, 2.0, 2.0, 1.0]));
+        assert!(!positive_definite([1.0, 0.0, 0.0, 0.0]));
+        assert!(!positive_definite([f64::NAN, 0.0, 0.0, 1.0]));
     }
 
     /// A saddle's model keeps its positive curvature and the given share of its negative
     /// one's magnitude.
     #[test]
     fn the_convex_model_keeps_a_share_of_negative_curvature() {
-        let axes = |i: usize, k: usize| f64::from(u8::from(i == k));
+        let mut axes = [[0.0; MAX_DIM]; MAX_DIM];
+        (axes[0][0], axes[1][1]) = (1.0, 1.0);
         // Eigenvalues 2 and −4 on the axes.
         for (share, want) in [(0.1, 0.4), (1.0, 4.0)] {
-            let mut h = [0.0; 4];
-            convex_model(&[2.0, -4.0], axes, 2, &mut h, share);
+            let (mut h, mut lambda) = ([0.0; 4], [2.0, -4.0]);
+            convex_model(&mut lambda, &axes, 2, &mut h, share);
             assert_eq!([h[0], h[1], h[3]], [2.0, 0.0, want]);
+            assert_eq!(
+                lambda,
+                [2.0, want],
+                "the model's eigenvalues are left for its steps"
+            );
         }
     }
 
@@ -354,9 +415,58 @@ mod tests {
                 let mut alone = Point::new();
                 assert_eq!(obj.value_at(&x, &mut alone).to_bits(), f.to_bits());
                 assert_eq!(alone.posterior(3), at.posterior(3));
-                assert!((f - obj.value(&x)).abs() <= 1e-15, "{f} vs {}", obj.value(&x));
+                assert!(
+                    (f - obj.value(&x)).abs() <= 1e-15,
+                    "{f} vs {}",
+                    obj.value(&x)
+                );
             }
         }
+    }
+
+    /// Eq. 4 on the three components, wanting them at 0.2, 0.5 and 0.3.
+    fn eq4(gmm: &Gmm) -> Objective<'_> {
+        Objective {
+            gmm,
+            p_human: &[0.2, 0.5, 0.3],
+            human: &[0.0, 0.0],
+            c: &[0.0, 0.0],
+            lower: &[-5.0; 2],
+            upper: &[5.0; 2],
+            scale: &[1.0; 2],
+        }
+    }
+
+    /// The model's minimiser from the factorisation it was built from solves B δ = −∇f, both
+    /// where B is the exact Hessian (its Cholesky factor) and where it is the convex model of
+    /// an indefinite one (its eigendecomposition).
+    #[test]
+    fn the_newton_step_solves_the_model() {
+        let gmm = three_full_components();
+        let obj = eq4(&gmm);
+        let mut seen = [false; 2];
+        for i in -8..=8 {
+            for j in -8..=8 {
+                let x = [0.25 * f64::from(i), 0.25 * f64::from(j)];
+                let (mut g, mut h, mut at) = ([0.0; 2], [0.0; 4], Point::new());
+                obj.model(&x, &mut g, &mut h, &mut at, 0.1);
+                let mut step = [0.0; 2];
+                assert!(obj.newton_step(&at, &g, &mut step), "{x:?}");
+                seen[usize::from(at.factor == Factor::Eigen)] = true;
+                let bd = [
+                    h[0] * step[0] + h[1] * step[1],
+                    h[1] * step[0] + h[3] * step[1],
+                ];
+                for k in 0..2 {
+                    assert!(
+                        (bd[k] + g[k]).abs() <= 1e-9 * (g[0].abs() + g[1].abs()) + 1e-300,
+                        "{x:?} {:?}: B δ = {bd:?}, ∇f = {g:?}",
+                        at.factor
+                    );
+                }
+            }
+        }
+        assert_eq!(seen, [true, true], "both factorisations met on the grid");
     }
 
     /// The acceleration's right-hand side Jᵀ r_vv against the exact second directional
@@ -365,15 +475,7 @@ mod tests {
     #[test]
     fn curvature_is_the_jacobian_times_the_second_directional_derivative() {
         let gmm = three_full_components();
-        let obj = Objective {
-            gmm: &gmm,
-            p_human: &[0.2, 0.5, 0.3],
-            human: &[0.0, 0.0],
-            c: &[0.0, 0.0],
-            lower: &[-5.0; 2],
-            upper: &[5.0; 2],
-            scale: &[1.0; 2],
-        };
+        let obj = eq4(&gmm);
         for (x, v) in [([0.3, 0.2], [0.01, -0.02]), ([0.5, 0.6], [-0.03, 0.01])] {
             let (mut g, mut h, mut at) = ([0.0; 2], [0.0; 4], Point::new());
             obj.model(&x, &mut g, &mut h, &mut at, 0.1);

@@ -73,14 +73,29 @@ impl BoxQp {
         })
     }
 
-    /// `None` unless Clarabel reports Solved or AlmostSolved.
-    pub fn solve(&mut self, h: &[f64], g: &[f64], lo: &[f64], hi: &[f64]) -> Option<Vec<f64>> {
+    /// `None` unless Clarabel reports Solved or AlmostSolved. `newton`: the model's own
+    /// minimiser −H⁻¹g where the caller has it already (from the factorisation it built H
+    /// from), else it is solved for here.
+    pub fn solve(
+        &mut self,
+        h: &[f64],
+        g: &[f64],
+        lo: &[f64],
+        hi: &[f64],
+        newton: Option<&[f64]>,
+    ) -> Option<Vec<f64>> {
         let d = self.d;
         // The model's own minimiser, if it lies in the box, is the QP's solution: most steps
         // near a minimum are, and a 9 × 9 Cholesky solve costs a microsecond where the
         // interior-point method costs tens. Clarabel solves the steps where a bound binds.
-        if let Some(z) = interior_minimiser(h, g, lo, hi, d) {
-            return Some(z);
+        match newton {
+            Some(z) if inside(z, lo, hi) => return Some(z.to_vec()),
+            Some(_) => {}
+            None => {
+                if let Some(z) = interior_minimiser(h, g, lo, hi, d) {
+                    return Some(z);
+                }
+            }
         }
         // Where bounds bind, an exact active-set method on the few variables usually finishes
         // in a handful of small Cholesky solves; Clarabel takes the rest (a cycle, a matrix
@@ -335,11 +350,14 @@ fn interior_minimiser(h: &[f64], g: &[f64], lo: &[f64], hi: &[f64], d: usize) ->
     }
     let mut z = vec![0.0; d];
     solve_block(h, d, &all[..d], &rhs[..d], &mut z)?;
-    let inside = z
-        .iter()
+    inside(&z, lo, hi).then_some(z)
+}
+
+/// Whether every entry of `z` is finite and within [lo, hi].
+fn inside(z: &[f64], lo: &[f64], hi: &[f64]) -> bool {
+    z.iter()
         .zip(lo.iter().zip(hi))
-        .all(|(v, (a, b))| v.is_finite() && a <= v && v <= b);
-    inside.then_some(z)
+        .all(|(v, (a, b))| v.is_finite() && a <= v && v <= b)
 }
 
 #[cfg(test)]
@@ -368,7 +386,7 @@ mod tests {
             "indefinite"
         );
         let mut qp = BoxQp::new(2).unwrap();
-        let c = qp.solve(&h, &g, &[-5.0; 2], &[0.5; 2]).unwrap();
+        let c = qp.solve(&h, &g, &[-5.0; 2], &[0.5; 2], None).unwrap();
         assert!(
             (c[1] - 0.5).abs() < 1e-6 && (c[0] - 0.125).abs() < 1e-6,
             "{c:?}"
@@ -425,6 +443,7 @@ mod tests {
                 &[-2.0, -4.0],
                 &[-1.0, -1.0],
                 &[1.0, 2.0],
+                None,
             )
             .unwrap();
         assert!(
@@ -438,6 +457,7 @@ mod tests {
                 &[2.0, 0.0],
                 &[-5.0, -5.0],
                 &[5.0, 5.0],
+                None,
             )
             .unwrap();
         assert!((x[0] + 1.0).abs() < 1e-6 && x[1].abs() < 1e-6, "{x:?}");

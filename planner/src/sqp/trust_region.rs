@@ -27,6 +27,9 @@ pub fn solve_from(
     let mut h = vec![0.0; d * d];
     let mut at = Point::new();
     let mut f = obj.model(&x, &mut grad, &mut h, &mut at, opts.negative_curvature);
+    // The model's own minimiser, from the factorisation it was built from (see `BoxQp::solve`).
+    let mut newton = [0.0; MAX_DIM];
+    let mut has_newton = obj.newton_step(&at, &grad, &mut newton[..d]);
     let fail = |x: Vec<f64>, it| SolveResult {
         x,
         objective: f64::INFINITY,
@@ -80,7 +83,11 @@ pub fn solve_from(
                 hs[i * d + j] = h[i * d + j] * sc[i] * sc[j];
             }
         }
-        let Some(z) = qp.solve(&hs, &gs, &lo, &hi) else {
+        let mut zn = [0.0; MAX_DIM];
+        for i in 0..d {
+            zn[i] = newton[i] / sc[i];
+        }
+        let Some(z) = qp.solve(&hs, &gs, &lo, &hi, has_newton.then_some(&zn[..d])) else {
             return fail(x, it);
         };
         let mut step = [0.0; MAX_DIM];
@@ -212,6 +219,7 @@ pub fn solve_from(
         }
         if it < opts.max_iterations {
             obj.model_at(&x, &mut at, &mut grad, &mut h, opts.negative_curvature);
+            has_newton = obj.newton_step(&at, &grad, &mut newton[..d]);
         }
     }
     SolveResult {
