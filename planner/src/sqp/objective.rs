@@ -4,7 +4,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::eigen::symmetric_eigen;
-use super::qp::{cholesky, PACKED};
+use super::qp::{cholesky, cholesky_solve, PACKED};
 use crate::gmm::{Gmm, Line, MAX_COMPONENTS, MAX_DIM};
 
 /// The problem: eq. 7 with coefficients `c`, eq. 4 when every `c_i` is 0.
@@ -169,20 +169,11 @@ impl Objective<'_> {
         match at.factor {
             Factor::None => return false,
             Factor::Cholesky => {
-                let l = &at.cholesky;
-                let mut y = [0.0; MAX_DIM];
-                for i in 0..d {
-                    let ri = i * (i + 1) / 2;
-                    let v = -grad[i] - (0..i).map(|m| l[ri + m] * y[m]).sum::<f64>();
-                    y[i] = v / l[ri + i];
+                let mut rhs = [0.0; MAX_DIM];
+                for (r, g) in rhs.iter_mut().zip(grad) {
+                    *r = -g;
                 }
-                for i in (0..d).rev() {
-                    let v = y[i]
-                        - (i + 1..d)
-                            .map(|m| l[m * (m + 1) / 2 + i] * step[m])
-                            .sum::<f64>();
-                    step[i] = v / l[i * (i + 1) / 2 + i];
-                }
+                cholesky_solve(&at.cholesky, d, &rhs[..d], step);
             }
             Factor::Eigen => {
                 step[..d].fill(0.0);

@@ -239,6 +239,13 @@ pub(super) fn solve_block(
     if !cholesky(n, at, &mut l) {
         return None;
     }
+    cholesky_solve(&l, n, rhs, out);
+    Some(())
+}
+
+/// Solves L Lᵀ z = rhs for the packed lower factor `l` of order `n` that [`cholesky`] made:
+/// forward substitution, then back.
+pub(super) fn cholesky_solve(l: &[f64], n: usize, rhs: &[f64], out: &mut [f64]) {
     let mut y = [0.0; MAX_DIM];
     for i in 0..n {
         let ri = row_start(i);
@@ -255,7 +262,6 @@ pub(super) fn solve_block(
         }
         out[i] = v / l[row_start(i) + i];
     }
-    Some(())
 }
 
 /// The box QP by a primal active-set method (Nocedal & Wright, Alg. 16.3, for bounds): from
