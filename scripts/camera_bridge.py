@@ -17,6 +17,7 @@ depth/NNNNNN.png (16-bit, depth units of intrinsics.json's depth_scale, aligned 
 detector needs a real hand.
 """
 import argparse
+import atexit
 import csv
 import json
 import os
@@ -75,30 +76,89 @@ class Folder:
 
 
 class RealSense:
-    """A live camera, or a .bag played back, with depth aligned to colour."""
+    """A live camera, depth aligned to colour; its latest frames (a late frame is stale)."""
 
-    def __init__(self, bag=None, width=640, height=480, fps=30):
+    def __init__(self, width=640, height=480, fps=30):
         import numpy as np
         import pyrealsense2 as rs
         self.np, self.rs = np, rs
         self.pipe = rs.pipeline()
         cfg = rs.config()
-        if bag:
-            cfg.enable_device_from_file(bag, repeat_playback=False)
-        else:
-            cfg.enable_stream(rs.stream.depth, width, height, rs.format.z16, fps)
-            cfg.enable_stream(rs.stream.color, width, height, rs.format.bgr8, fps)
+        cfg.enable_stream(rs.stream.depth, width, height, rs.format.z16, fps)
+        cfg.enable_stream(rs.stream.color, width, height, rs.format.bgr8, fps)
         profile = self.pipe.start(cfg)
-        self.bag = bag
-        if bag:
-            # Every recorded frame, in order: played without dropping any, at the recorded
-            # pace (kept by frames() from the recorded timestamps).
-            profile.get_device().as_playback().set_real_time(False)
         self.align = rs.align(rs.stream.color)
-        depth_sensor = profile.get_device().first_depth_sensor()
-        self.scale = depth_sensor.get_depth_scale()
-        vp = profile.get_stream(rs.stream.color).as_video_stream_profile()
-        dp = profile.get_stream(rs.stream.depth).as_video_stream_profile()
+        self.scale = profile.get_device().first_depth_sensor().get_depth_scale()
+        k = profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics()
+        self.intrinsics = intrinsics_line(k.width, k.height, k.fx, k.fy, k.ppx, k.ppy,
+                                          self.scale, k.coeffs)
+
+    def frames(self):
+        rs, np = self.rs, self.np
+        while True:
+            try:
+                fs = self.pipe.wait_for_frames(5000)
+            except RuntimeError:
+                # A live camera that stalls (a USB hiccup) is waited for; meanwhile the
+                # tracker publishes that the camera is quiet.
+                print("camera_bridge: no frame from the camera for 5 s", file=sys.stderr,
+                      flush=True)
+                continue
+            fs = self.align.process(fs)
+            c, d = fs.get_color_frame(), fs.get_depth_frame()
+            if not c:
+                continue
+            if c.get_frame_timestamp_domain() == rs.timestamp_domain.global_time:
+                stamp = int(c.get_timestamp() * 1000)
+            else:
+                stamp = now_us()
+            colour = np.asanyarray(c.get_data())
+            depth = np.asanyarray(d.get_data()) if d else None
+            yield c.get_frame_number(), stamp, colour, depth
+
+
+_END = object()  # the recording's end, after its last frame
+
+
+class Recording:
+    """A RealSense recording (.db3, or the Viewer's .bag): every frame, in the recorded order,
+    at the recorded pace, each colour frame with the depth frame nearest it in time.
+
+    Read through the playback device's own sensors, not a pipeline: a pipeline starts the
+    playback in real time (it drops every frame the reader has not taken when the next one is
+    due, so a reader that starts late loses the first ones) and keeps one frameset. Here the
+    playback is not real-time from before it starts: it hands over one frame at a time and
+    reads the next only when the callback has returned, so the bounded queue below holds it
+    back while the reader is busy, and nothing is dropped however slow the reader is."""
+
+    def __init__(self, path):
+        import queue
+        import numpy as np
+        import pyrealsense2 as rs
+        self.np, self.rs, self.queue = np, rs, queue
+        self.ctx = rs.context()
+        dev = self.ctx.load_device(path)
+        self.playback = dev.as_playback()
+        self.playback.set_real_time(False)
+        # Paused until both streams listen: the first sensor started starts the reading, and
+        # what the other stream recorded before it is started would go to nobody.
+        self.playback.pause()
+        chosen = {}
+        for sensor in dev.query_sensors():
+            for p in sensor.get_stream_profiles():
+                if p.stream_type() in (rs.stream.color, rs.stream.depth):
+                    chosen.setdefault(p.stream_type(), (sensor, p))
+        for kind, name in ((rs.stream.color, "colour"), (rs.stream.depth, "depth")):
+            if kind not in chosen:
+                raise ValueError(f"{path}: the recording has no {name} stream")
+        vp = chosen[rs.stream.color][1].as_video_stream_profile()
+        dp = chosen[rs.stream.depth][1].as_video_stream_profile()
+        if vp.format() not in (rs.format.bgr8, rs.format.rgb8):
+            raise ValueError(f"{path}: colour is recorded as {vp.format()}, not bgr8 or rgb8")
+        self.rgb = vp.format() == rs.format.rgb8  # (the Viewer records rgb8; OpenCV is BGR)
+        # A colour frame's depth is the depth frame nearest it, within half a colour frame.
+        self.tolerance_ms = 500.0 / vp.fps()
+        self.scale = dev.first_depth_sensor().get_depth_scale()
         k = vp.get_intrinsics()
         # A recording whose depth already is the colour camera's (same model, no offset
         # between them) is used as it is: aligning it again would punch holes in it.
@@ -109,44 +169,117 @@ class RealSense:
                         == (k.width, k.height, k.fx, k.fy, k.ppx, k.ppy))
         self.intrinsics = intrinsics_line(k.width, k.height, k.fx, k.fy, k.ppx, k.ppy,
                                           self.scale, k.coeffs)
+        if not self.aligned:
+            # rs.align takes a frameset: a colour and a depth frame are made into one.
+            self.align = rs.align(rs.stream.color)
+            self.pair = None
+            self.composer = rs.processing_block(
+                lambda f, src: src.frame_ready(src.allocate_composite_frame(self.pair)))
+            self.composed = rs.frame_queue(1)
+            self.composer.start(self.composed)
+        self.frames_in = queue.Queue(maxsize=2)
+        self.closing = False
+        self.playback.set_status_changed_callback(self._status)
+        self.sensors = []
+        for sensor, _ in chosen.values():
+            if sensor not in self.sensors:
+                self.sensors.append(sensor)
+        for sensor in self.sensors:
+            sensor.open([p for s, p in chosen.values() if s == sensor])
+        for sensor in self.sensors:
+            sensor.start(self._put)
+        # Closed before Python shuts down, however the command ends (see close).
+        atexit.register(self.close)
+        self.playback.resume()
+
+    def _put(self, item):
+        # On librealsense's reading thread: blocks while the reader is busy (that is what
+        # holds the playback back), and gives up only once the reader has stopped reading.
+        while not self.closing:
+            try:
+                self.frames_in.put(item, timeout=0.5)
+                return
+            except self.queue.Full:
+                pass
+
+    def _status(self, status):
+        # Stopped comes after the last frame's callback has returned: it is queued after it.
+        if status == self.rs.playback_status.stopped:
+            self._put(_END)
 
     def frames(self):
-        rs, np = self.rs, self.np
+        rs = self.rs
+        pending, depths = [], []  # colour frames not yet matched; the latest depth frames
+        latest = None
         start, first = None, None
-        while True:
-            try:
-                fs = self.pipe.wait_for_frames(5000)
-            except RuntimeError:
-                if self.bag:
-                    return  # the end of the recording
-                # A live camera that stalls (a USB hiccup) is waited for; meanwhile the
-                # tracker publishes that the camera is quiet.
-                print("camera_bridge: no frame from the camera for 5 s", file=sys.stderr,
-                      flush=True)
-                continue
-            if not self.aligned:
-                fs = self.align.process(fs)
-            c, d = fs.get_color_frame(), fs.get_depth_frame()
-            if not c:
-                continue
-            if self.bag:
-                recorded = c.get_timestamp() / 1000.0
+        try:
+            while True:
+                f = self.frames_in.get()
+                if f is _END:
+                    break
+                t = f.get_timestamp()
+                latest = t if latest is None else max(latest, t)
+                if f.get_profile().stream_type() == rs.stream.depth:
+                    depths = depths[-2:] + [f]
+                else:
+                    pending.append(f)
+                # The recording is in time order: a colour frame's match is known once a
+                # depth frame at or after it has come, or anything beyond its tolerance.
+                while pending and ((depths and depths[-1].get_timestamp()
+                                    >= pending[0].get_timestamp())
+                                   or latest > pending[0].get_timestamp() + self.tolerance_ms):
+                    c = pending.pop(0)
+                    if start is None:
+                        start, first = time.monotonic(), c.get_timestamp() / 1000.0
+                    yield self._frame(c, depths, start, first)
+            for c in pending:
                 if start is None:
-                    start, first = time.monotonic(), recorded
-                wait = start + (recorded - first) - time.monotonic()
-                if wait > 0:
-                    time.sleep(wait)
-                stamp = now_us()
-            elif c.get_frame_timestamp_domain() == rs.timestamp_domain.global_time:
-                stamp = int(c.get_timestamp() * 1000)
-            else:
-                stamp = now_us()
-            colour = np.asanyarray(c.get_data())
-            depth = np.asanyarray(d.get_data()) if d else None
-            yield c.get_frame_number(), stamp, colour, depth
+                    start, first = time.monotonic(), c.get_timestamp() / 1000.0
+                yield self._frame(c, depths, start, first)
+        finally:
+            self.close()
+
+    def _frame(self, c, depths, start, first):
+        np = self.np
+        near = [d for d in depths
+                if abs(d.get_timestamp() - c.get_timestamp()) <= self.tolerance_ms]
+        d = min(near, key=lambda d: abs(d.get_timestamp() - c.get_timestamp()), default=None)
+        if d is not None and not self.aligned:
+            self.pair = [d, c]
+            self.composer.invoke(c)
+            d = self.align.process(self.composed.wait_for_frame().as_frameset()).get_depth_frame()
+            self.pair = None
+        # Played at the recorded pace, as the camera delivered it.
+        wait = start + (c.get_timestamp() / 1000.0 - first) - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        # Copied out, so that librealsense has its frames back at once.
+        colour = np.array(c.get_data())
+        if self.rgb:
+            colour = np.ascontiguousarray(colour[:, :, ::-1])
+        depth = np.array(d.get_data()) if d else None
+        # A recorded frame is stamped when it is read: it is fresh to the planner.
+        return c.get_frame_number(), now_us(), colour, depth
 
     def close(self):
-        self.pipe.stop()
+        if self.closing:
+            return
+        self.closing = True
+        while True:
+            try:
+                self.frames_in.get_nowait()
+            except self.queue.Empty:
+                break
+        for sensor in self.sensors:
+            try:
+                sensor.stop()
+            except RuntimeError:
+                pass  # stopped already, at the recording's end
+            sensor.close()
+        self.sensors = []
+        # The playback goes now, while Python runs: librealsense's threads must not call back
+        # into an interpreter that is shutting down (glibc aborts the process then).
+        self.playback = self.ctx = None
 
 
 def open_input(spec):
@@ -154,7 +287,7 @@ def open_input(spec):
         return RealSense()
     # librealsense 2.59 records rosbag2 (.db3); the RealSense Viewer's older .bag too.
     if spec.endswith(".bag") or spec.endswith(".db3"):
-        return RealSense(bag=spec)
+        return Recording(spec)
     return Folder(spec)
 
 

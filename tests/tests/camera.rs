@@ -212,24 +212,53 @@ fn a_recorded_folder_gives_the_known_hand_on_hand_pose() {
     });
 }
 
+/// The clip as a RealSense recording (pyrealsense2 2.59's recorder writes rosbag2, which it
+/// names .db3).
+fn bag_of(clip: &Clip, dir: &Path) -> PathBuf {
+    let bag = dir.join("clip.db3");
+    let out = Command::new(camera_python())
+        .arg(workspace_root().join("tests/fixtures/folder_to_bag.py"))
+        .arg(&clip.dir)
+        .arg(&bag)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    bag
+}
+
+/// A recording read on a machine that stalls for half a second after every `start` call
+/// into librealsense still gives every frame, in order, each with its depth: the playback
+/// does not run ahead of its reader. (A pipeline starts its playback in real time: during
+/// the stall it plays the clip to a one-frameset queue, and the reader gets its last frames.)
+#[test]
+fn a_recording_read_on_a_stalling_machine_gives_every_frame() {
+    let tmp = tempfile::tempdir().unwrap();
+    let clip = write_clip(tmp.path());
+    let bag = bag_of(&clip, tmp.path());
+    let out = Command::new(camera_python())
+        .arg(workspace_root().join("tests/fixtures/stalled_librealsense.py"))
+        .arg(workspace_root().join("scripts/camera_bridge.py"))
+        .arg(&bag)
+        .arg("0.5")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let want: Vec<String> = (0..FRAMES).map(|n| format!("{n} depth")).collect();
+    let got: Vec<&str> = std::str::from_utf8(&out.stdout).unwrap().lines().collect();
+    assert_eq!(got, want, "{stderr}");
+}
+
 #[test]
 fn a_realsense_bag_gives_the_known_hand_on_hand_pose() {
     multicast_test!(|net| {
         let tmp = tempfile::tempdir().unwrap();
         let clip = write_clip(tmp.path());
-        // pyrealsense2 2.59's recorder writes rosbag2, which it names .db3.
-        let bag = tmp.path().join("clip.db3");
-        let out = Command::new(camera_python())
-            .arg(workspace_root().join("tests/fixtures/folder_to_bag.py"))
-            .arg(&clip.dir)
-            .arg(&bag)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        let bag = bag_of(&clip, tmp.path());
         let (got, stderr) = track(&net.url, &clip, &bag);
         check(&clip, &got, &stderr);
         // `tracker record` turns the recording back into a folder: the same depth frames.
@@ -248,7 +277,12 @@ fn a_realsense_bag_gives_the_known_hand_on_hand_pose() {
             String::from_utf8_lossy(&out.stderr)
         );
         let frames = fs::read_to_string(again.join("frames.csv")).unwrap();
-        assert_eq!(frames.lines().count(), FRAMES + 1, "{frames}");
+        assert_eq!(
+            frames.lines().count(),
+            FRAMES + 1,
+            "{frames}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         for i in [0, NO_HAND.start, NO_DEPTH.start, FRAMES - 1] {
             let name = format!("depth/{i:06}.png");
             // (Compared whole, reported briefly: a frame is 600 kB.)
