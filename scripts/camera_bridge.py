@@ -156,8 +156,9 @@ class Recording:
         if vp.format() not in (rs.format.bgr8, rs.format.rgb8):
             raise ValueError(f"{path}: colour is recorded as {vp.format()}, not bgr8 or rgb8")
         self.rgb = vp.format() == rs.format.rgb8  # (the Viewer records rgb8; OpenCV is BGR)
-        # A colour frame's depth is the depth frame nearest it, within half a colour frame.
-        self.tolerance_ms = 500.0 / vp.fps()
+        # A colour frame's depth is the depth frame nearest it, within half a colour frame
+        # (at 30 per second where the recording does not say its rate).
+        self.tolerance_ms = 500.0 / (vp.fps() or 30)
         self.scale = dev.first_depth_sensor().get_depth_scale()
         k = vp.get_intrinsics()
         # A recording whose depth already is the colour camera's (same model, no offset
