@@ -37,6 +37,19 @@ pub fn ok(args: &[&str]) -> String {
     String::from_utf8(out.stdout).unwrap()
 }
 
+/// Runs `cmd` (any program) to the end, which must succeed; its output. A failure shows the
+/// command, its exit status and its stderr.
+pub fn succeeded(cmd: &mut Command) -> Output {
+    let out = cmd.output().expect("run the command");
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed: {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 /// Runs `args`, which must fail; their stderr.
 pub fn refused(args: &[&str]) -> String {
     let out = run(args);

@@ -13,7 +13,7 @@ use rig::calibration::{Calibration, Rigid};
 use rig::random::{normal, SplitMix64};
 use rig::synthetic_camera::SyntheticCamera;
 use telestudy_tests::camera::{camera_python, new_folder, read_png, write_frame};
-use telestudy_tests::fixtures::{s, telestudy};
+use telestudy_tests::fixtures::{s, succeeded, telestudy};
 
 // 15 cm fits A4 with its margin (20 cm in all) and is what the README asks for.
 const SIZE: f64 = 0.15;
@@ -24,24 +24,19 @@ const TABLE_GREY: f64 = 170.0;
 /// The marker as `tracker marker` prints it: (width, grey pixels, black square's side, margin).
 fn marker(dir: &Path) -> (usize, Vec<u8>, f64, f64) {
     let path = dir.join("marker.png");
-    let out = telestudy(&[
-        "tracker",
-        "marker",
-        "--out",
-        s(&path),
-        "--size-mm",
-        "150",
-        "--dpi",
-        "150",
-    ])
-    .arg("--python")
-    .arg(camera_python())
-    .output()
-    .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    succeeded(
+        telestudy(&[
+            "tracker",
+            "marker",
+            "--out",
+            s(&path),
+            "--size-mm",
+            "150",
+            "--dpi",
+            "150",
+        ])
+        .arg("--python")
+        .arg(camera_python()),
     );
     let (colour, _, width, buf) = read_png(&path);
     assert_eq!(colour, png::ColorType::Grayscale);

@@ -22,6 +22,7 @@ use rig::landmarks::{model_hand, FIST_FINGER};
 use rig::random::SplitMix64;
 use rig::synthetic_camera::{Faults, SyntheticCamera};
 use telestudy_tests::camera::{camera_python, new_folder, read_png, write_frame};
+use telestudy_tests::fixtures::succeeded;
 use telestudy_tests::harness::{telestudy_bin, workspace_root};
 use telestudy_tests::multicast_test;
 
@@ -216,16 +217,11 @@ fn a_recorded_folder_gives_the_known_hand_on_hand_pose() {
 /// names .db3).
 fn bag_of(clip: &Clip, dir: &Path) -> PathBuf {
     let bag = dir.join("clip.db3");
-    let out = Command::new(camera_python())
-        .arg(workspace_root().join("tests/fixtures/folder_to_bag.py"))
-        .arg(&clip.dir)
-        .arg(&bag)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    succeeded(
+        Command::new(camera_python())
+            .arg(workspace_root().join("tests/fixtures/folder_to_bag.py"))
+            .arg(&clip.dir)
+            .arg(&bag),
     );
     bag
 }
@@ -263,18 +259,13 @@ fn a_realsense_bag_gives_the_known_hand_on_hand_pose() {
         check(&clip, &got, &stderr);
         // `tracker record` turns the recording back into a folder: the same depth frames.
         let again = tmp.path().join("again");
-        let out = telestudy_tests::fixtures::telestudy(&["tracker", "record", "--input"])
-            .arg(&bag)
-            .arg("--out")
-            .arg(&again)
-            .arg("--python")
-            .arg(camera_python())
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
+        let out = succeeded(
+            telestudy_tests::fixtures::telestudy(&["tracker", "record", "--input"])
+                .arg(&bag)
+                .arg("--out")
+                .arg(&again)
+                .arg("--python")
+                .arg(camera_python()),
         );
         let frames = fs::read_to_string(again.join("frames.csv")).unwrap();
         assert_eq!(

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::OnceLock;
 
-use telestudy_tests::fixtures::{ok, s, small_protocol, telestudy};
+use telestudy_tests::fixtures::{ok, s, small_protocol, succeeded, telestudy};
 use telestudy_tests::harness::telestudy_bin;
 use telestudy_tests::reference::system_python;
 
@@ -194,16 +194,11 @@ fn sigterm_in_the_middle_of_an_export_leaves_no_export_and_says_why() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("views");
     let script = telestudy_tests::harness::workspace_root().join("tests/py/sigterm_export.py");
-    let run = Command::new(system_python())
-        .arg(&script)
-        .args([s(&telestudy_bin()), s(db), s(&out)])
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
+    let run = succeeded(
+        Command::new(system_python())
+            .arg(&script)
+            .args([s(&telestudy_bin()), s(db), s(&out)])
+            .stdin(Stdio::null()),
     );
     let r: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
     let stderr = r["stderr"].as_str().unwrap();

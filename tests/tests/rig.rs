@@ -11,6 +11,7 @@ use lcmtypes::telestudy::{
     ArmCommandT, ArmStatusT, EstopT, GraspPlanT, HandPoseT, HeartbeatT, TrialControlT,
 };
 use telestudy_tests::bus::{decoded, kill_planner_once_moving, pid_of, rig_up, Tap};
+use telestudy_tests::fixtures::succeeded;
 use telestudy_tests::harness::{telestudy_bin, Children};
 use telestudy_tests::multicast_test;
 use telestudy_tests::reference::{self, PyTypes};
@@ -352,25 +353,20 @@ fn lockstep_logs_are_byte_identical_for_the_same_seed() {
     let dir = tempfile::tempdir().unwrap();
     let run = |name: &str, seed: &str| {
         let path = dir.path().join(name);
-        let out = Command::new(telestudy_bin())
-            .args([
-                "rig",
-                "lockstep",
-                "--participant-seed",
-                seed,
-                "--trials",
-                "2",
-                "--seconds",
-                "8",
-                "--log",
-            ])
-            .arg(&path)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
+        succeeded(
+            Command::new(telestudy_bin())
+                .args([
+                    "rig",
+                    "lockstep",
+                    "--participant-seed",
+                    seed,
+                    "--trials",
+                    "2",
+                    "--seconds",
+                    "8",
+                    "--log",
+                ])
+                .arg(&path),
         );
         std::fs::read(&path).unwrap()
     };
