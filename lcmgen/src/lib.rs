@@ -383,7 +383,7 @@ mod tests {
 
     /// LCM 1.5: a constant names a fixed size and is hashed as its value is written. The hash
     /// is what lcm-gen 1.5.3's Python backend prints for the same type (its
-    /// `_get_hash_recursive` constant); tests/tests/conformance.rs runs the full check.
+    /// `_get_hash_recursive` constant); tests/tests/e2e/conformance.rs runs the full check.
     #[test]
     fn constants_as_array_sizes_are_fixed_sizes() {
         let set = parse(
@@ -416,7 +416,7 @@ mod tests {
 
     /// Values printed by lcm-gen 1.3.1's Python backend (`_get_hash_recursive` constants and
     /// packed fingerprints) for two small types; the full proof against the installed lcm-gen
-    /// runs in tests/tests/conformance.rs.
+    /// runs in tests/tests/e2e/conformance.rs.
     #[test]
     fn hash_matches_known_lcm_gen_values() {
         let set = parse(

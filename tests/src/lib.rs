@@ -11,7 +11,7 @@
 //!   (`lan-relay`), for the rig's tests across hosts.
 //! - [`kinova`](mod@kinova): the stand-in Kinova SDK laid out for `--kinova-sdk`, its call log.
 //! - [`bench`](mod@bench): what the benchmarks share.
-//! - [`fixtures`]: what the study's end-to-end tests share (`tests/tests/session.rs`,
+//! - [`fixtures`]: what the study's end-to-end tests share (`tests/tests/e2e/session.rs`,
 //!   `resume.rs`, `console.rs`, `report.rs`, `replay.rs`, `log.rs`, `cli.rs`): the binary run
 //!   with a clean environment, a small study, its sessions, a tmux terminal.
 #![forbid(unsafe_code)]
