@@ -5,7 +5,8 @@ closures, the marker's pose) is telestudy's, in Rust. Run by `telestudy node tra
 camera` and `telestudy tracker ...`; its venv is made by `scripts/setup.sh camera`.
 
     track   --input realsense|DIR|FILE.db3|FILE.bag [--landmarks FILE.jsonl] [--frames N]
-    record  --out DIR [--input realsense|FILE.db3|FILE.bag] [--frames N]   (into a folder)
+    record  --out DIR [--input realsense|FILE.db3|FILE.bag] [--frames N]   (into a folder; a
+            recording is converted as fast as it reads, its frames keeping their timestamps)
     detect  --input ... --dictionary NAME --id N [--frames N]   (ArUco corners, for calibration)
     marker  --dictionary NAME --id N --pixels N --out FILE.png
 
@@ -54,14 +55,15 @@ class Folder:
         with open(os.path.join(path, "frames.csv")) as f:
             self.rows = [(int(r["frame"]), int(r["utime"])) for r in csv.DictReader(f)]
 
-    def frames(self):
+    def frames(self, paced=True):
+        """Paced: at the recorded pace, each frame stamped when read (see Recording)."""
         start, first = None, None
         for n, recorded in self.rows:
             # Played at the recorded pace, as the camera delivered it.
             if start is None:
                 start, first = time.monotonic(), recorded
             wait = start + (recorded - first) / 1e6 - time.monotonic()
-            if wait > 0:
+            if paced and wait > 0:
                 time.sleep(wait)
             colour = self.cv2.imread(os.path.join(self.path, "color", f"{n:06d}.png"),
                                      self.cv2.IMREAD_COLOR)
@@ -72,7 +74,7 @@ class Folder:
             if depth is not None and depth.dtype.name != "uint16":
                 sys.exit(f"camera_bridge: {self.path}: depth/{n:06d}.png is not 16-bit")
             # A recorded frame is stamped when it is read: it is fresh to the planner.
-            yield n, now_us(), colour, depth
+            yield n, now_us() if paced else recorded, colour, depth
 
 
 class RealSense:
@@ -93,7 +95,8 @@ class RealSense:
         self.intrinsics = intrinsics_line(k.width, k.height, k.fx, k.fy, k.ppx, k.ppy,
                                           self.scale, k.coeffs)
 
-    def frames(self):
+    def frames(self, paced=True):
+        # A live camera is its own pace: `paced` is for recordings.
         rs, np = self.rs, self.np
         while True:
             try:
@@ -208,7 +211,10 @@ class Recording:
         if status == self.rs.playback_status.stopped:
             self._put(_END)
 
-    def frames(self):
+    def frames(self, paced=True):
+        """Paced (tracking): at the recorded pace, each frame stamped when it is read, so that
+        it is fresh to the planner. Not paced (converting): as fast as it reads, each frame
+        with its recorded timestamp."""
         rs = self.rs
         pending, depths = [], []  # colour frames not yet matched; the latest depth frames
         latest = None
@@ -232,15 +238,15 @@ class Recording:
                     c = pending.pop(0)
                     if start is None:
                         start, first = time.monotonic(), c.get_timestamp() / 1000.0
-                    yield self._frame(c, depths, start, first)
+                    yield self._frame(c, depths, start, first, paced)
             for c in pending:
                 if start is None:
                     start, first = time.monotonic(), c.get_timestamp() / 1000.0
-                yield self._frame(c, depths, start, first)
+                yield self._frame(c, depths, start, first, paced)
         finally:
             self.close()
 
-    def _frame(self, c, depths, start, first):
+    def _frame(self, c, depths, start, first, paced):
         np = self.np
         near = [d for d in depths
                 if abs(d.get_timestamp() - c.get_timestamp()) <= self.tolerance_ms]
@@ -252,15 +258,15 @@ class Recording:
             self.pair = None
         # Played at the recorded pace, as the camera delivered it.
         wait = start + (c.get_timestamp() / 1000.0 - first) - time.monotonic()
-        if wait > 0:
+        if paced and wait > 0:
             time.sleep(wait)
         # Copied out, so that librealsense has its frames back at once.
         colour = np.array(c.get_data())
         if self.rgb:
             colour = np.ascontiguousarray(colour[:, :, ::-1])
         depth = np.array(d.get_data()) if d else None
-        # A recorded frame is stamped when it is read: it is fresh to the planner.
-        return c.get_frame_number(), now_us(), colour, depth
+        stamp = now_us() if paced else round(c.get_timestamp() * 1000)
+        return c.get_frame_number(), stamp, colour, depth
 
     def close(self):
         if self.closing:
@@ -366,8 +372,9 @@ def record(args):
     with open(os.path.join(args.out, "frames.csv"), "w", newline="") as f:
         out = csv.writer(f)
         out.writerow(["frame", "utime"])
-        # Frames keep the camera's (or the recording's) frame numbers.
-        for i, (n, stamp, colour, depth) in enumerate(cam.frames()):
+        # Frames keep the camera's (or the recording's) frame numbers; a recording is
+        # converted as fast as it reads, with its own timestamps.
+        for i, (n, stamp, colour, depth) in enumerate(cam.frames(paced=False)):
             if args.frames and i >= args.frames:
                 break
             if depth is None:

@@ -58,9 +58,9 @@ pub enum TrackerCommand {
         #[arg(long)]
         python: Option<PathBuf>,
     },
-    /// Record a live RealSense (or convert a RealSense recording) into a folder (colour +
-    /// 16-bit depth aligned to it + intrinsics) that `node tracker --source camera --input
-    /// DIR` plays back.
+    /// Record a live RealSense (or convert a RealSense recording, as fast as it reads, each
+    /// frame keeping its recorded timestamp) into a folder (colour + 16-bit depth aligned to
+    /// it + intrinsics) that `node tracker --source camera --input DIR` plays back.
     Record {
         /// realsense, or a RealSense recording (.db3 / .bag) to convert.
         #[arg(long, default_value = "realsense")]

@@ -257,7 +257,8 @@ fn a_realsense_bag_gives_the_known_hand_on_hand_pose() {
         let bag = bag_of(&clip, tmp.path());
         let (got, stderr) = track(&net.url, &clip, &bag);
         check(&clip, &got, &stderr);
-        // `tracker record` turns the recording back into a folder: the same depth frames.
+        // `tracker record` turns the recording back into a folder: the same frames with the
+        // same timestamps, the same depth.
         let again = tmp.path().join("again");
         let out = succeeded(
             telestudy_tests::fixtures::telestudy(&["tracker", "record", "--input"])
@@ -268,10 +269,11 @@ fn a_realsense_bag_gives_the_known_hand_on_hand_pose() {
                 .arg(camera_python()),
         );
         let frames = fs::read_to_string(again.join("frames.csv")).unwrap();
+        let recorded = fs::read_to_string(clip.dir.join("frames.csv")).unwrap();
         assert_eq!(
-            frames.lines().count(),
-            FRAMES + 1,
-            "{frames}\n{}",
+            frames.lines().collect::<Vec<_>>(),
+            recorded.lines().collect::<Vec<_>>(),
+            "{}",
             String::from_utf8_lossy(&out.stderr)
         );
         for i in [0, NO_HAND.start, NO_DEPTH.start, FRAMES - 1] {
