@@ -42,6 +42,20 @@ def intrinsics_line(width, height, fx, fy, cx, cy, depth_scale, coeffs):
             "cx": cx, "cy": cy, "depth_scale": depth_scale, "coeffs": list(coeffs)}
 
 
+class Pacer:
+    """Sleeps so that frames come at their recorded pace (times in seconds), from the first."""
+
+    def __init__(self):
+        self.start = self.first = None
+
+    def wait(self, recorded):
+        if self.start is None:
+            self.start, self.first = time.monotonic(), recorded
+        delay = self.start + (recorded - self.first) - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+
+
 class Folder:
     """A recorded folder, frame by frame (colour BGR uint8, depth uint16)."""
 
@@ -57,14 +71,10 @@ class Folder:
 
     def frames(self, paced=True):
         """Paced: at the recorded pace, each frame stamped when read (see Recording)."""
-        start, first = None, None
+        pacer = Pacer()
         for n, recorded in self.rows:
-            # Played at the recorded pace, as the camera delivered it.
-            if start is None:
-                start, first = time.monotonic(), recorded
-            wait = start + (recorded - first) / 1e6 - time.monotonic()
-            if paced and wait > 0:
-                time.sleep(wait)
+            if paced:
+                pacer.wait(recorded / 1e6)
             colour = self.cv2.imread(os.path.join(self.path, "color", f"{n:06d}.png"),
                                      self.cv2.IMREAD_COLOR)
             depth = self.cv2.imread(os.path.join(self.path, "depth", f"{n:06d}.png"),
@@ -218,7 +228,7 @@ class Recording:
         rs = self.rs
         pending, depths = [], []  # colour frames not yet matched; the latest depth frames
         latest = None
-        start, first = None, None
+        pacer = Pacer() if paced else None
         try:
             while True:
                 f = self.frames_in.get()
@@ -235,18 +245,13 @@ class Recording:
                 while pending and ((depths and depths[-1].get_timestamp()
                                     >= pending[0].get_timestamp())
                                    or latest > pending[0].get_timestamp() + self.tolerance_ms):
-                    c = pending.pop(0)
-                    if start is None:
-                        start, first = time.monotonic(), c.get_timestamp() / 1000.0
-                    yield self._frame(c, depths, start, first, paced)
+                    yield self._frame(pending.pop(0), depths, pacer)
             for c in pending:
-                if start is None:
-                    start, first = time.monotonic(), c.get_timestamp() / 1000.0
-                yield self._frame(c, depths, start, first, paced)
+                yield self._frame(c, depths, pacer)
         finally:
             self.close()
 
-    def _frame(self, c, depths, start, first, paced):
+    def _frame(self, c, depths, pacer):
         np = self.np
         near = [d for d in depths
                 if abs(d.get_timestamp() - c.get_timestamp()) <= self.tolerance_ms]
@@ -256,16 +261,16 @@ class Recording:
             self.composer.invoke(c)
             d = self.align.process(self.composed.wait_for_frame().as_frameset()).get_depth_frame()
             self.pair = None
-        # Played at the recorded pace, as the camera delivered it.
-        wait = start + (c.get_timestamp() / 1000.0 - first) - time.monotonic()
-        if paced and wait > 0:
-            time.sleep(wait)
+        if pacer:
+            pacer.wait(c.get_timestamp() / 1000.0)
         # Copied out, so that librealsense has its frames back at once.
         colour = np.array(c.get_data())
         if self.rgb:
             colour = np.ascontiguousarray(colour[:, :, ::-1])
         depth = np.array(d.get_data()) if d else None
-        stamp = now_us() if paced else round(c.get_timestamp() * 1000)
+        # Paced, a frame is stamped when it is read (it is fresh to the planner); converted,
+        # it keeps its recorded time (ms → µs).
+        stamp = now_us() if pacer else round(c.get_timestamp() * 1000)
         return c.get_frame_number(), stamp, colour, depth
 
     def close(self):
